@@ -1,0 +1,68 @@
+"""The one interface every controller implements (do-mpc style: one ``step`` per sample).
+
+A controller sees, at control step k, the (noisy) measured state x_t = [v_d, v_q, i_fd, i_fq],
+the measured load current i_o, the voltage reference r = [v_d*, v_q*], and optionally the
+GP estimate computed during step k-1 (so the estimator is never on the critical path).
+It returns the inverter-voltage command u_t = [u_d, u_q], which the plant applies after
+the computation delay, plus what it did (status, solve time, tube margins).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+#: controller statuses; everything except OPTIMAL counts as a fallback in the summary.
+OPTIMAL = "optimal"
+CANDIDATE = "candidate"  # Theorem 1's shifted plan plus terminal law (eq. nextsol)
+ANCILLARY = "ancillary"  # saturated u_r + K (x - x_r)
+HOLD = "hold"  # last command held (bad input); PI's only non-optimal state is saturation
+
+FALLBACK_STATUSES = frozenset({CANDIDATE, ANCILLARY, HOLD})
+
+
+@dataclass(frozen=True)
+class ControllerInput:
+    """Everything a controller may use at step k (SI units, dq frame)."""
+
+    k: int
+    t: float
+    x: np.ndarray  # measured [v_d, v_q, i_fd, i_fq]  [V, V, A, A]
+    i_o: np.ndarray  # measured load current [i_od, i_oq] [A]
+    r: np.ndarray  # voltage reference [v_d*, v_q*] [V]
+    estimate: Any = None  # GPPrediction from samples <= k-1 (offsets 1.. -> steps k..), or None
+    omega: float | None = None  # frame speed [rad/s] if it differs from omega_0 (droop)
+
+
+@dataclass(frozen=True)
+class ControllerOutput:
+    u: np.ndarray  # command [u_d, u_q] [V], finite, inside the input set
+    status: str = OPTIMAL
+    solve_time_us: float = 0.0  # wall time of the whole step
+    qp_iterations: int = 0
+    margins: dict[str, float] = field(default_factory=dict)  # tightening per constraint
+    extra: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def fallback(self) -> bool:
+        return self.status in FALLBACK_STATUSES
+
+
+class Controller(Protocol):
+    name: str
+
+    def step(self, inp: ControllerInput) -> ControllerOutput: ...
+
+    def reset(self) -> None: ...
+
+
+def check_finite_vector(name: str, value: Any, size: int) -> np.ndarray:
+    """Return ``value`` as a float vector of ``size`` or raise ValueError naming it."""
+    a = np.asarray(value, dtype=float).reshape(-1)
+    if a.shape != (size,):
+        raise ValueError(f"{name} must have {size} elements, got shape {np.shape(value)}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite, got {a}")
+    return a

@@ -1,0 +1,109 @@
+"""Conventional cascaded dq PI voltage/current control (the paper's "Conventional PI").
+
+Outer loop (capacitor voltage, from C dv/dt = i_f - i_o - j omega C v in dq):
+    i_f* = i_o + j omega C v + PI_v(r - v)                (load-current feed-forward)
+Inner loop (inductor current, from L di/dt = u - v - R i - j omega L i):
+    u = v + j omega L i_f + PI_i(i_f* - i_f)              (voltage feed-forward, decoupling)
+written out per axis (j x = [-x_q, x_d]).
+
+Tuning (documented in the README): the inner loop is a P+I on the inductor current
+with crossover omega_ci; kp_i = L_f omega_ci, ki_i = kp_i omega_ci / 10 (integral corner a
+decade below). The outer loop kp_v = C_f omega_cv, ki_v = kp_v omega_cv / 4. The inner
+proportional current loop is also what damps the almost undamped LC resonance. The
+delay of ~1.3 samples (202 us plus the zero-order hold) bounds omega_ci; the default
+(2 pi 500 Hz inner, 2 pi 125 Hz outer) keeps about 40 degrees of phase margin.
+Anti-windup: integrators freeze while the command is saturated to |u| <= u_max.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, fields
+from typing import Any, Mapping
+
+import numpy as np
+
+from lrmpc_ros.control.base import OPTIMAL, ControllerInput, ControllerOutput, check_finite_vector
+from lrmpc_ros.model.params import DGParameters
+
+
+@dataclass(frozen=True)
+class PIConfig:
+    f_current_hz: float = 500.0  # inner current-loop crossover
+    f_voltage_hz: float = 125.0  # outer voltage-loop crossover
+    integral_ratio_current: float = 10.0  # omega_c / omega_i of the current loop
+    integral_ratio_voltage: float = 4.0
+    current_limit_a: float = 0.0  # |i_f*| limit; 0 -> 1.5 x rated peak current
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = float(getattr(self, f.name))
+            if not math.isfinite(v) or v < 0 or (v == 0 and f.name != "current_limit_a"):
+                raise ValueError(f"pi.{f.name} must be finite and > 0, got {v!r}")
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any] | None) -> PIConfig:
+        values = dict(values or {})
+        unknown = sorted(set(values) - {f.name for f in fields(cls)})
+        if unknown:
+            raise ValueError(f"unknown pi parameter(s) {unknown}")
+        return cls(**values)
+
+
+class PIController:
+    """Cascaded dq PI with decoupling and load-current feed-forward; one ``step`` per sample."""
+
+    name = "pi"
+
+    def __init__(self, params: DGParameters, config: PIConfig | None = None):
+        self.params = params
+        self.config = config or PIConfig()
+        c = self.config
+        w_ci = 2 * math.pi * c.f_current_hz
+        w_cv = 2 * math.pi * c.f_voltage_hz
+        self.kp_i = params.L_f * w_ci
+        self.ki_i = self.kp_i * w_ci / c.integral_ratio_current
+        self.kp_v = params.C_f * w_cv
+        self.ki_v = self.kp_v * w_cv / c.integral_ratio_voltage
+        self.i_limit = c.current_limit_a or 1.5 * params.i_peak
+        self.reset()
+
+    def reset(self) -> None:
+        self._int_v = np.zeros(2)
+        self._int_i = np.zeros(2)
+
+    def step(self, inp: ControllerInput) -> ControllerOutput:
+        t0 = time.perf_counter()
+        p = self.params
+        x = check_finite_vector("x", inp.x, 4)
+        i_o = check_finite_vector("i_o", inp.i_o, 2)
+        r = check_finite_vector("r", inp.r, 2)
+        w = p.omega_0 if inp.omega is None else float(inp.omega)
+        v, i_f = x[:2], x[2:]
+        jv = np.array([-v[1], v[0]])
+        ji = np.array([-i_f[1], i_f[0]])
+
+        e_v = r - v
+        i_ref = i_o + w * p.C_f * jv + self.kp_v * e_v + self._int_v
+        i_norm = float(np.hypot(*i_ref))
+        i_sat = i_norm > self.i_limit
+        if i_sat:
+            i_ref = i_ref * (self.i_limit / i_norm)
+
+        e_i = i_ref - i_f
+        u = v + w * p.L_f * ji + self.kp_i * e_i + self._int_i
+        u_norm = float(np.hypot(*u))
+        u_sat = u_norm > p.u_max
+        if u_sat:
+            u = u * (p.u_max / u_norm)
+        if not (u_sat or i_sat):  # conditional integration (anti-windup)
+            self._int_v = self._int_v + self.ki_v * p.T_s * e_v
+        if not u_sat:
+            self._int_i = self._int_i + self.ki_i * p.T_s * e_i
+        return ControllerOutput(
+            u=u,
+            status=OPTIMAL,
+            solve_time_us=(time.perf_counter() - t0) * 1e6,
+            extra={"saturated": float(u_sat or i_sat)},
+        )

@@ -1,0 +1,122 @@
+"""The in-process run: plant, GP estimators and controllers as plain objects in one loop.
+
+The loop is the distributed system's data flow, written out (do-mpc style):
+
+    for k in steps:
+        meas = plant.measure()                      # /dgX/measurement at step k
+        u_k  = controller.step(meas_k, r, est_k)    # est_k was computed during step k-1
+        est_{k+1} = estimator.step(k, meas_k.i_o)   # the GP node's work, off the critical path
+        plant.step(u)                               # lockstep: advance once every DG answered
+
+The ROS nodes run the very same cores in the very same order of data, which is why the two
+modes give identical trajectories.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Mapping
+
+import numpy as np
+
+from lrmpc_ros.control.base import ControllerInput
+from lrmpc_ros.control.factory import DGStack, build_dg_stack
+from lrmpc_ros.orchestrator.progress import Progress
+from lrmpc_ros.orchestrator.record import DGRecorder, RunRecord, status_code
+from plant_sim_node.scenario import Scenario
+from plant_sim_node.simulator import MicrogridSimulator
+
+
+def controller_row(k: int, t: float, meas, r, out, est_used) -> dict[str, Any]:
+    """One step of a DG as recorded (shared with the ROS orchestrator's recorder)."""
+    row: dict[str, Any] = {
+        "k": k,
+        "t": t,
+        "x_meas": meas.x,
+        "i_o_meas": meas.i_o_dq,
+        "r": r,
+        "u": out.u,
+        "status": status_code(out.status),
+        "solve_time_us": out.solve_time_us,
+        "qp_iterations": out.qp_iterations,
+        "missed": 0.0,
+    }
+    for name, v in out.margins.items():
+        row[f"margin.{name}"] = v
+    if est_used is not None:
+        row["gp_mean"] = est_used.mean[0]
+        row["gp_radius"] = est_used.radius[0]
+    else:
+        row["gp_mean"] = np.full(2, np.nan)
+        row["gp_radius"] = np.full(2, np.nan)
+    return row
+
+
+def run_inprocess(
+    scenario: Scenario,
+    controller: str,
+    seed: int,
+    settings: Mapping[str, Mapping[str, Any]],
+    progress: bool = True,
+) -> tuple[RunRecord, dict[str, float]]:
+    """Run ``scenario`` to its end; ``settings[dg]`` are that DG's node parameters."""
+    t_start = time.perf_counter()
+    sim = MicrogridSimulator(scenario, seed=seed)
+    stacks: dict[str, DGStack] = {
+        dg: build_dg_stack(controller, scenario, dg, settings.get(dg, {})) for dg in sim.dg_names
+    }
+    recorders = {dg: DGRecorder() for dg in sim.dg_names}
+    estimates: dict[str, Any] = {dg: None for dg in sim.dg_names}
+    startup_s = time.perf_counter() - t_start
+
+    bar = Progress(sim.n_steps, scenario.T_s, enabled=progress)
+    t0 = time.perf_counter()
+    for k in range(sim.n_steps):
+        meas = sim.measure()
+        commands = {}
+        for dg in sim.dg_names:
+            m, st = meas[dg], stacks[dg]
+            r = st.reference(m.t)
+            est = estimates[dg]
+            out = st.controller.step(ControllerInput(k, m.t, m.x, m.i_o_dq, r, est))
+            commands[dg] = out.u
+            estimates[dg] = st.estimator.step(k, m.i_o_dq)
+            recorders[dg].add(**controller_row(k, m.t, m, r, out, est))
+        sim.step(commands)
+        bar.update(k + 1)
+    wall = time.perf_counter() - t0
+    bar.close(sim.n_steps)
+
+    rec = RunRecord(
+        meta=run_meta(scenario, controller, "inprocess", seed),
+        dgs={dg: recorders[dg].freeze() for dg in sim.dg_names},
+    )
+    attach_plant_log(rec, sim)
+    return rec, {"wall_time_s": wall, "startup_s": startup_s}
+
+
+def run_meta(scenario: Scenario, controller: str, mode: str, seed: int) -> dict[str, Any]:
+    return {
+        "scenario": scenario.name,
+        "controller": controller,
+        "mode": mode,
+        "seed": int(seed),
+        "T_s": float(scenario.T_s),
+        "f0": float(scenario.f0),
+        "thd_window_s": [float(v) for v in scenario.thd_window],
+        "thd_max_order": int(scenario.thd_max_order),
+        "fine_dt": float(scenario.fine_dt),
+    }
+
+
+def attach_plant_log(rec: RunRecord, sim: MicrogridSimulator) -> None:
+    """Copy the plant's truth (noise-free states, abc waveforms, events) into the record."""
+    log = sim.log
+    for dg in sim.dg_names:
+        n = len(rec.dgs[dg]["t"])
+        rec.dgs[dg]["x_true"] = np.asarray(log.x_true[dg])[:n]
+        rec.dgs[dg]["violation"] = np.asarray(log.violation[dg])[:n]
+        rec.fine[f"{dg}.v_abc"] = np.asarray(log.v_abc[dg])
+        rec.fine[f"{dg}.i_o_abc"] = np.asarray(log.i_o_abc[dg])
+    rec.fine["t"] = np.asarray(log.t_fine)
+    rec.events = [(float(t), str(s)) for t, s in log.events]

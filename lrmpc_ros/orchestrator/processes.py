@@ -1,0 +1,250 @@
+"""Start and stop the node processes of a ROS-mode run; never leave one behind.
+
+Each node runs in its own process and its own process group (``start_new_session``), so
+stopping it also stops anything it started (e.g. a GP refit worker process). Three lines
+of defence against orphans:
+
+1. :meth:`ProcessSet.stop` (also from ``__exit__``, so on errors and Ctrl-C): SIGINT to
+   each group (rclpy shuts down cleanly), SIGTERM after ``grace_s``, SIGKILL after that.
+2. ``PR_SET_PDEATHSIG`` = SIGTERM, set in the child between fork and exec: if the
+   orchestrator dies without cleaning up (SIGKILL, crash), the kernel signals every
+   node. The setting survives the exec of the node's interpreter and the ROS wheels'
+   bootstrapper re-exec (same PID). Linux only; elsewhere only 1. applies.
+3. The children are started before the orchestrator creates its own DDS participant, so
+   the fork happens while the orchestrator has no middleware threads.
+
+Node output (stdout and stderr) goes to ``<log_dir>/<node>.log``; the tail is quoted when
+a node dies.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+PR_SET_PDEATHSIG = 1
+
+try:  # resolved in the parent: nothing but a plain C call happens after fork
+    _prctl = ctypes.CDLL(None, use_errno=True).prctl if sys.platform.startswith("linux") else None
+except (OSError, AttributeError):  # pragma: no cover
+    _prctl = None
+
+
+def _child_setup(parent_pid: int) -> None:  # runs in the child, between fork and exec
+    if _prctl is not None:
+        _prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+        if os.getppid() != parent_pid:  # the parent died before prctl took effect
+            os._exit(1)
+
+
+@dataclass
+class NodeLaunch:
+    """One node process: its ROS name, executable (console script or module) and params."""
+
+    name: str  # fully qualified ROS node name, e.g. /dg1/lrmpc
+    executable: str  # console script (plant_sim, gp_estimator, lrmpc)
+    module: str  # fallback: python -m module
+    namespace: str = "/"
+    node_name: str = ""
+    params: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def label(self) -> str:
+        return self.name.strip("/").replace("/", "_") or "node"
+
+
+def _nest(flat: dict[str, Any]) -> dict[str, Any]:
+    """Flat dotted ROS parameter names -> nested mapping (the params-file layout)."""
+    out: dict[str, Any] = {}
+    for key, v in flat.items():
+        parts = key.split(".")
+        d = out
+        for p in parts[:-1]:
+            d = d.setdefault(p, {})
+        if isinstance(v, tuple):
+            v = list(v)
+        d[parts[-1]] = v
+    return out
+
+
+def write_params_file(path: Path, node_fqn: str, params: dict[str, Any]) -> Path:
+    """A ROS 2 params file for one node (floats keep their exact repr)."""
+    path.write_text(yaml.safe_dump({node_fqn: {"ros__parameters": _nest(params)}},
+                                   default_flow_style=False, sort_keys=True))
+    return path
+
+
+def find_executable(name: str) -> str | None:
+    """A console script of this install: next to the interpreter, lib/lrmpc_ros, then PATH."""
+    here = Path(sys.executable).parent
+    for cand in (here / name, Path(sys.prefix) / "lib" / "lrmpc_ros" / name):
+        if cand.is_file() and os.access(cand, os.X_OK):
+            return str(cand)
+    return shutil.which(name)
+
+
+def child_env(domain_id: int, discovery: str = "localhost") -> dict[str, str]:
+    """Environment of the node processes: own domain, discovery range, unbuffered output."""
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(int(domain_id))
+    if discovery == "localhost":
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        env["ROS_STATIC_PEERS"] = ""
+    elif discovery == "subnet":
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
+    else:
+        raise ValueError(f"discovery must be 'localhost' or 'subnet', got {discovery!r}")
+    env.pop("ROS_LOCALHOST_ONLY", None)
+    env["PYTHONUNBUFFERED"] = "1"
+    env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
+    # two cores shared by four processes: BLAS thread pools would only fight for them
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        env.setdefault(var, "1")
+    return env
+
+
+@dataclass
+class Running:
+    launch: NodeLaunch
+    proc: subprocess.Popen
+    log_path: Path
+    params_path: Path
+    started: float
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def tail(self, n: int = 15) -> str:
+        try:
+            lines = self.log_path.read_text(errors="replace").splitlines()
+        except OSError:
+            return ""
+        return "\n".join(lines[-n:])
+
+
+class ProcessSet:
+    """The node processes of one run (a context manager that always stops them)."""
+
+    def __init__(self, env: dict[str, str], params_dir: Path, log_dir: Path,
+                 grace_s: float = 5.0):
+        self.env = env
+        self.params_dir = Path(params_dir)
+        self.log_dir = Path(log_dir)
+        self.grace_s = grace_s
+        self.procs: list[Running] = []
+        self.stopping = False
+
+    def __enter__(self) -> ProcessSet:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def start(self, launch: NodeLaunch) -> Running:
+        self.params_dir.mkdir(parents=True, exist_ok=True)
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        params_path = write_params_file(self.params_dir / f"{launch.label}.yaml", launch.name,
+                                        launch.params)
+        exe = find_executable(launch.executable)
+        cmd = [exe] if exe else [sys.executable, "-m", launch.module]
+        cmd += ["--ros-args"]
+        if launch.namespace not in ("", "/"):
+            cmd += ["-r", f"__ns:={launch.namespace}"]
+        if launch.node_name:
+            cmd += ["-r", f"__node:={launch.node_name}"]
+        cmd += ["--params-file", str(params_path)]
+        log_path = self.log_dir / f"{launch.label}.log"
+        parent = os.getpid()
+        with open(log_path, "wb") as log:
+            proc = subprocess.Popen(
+                cmd, env=self.env, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                start_new_session=True, preexec_fn=lambda: _child_setup(parent), close_fds=True,
+            )
+        r = Running(launch, proc, log_path, params_path, time.monotonic())
+        self.procs.append(r)
+        return r
+
+    def dead(self) -> list[Running]:
+        """Processes that have exited (while they were supposed to run)."""
+        return [r for r in self.procs if r.proc.poll() is not None]
+
+    def pids(self) -> list[int]:
+        return [r.pid for r in self.procs]
+
+    def stop(self) -> dict[str, int | None]:
+        """Stop every process group: SIGINT, then SIGTERM, then SIGKILL. Exit codes."""
+        self.stopping = True
+        self._signal_all(signal.SIGINT)
+        if not self._wait(self.grace_s):
+            self._signal_all(signal.SIGTERM)
+            if not self._wait(2.0):
+                self._signal_all(signal.SIGKILL)
+                self._wait(5.0)
+        # anything the nodes started in their groups goes too
+        for r in self.procs:
+            _killpg(r.pid, signal.SIGKILL)
+        return {r.launch.name: r.proc.returncode for r in self.procs}
+
+    def _signal_all(self, sig) -> None:
+        for r in self.procs:
+            if r.proc.poll() is None:
+                _killpg(r.pid, sig)
+
+    def _wait(self, timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if all(r.proc.poll() is not None for r in self.procs):
+                return True
+            time.sleep(0.02)
+        return all(r.proc.poll() is not None for r in self.procs)
+
+
+def _killpg(pgid: int, sig) -> None:
+    try:
+        os.killpg(pgid, sig)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
+def alive(pid: int) -> bool:
+    """True if a process with this PID exists and is not a zombie (via /proc)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            state = f.read().rsplit(")", 1)[1].split()[0]
+        return state not in ("Z", "X")
+    except (FileNotFoundError, ProcessLookupError, IndexError):
+        return False
+    except OSError:  # pragma: no cover - no /proc: fall back to signal 0
+        try:
+            os.kill(pid, 0)
+            return True
+        except OSError:
+            return False
+
+
+def group_members(pgid: int) -> list[int]:
+    """PIDs (not zombies) whose process group is ``pgid`` (scans /proc)."""
+    out = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat") as f:
+                rest = f.read().rsplit(")", 1)[1].split()
+            state, pg = rest[0], int(rest[2])
+        except (OSError, IndexError, ValueError):
+            continue
+        if pg == pgid and state not in ("Z", "X"):
+            out.append(int(entry))
+    return out

@@ -1,0 +1,593 @@
+"""``lrmpc-launch --mode ros``: every node its own process, the data collected over DDS.
+
+    lrmpc-launch --scenario single-dg-harmonic --controller lrmpc            # ros is the default
+    lrmpc-launch --mode ros --domain-id 42 --discovery localhost
+
+Sequence: write one params file per node (a temp dir, removed at the end), start
+plant_sim and per DG gp_estimator + lrmpc (processes.py), create the recorder node, wait
+until every node reports on /diagnostics that its subscriptions have matched publishers
+(and the recorder's have too), publish /plant/start, record /<dg>/controller_status and
+/<dg>/plant_truth until /plant/done and every step has arrived, stop the processes, and
+build a RunRecord equal to the in-process one: the rows are the controller nodes' own
+``controller_row`` output and the plant's truth (true state, abc waveforms, events)
+comes over topics too, nothing through a shared filesystem. If a node dies, the run ends
+with status "failed" naming it (exit code, last log lines).
+
+Hooks: ``taps`` (see :class:`Tap`) get every recorded message, serialized, as it arrives:
+the place for a rosbag2 writer (``--record``, not implemented here).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import sys
+import tempfile
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from lrmpc_ros.orchestrator.inprocess import attach_plant_log, run_meta
+from lrmpc_ros.orchestrator.processes import NodeLaunch, ProcessSet, child_env
+from lrmpc_ros.orchestrator.progress import Progress
+from lrmpc_ros.orchestrator.record import STATUS_CODES, DGRecorder, RunRecord
+
+DEFAULT_DOMAIN_ID = 42
+
+
+class RunFailed(RuntimeError):
+    """The run could not complete (a node died, start-up or progress timed out)."""
+
+
+class Tap(Protocol):
+    """Receives recorded traffic (e.g. a rosbag2 writer): topic, type name, CDR bytes."""
+
+    def topics(self) -> list[tuple[str, str]]: ...  # extra (topic, 'pkg/msg/Type') to subscribe
+
+    def write(self, topic: str, msgtype: str, data: bytes, t_ns: int) -> None: ...
+
+    def close(self) -> None: ...
+
+
+@dataclass
+class RosOptions:
+    domain_id: int = DEFAULT_DOMAIN_ID
+    discovery: str = "localhost"  # localhost | subnet
+    plant_mode: str = "lockstep"  # lockstep | free
+    real_time_factor: float = 0.1  # free mode
+    plant_timeout_s: float = 5.0  # lockstep: command timeout
+    estimate_timeout_s: float = 1.0  # lrmpc: wait for the GP estimate
+    clock_every_steps: int = 1
+    startup_timeout_s: float = 120.0  # all nodes up and matched
+    stall_timeout_s: float = 60.0  # no step recorded for this long -> failed
+    drain_timeout_s: float = 10.0  # after /plant/done, wait for the last rows
+    log_dir: Path | None = None  # node logs (default: the temp dir, removed)
+    progress: bool = True
+    taps: list = field(default_factory=list)
+
+
+@dataclass
+class RosRunResult:
+    record: RunRecord | None
+    timing: dict[str, float]
+    status: str  # ok | failed | interrupted
+    message: str = ""
+    failed_node: str | None = None
+    pids: list[int] = field(default_factory=list)
+    exit_codes: dict[str, int | None] = field(default_factory=dict)
+    ros: dict[str, Any] = field(default_factory=dict)  # node counters, missed steps, ...
+
+
+# ------------------------------------------------------------------------------------
+# which nodes, with which parameters
+# ------------------------------------------------------------------------------------
+def scenario_param(scenario_arg: str | os.PathLike) -> str:
+    """What the plant node gets as ``scenario``: an absolute path for a file, else the name."""
+    p = Path(scenario_arg)
+    if p.suffix in (".yaml", ".yml") and p.is_file():
+        return str(p.resolve())
+    return str(scenario_arg)
+
+
+def plan_nodes(scenario, scenario_arg: str, controller: str, seed: int,
+               settings: Mapping[str, Mapping[str, Any]], opt: RosOptions) -> list[NodeLaunch]:
+    nodes = [NodeLaunch(
+        name="/plant_sim", executable="plant_sim", module="plant_sim_node.node",
+        node_name="plant_sim",
+        params={
+            "scenario": scenario_param(scenario_arg),
+            "seed": int(seed),
+            "mode": opt.plant_mode,
+            "timeout_s": float(opt.plant_timeout_s),
+            "real_time_factor": float(opt.real_time_factor),
+            "autostart": False,
+            "clock_every_steps": int(opt.clock_every_steps),
+            "use_sim_time": False,
+        },
+    )]
+    for dg in scenario.dg_names:
+        spec = scenario.dgs[dg]
+        s = settings.get(dg, {})
+        gp = dict(s.get("gp_estimator", {}))
+        gp.update({"T_s": float(spec.parameters.T_s), "use_sim_time": True})
+        ctl = dict(s.get("lrmpc", {}))
+        ctl.update({
+            "controller": controller,
+            "reference.v_d": float(spec.reference[0]),
+            "reference.v_q": float(spec.reference[1]),
+            "estimate_timeout_s": float(opt.estimate_timeout_s),
+            "use_sim_time": True,
+        })
+        ctl.update({f"model.{k}": float(v) for k, v in spec.parameters.to_dict().items()})
+        nodes.append(NodeLaunch(name=f"/{dg}/gp_estimator", executable="gp_estimator",
+                                module="lrmpc_ros.nodes.gp_node", namespace=f"/{dg}", params=gp))
+        nodes.append(NodeLaunch(name=f"/{dg}/lrmpc", executable="lrmpc",
+                                module="lrmpc_ros.nodes.lrmpc_node", namespace=f"/{dg}",
+                                params=ctl))
+    return nodes
+
+
+# ------------------------------------------------------------------------------------
+# the plant's truth, rebuilt from /<dg>/plant_truth (what attach_plant_log reads)
+# ------------------------------------------------------------------------------------
+class RemoteLog:
+    """The parts of SimulationLog a RunRecord needs, assembled from plant_truth messages."""
+
+    def __init__(self, dgs, per_step: dict[str, dict[str, np.ndarray]],
+                 t_fine: np.ndarray, fine: dict[str, dict[str, np.ndarray]],
+                 events: list[tuple[float, str]]):
+        self.dg_names = tuple(dgs)
+        self._per_step = per_step  # name -> dg -> (K, ...)
+        self.t_fine = t_fine
+        self._fine = fine  # name -> dg -> (3, n)
+        self.events = events
+
+    def __getattr__(self, name: str):
+        d = self.__dict__
+        if name in d.get("_per_step", {}):
+            return d["_per_step"][name]
+        if name in d.get("_fine", {}):
+            return d["_fine"][name]
+        if name == "x_true" and "x" in d.get("_per_step", {}):
+            return d["_per_step"]["x"]
+        raise AttributeError(name)
+
+
+class RemotePlant:
+    """Stands in for the MicrogridSimulator in attach_plant_log: ``dg_names`` and ``log``."""
+
+    def __init__(self, log: RemoteLog):
+        self.log = log
+        self.dg_names = log.dg_names
+
+
+# ------------------------------------------------------------------------------------
+# the recorder node
+# ------------------------------------------------------------------------------------
+def make_collector(dgs, n_steps: int, context=None, taps=()):
+    """The orchestrator's node (built lazily: rclpy only imported in ROS mode)."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from rclpy.node import Node
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Empty
+
+    from lrmpc_ros.nodes import messages as M
+    from lrmpc_ros.nodes import qos
+
+    class RunCollector(Node):
+        def __init__(self):
+            super().__init__("lrmpc_orchestrator", context=context)
+            self.dgs = tuple(dgs)
+            self.n_steps = n_steps
+            self.status_msgs = {dg: {} for dg in self.dgs}
+            self.truth_msgs = {dg: {} for dg in self.dgs}
+            self.done: DiagnosticStatus | None = None
+            self.diag: dict[str, dict[str, str]] = {}
+            self.ready: dict[str, bool] = {}
+            self.taps = list(taps)
+            self.subs = []
+            for dg in self.dgs:
+                self.subs.append(self.create_subscription(
+                    JointState, M.dg_topic(dg, M.STATUS),
+                    lambda msg, dg=dg: self._store(self.status_msgs[dg], msg), qos.RECORD))
+                self.subs.append(self.create_subscription(
+                    JointState, M.dg_topic(dg, M.TRUTH),
+                    lambda msg, dg=dg: self._store(self.truth_msgs[dg], msg), qos.RECORD))
+            self.subs.append(self.create_subscription(DiagnosticStatus, M.DONE, self._on_done,
+                                                      qos.LATCHED))
+            self.create_subscription(DiagnosticArray, M.DIAGNOSTICS, self._on_diag,
+                                     qos.DIAGNOSTICS)
+            self.pub_start = self.create_publisher(Empty, M.START, qos.LATCHED)
+            self._serialize = serialize_message
+            self._tap_types = {}
+
+        def _store(self, store: dict, msg) -> None:
+            store[int(msg.position[0])] = msg
+            if self.taps:
+                self._tap(msg)
+
+        def _tap(self, msg) -> None:  # pragma: no cover - hook for a bag writer
+            data = self._serialize(msg)
+            t = msg.header.stamp
+            for tap in self.taps:
+                tap.write("", "sensor_msgs/msg/JointState", data, t.sec * 10**9 + t.nanosec)
+
+        def _on_done(self, msg) -> None:
+            self.done = msg
+
+        def _on_diag(self, msg) -> None:
+            for st in msg.status:
+                vals = {kv.key: kv.value for kv in st.values}
+                vals["_message"] = st.message
+                self.diag[st.name] = vals
+                self.ready[st.name] = vals.get("ready") == "true"
+
+        def matched(self) -> bool:
+            return all(s.get_publisher_count() >= 1 for s in self.subs)
+
+        def steps_recorded(self) -> int:
+            return min(min(len(self.status_msgs[dg]), len(self.truth_msgs[dg]))
+                       for dg in self.dgs) if self.dgs else 0
+
+        def complete(self) -> bool:
+            return self.done is not None and self.steps_recorded() >= self.done_steps()
+
+        def done_steps(self) -> int:
+            if self.done is None:
+                return self.n_steps
+            vals = {kv.key: kv.value for kv in self.done.values}
+            return int(vals.get("steps", self.n_steps))
+
+        def start(self) -> None:
+            self.pub_start.publish(Empty())
+
+    return RunCollector()
+
+
+def done_values(done) -> dict[str, str]:
+    return {kv.key: kv.value for kv in done.values} if done is not None else {}
+
+
+def build_record(collector, scenario, controller: str, seed: int) -> tuple[RunRecord, dict]:
+    """RunRecord from the recorded messages (rows as controller_row built them)."""
+    from lrmpc_ros.nodes import messages as M
+
+    codec = M.RowCodec()
+    dgs = collector.dgs
+    done = done_values(collector.done)
+    # steps every DG's truth covers contiguously from 0
+    n = collector.n_steps
+    for dg in dgs:
+        tm = collector.truth_msgs[dg]
+        m = 0
+        while m in tm:
+            m += 1
+        n = min(n, m)
+    recorders = {}
+    ros_flags: dict[str, dict[str, np.ndarray]] = {}
+    per_step: dict[str, dict[str, np.ndarray]] = {}
+    fine: dict[str, dict[str, np.ndarray]] = {}
+    t_fine = np.zeros(0)
+    missing_rows = {}
+    for dg in dgs:
+        truth = [codec.decode(msg.name, M.values_of(msg))
+                 for msg in (collector.truth_msgs[dg][k] for k in range(n))]
+        rec = DGRecorder()
+        template = None
+        flags: dict[str, list] = {}
+        missing = 0
+        for k in range(n):
+            msg = collector.status_msgs[dg].get(k)
+            if msg is not None:
+                row = codec.decode(msg.name, M.values_of(msg))
+                template = template or row
+            else:
+                row = None
+            if row is None:
+                missing += 1
+                row = _placeholder(template, k, truth[k])
+            for key in [key for key in row if key.startswith("ros.")]:
+                flags.setdefault(key[4:], []).append(row.pop(key))
+            row["missed"] = float(truth[k]["missed"])
+            rec.add(**row)
+        recorders[dg] = rec
+        missing_rows[dg] = missing
+        ros_flags[dg] = {key: np.asarray(v, dtype=float) for key, v in flags.items()}
+        for key in truth[0] if truth else ():
+            if key in ("step", "t", "missed", "t_fine") or key.endswith("_abc"):
+                continue
+            per_step.setdefault(key, {})[dg] = np.array([r[key] for r in truth])
+        for key in ("v_abc", "i_o_abc"):
+            if truth and key in truth[0]:
+                fine.setdefault(key, {})[dg] = np.concatenate([r[key] for r in truth], axis=1)
+        if truth:
+            t_fine = np.concatenate([r["t_fine"] for r in truth])
+    events = []
+    j = 0
+    while f"event.{j}.t" in done:
+        events.append((float(done[f"event.{j}.t"]), done[f"event.{j}.text"]))
+        j += 1
+    rec = RunRecord(meta=run_meta(scenario, controller, "ros", seed),
+                    dgs={dg: recorders[dg].freeze() for dg in dgs})
+    if n:
+        attach_plant_log(rec, RemotePlant(RemoteLog(dgs, per_step, t_fine, fine, events)))
+    else:
+        rec.events = events
+    info = {"rows_missing": missing_rows, "steps_recorded": n,
+            "flags": {dg: {k: int(np.nansum(v)) for k, v in f.items()} for dg, f in ros_flags.items()}}
+    return rec, info
+
+
+def _placeholder(template: dict | None, k: int, truth: dict) -> dict:
+    """A row for a step whose controller status never arrived (status 'missed')."""
+    if template is None:
+        return {"k": float(k), "t": float(truth["t"]), "status": float(STATUS_CODES["missed"])}
+    row = {}
+    for key, v in template.items():
+        row[key] = np.full_like(v, math.nan) if isinstance(v, np.ndarray) else math.nan
+    row.update(k=float(k), t=float(truth["t"]), status=float(STATUS_CODES["missed"]))
+    if "u" in row and "u_applied" in truth:
+        row["u"] = np.array(truth["u_applied"], dtype=float)
+    return row
+
+
+# ------------------------------------------------------------------------------------
+# the run
+# ------------------------------------------------------------------------------------
+def run_ros(scenario, scenario_arg: str, controller: str, seed: int,
+            settings: Mapping[str, Mapping[str, Any]], opt: RosOptions | None = None,
+            on_started=None) -> RosRunResult:
+    """Run ``scenario`` with one process per node; see the module docstring.
+
+    ``on_started(processes)`` is called once the run has started (tests use it to kill a
+    node mid-run).
+    """
+    opt = opt or RosOptions()
+    tmp = Path(tempfile.mkdtemp(prefix="lrmpc-ros-"))
+    log_dir = Path(opt.log_dir) if opt.log_dir else tmp / "logs"
+    env = child_env(opt.domain_id, opt.discovery)
+    nodes = plan_nodes(scenario, scenario_arg, controller, seed, settings, opt)
+    expected = [n.name for n in nodes]
+    result = RosRunResult(record=None, timing={}, status="failed")
+    t_launch = time.perf_counter()
+    saved_env = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
+                                                  "ROS_STATIC_PEERS")}
+    collector = ctx = executor = None
+    procs = ProcessSet(env, tmp / "params", log_dir)
+    try:
+        with procs:
+            for n in nodes:  # before our own DDS participant exists: fork without threads
+                procs.start(n)
+            result.pids = procs.pids()
+            import rclpy
+            from rclpy.context import Context
+
+            from lrmpc_ros.nodes.common import make_executor
+
+            for k in saved_env:
+                if k in env:
+                    os.environ[k] = env[k]
+            ctx = Context()
+            rclpy.init(context=ctx, domain_id=int(opt.domain_id))
+            collector = make_collector(scenario.dg_names, scenario.n_steps, ctx, opt.taps)
+            executor = make_executor(ctx)
+            executor.add_node(collector)
+
+            def check_alive(phase: str) -> None:
+                dead = procs.dead()
+                if dead:
+                    r = dead[0]
+                    result.failed_node = r.launch.name
+                    raise RunFailed(
+                        f"node {r.launch.name} (pid {r.pid}) exited with code "
+                        f"{r.proc.returncode} {phase}; last output:\n{r.tail()}")
+
+            # ---- discovery: every node up, its subscriptions matched, ours too
+            deadline = time.monotonic() + opt.startup_timeout_s
+            while True:
+                executor.spin_once(timeout_sec=0.05)
+                check_alive("during start-up")
+                not_ready = [n for n in expected if not collector.ready.get(n)]
+                if not not_ready and collector.matched():
+                    break
+                if time.monotonic() > deadline:
+                    detail = ", ".join(
+                        f"{n}: {collector.diag.get(n, {}).get('_message', 'not seen')}"
+                        for n in not_ready) or "recorder subscriptions not matched"
+                    raise RunFailed(f"start-up timed out after {opt.startup_timeout_s} s ({detail})")
+            startup_s = time.perf_counter() - t_launch
+            collector.start()
+            t0 = time.perf_counter()
+            if on_started is not None:
+                on_started(procs)
+            bar = Progress(scenario.n_steps, scenario.T_s, enabled=opt.progress)
+            last_n, last_change = -1, time.monotonic()
+            done_at = None
+            while not collector.complete():
+                executor.spin_once(timeout_sec=0.05)
+                check_alive(f"at t_sim = {collector.steps_recorded() * scenario.T_s * 1e3:.2f} ms")
+                n_rec = collector.steps_recorded()
+                bar.update(n_rec)
+                now = time.monotonic()
+                if n_rec != last_n:
+                    last_n, last_change = n_rec, now
+                elif now - last_change > opt.stall_timeout_s:
+                    raise RunFailed(f"no progress for {opt.stall_timeout_s} s at step {n_rec}")
+                if collector.done is not None:
+                    done_at = done_at or now
+                    if now - done_at > opt.drain_timeout_s:
+                        raise RunFailed(f"plant done but only {n_rec} of "
+                                        f"{collector.done_steps()} steps recorded")
+            bar.close(collector.steps_recorded())
+            wall = time.perf_counter() - t0
+            result.timing = {"wall_time_s": wall, "startup_s": startup_s}
+            result.status = "ok"
+    except RunFailed as exc:
+        result.status, result.message = "failed", str(exc)
+    except KeyboardInterrupt:
+        result.status, result.message = "interrupted", "interrupted (Ctrl-C)"
+    finally:
+        result.exit_codes = {r.launch.name: r.proc.returncode for r in procs.procs}
+        if collector is not None:
+            try:
+                result.record, info = build_record(collector, scenario, controller, seed)
+                result.ros = _ros_info(collector, info)
+            except Exception as exc:  # noqa: BLE001 - a partial record must not hide the cause
+                if result.status == "ok":
+                    result.status, result.message = "failed", f"could not build the record: {exc}"
+        if executor is not None:
+            executor.shutdown()
+        if collector is not None:
+            collector.destroy_node()
+        if ctx is not None:
+            ctx.try_shutdown()
+        for k, v in saved_env.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+        if result.status != "ok" and opt.log_dir is None:
+            _keep_logs(tmp, result)
+        shutil.rmtree(tmp, ignore_errors=True)
+    return result
+
+
+def _ros_info(collector, info: dict) -> dict[str, Any]:
+    done = done_values(collector.done)
+    out: dict[str, Any] = {"steps_recorded": info["steps_recorded"],
+                           "status_rows_missing": info["rows_missing"],
+                           "node_flags": info["flags"]}
+    if done:
+        out["plant"] = {k: v for k, v in done.items() if not k.startswith("event.")}
+    out["nodes"] = {name: {k: v for k, v in d.items() if not k.startswith("_")}
+                    for name, d in sorted(collector.diag.items())}
+    return out
+
+
+def _keep_logs(tmp: Path, result: RosRunResult) -> None:
+    """On failure, quote where the node logs went (copied out of the temp dir)."""
+    dst = Path(tempfile.gettempdir()) / f"lrmpc-ros-logs-{os.getpid()}"
+    try:
+        if (tmp / "logs").is_dir():
+            shutil.copytree(tmp / "logs", dst, dirs_exist_ok=True)
+            result.message += f"\n(node logs: {dst})"
+    except OSError:
+        pass
+
+
+def print_failure(result: RosRunResult) -> None:
+    print(f"lrmpc-launch: run {result.status}: {result.message}", file=sys.stderr)
+
+
+# ------------------------------------------------------------------------------------
+# command line (lrmpc-launch --mode ros)
+# ------------------------------------------------------------------------------------
+def default_domain_id() -> int:
+    try:
+        return int(os.environ.get("ROS_DOMAIN_ID", DEFAULT_DOMAIN_ID))
+    except ValueError:
+        return DEFAULT_DOMAIN_ID
+
+
+def add_ros_arguments(p) -> None:
+    g = p.add_argument_group("ROS mode (--mode ros)")
+    g.add_argument("--domain-id", type=int, default=None,
+                   help=f"ROS_DOMAIN_ID of the run (default: $ROS_DOMAIN_ID or {DEFAULT_DOMAIN_ID})")
+    g.add_argument("--discovery", choices=("localhost", "subnet"), default="localhost",
+                   help="DDS discovery range of every node: localhost (default, nothing leaves "
+                   "this host) or subnet (opt-in: nodes on other machines of the subnet can "
+                   "join, e.g. to monitor)")
+    g.add_argument("--plant-mode", choices=("lockstep", "free"), default="lockstep",
+                   help="lockstep (default, deterministic): the plant waits for every command; "
+                   "free: the plant runs on a wall timer at --real-time-factor")
+    g.add_argument("--real-time-factor", type=float, default=0.1,
+                   help="free mode: simulated seconds per wall second")
+    g.add_argument("--command-timeout", type=float, default=5.0,
+                   help="lockstep: seconds the plant waits for a step's commands before "
+                   "holding the previous ones (counted as missed steps)")
+    g.add_argument("--estimate-timeout", type=float, default=1.0,
+                   help="seconds a controller waits for its GP estimate before computing "
+                   "without it (flagged)")
+    g.add_argument("--startup-timeout", type=float, default=120.0,
+                   help="seconds to wait for every node to be up and matched")
+    g.add_argument("--clock-every", type=int, default=1,
+                   help="publish /clock every N steps (1: every step)")
+
+
+def options_from_args(args) -> RosOptions:
+    if args.domain_id is not None and not 0 <= args.domain_id <= 232:
+        raise ValueError(f"--domain-id must be in 0..232, got {args.domain_id}")
+    for name in ("real_time_factor", "command_timeout", "estimate_timeout", "startup_timeout"):
+        v = getattr(args, name)
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError(f"--{name.replace('_', '-')} must be > 0, got {v}")
+    if args.clock_every < 1:
+        raise ValueError(f"--clock-every must be >= 1, got {args.clock_every}")
+    return RosOptions(
+        domain_id=args.domain_id if args.domain_id is not None else default_domain_id(),
+        discovery=args.discovery, plant_mode=args.plant_mode,
+        real_time_factor=args.real_time_factor, plant_timeout_s=args.command_timeout,
+        estimate_timeout_s=args.estimate_timeout, startup_timeout_s=args.startup_timeout,
+        clock_every_steps=args.clock_every, progress=not args.quiet,
+    )
+
+
+def failed_summary(result: RosRunResult, scenario, controller: str, seed: int) -> dict[str, Any]:
+    """summary.json of a run that did not complete (whatever could be computed)."""
+    from lrmpc_ros.orchestrator.summary import summarize
+
+    rec = result.record
+    if rec is not None and rec.dgs and all(len(d.get("t", ())) for d in rec.dgs.values()):
+        try:
+            s = summarize(rec, status=result.status, **result.timing)
+        except Exception:  # noqa: BLE001 - partial data: fall back to the header only
+            s = None
+        if s is not None:
+            s["failure"] = {"message": result.message, "node": result.failed_node}
+            return s
+    meta = run_meta(scenario, controller, "ros", seed)
+    return {"scenario": meta["scenario"], "controller": controller, "mode": "ros",
+            "status": result.status, "seed": int(seed), "steps": 0, "sim_time_s": 0.0,
+            "failure": {"message": result.message, "node": result.failed_node}, "dgs": {}}
+
+
+def main_ros(args, scenario, settings, out: Path, write_outputs, print_summary) -> int:
+    """The ``ros`` branch of lrmpc-launch; returns the exit code."""
+    import json
+
+    from lrmpc_ros.orchestrator.summary import summarize
+
+    try:
+        opt = options_from_args(args)
+    except ValueError as exc:
+        print(f"lrmpc-launch: {exc}", file=sys.stderr)
+        return 2
+    opt.log_dir = Path(out) / "logs"
+    t0 = time.perf_counter()
+    print(f"lrmpc-launch: ROS mode, domain {opt.domain_id}, discovery {opt.discovery}, "
+          f"plant {opt.plant_mode}; node logs in {opt.log_dir}/", file=sys.stderr)
+    res = run_ros(scenario, args.scenario, args.controller, args.seed, settings, opt)
+    if res.status == "ok" and res.record is not None:
+        summary = summarize(res.record, status="ok", **res.timing)
+        summary["ros"] = res.ros
+        write_outputs(res.record, summary, out, with_figures=not args.no_figures)
+        print_summary(summary)
+        print(f"  results in {out}/ (summary.json, report.md, figures); "
+              f"total {time.perf_counter() - t0:.1f} s")
+        return 0
+    print_failure(res)
+    summary = failed_summary(res, scenario, args.controller, args.seed)
+    summary["ros"] = res.ros
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        write_outputs(res.record, summary, out, with_figures=False)
+    except Exception:  # noqa: BLE001 - at least summary.json must be there
+        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    print(f"  summary (status {res.status}) in {out}/summary.json", file=sys.stderr)
+    return 130 if res.status == "interrupted" else 1

@@ -1,0 +1,620 @@
+"""Scenario files (config/scenarios/*.yaml): schema, validation and the parsed dataclasses.
+
+A scenario describes the microgrid the plant simulator runs: its DGs (nominal parameters,
+the true plant's uncertainty, the voltage reference), the loads with their switching
+times, the measurement noise and how the metrics are evaluated. The schema is documented in
+docs/plant.md. Validation is strict: an unknown key, a missing required key or a bad value
+raises ValueError naming the key and the file.
+
+Loads attach to a named bus. With one DG the only bus is the DG's terminal, named after the
+DG (``bus: dg1``); multi-DG networks will add buses and lines to the same schema.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from fractions import Fraction
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from lrmpc_ros.config_paths import scenario_path
+from lrmpc_ros.model.params import DGParameters, Uncertainty
+
+LOAD_TYPES = ("constant_impedance", "harmonic", "constant_power")
+NOISE_UNITS = ("SI", "pu")
+INITIAL_STATES = ("steady_state", "zero")
+
+
+# --------------------------------------------------------------------------------------
+# dataclasses
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class DGSpec:
+    """One DG: nominal parameters (what the controllers know) and the true plant's deviation."""
+
+    name: str
+    nominal: DGParameters
+    uncertainty: Uncertainty
+    v_ref: tuple[float, float]
+    initial_state: str = "steady_state"
+    limits: dict[str, tuple[float, float]] = field(default_factory=dict)
+
+    @property
+    def true_params(self) -> DGParameters:
+        """Parameters of the simulated (true) filter: nominal with the uncertainty applied."""
+        return self.uncertainty.apply(self.nominal)
+
+    @property
+    def parameters(self) -> DGParameters:
+        """Alias of ``nominal``: what the controllers are designed with."""
+        return self.nominal
+
+    @property
+    def reference(self) -> tuple[float, float]:
+        """Alias of ``v_ref``: (v_d*, v_q*) [V]."""
+        return self.v_ref
+
+    def limit_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) bounds on [v_d, v_q, i_fd, i_fq] of the true state (violation flags)."""
+        lo = np.array([self.limits[k][0] for k in STATE_LIMIT_KEYS])
+        hi = np.array([self.limits[k][1] for k in STATE_LIMIT_KEYS])
+        return lo, hi
+
+
+STATE_LIMIT_KEYS = ("v_d", "v_q", "i_fd", "i_fq")
+
+
+def default_limits(p: DGParameters) -> dict[str, tuple[float, float]]:
+    """Default box on the true state: v_d within +-10 % of v_peak, |v_q| <= 0.1 v_peak,
+    |i_fd|, |i_fq| <= 1.5 i_peak (the inverter's current rating with 50 % overload)."""
+    return {
+        "v_d": (0.9 * p.v_peak, 1.1 * p.v_peak),
+        "v_q": (-0.1 * p.v_peak, 0.1 * p.v_peak),
+        "i_fd": (-1.5 * p.i_peak, 1.5 * p.i_peak),
+        "i_fq": (-1.5 * p.i_peak, 1.5 * p.i_peak),
+    }
+
+
+@dataclass(frozen=True)
+class LoadSpec:
+    """Fields common to every load; t_off None means it stays connected."""
+
+    name: str
+    bus: str
+    t_on: float
+    t_off: float | None
+
+    type = "load"
+
+
+@dataclass(frozen=True)
+class ConstantImpedanceSpec(LoadSpec):
+    """Constant impedance sized by S [VA] and lagging PF at the bus' rated voltage.
+
+    topology 'series' = series R-L (one current state); 'parallel' = R || L.
+    """
+
+    S: float = 0.0
+    pf: float = 1.0
+    topology: str = "series"
+
+    type = "constant_impedance"
+
+
+@dataclass(frozen=True)
+class HarmonicSpec(LoadSpec):
+    """Nonlinear load: fundamental S1 [VA] at PF pf plus odd harmonics of total current THD.
+
+    distribution: 'inverse' (I_h ~ 1/h), 'equal', or explicit relative weights per order.
+    phases: 'rectifier' (six-pulse pattern) or explicit angles [deg] per order.
+    fundamental: 'current' (a current source) or 'impedance' (a series R-L at S1, pf).
+    """
+
+    S1: float = 100e3
+    pf: float = 1.0
+    orders: tuple[int, ...] = (5, 7)
+    thd: float = 38.0
+    distribution: str | tuple[float, ...] = "inverse"
+    phases: str | tuple[float, ...] = "rectifier"
+    fundamental: str = "current"
+
+    type = "harmonic"
+
+
+@dataclass(frozen=True)
+class ConstantPowerSpec(LoadSpec):
+    """Regulated converter drawing P [W], Q [var] through a first-order current lag tau [s]."""
+
+    P: float = 0.0
+    Q: float = 0.0
+    tau: float = 1e-3
+    v_min_pu: float = 0.5
+
+    type = "constant_power"
+
+
+@dataclass(frozen=True)
+class NoiseSpec:
+    variance: float = 0.01
+    unit: str = "SI"
+
+
+@dataclass(frozen=True)
+class MetricsSpec:
+    thd_window: tuple[float, float] | str = "auto"
+    thd_max_order: int = 50
+    settle_time: float = 0.03
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    description: str
+    duration: float
+    dgs: dict[str, DGSpec]
+    loads: tuple[LoadSpec, ...]
+    measurement_noise: NoiseSpec = field(default_factory=NoiseSpec)
+    metrics: MetricsSpec = field(default_factory=MetricsSpec)
+    substeps: int = 10
+    source: str = "<dict>"
+
+    @property
+    def dg_names(self) -> tuple[str, ...]:
+        return tuple(self.dgs)
+
+    @property
+    def T_s(self) -> float:
+        return next(iter(self.dgs.values())).nominal.T_s
+
+    @property
+    def f_0(self) -> float:
+        return next(iter(self.dgs.values())).nominal.f_0
+
+    @property
+    def f0(self) -> float:
+        """Alias of f_0."""
+        return self.f_0
+
+    @property
+    def n_steps(self) -> int:
+        return int(round(self.duration / self.T_s))
+
+    @property
+    def h_fine(self) -> float:
+        """Fine (recording) step T_s / substeps [s]."""
+        return self.T_s / self.substeps
+
+    @property
+    def fine_dt(self) -> float:
+        """Alias of h_fine."""
+        return self.h_fine
+
+    @property
+    def thd_max_order(self) -> int:
+        return self.metrics.thd_max_order
+
+    def event_times(self) -> list[float]:
+        """Switching instants (t_on, t_off) of all loads, rounded to the fine grid, sorted."""
+        ts = []
+        for ld in self.loads:
+            ts.append(round_to_grid(ld.t_on, self.h_fine))
+            if ld.t_off is not None:
+                ts.append(round_to_grid(ld.t_off, self.h_fine))
+        return sorted(ts)
+
+    @property
+    def thd_window(self) -> tuple[float, float]:
+        """The THD window [t0, t1) in seconds, resolving 'auto'.
+
+        'auto' ends at the scenario's end and starts at least ``settle_time`` after the last
+        switching event, spanning the largest whole number of fundamental cycles whose
+        sample count on the fine grid is an integer (at 60 Hz and 40 kHz: multiples of
+        3 cycles). ValueError if no such window fits.
+        """
+        w = self.metrics.thd_window
+        if w != "auto":
+            return (float(w[0]), float(w[1]))
+        h = self.h_fine
+        n_total = self.n_steps * self.substeps
+        t_end = n_total * h
+        t_last = max([0.0] + self.event_times())
+        m0 = cycles_per_exact_window(self.f_0, 1.0 / h)
+        n_per_m0 = int(round(m0 / self.f_0 / h))
+        available = t_end - (t_last + self.metrics.settle_time)
+        blocks = int(math.floor(available / (m0 / self.f_0) + 1e-9))
+        if blocks < 1:
+            raise ValueError(
+                f"{self.source}: metrics.thd_window 'auto': no whole-cycle window of "
+                f"{m0} cycle(s) fits between the last event ({t_last} s) + settle_time "
+                f"({self.metrics.settle_time} s) and the end ({t_end} s)"
+            )
+        n = blocks * n_per_m0
+        return ((n_total - n) * h, t_end)
+
+
+def grid_index(t: float, h: float) -> int:
+    """Index of the fine-grid point j*h nearest to t (ties rounded up)."""
+    return int(math.floor(t / h + 0.5 + 1e-9))
+
+
+def round_to_grid(t: float, h: float) -> float:
+    """Round an instant to the nearest point of the fine grid j*h (documented rounding)."""
+    return grid_index(t, h) * h
+
+
+def cycles_per_exact_window(f_0: float, fs: float) -> int:
+    """Smallest number of cycles M with an integer number of samples M * fs / f_0."""
+    frac = Fraction(fs / f_0).limit_denominator(10**6)
+    return frac.denominator
+
+
+# --------------------------------------------------------------------------------------
+# validation helpers
+# --------------------------------------------------------------------------------------
+class _Ctx:
+    def __init__(self, source: str):
+        self.source = source
+
+    def err(self, key: str, msg: str) -> ValueError:
+        return ValueError(f"{self.source}: {key}: {msg}")
+
+    def mapping(self, value: Any, key: str) -> dict:
+        if value is None:
+            return {}
+        if not isinstance(value, dict):
+            raise self.err(key, f"must be a mapping, got {type(value).__name__}")
+        return value
+
+    def check_keys(self, d: dict, key: str, allowed: set[str], required: set[str] = frozenset()):
+        unknown = sorted(str(k) for k in set(d) - allowed)
+        if unknown:
+            where = f"{key}." if key else ""
+            raise self.err(
+                f"{where}{unknown[0]}", f"unknown key(s) {unknown}; allowed: {sorted(allowed)}"
+            )
+        for r in sorted(required):
+            if r not in d:
+                raise self.err(f"{key}.{r}" if key else r, "required key missing")
+
+    def number(self, value: Any, key: str, *, positive=False, nonneg=False, lo=None, hi=None):
+        if isinstance(value, bool):
+            raise self.err(key, f"must be a number, got {value!r}")
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            raise self.err(key, f"must be a number, got {value!r}") from None
+        if not math.isfinite(v):
+            raise self.err(key, f"must be finite, got {value!r}")
+        if positive and v <= 0:
+            raise self.err(key, f"must be > 0, got {v!r}")
+        if nonneg and v < 0:
+            raise self.err(key, f"must be >= 0, got {v!r}")
+        if lo is not None and v < lo:
+            raise self.err(key, f"must be >= {lo}, got {v!r}")
+        if hi is not None and v > hi:
+            raise self.err(key, f"must be <= {hi}, got {v!r}")
+        return v
+
+    def choice(self, value: Any, key: str, choices):
+        if value not in choices:
+            raise self.err(key, f"must be one of {list(choices)}, got {value!r}")
+        return value
+
+    def string(self, value: Any, key: str) -> str:
+        if not isinstance(value, str) or not value:
+            raise self.err(key, f"must be a non-empty string, got {value!r}")
+        return value
+
+
+_COMMON_LOAD_KEYS = {"name", "type", "bus", "t_on", "t_off"}
+_TYPE_KEYS = {
+    "constant_impedance": {"S", "pf", "topology"},
+    "harmonic": {"S1", "pf", "orders", "thd", "distribution", "phases", "fundamental"},
+    "constant_power": {"P", "Q", "S", "pf", "tau", "v_min_pu"},
+}
+
+
+def _parse_load(ctx: _Ctx, raw: Any, i: int, dg_names, duration: float) -> LoadSpec:
+    key = f"loads[{i}]"
+    d = ctx.mapping(raw, key)
+    if "type" not in d:
+        raise ctx.err(f"{key}.type", f"required key missing; one of {list(LOAD_TYPES)}")
+    typ = ctx.choice(d["type"], f"{key}.type", LOAD_TYPES)
+    ctx.check_keys(d, key, _COMMON_LOAD_KEYS | _TYPE_KEYS[typ], {"name", "bus", "t_on"})
+    name = ctx.string(d["name"], f"{key}.name")
+    bus = ctx.string(d["bus"], f"{key}.bus")
+    if bus not in dg_names:
+        raise ctx.err(
+            f"{key}.bus",
+            f"unknown bus {bus!r}; buses are the DG terminals {list(dg_names)} "
+            "(multi-bus networks are not implemented yet)",
+        )
+    t_on = ctx.number(d["t_on"], f"{key}.t_on", nonneg=True)
+    if t_on >= duration:
+        raise ctx.err(f"{key}.t_on", f"must be < duration ({duration}), got {t_on}")
+    t_off = d.get("t_off")
+    if t_off is not None:
+        t_off = ctx.number(t_off, f"{key}.t_off")
+        if t_off <= t_on:
+            raise ctx.err(f"{key}.t_off", f"must be > t_on ({t_on}), got {t_off}")
+    common = dict(name=name, bus=bus, t_on=t_on, t_off=t_off)
+
+    def pf_of(k="pf", default=1.0):
+        return ctx.number(d.get(k, default), f"{key}.{k}", positive=True, hi=1.0)
+
+    if typ == "constant_impedance":
+        if "S" not in d:
+            raise ctx.err(f"{key}.S", "required key missing")
+        topo = ctx.choice(d.get("topology", "series"), f"{key}.topology", ("series", "parallel"))
+        return ConstantImpedanceSpec(
+            **common, S=ctx.number(d["S"], f"{key}.S", positive=True), pf=pf_of(), topology=topo
+        )
+    if typ == "harmonic":
+        orders_raw = d.get("orders", [5, 7])
+        if not isinstance(orders_raw, (list, tuple)) or not orders_raw:
+            raise ctx.err(f"{key}.orders", f"must be a non-empty list, got {orders_raw!r}")
+        orders = []
+        for j, h in enumerate(orders_raw):
+            if isinstance(h, bool) or not isinstance(h, int):
+                raise ctx.err(f"{key}.orders[{j}]", f"must be an integer, got {h!r}")
+            if h < 5 or h % 2 == 0 or h % 3 == 0:
+                raise ctx.err(
+                    f"{key}.orders[{j}]",
+                    f"must be an odd, non-triplen order >= 5 (5, 7, 11, 13, ...), got {h}; "
+                    "triplen harmonics are zero sequence and cannot flow in a three-wire system",
+                )
+            orders.append(h)
+        if len(set(orders)) != len(orders):
+            raise ctx.err(f"{key}.orders", f"repeated order in {orders}")
+        orders = tuple(sorted(orders))
+        dist = d.get("distribution", "inverse")
+        if isinstance(dist, str):
+            ctx.choice(dist, f"{key}.distribution", ("inverse", "equal"))
+        elif isinstance(dist, (list, tuple)):
+            if len(dist) != len(orders):
+                raise ctx.err(f"{key}.distribution", f"needs one weight per order {list(orders)}")
+            dist = tuple(
+                ctx.number(w, f"{key}.distribution[{j}]", positive=True) for j, w in enumerate(dist)
+            )
+            # keep weights aligned with the sorted orders
+            order_raw_idx = sorted(range(len(orders_raw)), key=lambda j: orders_raw[j])
+            dist = tuple(dist[j] for j in order_raw_idx)
+        else:
+            raise ctx.err(
+                f"{key}.distribution", f"must be 'inverse', 'equal' or a list, got {dist!r}"
+            )
+        phases = d.get("phases", "rectifier")
+        if isinstance(phases, str):
+            ctx.choice(phases, f"{key}.phases", ("rectifier", "zero"))
+        elif isinstance(phases, (list, tuple)):
+            if len(phases) != len(orders):
+                raise ctx.err(f"{key}.phases", f"needs one angle [deg] per order {list(orders)}")
+            phases = tuple(ctx.number(p, f"{key}.phases[{j}]") for j, p in enumerate(phases))
+            order_raw_idx = sorted(range(len(orders_raw)), key=lambda j: orders_raw[j])
+            phases = tuple(phases[j] for j in order_raw_idx)
+        else:
+            raise ctx.err(f"{key}.phases", f"must be 'rectifier', 'zero' or a list, got {phases!r}")
+        fund = ctx.choice(
+            d.get("fundamental", "current"), f"{key}.fundamental", ("current", "impedance")
+        )
+        return HarmonicSpec(
+            **common,
+            S1=ctx.number(d.get("S1", 100e3), f"{key}.S1", positive=True),
+            pf=pf_of(),
+            orders=orders,
+            thd=ctx.number(d.get("thd", 38.0), f"{key}.thd", positive=True),
+            distribution=dist,
+            phases=phases,
+            fundamental=fund,
+        )
+    # constant_power
+    has_pq = "P" in d or "Q" in d
+    has_spf = "S" in d or "pf" in d
+    if has_pq and has_spf:
+        raise ctx.err(
+            f"{key}.S" if "S" in d else f"{key}.pf", "give either P (and Q) or S and pf, not both"
+        )
+    if has_spf:
+        if "S" not in d:
+            raise ctx.err(f"{key}.S", "required with pf")
+        S = ctx.number(d["S"], f"{key}.S", positive=True)
+        pf = pf_of()
+        P, Q = S * pf, S * math.sqrt(max(0.0, 1.0 - pf * pf))
+    else:
+        if "P" not in d:
+            raise ctx.err(f"{key}.P", "required key missing (or give S and pf)")
+        P = ctx.number(d["P"], f"{key}.P", positive=True)
+        Q = ctx.number(d.get("Q", 0.0), f"{key}.Q")
+    return ConstantPowerSpec(
+        **common,
+        P=P,
+        Q=Q,
+        tau=ctx.number(d.get("tau", 1e-3), f"{key}.tau", positive=True),
+        v_min_pu=ctx.number(d.get("v_min_pu", 0.5), f"{key}.v_min_pu", positive=True, hi=1.0),
+    )
+
+
+def _parse_dg(ctx: _Ctx, name: str, raw: Any) -> DGSpec:
+    key = f"dgs.{name}"
+    d = ctx.mapping(raw, key)
+    ctx.check_keys(d, key, {"parameters", "uncertainty", "reference", "initial_state", "limits"})
+    params_raw = ctx.mapping(d.get("parameters"), f"{key}.parameters")
+    known = set(DGParameters.__dataclass_fields__)
+    ctx.check_keys(params_raw, f"{key}.parameters", known)
+    for k, v in params_raw.items():
+        ctx.number(v, f"{key}.parameters.{k}", positive=True)
+    try:
+        nominal = DGParameters.from_dict({k: float(v) for k, v in params_raw.items()})
+    except ValueError as e:
+        raise ctx.err(f"{key}.parameters", str(e)) from None
+    unc_raw = d.get("uncertainty", "default")
+    if unc_raw == "default":
+        unc = Uncertainty()
+    elif unc_raw is None or unc_raw == "none":
+        unc = Uncertainty(0.0, 0.0, 0.0)
+    else:
+        u = ctx.mapping(unc_raw, f"{key}.uncertainty")
+        ctx.check_keys(u, f"{key}.uncertainty", set(Uncertainty.__dataclass_fields__))
+        vals = {
+            k: ctx.number(v, f"{key}.uncertainty.{k}", lo=-0.999999, hi=0.999999)
+            for k, v in u.items()
+        }
+        unc = Uncertainty(**{**Uncertainty().__dict__, **vals})
+    ref = ctx.mapping(d.get("reference"), f"{key}.reference")
+    ctx.check_keys(ref, f"{key}.reference", {"v_d", "v_q"})
+    v_d = ctx.number(ref.get("v_d", nominal.v_peak), f"{key}.reference.v_d")
+    v_q = ctx.number(ref.get("v_q", 0.0), f"{key}.reference.v_q")
+    init = ctx.choice(
+        d.get("initial_state", "steady_state"), f"{key}.initial_state", INITIAL_STATES
+    )
+    lim_raw = ctx.mapping(d.get("limits"), f"{key}.limits")
+    ctx.check_keys(lim_raw, f"{key}.limits", set(STATE_LIMIT_KEYS))
+    limits = default_limits(nominal)
+    for k, v in lim_raw.items():
+        kk = f"{key}.limits.{k}"
+        if not isinstance(v, (list, tuple)) or len(v) != 2:
+            raise ctx.err(kk, f"must be [lower, upper] in SI units, got {v!r}")
+        lo, hi = ctx.number(v[0], f"{kk}[0]"), ctx.number(v[1], f"{kk}[1]")
+        if not lo < hi:
+            raise ctx.err(kk, f"needs lower < upper, got {v!r}")
+        limits[k] = (lo, hi)
+    return DGSpec(
+        name=name,
+        nominal=nominal,
+        uncertainty=unc,
+        v_ref=(v_d, v_q),
+        initial_state=init,
+        limits=limits,
+    )
+
+
+_TOP_KEYS = {
+    "name",
+    "description",
+    "duration",
+    "dgs",
+    "loads",
+    "measurement_noise",
+    "metrics",
+    "simulation",
+}
+
+
+def parse_scenario(data: Any, source: str = "<dict>") -> Scenario:
+    """Validate a scenario mapping (as read from YAML) and build the Scenario."""
+    ctx = _Ctx(source)
+    d = ctx.mapping(data, "<top level>")
+    ctx.check_keys(d, "", _TOP_KEYS, {"name", "duration", "dgs"})
+    name = ctx.string(d["name"], "name")
+    description = d.get("description", "")
+    if not isinstance(description, str):
+        raise ctx.err("description", "must be a string")
+    duration = ctx.number(d["duration"], "duration", positive=True)
+
+    dgs_raw = ctx.mapping(d["dgs"], "dgs")
+    if not dgs_raw:
+        raise ctx.err("dgs", "at least one DG is required")
+    dgs = {}
+    for dg_name, dg_raw in dgs_raw.items():
+        if not isinstance(dg_name, str) or not dg_name:
+            raise ctx.err(f"dgs.{dg_name}", "DG names must be non-empty strings (dg1, dg2, ...)")
+        dgs[dg_name] = _parse_dg(ctx, dg_name, dg_raw)
+    first = next(iter(dgs.values())).nominal
+    for dg in dgs.values():
+        for k in ("T_s", "f_0"):
+            if getattr(dg.nominal, k) != getattr(first, k):
+                raise ctx.err(f"dgs.{dg.name}.parameters.{k}", "must be the same for all DGs")
+
+    sim = ctx.mapping(d.get("simulation"), "simulation")
+    ctx.check_keys(sim, "simulation", {"substeps"})
+    substeps = sim.get("substeps", 10)
+    if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
+        raise ctx.err("simulation.substeps", f"must be an integer >= 1, got {substeps!r}")
+    if abs(duration / first.T_s - round(duration / first.T_s)) > 1e-6:
+        raise ctx.err("duration", f"must be a whole number of T_s = {first.T_s} s, got {duration}")
+
+    loads_raw = d.get("loads") or []
+    if not isinstance(loads_raw, list):
+        raise ctx.err("loads", "must be a list")
+    loads = tuple(_parse_load(ctx, ld, i, tuple(dgs), duration) for i, ld in enumerate(loads_raw))
+    names = [ld.name for ld in loads]
+    for i, n in enumerate(names):
+        if n in names[:i] or n in dgs:
+            raise ctx.err(f"loads[{i}].name", f"duplicate name {n!r}")
+
+    nz = ctx.mapping(d.get("measurement_noise"), "measurement_noise")
+    ctx.check_keys(nz, "measurement_noise", {"variance", "unit"})
+    noise = NoiseSpec(
+        variance=ctx.number(nz.get("variance", 0.01), "measurement_noise.variance", nonneg=True),
+        unit=ctx.choice(nz.get("unit", "SI"), "measurement_noise.unit", NOISE_UNITS),
+    )
+
+    mt = ctx.mapping(d.get("metrics"), "metrics")
+    ctx.check_keys(mt, "metrics", {"thd_window", "thd_max_order", "settle_time"})
+    win = mt.get("thd_window", "auto")
+    if win != "auto":
+        if not isinstance(win, (list, tuple)) or len(win) != 2:
+            raise ctx.err("metrics.thd_window", f"must be 'auto' or [t0, t1], got {win!r}")
+        t0 = ctx.number(win[0], "metrics.thd_window[0]", nonneg=True)
+        t1 = ctx.number(win[1], "metrics.thd_window[1]", positive=True)
+        if not (t0 < t1 <= duration + 1e-12):
+            raise ctx.err(
+                "metrics.thd_window", f"needs t0 < t1 <= duration ({duration}), got {win!r}"
+            )
+        win = (t0, t1)
+    max_order = mt.get("thd_max_order", 50)
+    if isinstance(max_order, bool) or not isinstance(max_order, int) or max_order < 2:
+        raise ctx.err("metrics.thd_max_order", f"must be an integer >= 2, got {max_order!r}")
+    metrics = MetricsSpec(
+        thd_window=win,
+        thd_max_order=max_order,
+        settle_time=ctx.number(mt.get("settle_time", 0.03), "metrics.settle_time", nonneg=True),
+    )
+    sc = Scenario(
+        name=name,
+        description=description,
+        duration=duration,
+        dgs=dgs,
+        loads=loads,
+        measurement_noise=noise,
+        metrics=metrics,
+        substeps=substeps,
+        source=source,
+    )
+    if win != "auto":
+        _check_window(ctx, sc, win)
+    return sc
+
+
+def _check_window(ctx: _Ctx, sc: Scenario, win) -> None:
+    h = sc.h_fine
+    for j, t in enumerate(win):
+        if abs(t / h - round(t / h)) > 1e-6:
+            raise ctx.err(
+                f"metrics.thd_window[{j}]", f"must lie on the fine grid (multiple of {h} s)"
+            )
+    n = int(round((win[1] - win[0]) / h))
+    cycles = n * h * sc.f_0
+    if abs(cycles - round(cycles)) > 1e-6:
+        m0 = cycles_per_exact_window(sc.f_0, 1.0 / h)
+        raise ctx.err(
+            "metrics.thd_window",
+            f"{win[1] - win[0]} s is {cycles:.4f} cycles; the window must hold a whole number "
+            f"of cycles with an integer sample count (a multiple of {m0} cycles here)",
+        )
+
+
+def load_scenario(name_or_path: str | os.PathLike) -> Scenario:
+    """Load and validate a scenario: a name in config/scenarios/ or a path to a YAML file."""
+    path = Path(scenario_path(name_or_path))
+    try:
+        with open(path, encoding="utf-8") as f:
+            data = yaml.safe_load(f)
+    except yaml.YAMLError as e:
+        raise ValueError(f"{path}: not valid YAML: {e}") from None
+    return parse_scenario(data, source=str(path))

@@ -1,0 +1,89 @@
+"""ZOH and delay-augmented discretisation (lrmpc_ros.model) against fine-step integration of
+the continuous model (solve_ivp), and the simulator's period map against the same models."""
+
+import numpy as np
+import pytest
+from reference.helpers import scenario
+from scipy.integrate import solve_ivp
+
+from lrmpc_ros.model import (
+    DGParameters,
+    continuous_matrices,
+    delay_augmented_model,
+    plain_model,
+)
+from plant_sim_node.simulator import MicrogridSimulator
+
+P = DGParameters()
+RTOL = 1e-11
+
+
+def integrate(A, B, E, x0, pieces):
+    """x after consecutive pieces [(duration, u, i_o)] of piecewise-constant inputs."""
+    x = np.array(x0, dtype=float)
+    for T, u, w in pieces:
+        sol = solve_ivp(
+            lambda t, x, u=u, w=w: A @ x + B @ u + E @ w,
+            (0.0, T),
+            x,
+            method="DOP853",
+            rtol=RTOL,
+            atol=1e-9,
+        )
+        x = sol.y[:, -1]
+    return x
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_plain_zoh_model_matches_integration(seed):
+    rng = np.random.default_rng(seed)
+    A, B, E = continuous_matrices(P.R_f, P.L_f, P.C_f, P.omega_0)
+    m = plain_model(P.R_f, P.L_f, P.C_f, P.omega_0, P.T_s)
+    x = rng.normal([490, 0, 300, -100], [20, 20, 200, 200])
+    for _ in range(5):
+        u, w = rng.normal(490, 50, 2), rng.normal(0, 300, 2)
+        ref = integrate(A, B, E, x, [(P.T_s, u, w)])
+        x_next = m.step(x, u, w)
+        assert np.max(np.abs(x_next - ref)) < 1e-8 * np.max(np.abs(ref))
+        x = ref
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_delay_augmented_model_matches_integration(seed):
+    rng = np.random.default_rng(seed)
+    A, B, E = continuous_matrices(P.R_f, P.L_f, P.C_f, P.omega_0)
+    m = delay_augmented_model(P.R_f, P.L_f, P.C_f, P.omega_0, P.T_s, P.delay)
+    x = rng.normal([490, 0, 300, -100], [20, 20, 200, 200])
+    u_prev = rng.normal(490, 50, 2)
+    for _ in range(5):
+        u, w = rng.normal(490, 50, 2), rng.normal(0, 300, 2)
+        ref = integrate(A, B, E, x, [(P.delay, u_prev, w), (P.T_s - P.delay, u, w)])
+        z_next = m.step(np.concatenate([x, u_prev]), u, w)
+        assert np.max(np.abs(z_next[:4] - ref)) < 1e-8 * np.max(np.abs(ref))
+        assert np.array_equal(z_next[4:], u)
+        x, u_prev = ref, u
+    # ignoring the delay is a real error at this delay (202 of 250 us)
+    m0 = plain_model(P.R_f, P.L_f, P.C_f, P.omega_0, P.T_s)
+    u_new = u_prev + 50.0
+    assert (
+        np.max(np.abs(m0.step(x, u_new, w) - m.step(np.concatenate([x, u_prev]), u_new, w)[:4]))
+        > 1.0
+    )
+
+
+def test_simulator_period_map_equals_delay_augmented_model_on_true_plant():
+    """No load: the plant's step must be the exact delay-augmented map of the true filter."""
+    sc = scenario([], duration=0.005)
+    sim = MicrogridSimulator(sc, seed=0)
+    pt = sim.true_params["dg1"]
+    m = delay_augmented_model(pt.R_f, pt.L_f, pt.C_f, pt.omega_0, pt.T_s, pt.delay)
+    rng = np.random.default_rng(3)
+    z = np.concatenate([sim.state("dg1"), sim.u_prev["dg1"]])
+    while not sim.done:
+        u = rng.normal([490, 10], 60, 2)
+        sim.step({"dg1": u})
+        z = m.step(z, u, np.zeros(2))
+        assert np.max(np.abs(sim.state("dg1") - z[:4])) < 1e-9 * np.max(np.abs(z[:4]))
+    # and the nominal model differs from the true plant (the uncertainty is applied)
+    pn = sim.nominal_params["dg1"]
+    assert pn.L_f * 1.2 == pytest.approx(pt.L_f) and pn.C_f * 1.1 == pytest.approx(pt.C_f)
