@@ -6,13 +6,22 @@ Inner loop (inductor current, from L di/dt = u - v - R i - j omega L i):
     u = v + j omega L i_f + PI_i(i_f* - i_f)              (voltage feed-forward, decoupling)
 written out per axis (j x = [-x_q, x_d]).
 
-Tuning (documented in the README): the inner loop is a P+I on the inductor current
-with crossover omega_ci; kp_i = L_f omega_ci, ki_i = kp_i omega_ci / 10 (integral corner a
-decade below). The outer loop kp_v = C_f omega_cv, ki_v = kp_v omega_cv / 4. The inner
-proportional current loop is also what damps the almost undamped LC resonance. The
-delay of ~1.3 samples (202 us plus the zero-order hold) bounds omega_ci; the default
-(2 pi 500 Hz inner, 2 pi 125 Hz outer) keeps about 40 degrees of phase margin.
-Anti-windup: integrators freeze while the command is saturated to |u| <= u_max.
+Delay compensation. With 202 us of computation delay plus the zero-order hold, the
+loop delay is about 330 us: at the 1.59 kHz LC resonance that is more than 180 degrees,
+so *any* proportional inductor-current feedback on the raw sample pumps the resonance
+(checked: every gain pair of a grid from 100 Hz to 1.5 kHz was unstable). The
+proportional and feed-forward terms therefore act on the state predicted one period
+ahead with the nominal model, x^(k+1) = A x(k) + B_prev u(k-1) + B u(k-1) + E i_o(k)
+(the delay-augmented model of lrmpc_ros.model with u(k) ~ u(k-1)), the standard
+digital-control remedy; the integrators act on the *measured* errors, so model errors
+leave no steady-state offset.
+
+Tuning: kp_i = L_f omega_ci, ki_i = kp_i omega_ci / ratio_i; kp_v = C_f omega_cv,
+ki_v = kp_v omega_cv / ratio_v. Defaults (1.5 kHz, 450 Hz, 10, 4) were chosen by a grid
+search (f_ci in 0.6..1.5 kHz, f_cv in 0.1..0.45 kHz, ratios 10/20 and 1/2/4) for the
+lowest voltage THD on single-dg-harmonic with the uncertain plant, among the settings
+that stay stable also at no load; see README "Controllers".
+Anti-windup: integrators freeze while the command or the current reference saturates.
 """
 
 from __future__ import annotations
@@ -25,13 +34,14 @@ from typing import Any, Mapping
 import numpy as np
 
 from lrmpc_ros.control.base import OPTIMAL, ControllerInput, ControllerOutput, check_finite_vector
+from lrmpc_ros.model.lc_filter import delay_augmented_model
 from lrmpc_ros.model.params import DGParameters
 
 
 @dataclass(frozen=True)
 class PIConfig:
-    f_current_hz: float = 500.0  # inner current-loop crossover
-    f_voltage_hz: float = 125.0  # outer voltage-loop crossover
+    f_current_hz: float = 1500.0  # inner current-loop crossover
+    f_voltage_hz: float = 450.0  # outer voltage-loop crossover
     integral_ratio_current: float = 10.0  # omega_c / omega_i of the current loop
     integral_ratio_voltage: float = 4.0
     current_limit_a: float = 0.0  # |i_f*| limit; 0 -> 1.5 x rated peak current
@@ -67,11 +77,18 @@ class PIController:
         self.kp_v = params.C_f * w_cv
         self.ki_v = self.kp_v * w_cv / c.integral_ratio_voltage
         self.i_limit = c.current_limit_a or 1.5 * params.i_peak
+        m = delay_augmented_model(params.R_f, params.L_f, params.C_f, params.omega_0,
+                                  params.T_s, params.delay)
+        # x^(k+1) = Ax x + Au u(k-1) + E i_o  (u(k) ~ u(k-1) over the short rest of the period)
+        self._Ax = m.A[:4, :4].copy()
+        self._Au = (m.A[:4, 4:] + m.B[:4]).copy()
+        self._E = m.E[:4].copy()
         self.reset()
 
     def reset(self) -> None:
         self._int_v = np.zeros(2)
         self._int_i = np.zeros(2)
+        self._u_prev: np.ndarray | None = None
 
     def step(self, inp: ControllerInput) -> ControllerOutput:
         t0 = time.perf_counter()
@@ -80,7 +97,12 @@ class PIController:
         i_o = check_finite_vector("i_o", inp.i_o, 2)
         r = check_finite_vector("r", inp.r, 2)
         w = p.omega_0 if inp.omega is None else float(inp.omega)
-        v, i_f = x[:2], x[2:]
+        v_meas = x[:2]
+        if self._u_prev is None:  # first sample: no previous command known, no prediction
+            x_hat = x
+        else:
+            x_hat = self._Ax @ x + self._Au @ self._u_prev + self._E @ i_o
+        v, i_f = x_hat[:2], x_hat[2:]
         jv = np.array([-v[1], v[0]])
         ji = np.array([-i_f[1], i_f[0]])
 
@@ -97,10 +119,11 @@ class PIController:
         u_sat = u_norm > p.u_max
         if u_sat:
             u = u * (p.u_max / u_norm)
-        if not (u_sat or i_sat):  # conditional integration (anti-windup)
-            self._int_v = self._int_v + self.ki_v * p.T_s * e_v
+        if not (u_sat or i_sat):  # conditional integration (anti-windup), measured error
+            self._int_v = self._int_v + self.ki_v * p.T_s * (r - v_meas)
         if not u_sat:
             self._int_i = self._int_i + self.ki_i * p.T_s * e_i
+        self._u_prev = u
         return ControllerOutput(
             u=u,
             status=OPTIMAL,

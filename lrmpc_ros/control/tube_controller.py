@@ -1,0 +1,307 @@
+"""The microgrid instance of the tube MPC: controllers ``mpc``, ``rmpc`` and ``lrmpc``.
+
+One class, three kinds, all on the generic :class:`lrmpc_ros.tube.TubeMPC`:
+
+* ``mpc``: nominal MPC, no tube (S = {0}, x~_0 = x_t); feed-forward of the measured load
+  current held over the horizon.
+* ``rmpc``: tube MPC with the worst-case disturbance set W = E W_1 (+) W_2 (eq. (W)):
+  W_1 a fixed box of half-width ``rmpc_w1_halfwidth_a`` around the held measurement.
+* ``lrmpc``: the paper's learning tube MPC (Algorithm 1, eq. (OptimFinal)): the GP
+  estimate gives the feed-forward mu* over the horizon and the learned set W-hat(k)
+  of eq. (distsethat), whose half-widths re-tighten the constraints every step
+  (a mat-vec, eq. (constraints)).
+
+Model. The delay-augmented discrete model z = [v_d, v_q, i_fd, i_fq, u_d(k-1), u_q(k-1)]
+of :func:`lrmpc_ros.model.delay_augmented_model` (exact for the 202 us delay), on the
+*nominal* filter; the true plant differs by dR, dL, dC.
+
+Disturbance mean over the horizon. The ZOH model holds i_o over a period, so the
+feed-forward of interval j is the mean of the load current over [k+j, k+j+1), taken as
+the average of the sample-point predictions p_j and p_{j+1} (trapezoid). For lrmpc,
+p_0 is the measured i_o(k) and p_1..p_N are the GP means (the estimate was computed from
+the samples up to k-1, its offsets 1..H are the steps k..k+H-1); for mpc and rmpc all
+p_j equal the measurement.
+
+Offset-free tracking. Penalising u~ - u_r (README item 2) removes the offset caused by
+the load, not the one caused by the parametric error: with dL = 20 % the nominal
+steady state misses by about 0.4 V on v_d and 1.6 V on v_q. A slow integrator on the
+measured tracking error shifts the reference given to the QP,
+r_eff(k) = r + g sum_j (r - v(j)), g = ``reference_integral_gain`` (0.03 per step:
+a time constant of ~8 ms); it removes the offset (measured: below 0.01 V) and costs
+about 0.1 percentage point of THD. (An equivalent-load-current disturbance observer
+was tried first and destabilised the loop.)
+
+W_2 (parametric error, ||w_2||_inf <= L_2). Over the whole state box the bound is
+meaningless (about 5.7 kV on the voltage rows). It is therefore evaluated, exactly, over
+the operating envelope: steady states (x_r, u_r) of every reference within
+``w2_reference_band_pu`` and load current within ``w2_load_current_pu`` of the rating,
+plus deviations of +-``w2_dv_pu`` (voltage), +-``w2_di_pu`` (current) and +-``w2_du_pu``
+(input) around them, maximised over a grid of the parameter box
+|dR/R| <= dR_rel, |dL/L| <= dL_rel, |dC/C| <= dC_rel (vertices, centre and mid-points:
+the ZOH matrices are not affine in the parameters). See the README.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from dataclasses import dataclass, fields
+from typing import Any, Mapping
+
+import numpy as np
+
+from lrmpc_ros.control.base import (
+    ANCILLARY,
+    CANDIDATE,
+    OPTIMAL,
+    ControllerInput,
+    ControllerOutput,
+    check_finite_vector,
+)
+from lrmpc_ros.model.lc_filter import delay_augmented_model, steady_state_operator
+from lrmpc_ros.model.params import DGParameters
+from lrmpc_ros.tube import (
+    Box,
+    BoxDisturbance,
+    Constraints,
+    LTIModel,
+    Polytope,
+    TubeMPC,
+    TubeMPCOptions,
+)
+
+KINDS = ("mpc", "rmpc", "lrmpc")
+_STATUS = {"optimal": OPTIMAL, "candidate": CANDIDATE, "ancillary": ANCILLARY}
+STATE_ROWS = ("v_d", "v_q", "i_fd", "i_fq")
+
+
+@dataclass(frozen=True)
+class TubeControllerConfig:
+    """Settings of the mpc / rmpc / lrmpc controllers (ROS parameters ``mpc.*``).
+
+    Weights act on the delay-augmented state [v (V), i_f (A), u_prev (V)] and input (V).
+    """
+
+    horizon: int = 5
+    q_v: float = 1.0  # weight on (v - v_r)^2 per V^2
+    q_i: float = 1e-3  # weight on (i_f - i_r)^2 per A^2: damps the LC resonance
+    q_u_prev: float = 0.0
+    r_u: float = 1e-4  # weight on (u~ - u_r)^2 per V^2 (offset-free cost, README item 2)
+    cost: str = "offset_free"  # offset_free | paper (the literal ||u~||_R)
+    initial_constraint: str = "inner"  # inner | rpi | measured (Algorithm 1 step 4)
+    terminal: str = "polytope"  # polytope | equality | none
+    # true constraints X, U
+    v_max_pu: float = 1.5  # |v_d|, |v_q| <= v_max_pu * v_peak
+    i_max_pu: float = 1.5  # |i_fd|, |i_fq| <= i_max_pu * i_peak
+    u_polygon_sides: int = 8  # U: regular polygon inscribed in |u| <= V_dc / sqrt(3)
+    # disturbance set W_1
+    rmpc_w1_halfwidth_a: float = 60.0  # worst-case one-step load-current error [A]
+    lrmpc_w1_floor_a: float = 2.0  # lower bound on the learned half-width [A]
+    lrmpc_use_revision_dmu: bool = True  # dmu of the per-offset means (see docs/gp.md)
+    # W_2 envelope (per unit of v_peak, i_peak)
+    dR_rel: float = 0.1
+    dL_rel: float = 0.2
+    dC_rel: float = 0.1
+    w2_load_current_pu: float = 0.35
+    w2_reference_band_pu: float = 0.02
+    w2_dv_pu: float = 0.01
+    w2_di_pu: float = 0.005
+    w2_du_pu: float = 0.01
+    # integral correction of the reference (offset-free under dR, dL, dC)
+    reference_integral_gain: float = 0.03
+    # solver
+    max_iter: int = 4000
+    eps: float = 1e-5
+
+    def __post_init__(self) -> None:
+        choices = {
+            "cost": ("offset_free", "paper"),
+            "initial_constraint": ("inner", "rpi", "measured"),
+            "terminal": ("polytope", "equality", "none"),
+        }
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name in choices:
+                if v not in choices[f.name]:
+                    raise ValueError(f"mpc.{f.name} must be one of {choices[f.name]}, got {v!r}")
+                continue
+            if isinstance(v, bool):
+                continue
+            if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise ValueError(f"mpc.{f.name} must be a finite number >= 0, got {v!r}")
+        if self.horizon < 1 or int(self.horizon) != self.horizon:
+            raise ValueError(f"mpc.horizon must be an integer >= 1, got {self.horizon!r}")
+        if self.r_u <= 0:
+            raise ValueError("mpc.r_u must be > 0")
+        if self.u_polygon_sides < 4:
+            raise ValueError("mpc.u_polygon_sides must be >= 4")
+        if not 0 <= self.reference_integral_gain < 1:
+            raise ValueError("mpc.reference_integral_gain must be in [0, 1)")
+
+    @classmethod
+    def from_settings(cls, kind: str, settings: Mapping[str, Any]) -> TubeControllerConfig:
+        """From the lrmpc node's flat parameters: keys ``mpc.<field>``."""
+        del kind
+        prefix = "mpc."
+        known = {f.name: f for f in fields(cls)}
+        values: dict[str, Any] = {}
+        for key, v in settings.items():
+            if not key.startswith(prefix):
+                continue
+            name = key[len(prefix):]
+            if name not in known:
+                raise ValueError(f"unknown parameter {key!r}; known: mpc.{sorted(known)}")
+            default = known[name].default
+            if isinstance(default, bool):
+                v = bool(v)
+            elif isinstance(default, int):
+                v = int(v)
+            elif isinstance(default, float):
+                v = float(v)
+            values[name] = v
+        return cls(**values)
+
+
+def input_polygon(u_max: float, sides: int) -> Polytope:
+    """Regular polygon inscribed in the circle |u| <= u_max (the modulator's linear range)."""
+    ang = (np.arange(sides) + 0.5) * 2 * np.pi / sides
+    F = np.column_stack([np.cos(ang), np.sin(ang)])
+    f = np.full(sides, u_max * math.cos(math.pi / sides))
+    return Polytope(F, f)
+
+
+def parametric_envelope_bound(p: DGParameters, cfg: TubeControllerConfig) -> np.ndarray:
+    """L_2 per state of w_2 = dA z + dB u + dE w over the operating envelope (module doc)."""
+    nom = delay_augmented_model(p.R_f, p.L_f, p.C_f, p.omega_0, p.T_s, p.delay)
+    Gxy, Gxw, Guy, Guw = steady_state_operator(nom)
+    r_c = np.array([p.v_peak, 0.0])
+    r_h = np.full(2, cfg.w2_reference_band_pu * p.v_peak)
+    w_h = np.full(2, cfg.w2_load_current_pu * p.i_peak)
+    dx_h = np.array([cfg.w2_dv_pu * p.v_peak] * 2 + [cfg.w2_di_pu * p.i_peak] * 2
+                    + [cfg.w2_du_pu * p.v_peak] * 2)
+    du_h = np.full(2, cfg.w2_du_pu * p.v_peak)
+    L2 = np.zeros(nom.n)
+    grid = (-1.0, 0.0, 1.0)
+    for sR, sL, sC in itertools.product(grid, grid, grid):
+        R = p.R_f * (1 + sR * cfg.dR_rel)
+        L = p.L_f * (1 + sL * cfg.dL_rel)
+        C = p.C_f * (1 + sC * cfg.dC_rel)
+        m = delay_augmented_model(R, L, C, p.omega_0, p.T_s, p.delay)
+        dA, dB, dE = m.A - nom.A, m.B - nom.B, m.E - nom.E
+        # x = Gxy r + Gxw w + dx, u = Guy r + Guw w + du  (steady state plus deviation)
+        c_r = dA @ Gxy + dB @ Guy  # coefficient of r
+        c_w = dA @ Gxw + dB @ Guw + dE  # coefficient of w
+        centre = c_r @ r_c
+        spread = np.abs(c_r) @ r_h + np.abs(c_w) @ w_h + np.abs(dA) @ dx_h + np.abs(dB) @ du_h
+        L2 = np.maximum(L2, np.abs(centre) + spread)
+    return L2
+
+
+class MicrogridTubeController:
+    """mpc / rmpc / lrmpc for one DG; ``step(ControllerInput) -> ControllerOutput``."""
+
+    def __init__(self, kind: str, params: DGParameters, config: TubeControllerConfig | None = None):
+        if kind not in KINDS:
+            raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+        self.kind = self.name = kind
+        self.params = p = params
+        self.config = cfg = config or TubeControllerConfig()
+        self.model = m = delay_augmented_model(p.R_f, p.L_f, p.C_f, p.omega_0, p.T_s, p.delay)
+        self.N = N = int(cfg.horizon)
+        v_lim = cfg.v_max_pu * p.v_peak
+        i_lim = cfg.i_max_pu * p.i_peak
+        x_box = Box(np.array([-v_lim, -v_lim, -i_lim, -i_lim, -np.inf, -np.inf]),
+                    np.array([v_lim, v_lim, i_lim, i_lim, np.inf, np.inf]))
+        self.u_set = input_polygon(p.u_max, int(cfg.u_polygon_sides))
+        self.L2 = parametric_envelope_bound(p, cfg)
+        if kind == "mpc":
+            disturbance = None
+        else:
+            hw = cfg.rmpc_w1_halfwidth_a
+            disturbance = BoxDisturbance(w1_halfwidths=np.full(2, hw), L2=self.L2)
+        Q = np.diag([cfg.q_v] * 2 + [cfg.q_i] * 2 + [cfg.q_u_prev] * 2)
+        R = np.eye(2) * cfg.r_u
+        opts = TubeMPCOptions(
+            tube=kind != "mpc",
+            initial_constraint=cfg.initial_constraint,
+            terminal=cfg.terminal,
+            cost=cfg.cost,
+            max_iter=int(cfg.max_iter),
+            eps_abs=cfg.eps,
+            eps_rel=cfg.eps,
+        )
+        self.mpc = TubeMPC(LTIModel(m.A, m.B, m.E, m.C), Constraints(x=x_box, u=self.u_set),
+                           disturbance, N=N, Q=Q, R=R, options=opts)
+        self.reset()
+
+    def reset(self) -> None:
+        self.mpc.reset()
+        self._u_prev: np.ndarray | None = None
+        self._r_corr = np.zeros(2)
+
+    # -- disturbance mean and learned half-widths ---------------------------------------
+    def _sample_predictions(self, i_o: np.ndarray, estimate) -> tuple[np.ndarray, bool]:
+        """p_0..p_N: predicted load current at the sample instants k..k+N [A]."""
+        N = self.N
+        p = np.empty((N + 1, 2))
+        p[0] = i_o
+        use_gp = (self.kind == "lrmpc" and estimate is not None and estimate.valid
+                  and estimate.mean.shape[0] >= N + 1)
+        if use_gp:
+            p[1:] = estimate.mean[1:N + 1]
+        else:
+            p[1:] = i_o
+        return p, use_gp
+
+    def _learned_halfwidths(self, estimate) -> np.ndarray:
+        """Half-widths of W-hat_1(k), eq. (distsethat): chi-square radius + Delta mu."""
+        c = self.config
+        radius = np.max(estimate.radius[1:self.N + 1], axis=0)
+        dmu = estimate.dmu_revision if c.lrmpc_use_revision_dmu else estimate.dmu
+        return np.maximum(radius + dmu, c.lrmpc_w1_floor_a)
+
+    def step(self, inp: ControllerInput) -> ControllerOutput:
+        t0 = time.perf_counter()
+        p = self.params
+        x = check_finite_vector("x", inp.x, 4)
+        i_o = check_finite_vector("i_o", inp.i_o, 2)
+        r = check_finite_vector("r", inp.r, 2)
+        if self._u_prev is None:  # first sample: assume the plant sits at its steady state
+            _, u0 = self.mpc.steady_state(r, i_o)
+            self._u_prev = np.asarray(u0, dtype=float)
+        z = np.concatenate([x, self._u_prev])
+        gain = self.config.reference_integral_gain
+        if gain > 0:  # slow integral correction of the reference (offset-free under dL, dC)
+            self._r_corr = self._r_corr + gain * (r - x[:2])
+        r_eff = r + self._r_corr
+
+        p_s, used_gp = self._sample_predictions(i_o, inp.estimate)
+        w_seq = 0.5 * (p_s[:-1] + p_s[1:])
+        halfwidths = None
+        if self.kind == "lrmpc" and used_gp:
+            halfwidths = self._learned_halfwidths(inp.estimate)
+        res = self.mpc.step(z, r_eff, w_seq, halfwidths)
+        u = np.asarray(res.u, dtype=float)
+        self._u_prev = u
+        margins = {name: float(res.margins_x[i]) for i, name in enumerate(STATE_ROWS)
+                   if i < len(res.margins_x)} if self.mpc.tube else {}
+        if self.mpc.tube and len(res.margins_u):
+            margins["u"] = float(np.max(res.margins_u))
+        extra = {
+            "gp_used": float(used_gp),
+            "w1_halfwidth_d": float(halfwidths[0]) if halfwidths is not None else math.nan,
+            "w1_halfwidth_q": float(halfwidths[1]) if halfwidths is not None else math.nan,
+            "r_corr_d": float(self._r_corr[0]),
+            "r_corr_q": float(self._r_corr[1]),
+            "qp_solve_us": float(res.solve_time_us),
+        }
+        del p
+        return ControllerOutput(
+            u=u,
+            status=_STATUS[res.status.value],
+            solve_time_us=(time.perf_counter() - t0) * 1e6,
+            qp_iterations=int(res.iterations),
+            margins=margins,
+            extra=extra,
+        )
