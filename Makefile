@@ -5,6 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.bootstrap-stamp
 # DDS stays on loopback in every run started from here (network rule of the project).
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+export OPENBLAS_NUM_THREADS := 1
 DEMO_DOMAIN ?= 42
 TEST_DOMAIN ?= 43
 

@@ -1,4 +1,16 @@
 # GP load-current estimator, one node per DG (/dg1/gp_estimator, ...).
-# Keys are GPConfig fields (lrmpc_ros/gp); see docs/gp.md for what each does.
+# Keys are GPConfig fields (lrmpc_ros/gp/config.py); docs/gp.md says what each does.
+# The paper's plain SE kernel is GPConfig's default (kernel: se); this file selects the
+# harmonic kernel (SE + periodic components at 6 and 12 f_0 in dq), which measured better
+# in closed loop (README "GP estimator"), with short, frequent fits on recent data only:
+# a 384-sample fit window that straddles the load switching events gave poor
+# hyperparameters in closed loop (README).
 /**/gp_estimator:
-  ros__parameters: {}
+  ros__parameters:
+    kernel: harmonic
+    window: 48                 # samples in the sliding training window (12 ms)
+    horizon: 6                 # offsets predicted: N + 1 for the MPC horizon N = 5
+    refit_interval: 100        # steps between hyperparameter fits (25 ms)
+    refit_latency: 50          # a fit started at k is adopted at k + 50 (deterministic)
+    fit_window: 96             # samples used by a fit (24 ms)
+    changepoint_sigma: 10.0    # restart the window on a sample 10 sigma outside the band

@@ -10,4 +10,11 @@ Sub-packages (none of them imports rclpy, except ``lrmpc_ros.nodes``):
 * ``nodes``        thin rclpy adapters over the cores above.
 """
 
+import os as _os
+
+# One BLAS thread: numpy/scipy's OpenBLAS otherwise spins 2 threads per process, which on
+# a 2-core machine made GP fits up to 20x slower next to the control loop (results are
+# bit-identical either way). Set before numpy is imported by any sub-package.
+_os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 __version__ = "0.1.0"

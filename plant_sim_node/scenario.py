@@ -70,11 +70,12 @@ STATE_LIMIT_KEYS = ("v_d", "v_q", "i_fd", "i_fq")
 
 
 def default_limits(p: DGParameters) -> dict[str, tuple[float, float]]:
-    """Default box on the true state: v_d within +-10 % of v_peak, |v_q| <= 0.1 v_peak,
+    """Default box on the true state: the state constraints X of the tube controllers
+    (lrmpc_ros.control.tube_controller): |v_d|, |v_q| <= 1.5 v_peak and
     |i_fd|, |i_fq| <= 1.5 i_peak (the inverter's current rating with 50 % overload)."""
     return {
-        "v_d": (0.9 * p.v_peak, 1.1 * p.v_peak),
-        "v_q": (-0.1 * p.v_peak, 0.1 * p.v_peak),
+        "v_d": (-1.5 * p.v_peak, 1.5 * p.v_peak),
+        "v_q": (-1.5 * p.v_peak, 1.5 * p.v_peak),
         "i_fd": (-1.5 * p.i_peak, 1.5 * p.i_peak),
         "i_fq": (-1.5 * p.i_peak, 1.5 * p.i_peak),
     }

@@ -7,9 +7,10 @@ objects with the same settings. Settings are the flat ROS parameters of the DG's
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -32,6 +33,14 @@ def dg_settings(files: Iterable[str | Path], dg: str, controller: str) -> dict[s
             out[node].update(node_parameters(f, node, f"/{dg}"))
     out["lrmpc"]["controller"] = controller
     return out
+
+
+def default_settings(dgs: Iterable[str], controller: str) -> dict[str, dict[str, dict[str, Any]]]:
+    """Per-DG settings from the shipped params files config/lrmpc.yaml, gp_estimator.yaml."""
+    from lrmpc_ros.config_paths import config_dir
+
+    files = [config_dir() / "lrmpc.yaml", config_dir() / "gp_estimator.yaml"]
+    return {dg: dg_settings(files, dg, controller) for dg in dgs}
 
 
 @dataclass

@@ -46,8 +46,9 @@ from __future__ import annotations
 import itertools
 import math
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -259,7 +260,9 @@ class MicrogridTubeController:
         c = self.config
         radius = np.max(estimate.radius[1:self.N + 1], axis=0)
         dmu = estimate.dmu_revision if c.lrmpc_use_revision_dmu else estimate.dmu
-        return np.maximum(radius + dmu, c.lrmpc_w1_floor_a)
+        # W-hat_1 is never taken larger than the worst-case W_1 of rmpc (it is a learned
+        # subset of the same design envelope), nor smaller than the floor.
+        return np.clip(radius + dmu, c.lrmpc_w1_floor_a, c.rmpc_w1_halfwidth_a)
 
     def step(self, inp: ControllerInput) -> ControllerOutput:
         t0 = time.perf_counter()

@@ -14,8 +14,9 @@ Conventions used throughout the project
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields, replace
-from typing import Any, Mapping
+from typing import Any
 
 
 def _check_positive(name: str, value: Any) -> float:
@@ -92,7 +93,7 @@ class DGParameters:
 
     # --- construction -------------------------------------------------------------
     @classmethod
-    def from_dict(cls, values: Mapping[str, Any] | None) -> "DGParameters":
+    def from_dict(cls, values: Mapping[str, Any] | None) -> DGParameters:
         """Build from a mapping (e.g. a params file); unknown keys raise ValueError."""
         values = dict(values or {})
         known = {f.name for f in fields(cls)}
@@ -135,7 +136,7 @@ class Uncertainty:
         )
 
     @classmethod
-    def from_dict(cls, values: Mapping[str, Any] | None) -> "Uncertainty":
+    def from_dict(cls, values: Mapping[str, Any] | None) -> Uncertainty:
         values = dict(values or {})
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(values) - known)

@@ -15,12 +15,13 @@ modes give identical trajectories.
 from __future__ import annotations
 
 import time
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
 from lrmpc_ros.control.base import ControllerInput
-from lrmpc_ros.control.factory import DGStack, build_dg_stack
+from lrmpc_ros.control.factory import DGStack, build_dg_stack, default_settings
 from lrmpc_ros.orchestrator.progress import Progress
 from lrmpc_ros.orchestrator.record import DGRecorder, RunRecord, status_code
 from plant_sim_node.scenario import Scenario
@@ -56,12 +57,15 @@ def run_inprocess(
     scenario: Scenario,
     controller: str,
     seed: int,
-    settings: Mapping[str, Mapping[str, Any]],
+    settings: Mapping[str, Mapping[str, Any]] | None = None,
     progress: bool = True,
 ) -> tuple[RunRecord, dict[str, float]]:
-    """Run ``scenario`` to its end; ``settings[dg]`` are that DG's node parameters."""
+    """Run ``scenario`` to its end; ``settings[dg]`` are that DG's node parameters
+    (None: the shipped config/ params files)."""
     t_start = time.perf_counter()
     sim = MicrogridSimulator(scenario, seed=seed)
+    if settings is None:
+        settings = default_settings(sim.dg_names, controller)
     stacks: dict[str, DGStack] = {
         dg: build_dg_stack(controller, scenario, dg, settings.get(dg, {})) for dg in sim.dg_names
     }

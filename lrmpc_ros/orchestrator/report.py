@@ -37,7 +37,7 @@ def figures(rec: RunRecord, out: Path) -> list[str]:
         axs[0].plot(t, d["r"][:, 0], "k--", lw=0.8, label="v_d*")
         axs[1].plot(t, x[:, 1], label="v_q", color="C1")
         axs[1].plot(t, d["r"][:, 1], "k--", lw=0.8, label="v_q*")
-        for ax, unit in zip(axs, ("V", "V")):
+        for ax, unit in zip(axs, ("V", "V"), strict=False):
             _mark_events(ax, rec.events)
             ax.set_ylabel(unit)
             ax.legend(loc="lower right")

@@ -1,0 +1,162 @@
+"""The four controllers on the microgrid plant, closed loop, in one process.
+
+Numbers asserted here come from the plant simulator (exact sub-step integration of the
+uncertain LC filter with its loads) and the abc-frame THD of plant_sim_node.metrics,
+both tested against independent references in test_plant_*.py / test_metrics.py.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lrmpc_ros.control.base import ControllerInput
+from lrmpc_ros.control.factory import build_dg_stack, default_settings, make_controller
+from lrmpc_ros.control.tube_controller import (
+    MicrogridTubeController,
+    TubeControllerConfig,
+    parametric_envelope_bound,
+)
+from lrmpc_ros.model import DGParameters
+from lrmpc_ros.orchestrator.inprocess import run_inprocess
+from lrmpc_ros.orchestrator.summary import summarize
+from plant_sim_node.scenario import load_scenario
+
+DATA = Path(__file__).parent / "data"
+
+
+@pytest.fixture(scope="module")
+def harmonic_runs():
+    sc = load_scenario("single-dg-harmonic")
+    out = {}
+    for kind in ("pi", "mpc", "rmpc", "lrmpc"):
+        rec, timing = run_inprocess(sc, kind, 0, None, progress=False)
+        out[kind] = (rec, summarize(rec, **timing))
+    return out
+
+
+@pytest.mark.parametrize("kind", ["pi", "mpc", "rmpc", "lrmpc"])
+def test_voltage_thd_below_ieee_limit(harmonic_runs, kind):
+    s = harmonic_runs[kind][1]["dgs"]["dg1"]
+    assert s["thd_percent"] < 5.0, s
+    assert s["constraint_violations"] == 0 or kind == "pi"
+    assert abs(s["v_d_mean_error"]) < 0.5
+
+
+@pytest.mark.parametrize("kind", ["mpc", "rmpc", "lrmpc"])
+def test_tube_controllers_never_fall_back_on_the_paper_scenario(harmonic_runs, kind):
+    s = harmonic_runs[kind][1]["dgs"]["dg1"]
+    assert s["fallbacks"] == 0, s["status_counts"]
+    assert s["status_counts"]["optimal"] == harmonic_runs[kind][1]["steps"]
+
+
+def test_learned_tube_is_tighter_than_worst_case(harmonic_runs):
+    m_r = harmonic_runs["rmpc"][1]["dgs"]["dg1"]["tube"]
+    m_l = harmonic_runs["lrmpc"][1]["dgs"]["dg1"]["tube"]
+    for row in ("v_d", "v_q", "i_fd", "i_fq", "u"):
+        assert m_l[row]["mean"] < m_r[row]["mean"], row
+        # RMPC's set is fixed, so its margin is constant over the run
+        assert m_r[row]["max"] - m_r[row]["min"] < 1e-9
+
+
+def test_tube_and_nominal_mpc_agree_when_no_constraint_is_active(harmonic_runs):
+    """With the ancillary K = LQR(Q, R) and P from the DARE, a tube MPC whose constraints
+    are inactive applies u = u_r + K (x - x_r) like the nominal MPC: same trajectory."""
+    a = harmonic_runs["mpc"][0].dgs["dg1"]["u"]
+    b = harmonic_runs["rmpc"][0].dgs["dg1"]["u"]
+    assert np.max(np.abs(a - b)) < 0.05  # V, of ~490 V: solver tolerance level
+
+
+@pytest.mark.parametrize("kind", ["pi", "rmpc", "lrmpc"])
+def test_offset_free_tracking_under_constant_load(kind):
+    """340 kVA RL load with dR, dL, dC on the true plant: mean error over the last
+    25 ms below 0.1 V (0.02 % of v_peak); without the integral correction the
+    nominal-model tube MPC misses by ~0.4 V (v_d) and ~1.6 V (v_q)."""
+    sc = load_scenario(DATA / "single-dg-rl-only.yaml")
+    rec, _ = run_inprocess(sc, kind, 0, None, progress=False)
+    d = rec.dgs["dg1"]
+    m = d["t"] >= 0.075
+    err = d["x_true"][m, :2] - d["r"][m]
+    assert np.all(np.abs(err.mean(axis=0)) < 0.1), err.mean(axis=0)
+    if kind != "pi":
+        settings = default_settings(["dg1"], kind)
+        settings["dg1"]["lrmpc"]["mpc.reference_integral_gain"] = 0.0
+        rec0, _ = run_inprocess(sc, kind, 0, settings, progress=False)
+        e0 = rec0.dgs["dg1"]["x_true"][m, :2] - rec0.dgs["dg1"]["r"][m]
+        assert np.abs(e0.mean(axis=0)).max() > 0.2  # the correction is what removes it
+
+
+def test_parametric_bound_envelope_is_exact_at_a_vertex():
+    """L_2 of the operating envelope with zero deviations equals the prediction error of
+    the nominal model at the nominal steady state, evaluated on the worst vertex."""
+    from lrmpc_ros.model import delay_augmented_model, steady_state
+
+    p = DGParameters()
+    cfg = replace(TubeControllerConfig(), w2_load_current_pu=0.0, w2_reference_band_pu=0.0,
+                  w2_dv_pu=0.0, w2_di_pu=0.0, w2_du_pu=0.0)
+    L2 = parametric_envelope_bound(p, cfg)
+    nom = delay_augmented_model(p.R_f, p.L_f, p.C_f, p.omega_0, p.T_s, p.delay)
+    x_r, u_r = steady_state(nom, [p.v_peak, 0.0], [0.0, 0.0])
+    worst = np.zeros(6)
+    for sR in (-1, 0, 1):
+        for sL in (-1, 0, 1):
+            for sC in (-1, 0, 1):
+                t = delay_augmented_model(p.R_f * (1 + 0.1 * sR), p.L_f * (1 + 0.2 * sL),
+                                          p.C_f * (1 + 0.1 * sC), p.omega_0, p.T_s, p.delay)
+                w2 = t.A @ x_r + t.B @ u_r - x_r  # true one-step map minus the nominal fixed point
+                worst = np.maximum(worst, np.abs(w2))
+    np.testing.assert_allclose(L2, worst, rtol=1e-9, atol=1e-9)
+
+
+def _inp(k, p, i_o=(0.0, 0.0), estimate=None):
+    x = np.array([p.v_peak, 0.0, 0.0, p.omega_0 * p.C_f * p.v_peak])
+    return ControllerInput(k, k * p.T_s, x, np.asarray(i_o, float), np.array([p.v_peak, 0.0]),
+                           estimate)
+
+
+@pytest.mark.parametrize("kind,expected", [("infeasible", "candidate"), ("no_candidate", "ancillary"),
+                                           ("non_finite", "candidate"), ("max_iter", "candidate")])
+def test_each_fallback_yields_a_finite_admissible_command(kind, expected):
+    p = DGParameters()
+    c = MicrogridTubeController("rmpc", p)
+    for k in range(3):
+        assert c.step(_inp(k, p)).status == "optimal"
+    c.mpc.force_failure(kind)
+    out = c.step(_inp(3, p))
+    assert out.status == expected and out.fallback
+    assert np.all(np.isfinite(out.u))
+    assert np.all(c.u_set.F @ out.u <= c.u_set.f + 1e-9)
+    assert c.step(_inp(4, p)).status == "optimal"  # and it recovers
+
+
+def test_lrmpc_without_estimate_uses_worst_case_set_and_says_so():
+    p = DGParameters()
+    c = MicrogridTubeController("lrmpc", p)
+    out = c.step(_inp(0, p, estimate=None))
+    assert out.extra["gp_used"] == 0.0
+    r = MicrogridTubeController("rmpc", p).step(_inp(0, p))
+    assert out.margins["v_d"] == pytest.approx(r.margins["v_d"])
+
+
+@pytest.mark.parametrize("key,value,match", [
+    ("mpc.horizon", 0, "horizon"), ("mpc.r_u", 0.0, "r_u"), ("mpc.cost", "x", "cost"),
+    ("mpc.q_v", -1.0, "q_v"), ("mpc.nope", 1.0, "mpc.nope"),
+    ("mpc.reference_integral_gain", 1.5, "reference_integral_gain"),
+])
+def test_bad_controller_parameter_is_named(key, value, match):
+    with pytest.raises(ValueError, match=match):
+        make_controller("rmpc", DGParameters(), {key: value})
+
+
+def test_unknown_controller_kind_is_rejected():
+    with pytest.raises(ValueError, match="controller must be one of"):
+        make_controller("lqr", DGParameters(), {})
+
+
+def test_stack_uses_scenario_reference():
+    sc = load_scenario("single-dg-harmonic")
+    st = build_dg_stack("pi", sc, "dg1", {})
+    np.testing.assert_allclose(st.reference(0.0), [DGParameters().v_peak, 0.0])
