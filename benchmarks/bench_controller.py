@@ -1,0 +1,82 @@
+"""Per-step cost of each controller over a whole scenario (not a timed test).
+
+    .venv/bin/python benchmarks/bench_controller.py [--scenario single-dg-harmonic] [--repeat 3]
+
+Times, per control step: the GP update + prediction, the controller step (re-tightening
+of the constraints, QP update, OSQP solve, feedback), the OSQP solve alone, and the plant
+step; prints median, p99 and max in microseconds. The goal is p99 <= 250 us (one sampling
+period) and median <= 100 us for the controller side (GP + controller).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+
+import numpy as np
+
+from lrmpc_ros.control.base import ControllerInput
+from lrmpc_ros.control.factory import build_dg_stack, default_settings
+from plant_sim_node.scenario import load_scenario
+from plant_sim_node.simulator import MicrogridSimulator
+
+
+def stats(a) -> str:
+    a = np.asarray(a)
+    return f"{np.median(a):8.1f} {np.percentile(a, 99):8.1f} {a.max():9.1f}"
+
+
+def run(kind: str, scenario: str):
+    sc = load_scenario(scenario)
+    sim = MicrogridSimulator(sc, seed=0)
+    dg = sim.dg_names[0]
+    st = build_dg_stack(kind, sc, dg, default_settings([dg], kind)[dg])
+    t_gp, t_ctrl, t_qp, t_plant = [], [], [], []
+    est = None
+    pc = time.perf_counter
+    for k in range(sim.n_steps):
+        m = sim.measure()[dg]
+        t0 = pc()
+        out = st.controller.step(ControllerInput(k, m.t, m.x, m.i_o_dq, st.reference(m.t), est))
+        t1 = pc()
+        est = st.estimator.step(k, m.i_o_dq)
+        t2 = pc()
+        sim.step({dg: out.u})
+        t3 = pc()
+        t_ctrl.append((t1 - t0) * 1e6)
+        t_gp.append((t2 - t1) * 1e6)
+        t_plant.append((t3 - t2) * 1e6)
+        t_qp.append(out.extra.get("qp_solve_us", 0.0))
+    close = getattr(st.estimator, "close", None)
+    if close:
+        close()
+    return t_gp, t_ctrl, t_qp, t_plant
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--scenario", default="single-dg-harmonic")
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+          f"load {os.getloadavg()[0]:.2f}; scenario {args.scenario}; {args.repeat} runs each")
+    print(f"{'controller':10s} {'part':22s} {'median':>8s} {'p99':>8s} {'max':>9s}  [us]")
+    for kind in ("lrmpc", "rmpc", "mpc", "pi"):
+        acc = [[], [], [], []]
+        for _ in range(args.repeat):
+            for a, b in zip(acc, run(kind, args.scenario), strict=True):
+                a.extend(b)
+        gp, ctrl, qp, plant = acc
+        total = np.asarray(gp) + np.asarray(ctrl)
+        print(f"{kind:10s} {'GP update+predict':22s} {stats(gp)}")
+        print(f"{'':10s} {'controller step':22s} {stats(ctrl)}")
+        if kind != "pi":
+            print(f"{'':10s} {'  of which OSQP solve':22s} {stats(qp)}")
+        print(f"{'':10s} {'GP + controller':22s} {stats(total)}")
+        print(f"{'':10s} {'plant step':22s} {stats(plant)}")
+
+
+if __name__ == "__main__":
+    main()
