@@ -9,6 +9,7 @@ the computation delay, plus what it did (status, solve time, tube margins).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -63,6 +64,8 @@ def check_finite_vector(name: str, value: Any, size: int) -> np.ndarray:
     a = np.asarray(value, dtype=float).reshape(-1)
     if a.shape != (size,):
         raise ValueError(f"{name} must have {size} elements, got shape {np.shape(value)}")
-    if not np.all(np.isfinite(a)):
+    with np.errstate(over="ignore", invalid="ignore"):
+        ok = math.isfinite(a.sum())  # cheap on the hot path; NaN/inf make the sum non-finite
+    if not ok and not np.isfinite(a).all():  # (a finite sum overflow is not an error)
         raise ValueError(f"{name} must be finite, got {a}")
     return a

@@ -89,8 +89,12 @@ def main(argv: list[str] | None = None) -> int:
         return main_ros(args, scenario, settings, out, write_outputs, print_summary)
     from lrmpc_ros.orchestrator.inprocess import run_inprocess
 
-    rec, timing = run_inprocess(scenario, args.controller, args.seed, settings,
-                                progress=not args.quiet)
+    try:
+        rec, timing = run_inprocess(scenario, args.controller, args.seed, settings,
+                                    progress=not args.quiet)
+    except ValueError as exc:  # a parameter rejected by a core at construction
+        print(f"lrmpc-launch: {exc}", file=sys.stderr)
+        return 2
     summary = summarize(rec, status="ok", **timing)
     write_outputs(rec, summary, out, with_figures=not args.no_figures)
     print_summary(summary)
