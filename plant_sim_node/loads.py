@@ -316,6 +316,14 @@ class ConstantPowerLoad(LoadModel):
         self.state_names = ("i",)
         self._k = 2.0 / 3.0
         self._vmin2 = self.v_min**2
+        self._comp = 0.0  # dw tau of the frame correction (multi-DG networks), see below
+
+    def set_frame_speed(self, dw: float) -> None:
+        """Multi-DG networks: the lag is integrated in the common omega_0 frame while the
+        bus voltage rotates at omega_0 + dw. The reference is then scaled by (1 + j dw tau),
+        so that the steady-state current is exactly r(v) (P, Q drawn exactly); dw = 0 (the
+        single-DG case) leaves it untouched."""
+        self._comp = float(dw) * self.tau
 
     def stamp(self, A, G, C_io, own, v_sl, r_sl, connected):
         if not connected:
@@ -332,8 +340,14 @@ class ConstantPowerLoad(LoadModel):
         elif v2 > 0.0:
             k = self._k / (self.v_min * math.sqrt(v2))
         else:
-            return self._k * self.P / self.v_min, -self._k * self.Q / self.v_min
-        return k * (self.P * v_d + self.Q * v_q), k * (self.P * v_q - self.Q * v_d)
+            rd, rq = self._k * self.P / self.v_min, -self._k * self.Q / self.v_min
+            if self._comp:
+                return rd - self._comp * rq, rq + self._comp * rd
+            return rd, rq
+        rd, rq = k * (self.P * v_d + self.Q * v_q), k * (self.P * v_q - self.Q * v_d)
+        if self._comp:
+            return rd - self._comp * rq, rq + self._comp * rd
+        return rd, rq
 
     def steady_current(self, v: complex) -> complex:
         r = self.nonlinear_ref(v.real, v.imag)

@@ -203,3 +203,31 @@ def summary(sim) -> dict:
             "saturations": int(sim.log.saturation_count[g]),
         }
     return out
+
+
+def thd_at_frequency(x, dt: float, f: float, window, max_order: int = 50) -> float:
+    """THD [%] of one waveform x (sampled every dt from t = 0) whose fundamental is f [Hz]
+    (e.g. a droop frequency, not f_0): the largest whole number M of cycles of f ending at
+    window[1] (and starting no earlier than window[0]), N = round(M / (f dt)) samples, and a
+    DFT evaluated at exactly h f (h = 1..max_order). N differs from M / (f dt) by at most half
+    a sample, so the leakage is O(0.5 / N) (4e-5 for 18 cycles at 40 kHz). At f = f_0 with an
+    exact window it equals ``thd_percent``."""
+    x = np.asarray(x, dtype=float).reshape(-1)
+    if not (np.isfinite(f) and f > 0):
+        raise ValueError(f"f must be finite and > 0, got {f!r}")
+    t0, t1 = float(window[0]), float(window[1])
+    i1 = int(round(t1 / dt))
+    if i1 > x.size:
+        raise ValueError(f"window end {t1} s is beyond the samples ({x.size * dt:g} s)")
+    M = int(np.floor((t1 - t0) * f + 1e-9))
+    if M < 1:
+        raise ValueError(f"window {window} holds no whole cycle of {f:g} Hz")
+    N = int(round(M / (f * dt)))
+    if 2 * max_order * f * dt >= 1.0:
+        raise ValueError(f"harmonic {max_order} of {f:g} Hz is not below fs/2 = {0.5 / dt:g} Hz")
+    seg = x[i1 - N : i1]
+    n = np.arange(N)
+    h = np.arange(1, max_order + 1)
+    E = np.exp(-2j * np.pi * f * dt * np.outer(h, n))
+    amp = 2.0 * np.abs(E @ seg) / N
+    return float(100.0 * np.sqrt(np.sum(amp[1:] ** 2)) / amp[0])

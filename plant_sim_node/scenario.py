@@ -6,8 +6,8 @@ times, the measurement noise and how the metrics are evaluated. The schema is do
 docs/plant.md. Validation is strict: an unknown key, a missing required key or a bad value
 raises ValueError naming the key and the file.
 
-Loads attach to a named bus. With one DG the only bus is the DG's terminal, named after the
-DG (``bus: dg1``); multi-DG networks will add buses and lines to the same schema.
+Loads attach to a named bus: a DG terminal (named after the DG, ``bus: dg1``) or, with a
+``network`` section (lines and buses between the DGs, docs/multi_dg.md), a network bus.
 """
 
 from __future__ import annotations
@@ -43,6 +43,7 @@ class DGSpec:
     v_ref: tuple[float, float]
     initial_state: str = "steady_state"
     limits: dict[str, tuple[float, float]] = field(default_factory=dict)
+    droop: dict | None = None  # overrides of the DG's droop parameters (config/droop.yaml)
 
     @property
     def true_params(self) -> DGParameters:
@@ -152,6 +153,59 @@ class MetricsSpec:
     settle_time: float = 0.03
 
 
+IMPEDANCE_SIDES = ("hv", "lv")
+
+
+@dataclass(frozen=True)
+class BusSpec:
+    """A network bus (not a DG terminal). Its voltage is the state of a shunt capacitor of
+    ``shunt_Q`` var (capacitive) at rated voltage; ``shunt_P`` W adds a parallel conductance."""
+
+    name: str
+    shunt_Q: float = 10e3
+    shunt_P: float = 0.0
+
+
+@dataclass(frozen=True)
+class LineSpec:
+    """A series R-L line from ``from_bus`` to ``to_bus`` (the current's positive direction).
+
+    R [ohm], X [ohm at f_0] on the ``side`` of the 600/13 800 V transformer ('hv': referred to
+    the 600 V side by (V_lv/V_hv)^2; 'lv': as given)."""
+
+    name: str
+    from_bus: str
+    to_bus: str
+    R: float
+    X: float
+    side: str = "hv"
+
+
+@dataclass(frozen=True)
+class PLLSpec:
+    """SRF-PLL of each network bus (load-bus frequency; reference angle of harmonic loads)."""
+
+    bandwidth_hz: float = 10.0
+    zeta: float = 0.7071
+
+
+@dataclass(frozen=True)
+class TransformerSpec:
+    """Leakage impedance of each DG's 600/13 800 V transformer, per unit on the DG's
+    S_base and V_base (ideal otherwise). Folded in series into the DG's line."""
+
+    R_pu: float = 0.0
+    X_pu: float = 0.0
+
+
+@dataclass(frozen=True)
+class NetworkSpec:
+    buses: dict[str, BusSpec]
+    lines: tuple[LineSpec, ...]
+    pll: PLLSpec = field(default_factory=PLLSpec)
+    transformer: TransformerSpec = field(default_factory=TransformerSpec)
+
+
 @dataclass(frozen=True)
 class Scenario:
     name: str
@@ -163,6 +217,12 @@ class Scenario:
     metrics: MetricsSpec = field(default_factory=MetricsSpec)
     substeps: int = 10
     source: str = "<dict>"
+    network: NetworkSpec | None = None  # lines and buses between the DGs (multi-DG)
+
+    @property
+    def bus_names(self) -> tuple[str, ...]:
+        """Network buses (not DG terminals); empty without a network section."""
+        return tuple(self.network.buses) if self.network is not None else ()
 
     @property
     def dg_names(self) -> tuple[str, ...]:
@@ -320,7 +380,9 @@ _TYPE_KEYS = {
 }
 
 
-def _parse_load(ctx: _Ctx, raw: Any, i: int, dg_names, duration: float) -> LoadSpec:
+def _parse_load(
+    ctx: _Ctx, raw: Any, i: int, dg_names, duration: float, bus_names=()
+) -> LoadSpec:
     key = f"loads[{i}]"
     d = ctx.mapping(raw, key)
     if "type" not in d:
@@ -329,12 +391,15 @@ def _parse_load(ctx: _Ctx, raw: Any, i: int, dg_names, duration: float) -> LoadS
     ctx.check_keys(d, key, _COMMON_LOAD_KEYS | _TYPE_KEYS[typ], {"name", "bus", "t_on"})
     name = ctx.string(d["name"], f"{key}.name")
     bus = ctx.string(d["bus"], f"{key}.bus")
-    if bus not in dg_names:
-        raise ctx.err(
-            f"{key}.bus",
-            f"unknown bus {bus!r}; buses are the DG terminals {list(dg_names)} "
-            "(multi-bus networks are not implemented yet)",
-        )
+    if bus not in dg_names and bus not in bus_names:
+        if bus_names:
+            msg = f"unknown bus {bus!r}; buses are {list(dg_names) + list(bus_names)}"
+        else:
+            msg = (
+                f"unknown bus {bus!r}; buses are the DG terminals {list(dg_names)} "
+                "(other buses need a 'network' section)"
+            )
+        raise ctx.err(f"{key}.bus", msg)
     t_on = ctx.number(d["t_on"], f"{key}.t_on", nonneg=True)
     if t_on >= duration:
         raise ctx.err(f"{key}.t_on", f"must be < duration ({duration}), got {t_on}")
@@ -443,7 +508,9 @@ def _parse_load(ctx: _Ctx, raw: Any, i: int, dg_names, duration: float) -> LoadS
 def _parse_dg(ctx: _Ctx, name: str, raw: Any) -> DGSpec:
     key = f"dgs.{name}"
     d = ctx.mapping(raw, key)
-    ctx.check_keys(d, key, {"parameters", "uncertainty", "reference", "initial_state", "limits"})
+    ctx.check_keys(
+        d, key, {"parameters", "uncertainty", "reference", "initial_state", "limits", "droop"}
+    )
     params_raw = ctx.mapping(d.get("parameters"), f"{key}.parameters")
     known = set(DGParameters.__dataclass_fields__)
     ctx.check_keys(params_raw, f"{key}.parameters", known)
@@ -484,6 +551,16 @@ def _parse_dg(ctx: _Ctx, name: str, raw: Any) -> DGSpec:
         if not lo < hi:
             raise ctx.err(kk, f"needs lower < upper, got {v!r}")
         limits[k] = (lo, hi)
+    droop = None
+    if "droop" in d:
+        from droop_node.droop import DROOP_KEYS
+
+        dr = ctx.mapping(d["droop"], f"{key}.droop")
+        ctx.check_keys(dr, f"{key}.droop", set(DROOP_KEYS))
+        for k, v in dr.items():
+            if k not in ("m_unit", "n_unit"):
+                ctx.number(v, f"{key}.droop.{k}")
+        droop = dict(dr)
     return DGSpec(
         name=name,
         nominal=nominal,
@@ -491,7 +568,100 @@ def _parse_dg(ctx: _Ctx, name: str, raw: Any) -> DGSpec:
         v_ref=(v_d, v_q),
         initial_state=init,
         limits=limits,
+        droop=droop,
     )
+
+
+def _parse_network(ctx: _Ctx, raw: Any, dgs: dict[str, DGSpec]) -> NetworkSpec:
+    d = ctx.mapping(raw, "network")
+    ctx.check_keys(d, "network", {"buses", "lines", "pll", "transformer"})
+    first = next(iter(dgs.values())).nominal
+    for dg in dgs.values():
+        for k in ("V_base", "transformer_ratio"):
+            if getattr(dg.nominal, k) != getattr(first, k):
+                raise ctx.err(
+                    f"dgs.{dg.name}.parameters.{k}", "must be the same for all DGs of a network"
+                )
+    buses_raw = ctx.mapping(d.get("buses"), "network.buses")
+    buses: dict[str, BusSpec] = {}
+    for name, b in buses_raw.items():
+        key = f"network.buses.{name}"
+        if not isinstance(name, str) or not name:
+            raise ctx.err(key, "bus names must be non-empty strings")
+        if name in dgs:
+            raise ctx.err(key, f"{name!r} is a DG terminal; network buses need other names")
+        b = ctx.mapping(b, key)
+        ctx.check_keys(b, key, {"shunt_Q", "shunt_P"})
+        buses[name] = BusSpec(
+            name=name,
+            shunt_Q=ctx.number(b.get("shunt_Q", 10e3), f"{key}.shunt_Q", positive=True),
+            shunt_P=ctx.number(b.get("shunt_P", 0.0), f"{key}.shunt_P", nonneg=True),
+        )
+    lines_raw = d.get("lines") or []
+    if not isinstance(lines_raw, list):
+        raise ctx.err("network.lines", "must be a list")
+    nodes = set(dgs) | set(buses)
+    lines = []
+    names: set[str] = set()
+    for i, ln in enumerate(lines_raw):
+        key = f"network.lines[{i}]"
+        ln = ctx.mapping(ln, key)
+        ctx.check_keys(ln, key, {"name", "from", "to", "R", "X", "side"}, {"name", "from", "to", "X"})
+        nm = ctx.string(ln["name"], f"{key}.name")
+        if nm in names or nm in nodes:
+            raise ctx.err(f"{key}.name", f"duplicate name {nm!r}")
+        names.add(nm)
+        a, b = ctx.string(ln["from"], f"{key}.from"), ctx.string(ln["to"], f"{key}.to")
+        for k, v in (("from", a), ("to", b)):
+            if v not in nodes:
+                raise ctx.err(f"{key}.{k}", f"unknown bus {v!r}; buses are {sorted(nodes)}")
+        if a == b:
+            raise ctx.err(f"{key}.to", "a line needs two different buses")
+        lines.append(
+            LineSpec(
+                name=nm,
+                from_bus=a,
+                to_bus=b,
+                R=ctx.number(ln.get("R", 0.0), f"{key}.R", nonneg=True),
+                X=ctx.number(ln["X"], f"{key}.X", positive=True),
+                side=ctx.choice(ln.get("side", "hv"), f"{key}.side", IMPEDANCE_SIDES),
+            )
+        )
+    connected = {ln.from_bus for ln in lines} | {ln.to_bus for ln in lines}
+    for b in buses:
+        if b not in connected:
+            raise ctx.err(f"network.buses.{b}", "bus is not connected to any line")
+    pll_raw = ctx.mapping(d.get("pll"), "network.pll")
+    ctx.check_keys(pll_raw, "network.pll", {"bandwidth_hz", "zeta"})
+    pll = PLLSpec(
+        bandwidth_hz=ctx.number(
+            pll_raw.get("bandwidth_hz", 10.0), "network.pll.bandwidth_hz", positive=True
+        ),
+        zeta=ctx.number(pll_raw.get("zeta", 0.7071), "network.pll.zeta", positive=True),
+    )
+    tr_raw = d.get("transformer")
+    if tr_raw is None or tr_raw == "none":
+        tr = TransformerSpec()
+    else:
+        tr_raw = ctx.mapping(tr_raw, "network.transformer")
+        ctx.check_keys(tr_raw, "network.transformer", {"R_pu", "X_pu"})
+        tr = TransformerSpec(
+            R_pu=ctx.number(tr_raw.get("R_pu", 0.0), "network.transformer.R_pu", nonneg=True),
+            X_pu=ctx.number(tr_raw.get("X_pu", 0.0), "network.transformer.X_pu", nonneg=True),
+        )
+        if tr.R_pu or tr.X_pu:
+            for g in dgs:
+                n_lines = sum(g in (ln.from_bus, ln.to_bus) for ln in lines)
+                if n_lines > 1:
+                    raise ctx.err(
+                        "network.transformer",
+                        f"{g} has {n_lines} lines; the transformer impedance is folded into "
+                        "the DG's line, so each DG may have one line only",
+                    )
+    modes = {dg.initial_state for dg in dgs.values()}
+    if len(modes) > 1:
+        raise ctx.err("dgs", "all DGs of a network need the same initial_state")
+    return NetworkSpec(buses=buses, lines=tuple(lines), pll=pll, transformer=tr)
 
 
 _TOP_KEYS = {
@@ -503,6 +673,7 @@ _TOP_KEYS = {
     "measurement_noise",
     "metrics",
     "simulation",
+    "network",
 }
 
 
@@ -542,10 +713,14 @@ def parse_scenario(data: Any, source: str = "<dict>") -> Scenario:
     loads_raw = d.get("loads") or []
     if not isinstance(loads_raw, list):
         raise ctx.err("loads", "must be a list")
-    loads = tuple(_parse_load(ctx, ld, i, tuple(dgs), duration) for i, ld in enumerate(loads_raw))
+    network = _parse_network(ctx, d["network"], dgs) if "network" in d else None
+    bus_names = tuple(network.buses) if network is not None else ()
+    loads = tuple(
+        _parse_load(ctx, ld, i, tuple(dgs), duration, bus_names) for i, ld in enumerate(loads_raw)
+    )
     names = [ld.name for ld in loads]
     for i, n in enumerate(names):
-        if n in names[:i] or n in dgs:
+        if n in names[:i] or n in dgs or n in bus_names:
             raise ctx.err(f"loads[{i}].name", f"duplicate name {n!r}")
 
     nz = ctx.mapping(d.get("measurement_noise"), "measurement_noise")
@@ -586,6 +761,7 @@ def parse_scenario(data: Any, source: str = "<dict>") -> Scenario:
         metrics=metrics,
         substeps=substeps,
         source=source,
+        network=network,
     )
     if win != "auto":
         _check_window(ctx, sc, win)

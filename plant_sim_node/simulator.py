@@ -55,6 +55,16 @@ class Measurement:
         """[v_d, v_q, i_fd, i_fq]: the controllers' state vector."""
         return np.concatenate([self.v_dq, self.i_f_dq])
 
+    @property
+    def p(self) -> float:
+        """Instantaneous three-phase active power into the DG's output [W] (from v, i_o)."""
+        return 1.5 * float(self.v_dq[0] * self.i_o_dq[0] + self.v_dq[1] * self.i_o_dq[1])
+
+    @property
+    def q(self) -> float:
+        """Instantaneous reactive power [var]: 1.5 (v_q i_od - v_d i_oq)."""
+        return 1.5 * float(self.v_dq[1] * self.i_o_dq[0] - self.v_dq[0] * self.i_o_dq[1])
+
 
 @dataclass(frozen=True)
 class _Sub:
@@ -118,6 +128,20 @@ class SimulationLog:
     @property
     def i_o(self):
         return self._per_dg(self._sim._y_buf, 4, 6)
+
+    @property
+    def p(self):
+        """True instantaneous active power [W] at t_k per DG: 1.5 (v_d i_od + v_q i_oq)."""
+        return {g: 1.5 * np.sum(x[:, :2] * self.i_o[g], axis=1) for g, x in self.x.items()}
+
+    @property
+    def q(self):
+        """True instantaneous reactive power [var] at t_k per DG: 1.5 (v_q i_od - v_d i_oq)."""
+        out = {}
+        for g, x in self.x.items():
+            io = self.i_o[g]
+            out[g] = 1.5 * (x[:, 1] * io[:, 0] - x[:, 0] * io[:, 1])
+        return out
 
     @property
     def violation(self):
@@ -225,7 +249,22 @@ class SimulationLog:
 
 
 class MicrogridSimulator:
-    """The true plant of a scenario, advanced one sampling period per step()."""
+    """The true plant of a scenario, advanced one sampling period per step().
+
+    A scenario with a ``network`` section (lines, buses, per-DG frequencies) gives a
+    :class:`plant_sim_node.grid_simulator.GridSimulator`, the same API plus frequencies.
+    """
+
+    _log_class = None  # SimulationLog (set below the class); GridLog for networks
+
+    def __new__(cls, scenario=None, *args, **kwargs):
+        if cls is MicrogridSimulator:
+            sc = load_scenario(scenario) if isinstance(scenario, str) else scenario
+            if getattr(sc, "network", None) is not None:
+                from plant_sim_node.grid_simulator import GridSimulator
+
+                return super().__new__(GridSimulator)
+        return super().__new__(cls)
 
     def __init__(self, scenario: Scenario | str, seed: int = 0, *, force_substep_loop=False):
         if isinstance(scenario, str):
@@ -249,14 +288,10 @@ class MicrogridSimulator:
         self._limits = {g: d.limit_arrays() for g, d in scenario.dgs.items()}
         self._force_loop = force_substep_loop
 
-        self.loads: list[LoadModel] = [
-            make_load(ld, self.nominal_params[ld.bus].v_peak, self.nominal_params[ld.bus].omega_0)
-            for ld in scenario.loads
-        ]
-        self._load_by_name = {ld.name: ld for ld in self.loads}
-        self.network = Network(self.true_params, self.loads)
+        self._build_network()
         net = self.network
         self.n_u = net.n_u
+        self._n_w = self._input_width()  # columns of the per-period input vector
         self._nu_dg = len(self.dg_names)
 
         # --- sub-step plan of one sampling period -------------------------------------
@@ -310,7 +345,7 @@ class MicrogridSimulator:
         # --- buffers --------------------------------------------------------------------
         self._cap = 0
         self._alloc(max(self.n_steps, 1))
-        self.log = SimulationLog(self)
+        self.log = self._log_class(self)
 
         # --- initial state --------------------------------------------------------------
         self.k = 0
@@ -318,11 +353,7 @@ class MicrogridSimulator:
         # last two CPL references per CPL (r_{i-2}, r_{i-1}) for the polynomial hold
         self._r_hist: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         self._apply_events(0, initial=True)
-        z0, U0 = net.initial_state(
-            self._cfg,
-            {g: complex(*self.reference[g]) for g in self.dg_names},
-            {g: scenario.dgs[g].initial_state for g in self.dg_names},
-        )
+        z0, U0 = self._initial_state()
         self._z = z0
         self._U_prev = U0  # the command acting at t = 0 (steady-state input, or zero)
         self._meas_cache: tuple[int, dict] | None = None
@@ -331,6 +362,31 @@ class MicrogridSimulator:
         self._precompute_configurations()
 
     # ------------------------------------------------------------------------------
+    def _build_network(self) -> None:
+        """Load models and the linear network (hook: GridSimulator builds a GridNetwork)."""
+        self.loads: list[LoadModel] = [
+            make_load(ld, self.nominal_params[ld.bus].v_peak, self.nominal_params[ld.bus].omega_0)
+            for ld in self.scenario.loads
+        ]
+        self._load_by_name = {ld.name: ld for ld in self.loads}
+        self.network = Network(self.true_params, self.loads)
+
+    def _initial_state(self):
+        sc = self.scenario
+        return self.network.initial_state(
+            self._cfg,
+            {g: complex(*self.reference[g]) for g in self.dg_names},
+            {g: sc.dgs[g].initial_state for g in self.dg_names},
+        )
+
+    def _input_width(self) -> int:
+        """Size of the per-period input vector: [u_{k-1}; u_k]."""
+        return 2 * self.n_u
+
+    def _sub_input_map(self, blk, sub: _Sub) -> np.ndarray:
+        """Map of the period's input vector onto one sub-step's state increment."""
+        return blk.Gamma_U @ self._sel_mats[sub.sel]
+
     def _alloc(self, cap: int) -> None:
         net = self.network
         no, nu, ns = net.n_out, self.n_u, self.substeps
@@ -354,7 +410,8 @@ class MicrogridSimulator:
         c = k // _NOISE_CHUNK
         while len(self._noise_chunks) <= c:  # drawn in order: deterministic for the seed
             self._noise_chunks.append(
-                self._rng.standard_normal((_NOISE_CHUNK, self.network.n_out)) * self._noise_scale
+                self._rng.standard_normal((_NOISE_CHUNK, self._noise_scale.size))
+                * self._noise_scale
             )
         return self._noise_chunks[c][k % _NOISE_CHUNK]
 
@@ -434,9 +491,9 @@ class MicrogridSimulator:
             c_i = G0 + G1 / a + Hf2 / (a * (a + b))
             c_im1 = -G1 / a - Hf2 / (a * (a + b)) - Hf2 / (b * (a + b))
             c_im2 = Hf2 / (b * (a + b))
-            subs.append((blk.Phi, blk.Gamma_U @ self._sel_mats[sub.sel], c_i, c_im1, c_im2))
+            subs.append((blk.Phi, self._sub_input_map(blk, sub), c_i, c_im1, c_im2))
         GU_all = np.vstack([s[1] for s in subs])  # (n_subs*n, 2 n_u)
-        n, nu2, ns = net.n, 2 * self.n_u, self.substeps
+        n, nu2, ns = net.n, self._n_w, self.substeps
         nrc = 2 * len(cpl)
         S = np.hstack([np.eye(n), np.zeros((n, nu2))])
         Sr = np.zeros((n, (nsub + 2) * nrc))  # R = [r_{-2}, r_{-1}, r_0, ..., r_{nsub-1}]
@@ -510,8 +567,18 @@ class MicrogridSimulator:
         self._meas_cache = (self.k, out)
         return out
 
-    def step(self, u: dict) -> None:
-        """Apply the commands u[dg] (dq inverter voltage, V) computed at k; advance to k+1."""
+    def step(self, u: dict, frequencies: dict | None = None) -> None:
+        """Apply the commands u[dg] (dq inverter voltage, V) computed at k; advance to k+1.
+
+        ``frequencies`` ({dg: Hz}) needs a scenario with a ``network`` section (GridSimulator);
+        here only f_0 itself is accepted (the frames rotate at omega_0)."""
+        if frequencies:
+            for g, f in frequencies.items():
+                if f != self.f_0:
+                    raise ValueError(
+                        f"step(): frequency {f!r} for {g!r}: DG frequencies other than f_0 "
+                        "need a scenario with a 'network' section"
+                    )
         k = self.k
         if k >= self._cap:
             self._alloc(2 * self._cap)
@@ -640,3 +707,6 @@ class MicrogridSimulator:
                 hist[ld.name] = (h[1], r)
             z = znew
         self._z = z
+
+
+MicrogridSimulator._log_class = SimulationLog

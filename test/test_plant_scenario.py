@@ -15,7 +15,12 @@ from plant_sim_node.scenario import (
     parse_scenario,
 )
 
-SHIPPED = sorted(p.stem for p in (config_dir() / "scenarios").glob("*.yaml"))
+# single-DG scenarios (the multi-DG network ones are checked in test_multi_dg_network.py)
+SHIPPED = sorted(
+    p.stem
+    for p in (config_dir() / "scenarios").glob("*.yaml")
+    if "network" not in (yaml.safe_load(p.read_text()) or {})
+)
 TABLE2 = {
     "table2-5-7-11-thd30.83": ((5, 7, 11), 30.83),
     "table2-5-7-11-thd41.69": ((5, 7, 11), 41.69),

@@ -101,6 +101,54 @@ def figures(rec: RunRecord, out: Path) -> list[str]:
             ax.legend(fontsize=7, ncol=2)
             ax.grid(alpha=0.3)
             names.append(_save(fig, out, f"{dg}_tube_margins.png"))
+    if "droop" in rec.meta:
+        names += droop_figures(rec, out)
+    return names
+
+
+def droop_figures(rec: RunRecord, out: Path) -> list[str]:
+    """Multi-DG runs: instantaneous and filtered P, Q of every DG (paper Fig. Droop) and the
+    load-bus voltage and frequency with the DG frequencies (paper Fig. VF)."""
+    plt = _plt()
+    ms = 1e3
+    dgs = rec.meta.get("network", {}).get("dgs") or sorted(rec.dgs)
+    fig, axs = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for i, dg in enumerate(dgs):
+        d = rec.dgs[dg]
+        t = d["t"] * ms
+        for ax, inst, filt, unit in ((axs[0], "p", "p_filt", 1e3), (axs[1], "q", "q_filt", 1e3)):
+            if inst in d:
+                ax.plot(t, d[inst] / unit, lw=0.5, alpha=0.45, color=f"C{i}")
+            if filt in d:
+                ax.plot(t, d[filt] / unit, lw=1.4, color=f"C{i}", label=f"{dg} (10 Hz LPF)")
+    for ax, lab in zip(axs, ("P [kW]", "Q [kvar]"), strict=True):
+        _mark_events(ax, rec.events)
+        ax.set_ylabel(lab)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="lower right", fontsize=8)
+    axs[0].set_title("instantaneous (thin) and filtered (thick) powers of the DGs")
+    axs[1].set_xlabel("t [ms]")
+    names = [_save(fig, out, "droop_powers.png")]
+    buses = rec.meta.get("network", {}).get("buses", [])
+    if buses and "bus.t" in rec.fine:
+        tb = rec.fine["bus.t"] * ms
+        fig, axs = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+        v_rated = float(rec.meta["droop"][dgs[0]]["V_base"]) * np.sqrt(2.0 / 3.0)
+        for b in buses:
+            axs[0].plot(tb, rec.fine[f"bus.{b}.v_mag"] / v_rated, lw=0.9, label=f"{b} |v|")
+            axs[1].plot(tb, rec.fine[f"bus.{b}.f_hz"], lw=1.2, label=f"{b} (PLL)")
+        for i, dg in enumerate(dgs):
+            axs[1].plot(rec.dgs[dg]["t"] * ms, rec.dgs[dg]["f_hz"], lw=0.8, ls="--",
+                        color=f"C{i + 1}", label=f"{dg} droop f")
+        axs[0].set_ylabel("voltage [pu]")
+        axs[1].set_ylabel("frequency [Hz]")
+        for ax in axs:
+            _mark_events(ax, rec.events)
+            ax.grid(alpha=0.3)
+            ax.legend(loc="lower left", fontsize=8)
+        axs[0].set_title("load-bus voltage and frequency")
+        axs[1].set_xlabel("t [ms]")
+        names.append(_save(fig, out, "load_bus_voltage_frequency.png"))
     return names
 
 
@@ -158,9 +206,41 @@ def write_report(rec: RunRecord, summary: dict[str, Any], out: Path, figs: list[
                       "| constraint | mean | min | max |", "|---|---|---|---|"]
             for k, v in s["tube"].items():
                 lines.append(f"| {k} | {v['mean']:.3f} | {v['min']:.3f} | {v['max']:.3f} |")
+    lines += _sharing_lines(summary)
     lines += ["", f"THD window: {summary['dgs'][next(iter(summary['dgs']))]['thd_window_s']} s"
               if summary["dgs"] else "", "", "## Figures", ""]
     lines += [f"![{f}]({f})" for f in figs]
     path = out / "report.md"
     path.write_text("\n".join(lines) + "\n")
     return path
+
+
+def _sharing_lines(summary: dict[str, Any]) -> list[str]:
+    """Multi-DG runs: the power-sharing table (steady state after the last event)."""
+    sh = summary.get("sharing")
+    if not sh:
+        return []
+
+    def fl(v, nd=4):
+        if isinstance(v, list):
+            return ", ".join(_fmt(x, nd) for x in v)
+        return _fmt(v, nd)
+
+    lines = ["", f"## Power sharing (steady state {sh['window_s']} s)", "",
+             f"- P ratio {fl(sh['p_ratio'])} (expected m2/m1 {fl(sh['p_ratio_expected'])})",
+             f"- Q ratio {fl(sh['q_ratio'])} (expected n2/n1 {fl(sh['q_ratio_expected'])})", "",
+             "| DG | P [kW] | Q [kvar] | f [Hz] | f - droop line [Hz] |", "|---|---|---|---|---|"]
+    for dg, v in sh["per_dg"].items():
+        lines.append(
+            f"| {dg} | {_fmt(v['p_w'] / 1e3 if v['p_w'] is not None else None, 1)} | "
+            f"{_fmt(v['q_var'] / 1e3 if v['q_var'] is not None else None, 1)} | "
+            f"{_fmt(v['f_hz'], 4)} | {_fmt(v['f_minus_droop_line_hz'], 5)} |"
+        )
+    for b, v in summary.get("network", {}).get("buses", {}).items():
+        lines.append("")
+        lines.append(
+            f"Load bus {b}: {_fmt(v['v_pu'], 4)} pu, {_fmt(v['f_hz'], 4)} Hz, voltage THD "
+            f"{_fmt(v['thd_percent'], 2)} % (range {_fmt(v['v_pu_min'], 3)}..{_fmt(v['v_pu_max'], 3)} "
+            f"pu, {_fmt(v['f_hz_min'], 3)}..{_fmt(v['f_hz_max'], 3)} Hz)"
+        )
+    return lines

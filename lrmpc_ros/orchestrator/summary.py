@@ -109,4 +109,11 @@ def summarize(rec: RunRecord, status: str = "ok", **timing: float) -> dict[str, 
         s["wall_per_step_ms"] = 1e3 * s["wall_time_s"] / n_steps
         s["real_time_factor"] = s["sim_time_s"] / s["wall_time_s"] if s["wall_time_s"] > 0 else None
     s["dgs"] = {dg: summarize_dg(rec, dg) for dg in sorted(rec.dgs)}
+    if "droop" in meta:  # multi-DG network run: power sharing, per-event powers, load bus
+        from droop_node.sharing import network_summary
+
+        net = network_summary(rec)
+        for dg, extra in net.pop("dg_updates").items():  # THD at the droop frequency
+            s["dgs"][dg].update(extra)
+        s.update(net)
     return s

@@ -1,0 +1,379 @@
+"""N DGs on a network: state layout, matrices and exact discretisation in a common frame.
+
+Formulation (docs/multi_dg.md). Every state is written in ONE common dq frame rotating at
+the nominal omega_0 (angle theta_0 = omega_0 t), whatever the DGs' droop frequencies are:
+
+* per DG: its LC filter (capacitor voltage v, inductor current i_f; true R_f, L_f, C_f),
+* per network bus: the voltage of its shunt capacitor C_b (+ optional conductance),
+* per line: its current (series R-L, positive from ``from`` to ``to``),
+* per load: its states as in the single-DG simulator (loads.py), stamped at its bus.
+
+Writing an inductor or a capacitor in a frame rotating at omega_0 is exact for any actual
+frequency (the frame speed only appears in the j omega_0 L, j omega_0 C terms), so the
+linear part is LTI and independent of the DGs' frequencies:
+
+    dz/dt = A(cfg) z + B U^c + G r,       U^c = inverter voltages in the common frame
+
+DG i's own (droop) frame has angle theta_i = theta_0 + delta_i, delta_i' = 2 pi (f_i - f_0);
+its command u_i (own dq) appears in the common frame as U^c_i = R(delta_i) u_i, and its
+measurements are rotated back by R(-delta_i) (simulator). Over one period the frequency is
+held, so R(delta_i(t)) = R(delta_k) R(dw tau); the simulator expands R(dw tau) to second
+order (I + dw tau J - (dw tau)^2 / 2 I) and integrates the polynomial inputs exactly:
+``discrete`` returns the moments int e^{A(h-s)} B s^m ds, m = 0, 1, 2 (error of the
+truncation (dw T_s)^3 / 6 ~ 1e-10 relative at a 0.5 Hz deviation).
+
+Line impedances are given in ohm on the 13.8 kV side (``side: hv``, Table I) and referred to
+the 600 V side by (600/13800)^2; all voltages and currents of the model are 600 V-side
+quantities. Each DG's transformer is ideal but for an optional leakage impedance
+(``network.transformer``, per unit on the DG's rating) added in series to the DG's line; its
+Y/Delta 30 degree shift is the same for every DG and is left out (it only relabels the angle
+of the 13.8 kV quantities).
+"""
+
+from __future__ import annotations
+
+import cmath
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+from lrmpc_ros.model.params import DGParameters
+from plant_sim_node.loads import (
+    I2,
+    J2,
+    ConstantImpedanceLoad,
+    ConstantPowerLoad,
+    HarmonicLoad,
+    LoadModel,
+)
+from plant_sim_node.network import N_OUT_PER_DG, DiscreteBlock
+from plant_sim_node.scenario import NetworkSpec
+
+
+@dataclass(frozen=True)
+class GridBlock(DiscreteBlock):
+    """DiscreteBlock plus the input moments Gamma_U1 = int e^{A(h-s)} B s ds and
+    Gamma_U2 = int e^{A(h-s)} B s^2 ds over the sub-step."""
+
+    Gamma_U1: np.ndarray = None
+    Gamma_U2: np.ndarray = None
+
+
+@dataclass(frozen=True)
+class Line:
+    name: str
+    from_bus: str
+    to_bus: str
+    R: float  # [ohm], 600 V side
+    L: float  # [H], 600 V side
+
+
+def rot(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s], [s, c]])
+
+
+class GridNetwork:
+    """State layout and matrices of N DGs, network buses, lines and loads (common frame)."""
+
+    def __init__(
+        self, dgs: dict[str, DGParameters], loads: list[LoadModel], spec: NetworkSpec | None
+    ):
+        if not dgs:
+            raise ValueError("at least one DG")
+        self.dg_names = tuple(dgs)
+        self.dg_params = dict(dgs)
+        omegas = {p.omega_0 for p in dgs.values()}
+        if len(omegas) != 1:
+            raise ValueError("all DGs must share f_0 (the common frame's speed)")
+        self.omega = omegas.pop()
+        first = next(iter(dgs.values()))
+        self.v_rated = first.v_peak
+        self.V_ll = first.V_base
+        ratio2 = first.transformer_ratio**2
+        buses = spec.buses if spec is not None else {}
+        self.bus_names = tuple(buses)
+        w = self.omega
+        # shunt: Q = V_LL^2 omega C (capacitive var at rated voltage); G = P / V_LL^2
+        self.bus_C = {b: bs.shunt_Q / (self.V_ll**2 * w) for b, bs in buses.items()}
+        self.bus_G = {b: bs.shunt_P / self.V_ll**2 for b, bs in buses.items()}
+        self.lines: list[Line] = []
+        tr = spec.transformer if spec is not None else None
+        for ln in spec.lines if spec is not None else ():
+            k = ratio2 if ln.side == "hv" else 1.0
+            R, L = ln.R * k, ln.X * k / w
+            for end in (ln.from_bus, ln.to_bus):
+                if tr is not None and end in self.dg_params:
+                    zb = self.dg_params[end].z_base
+                    R += tr.R_pu * zb
+                    L += tr.X_pu * zb / w
+            self.lines.append(Line(ln.name, ln.from_bus, ln.to_bus, R, L))
+        self.loads = list(loads)
+        nodes = set(self.dg_names) | set(self.bus_names)
+        self.slices: dict[str, slice] = {}
+        n = 0
+        for g in self.dg_names:
+            for suffix in ("v", "i_f"):
+                self.slices[f"{g}.{suffix}"] = slice(n, n + 2)
+                n += 2
+        for b in self.bus_names:
+            self.slices[f"{b}.v"] = slice(n, n + 2)
+            n += 2
+        for ln in self.lines:
+            self.slices[f"{ln.name}.i"] = slice(n, n + 2)
+            n += 2
+        for ld in self.loads:
+            if ld.bus not in nodes:
+                raise ValueError(f"load {ld.name!r}: unknown bus {ld.bus!r}")
+            for suffix in ld.state_names:
+                self.slices[f"{ld.name}.{suffix}"] = slice(n, n + 2)
+                n += 2
+        self.n = n
+        self.n_u = 2 * len(self.dg_names)
+        self.r_slices: dict[str, slice] = {}
+        m = 0
+        for ld in self.loads:
+            if ld.n_inputs:
+                self.r_slices[ld.name] = slice(m, m + ld.n_inputs)
+                m += ld.n_inputs
+        self.n_r = m
+        self.n_out_dg = N_OUT_PER_DG * len(self.dg_names)
+        self.n_out = self.n_out_dg + 2 * len(self.bus_names)
+        self.nonlinear_loads = [ld for ld in self.loads if ld.n_inputs]
+        self._cont_cache: dict[frozenset, tuple] = {}
+        self._disc_cache: dict[tuple, GridBlock] = {}
+
+    # ------------------------------------------------------------------------------
+    def own_slices(self, ld: LoadModel) -> dict[str, slice]:
+        return {s: self.slices[f"{ld.name}.{s}"] for s in ld.state_names}
+
+    def bus_out_index(self, bus: str) -> int:
+        """Row of the bus voltage (2 rows) in the output vector."""
+        return self.n_out_dg + 2 * self.bus_names.index(bus)
+
+    def harmonic_components(self, ld: HarmonicLoad) -> list[tuple[slice, int]]:
+        """(state slice, multiplier) per exosystem component: a shift Delta of the load's
+        reference angle rotates that component's dq phasor by multiplier * Delta
+        (+h for positive-sequence orders and the fundamental, -h for negative sequence)."""
+        out = []
+        for suffix, nspeed, _ in ld.components:
+            h = 1 if suffix == "w1" else int(suffix[1:])
+            out.append((self.slices[f"{ld.name}.{suffix}"], h if nspeed >= 0 else -h))
+        return out
+
+    def continuous(self, cfg: frozenset):
+        """(A_c, B_c, G_c, C_out) for the set cfg of connected load names (common frame)."""
+        key = frozenset(cfg)
+        hit = self._cont_cache.get(key)
+        if hit is not None:
+            return hit
+        n, w = self.n, self.omega
+        A = np.zeros((n, n))
+        B = np.zeros((n, self.n_u))
+        G = np.zeros((n, self.n_r))
+        C_out = np.zeros((self.n_out, n))
+        nodes = self.dg_names + self.bus_names
+        C_io = {b: np.zeros((2, n)) for b in nodes}  # current drawn by the loads at bus b
+        for ld in self.loads:
+            ld.stamp(
+                A, G, C_io[ld.bus], self.own_slices(ld), self.slices[f"{ld.bus}.v"],
+                self.r_slices.get(ld.name), ld.name in key,
+            )
+        # current leaving each node into the lines
+        C_line = {b: np.zeros((2, n)) for b in nodes}
+        for ln in self.lines:
+            s = self.slices[f"{ln.name}.i"]
+            C_line[ln.from_bus][:, s] += I2
+            C_line[ln.to_bus][:, s] -= I2
+            sa, sb = self.slices[f"{ln.from_bus}.v"], self.slices[f"{ln.to_bus}.v"]
+            A[s, sa] += I2 / ln.L
+            A[s, sb] -= I2 / ln.L
+            A[s, s] += -w * J2 - (ln.R / ln.L) * I2
+        for j, g in enumerate(self.dg_names):
+            p = self.dg_params[g]
+            sv, sf = self.slices[f"{g}.v"], self.slices[f"{g}.i_f"]
+            i_o = C_io[g] + C_line[g]
+            A[sv, sv] += -w * J2
+            A[sv, sf] += I2 / p.C_f
+            A[sv, :] -= i_o / p.C_f
+            A[sf, sv] += -I2 / p.L_f
+            A[sf, sf] += -w * J2 - (p.R_f / p.L_f) * I2
+            B[sf, 2 * j : 2 * j + 2] = I2 / p.L_f
+            o = N_OUT_PER_DG * j
+            C_out[o : o + 2, sv] = I2
+            C_out[o + 2 : o + 4, sf] = I2
+            C_out[o + 4 : o + 6, :] = i_o
+        for b in self.bus_names:
+            sv = self.slices[f"{b}.v"]
+            C = self.bus_C[b]
+            A[sv, sv] += -w * J2 - (self.bus_G[b] / C) * I2
+            A[sv, :] -= (C_io[b] + C_line[b]) / C
+            o = self.bus_out_index(b)
+            C_out[o : o + 2, sv] = I2
+        out = (A, B, G, C_out)
+        self._cont_cache[key] = out
+        return out
+
+    def discrete(self, cfg: frozenset, h: float) -> GridBlock:
+        """Exact sub-step maps over length h for polynomial inputs (U and r of degree <= 2):
+        one Van Loan exponential of [[A, [B G], 0, 0], [0, 0, I, 0], [0, 0, 0, I], 0] h."""
+        key = (frozenset(cfg), round(h * 1e12))
+        hit = self._disc_cache.get(key)
+        if hit is not None:
+            return hit
+        A, B, G, _ = self.continuous(cfg)
+        n, mu, mr = self.n, self.n_u, self.n_r
+        m = mu + mr
+        N = n + 3 * m
+        M = np.zeros((N, N))
+        M[:n, :n] = A
+        M[:n, n : n + mu] = B
+        M[:n, n + mu : n + m] = G
+        M[n : n + m, n + m : n + 2 * m] = np.eye(m)
+        M[n + m : n + 2 * m, n + 2 * m :] = np.eye(m)
+        F = expm(M * h)
+        g0, g1, g2 = F[:n, n : n + m], F[:n, n + m : n + 2 * m], 2.0 * F[:n, n + 2 * m :]
+        blk = GridBlock(
+            F[:n, :n].copy(),
+            g0[:, :mu].copy(),
+            g0[:, mu:].copy(),
+            g1[:, mu:].copy(),
+            g2[:, mu:].copy(),
+            Gamma_U1=g1[:, :mu].copy(),
+            Gamma_U2=g2[:, :mu].copy(),
+        )
+        self._disc_cache[key] = blk
+        return blk
+
+    # ------------------------------------------------------------------------------
+    def _load_current_parts(self, ld: LoadModel):
+        """(admittance y, injection function of (v, ref angle)) of a load's fundamental."""
+        if isinstance(ld, ConstantImpedanceLoad):
+            return ld.steady_current(1.0 + 0j), None
+        if isinstance(ld, HarmonicLoad):
+            if ld.spec.fundamental == "impedance":
+                return ld.impedance.steady_current(1.0 + 0j), None
+            i1 = ld.components[0][2]
+            return 0j, (lambda v, ang, i1=i1: i1 * cmath.exp(1j * ang))
+        if isinstance(ld, ConstantPowerLoad):
+            return 0j, (lambda v, ang, ld=ld: ld.steady_current(v))
+        raise TypeError(f"no steady-state model for load {ld.name!r}")
+
+    def solve_phasors(self, cfg: frozenset, v_dg: dict[str, complex], tol=1e-12, max_iter=200):
+        """Fundamental steady state at omega_0 with the DG terminal voltages given.
+
+        Returns (bus voltages {bus: V}, line currents {line: I}). Linear loads enter the nodal
+        admittance matrix; current-source fundamentals (referred to their bus angle) and
+        constant-power loads are injections, found by fixed-point iteration."""
+        w = self.omega
+        nb = len(self.bus_names)
+        idx = {b: i for i, b in enumerate(self.bus_names)}
+        Y = np.zeros((nb, nb), dtype=complex)
+        rhs0 = np.zeros(nb, dtype=complex)
+        for b in self.bus_names:
+            Y[idx[b], idx[b]] += self.bus_G[b] + 1j * w * self.bus_C[b]
+        for ln in self.lines:
+            y = 1.0 / complex(ln.R, w * ln.L)
+            for a, c in ((ln.from_bus, ln.to_bus), (ln.to_bus, ln.from_bus)):
+                if a in idx:
+                    Y[idx[a], idx[a]] += y
+                    if c in idx:
+                        Y[idx[a], idx[c]] -= y
+                    else:
+                        rhs0[idx[a]] += y * v_dg[c]
+        inj = []
+        for ld in self.loads:
+            if ld.bus not in idx or ld.name not in cfg:
+                continue
+            y, f = self._load_current_parts(ld)
+            Y[idx[ld.bus], idx[ld.bus]] += y
+            if f is not None:
+                inj.append((idx[ld.bus], f))
+        V = np.linalg.solve(Y, rhs0) if nb else np.zeros(0, dtype=complex)
+        for _ in range(max_iter if inj else 0):
+            rhs = rhs0.copy()
+            for i, f in inj:
+                rhs[i] -= f(V[i], cmath.phase(V[i]) if abs(V[i]) > 0 else 0.0)
+            V_new = np.linalg.solve(Y, rhs)
+            done = np.max(np.abs(V_new - V)) < tol * self.v_rated
+            V = V_new
+            if done:
+                break
+        buses = {b: complex(V[idx[b]]) for b in self.bus_names}
+        allv = {**{g: complex(v_dg[g]) for g in self.dg_names}, **buses}
+        lines = {
+            ln.name: (allv[ln.from_bus] - allv[ln.to_bus]) / complex(ln.R, w * ln.L)
+            for ln in self.lines
+        }
+        return buses, lines
+
+    def initial_state(self, cfg: frozenset, v_init: dict[str, complex], mode: str):
+        """Initial z, inverter voltages U (own frames = common frame at t = 0) and the
+        reference angle of every harmonic load ({name: angle}).
+
+        'steady_state': DG terminals at v_init, the network and the loads connected at t = 0
+        at their fundamental steady state (solve_phasors), filter currents and inverter
+        voltages from the filters' steady-state equations (true parameters). Harmonic
+        exosystems start at their phase at t = 0, rotated to their bus' voltage angle.
+        'zero': everything zero (exosystems at their phase, reference angle 0)."""
+        z = np.zeros(self.n)
+        U = np.zeros(self.n_u)
+        w = self.omega
+        angles: dict[str, float] = {}
+        for ld in self.loads:
+            init_exo = getattr(ld, "initial_exo", None)
+            if init_exo is not None:
+                for s, val in init_exo().items():
+                    z[self.slices[f"{ld.name}.{s}"]] = (val.real, val.imag)
+                angles[ld.name] = 0.0
+        if mode != "steady_state":
+            return z, U, angles
+        buses, lines = self.solve_phasors(cfg, v_init)
+        allv = {**{g: complex(v_init[g]) for g in self.dg_names}, **buses}
+        for b, v in buses.items():
+            z[self.slices[f"{b}.v"]] = (v.real, v.imag)
+        for ln in self.lines:
+            i = lines[ln.name]
+            z[self.slices[f"{ln.name}.i"]] = (i.real, i.imag)
+        i_load = dict.fromkeys(allv, 0j)
+        for ld in self.loads:
+            v = allv[ld.bus]
+            if isinstance(ld, HarmonicLoad):
+                ang = cmath.phase(v) if ld.bus in buses and abs(v) > 0 else 0.0
+                angles[ld.name] = ang
+                for sl, mult in self.harmonic_components(ld):
+                    z[sl] = rot(mult * ang) @ z[sl]
+            if ld.name not in cfg:
+                continue
+            if isinstance(ld, HarmonicLoad):
+                i_load[ld.bus] += self._harmonic_fundamental(ld, v, angles[ld.name])
+                if "i1" in ld.state_names:
+                    val = ld.impedance.steady_current(v)
+                    z[self.slices[f"{ld.name}.i1"]] = (val.real, val.imag)
+                continue
+            i_load[ld.bus] += ld.steady_current(v)
+            for s, val in ld.steady_states(v).items():
+                z[self.slices[f"{ld.name}.{s}"]] = (val.real, val.imag)
+        for j, g in enumerate(self.dg_names):
+            p = self.dg_params[g]
+            v = allv[g]
+            i_o = i_load[g]
+            for ln in self.lines:
+                if ln.from_bus == g:
+                    i_o += lines[ln.name]
+                elif ln.to_bus == g:
+                    i_o -= lines[ln.name]
+            i_f = i_o + 1j * w * p.C_f * v
+            u = v + complex(p.R_f, w * p.L_f) * i_f
+            z[self.slices[f"{g}.v"]] = (v.real, v.imag)
+            z[self.slices[f"{g}.i_f"]] = (i_f.real, i_f.imag)
+            U[2 * j : 2 * j + 2] = (u.real, u.imag)
+        return z, U, angles
+
+    @staticmethod
+    def _harmonic_fundamental(ld: HarmonicLoad, v: complex, ang: float) -> complex:
+        if ld.spec.fundamental == "impedance":
+            return ld.impedance.steady_current(v)
+        return ld.components[0][2] * cmath.exp(1j * ang)
