@@ -31,6 +31,11 @@ setup(
     entry_points={
         "console_scripts": [
             "lrmpc-launch = lrmpc_ros.orchestrator.cli:main",
+            "lrmpc-monitor = lrmpc_ros.monitor.cli:main",
+            "lrmpc-report = lrmpc_ros.report_cli:main",
+            "plant_sim = plant_sim_node.node:main",
+            "gp_estimator = lrmpc_ros.nodes.gp_node:main",
+            "lrmpc = lrmpc_ros.nodes.lrmpc_node:main",
         ],
     },
 )

@@ -233,6 +233,16 @@ def alive(pid: int) -> bool:
             return False
 
 
+def cpu_seconds(pid: int) -> float | None:
+    """User + system CPU time of a process so far (from /proc), None if unavailable."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            rest = f.read().rsplit(")", 1)[1].split()
+        return (int(rest[11]) + int(rest[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
+
+
 def group_members(pgid: int) -> list[int]:
     """PIDs (not zombies) whose process group is ``pgid`` (scans /proc)."""
     out = []

@@ -33,11 +33,13 @@ from typing import Any, Protocol
 import numpy as np
 
 from lrmpc_ros.orchestrator.inprocess import attach_plant_log, run_meta
-from lrmpc_ros.orchestrator.processes import NodeLaunch, ProcessSet, child_env
+from lrmpc_ros.orchestrator.processes import NodeLaunch, ProcessSet, child_env, cpu_seconds
 from lrmpc_ros.orchestrator.progress import Progress
 from lrmpc_ros.orchestrator.record import STATUS_CODES, DGRecorder, RunRecord
 
 DEFAULT_DOMAIN_ID = 42
+#: plant_truth fields that are boolean in the simulator's log (sent as 0.0 / 1.0)
+BOOL_FIELDS = ("saturated", "violation")
 
 
 class RunFailed(RuntimeError):
@@ -45,7 +47,10 @@ class RunFailed(RuntimeError):
 
 
 class Tap(Protocol):
-    """Receives recorded traffic (e.g. a rosbag2 writer): topic, type name, CDR bytes."""
+    """Receives recorded traffic (e.g. a rosbag2 writer): topic, type name, CDR bytes and
+    the receive time [ns, wall clock]. It gets the recorder's own topics (controller
+    status, plant truth) plus the extra ``topics()`` it asks for, subscribed raw. The
+    caller that made the tap closes it (after adding the run's timing, say)."""
 
     def topics(self) -> list[tuple[str, str]]: ...  # extra (topic, 'pkg/msg/Type') to subscribe
 
@@ -62,7 +67,8 @@ class RosOptions:
     real_time_factor: float = 0.1  # free mode
     plant_timeout_s: float = 5.0  # lockstep: command timeout
     estimate_timeout_s: float = 1.0  # lrmpc: wait for the GP estimate
-    clock_every_steps: int = 1
+    clock_every_steps: int = 4  # /clock at 1 kHz of simulated time
+    truth_every_steps: int = 10  # steps per plant_truth block
     startup_timeout_s: float = 120.0  # all nodes up and matched
     stall_timeout_s: float = 60.0  # no step recorded for this long -> failed
     drain_timeout_s: float = 10.0  # after /plant/done, wait for the last rows
@@ -81,6 +87,8 @@ class RosRunResult:
     pids: list[int] = field(default_factory=list)
     exit_codes: dict[str, int | None] = field(default_factory=dict)
     ros: dict[str, Any] = field(default_factory=dict)  # node counters, missed steps, ...
+    cpu_s: dict[str, float | None] = field(default_factory=dict)  # CPU time during the run
+    tmp_dir: str = ""  # params files (removed at the end)
 
 
 # ------------------------------------------------------------------------------------
@@ -107,6 +115,7 @@ def plan_nodes(scenario, scenario_arg: str, controller: str, seed: int,
             "real_time_factor": float(opt.real_time_factor),
             "autostart": False,
             "clock_every_steps": int(opt.clock_every_steps),
+            "truth_every_steps": int(opt.truth_every_steps),
             "use_sim_time": False,
         },
     )]
@@ -186,7 +195,9 @@ def make_collector(dgs, n_steps: int, context=None, taps=()):
             self.dgs = tuple(dgs)
             self.n_steps = n_steps
             self.status_msgs = {dg: {} for dg in self.dgs}
-            self.truth_msgs = {dg: {} for dg in self.dgs}
+            self.truth_msgs = {dg: {} for dg in self.dgs}  # first step of a block -> msg
+            self.truth_steps = dict.fromkeys(self.dgs, 0)
+            self.status_steps = dict.fromkeys(self.dgs, 0)
             self.done: DiagnosticStatus | None = None
             self.diag: dict[str, dict[str, str]] = {}
             self.ready: dict[str, bool] = {}
@@ -195,28 +206,41 @@ def make_collector(dgs, n_steps: int, context=None, taps=()):
             for dg in self.dgs:
                 self.subs.append(self.create_subscription(
                     JointState, M.dg_topic(dg, M.STATUS),
-                    lambda msg, dg=dg: self._store(self.status_msgs[dg], msg), qos.RECORD))
+                    lambda msg, dg=dg: self._store_status(dg, msg), qos.RECORD))
                 self.subs.append(self.create_subscription(
                     JointState, M.dg_topic(dg, M.TRUTH),
-                    lambda msg, dg=dg: self._store(self.truth_msgs[dg], msg), qos.RECORD))
+                    lambda msg, dg=dg: self._store_truth(dg, msg), qos.RECORD))
             self.subs.append(self.create_subscription(DiagnosticStatus, M.DONE, self._on_done,
                                                       qos.LATCHED))
             self.create_subscription(DiagnosticArray, M.DIAGNOSTICS, self._on_diag,
                                      qos.DIAGNOSTICS)
             self.pub_start = self.create_publisher(Empty, M.START, qos.LATCHED)
+            for tap in self.taps:  # extra topics a tap wants, raw (serialized) as they come
+                for topic, msgtype in tap.topics():
+                    self.create_subscription(
+                        _msg_class(msgtype), topic,
+                        lambda data, topic=topic, msgtype=msgtype, tap=tap: tap.write(
+                            topic, msgtype, data, time.time_ns()),
+                        qos_for(topic), raw=True)
             self._serialize = serialize_message
-            self._tap_types = {}
 
-        def _store(self, store: dict, msg) -> None:
-            store[int(msg.position[0])] = msg
+        def _store_truth(self, dg: str, msg) -> None:
+            self.truth_steps[dg] += M.block_length(msg.name)
+            self.truth_msgs[dg][int(msg.position[0])] = msg
             if self.taps:
-                self._tap(msg)
+                self._tap(M.dg_topic(dg, M.TRUTH), msg)
 
-        def _tap(self, msg) -> None:  # pragma: no cover - hook for a bag writer
+        def _store_status(self, dg: str, msg) -> None:
+            self.status_steps[dg] += M.block_length(msg.name)
+            self.status_msgs[dg][int(msg.position[0])] = msg
+            if self.taps:
+                self._tap(M.dg_topic(dg, M.STATUS), msg)
+
+        def _tap(self, topic: str, msg) -> None:
             data = self._serialize(msg)
-            t = msg.header.stamp
+            t_ns = time.time_ns()  # receive time, like ros2 bag record
             for tap in self.taps:
-                tap.write("", "sensor_msgs/msg/JointState", data, t.sec * 10**9 + t.nanosec)
+                tap.write(topic, "sensor_msgs/msg/JointState", data, t_ns)
 
         def _on_done(self, msg) -> None:
             self.done = msg
@@ -232,7 +256,7 @@ def make_collector(dgs, n_steps: int, context=None, taps=()):
             return all(s.get_publisher_count() >= 1 for s in self.subs)
 
         def steps_recorded(self) -> int:
-            return min(min(len(self.status_msgs[dg]), len(self.truth_msgs[dg]))
+            return min(min(self.status_steps[dg], self.truth_steps[dg])
                        for dg in self.dgs) if self.dgs else 0
 
         def complete(self) -> bool:
@@ -250,6 +274,32 @@ def make_collector(dgs, n_steps: int, context=None, taps=()):
     return RunCollector()
 
 
+def _msg_class(msgtype: str):
+    """'sensor_msgs/msg/JointState' -> the message class."""
+    import importlib
+
+    pkg, kind, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+
+
+def qos_for(topic: str):
+    """The QoS this project publishes ``topic`` with (to subscribe compatibly)."""
+    from lrmpc_ros.nodes import messages as M
+    from lrmpc_ros.nodes import qos
+
+    if topic == M.CLOCK:
+        return qos.CLOCK
+    if topic == M.DIAGNOSTICS:
+        return qos.DIAGNOSTICS
+    if topic in (M.START, M.DONE):
+        return qos.LATCHED
+    if topic.endswith("/" + M.REFERENCE):
+        return qos.REFERENCE
+    if topic.endswith(("/" + M.MEASUREMENT, "/" + M.COMMAND, "/" + M.ESTIMATE)):
+        return qos.LOCKSTEP
+    return qos.RECORD
+
+
 def done_values(done) -> dict[str, str]:
     return {kv.key: kv.value for kv in done.values} if done is not None else {}
 
@@ -261,48 +311,49 @@ def build_record(collector, scenario, controller: str, seed: int) -> tuple[RunRe
     codec = M.RowCodec()
     dgs = collector.dgs
     done = done_values(collector.done)
-    # steps every DG's truth covers contiguously from 0
+    # per-step truth rows, unpacked from the blocks; steps covered contiguously from 0
     n = collector.n_steps
+    truth_rows = {}
     for dg in dgs:
-        tm = collector.truth_msgs[dg]
+        rows = [r for _, msg in sorted(collector.truth_msgs[dg].items())
+                for r in M.unstack_rows(codec.decode(msg.name, M.values_of(msg)))]
         m = 0
-        while m in tm:
+        while m < len(rows) and int(rows[m]["step"]) == m:
             m += 1
+        truth_rows[dg] = rows[:m]
         n = min(n, m)
     recorders = {}
-    ros_flags: dict[str, dict[str, np.ndarray]] = {}
     per_step: dict[str, dict[str, np.ndarray]] = {}
     fine: dict[str, dict[str, np.ndarray]] = {}
     t_fine = np.zeros(0)
     missing_rows = {}
     for dg in dgs:
-        truth = [codec.decode(msg.name, M.values_of(msg))
-                 for msg in (collector.truth_msgs[dg][k] for k in range(n))]
+        truth = truth_rows[dg][:n]
         rec = DGRecorder()
         template = None
-        flags: dict[str, list] = {}
         missing = 0
+        status = {}
+        for _, msg in sorted(collector.status_msgs[dg].items()):
+            for r in M.unstack_rows(codec.decode(msg.name, M.values_of(msg))):
+                status[int(r["k"])] = r
         for k in range(n):
-            msg = collector.status_msgs[dg].get(k)
-            if msg is not None:
-                row = codec.decode(msg.name, M.values_of(msg))
+            row = status.get(k)
+            if row is not None:
                 template = template or row
-            else:
-                row = None
             if row is None:
                 missing += 1
                 row = _placeholder(template, k, truth[k])
             for key in [key for key in row if key.startswith("ros.")]:
-                flags.setdefault(key[4:], []).append(row.pop(key))
+                del row[key]
             row["missed"] = float(truth[k]["missed"])
             rec.add(**row)
         recorders[dg] = rec
         missing_rows[dg] = missing
-        ros_flags[dg] = {key: np.asarray(v, dtype=float) for key, v in flags.items()}
         for key in truth[0] if truth else ():
             if key in ("step", "t", "missed", "t_fine") or key.endswith("_abc"):
                 continue
-            per_step.setdefault(key, {})[dg] = np.array([r[key] for r in truth])
+            a = np.array([r[key] for r in truth])
+            per_step.setdefault(key, {})[dg] = a.astype(bool) if key in BOOL_FIELDS else a
         for key in ("v_abc", "i_o_abc"):
             if truth and key in truth[0]:
                 fine.setdefault(key, {})[dg] = np.concatenate([r[key] for r in truth], axis=1)
@@ -319,9 +370,21 @@ def build_record(collector, scenario, controller: str, seed: int) -> tuple[RunRe
         attach_plant_log(rec, RemotePlant(RemoteLog(dgs, per_step, t_fine, fine, events)))
     else:
         rec.events = events
-    info = {"rows_missing": missing_rows, "steps_recorded": n,
-            "flags": {dg: {k: int(np.nansum(v)) for k, v in f.items()} for dg, f in ros_flags.items()}}
+    info = {"rows_missing": missing_rows, "steps_recorded": n}
     return rec, info
+
+
+def _flag_summary(flags: dict[str, np.ndarray]) -> dict[str, Any]:
+    """Per-step node flags: counts (sums), timings (``*_us``: median, p99, mean)."""
+    out: dict[str, Any] = {}
+    for k, v in flags.items():
+        a = v[np.isfinite(v)]
+        if k.endswith("_us"):
+            out[k] = ({"median": float(np.median(a)), "p99": float(np.percentile(a, 99)),
+                       "mean": float(np.mean(a))} if a.size else None)
+        else:
+            out[k] = int(np.sum(a))
+    return out
 
 
 def _placeholder(template: dict | None, k: int, truth: dict) -> dict:
@@ -349,12 +412,18 @@ def run_ros(scenario, scenario_arg: str, controller: str, seed: int,
     node mid-run).
     """
     opt = opt or RosOptions()
-    tmp = Path(tempfile.mkdtemp(prefix="lrmpc-ros-"))
+    if getattr(scenario, "network", None) is not None:
+        return RosRunResult(
+            record=None, timing={}, status="failed",
+            message=f"scenario {scenario.name!r} has a network section (droop layer, shared "
+            "buses): not supported by --mode ros yet; use --mode inprocess")
+    remove_stale_tmp_dirs()
+    tmp = Path(tempfile.mkdtemp(prefix=f"lrmpc-ros-{os.getpid()}-"))
     log_dir = Path(opt.log_dir) if opt.log_dir else tmp / "logs"
     env = child_env(opt.domain_id, opt.discovery)
     nodes = plan_nodes(scenario, scenario_arg, controller, seed, settings, opt)
     expected = [n.name for n in nodes]
-    result = RosRunResult(record=None, timing={}, status="failed")
+    result = RosRunResult(record=None, timing={}, status="failed", tmp_dir=str(tmp))
     t_launch = time.perf_counter()
     saved_env = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
                                                   "ROS_STATIC_PEERS")}
@@ -363,7 +432,8 @@ def run_ros(scenario, scenario_arg: str, controller: str, seed: int,
     try:
         with procs:
             for n in nodes:  # before our own DDS participant exists: fork without threads
-                procs.start(n)
+                r = procs.start(n)
+                print(f"  started {n.name} (pid {r.pid})", file=sys.stderr, flush=True)
             result.pids = procs.pids()
             import rclpy
             from rclpy.context import Context
@@ -402,6 +472,8 @@ def run_ros(scenario, scenario_arg: str, controller: str, seed: int,
                         for n in not_ready) or "recorder subscriptions not matched"
                     raise RunFailed(f"start-up timed out after {opt.startup_timeout_s} s ({detail})")
             startup_s = time.perf_counter() - t_launch
+            cpu_start = {r.launch.name: cpu_seconds(r.pid) for r in procs.procs}
+            cpu_start["orchestrator"] = time.process_time()
             collector.start()
             t0 = time.perf_counter()
             if on_started is not None:
@@ -426,6 +498,10 @@ def run_ros(scenario, scenario_arg: str, controller: str, seed: int,
                                         f"{collector.done_steps()} steps recorded")
             bar.close(collector.steps_recorded())
             wall = time.perf_counter() - t0
+            cpu_end = {r.launch.name: cpu_seconds(r.pid) for r in procs.procs}
+            cpu_end["orchestrator"] = time.process_time()
+            result.cpu_s = {k: (v - cpu_start[k]) if v is not None and cpu_start.get(k) is not None
+                            else None for k, v in cpu_end.items()}
             result.timing = {"wall_time_s": wall, "startup_s": startup_s}
             result.status = "ok"
     except RunFailed as exc:
@@ -435,12 +511,14 @@ def run_ros(scenario, scenario_arg: str, controller: str, seed: int,
     finally:
         result.exit_codes = {r.launch.name: r.proc.returncode for r in procs.procs}
         if collector is not None:
+            info = None
             try:
                 result.record, info = build_record(collector, scenario, controller, seed)
-                result.ros = _ros_info(collector, info)
             except Exception as exc:  # noqa: BLE001 - a partial record must not hide the cause
                 if result.status == "ok":
-                    result.status, result.message = "failed", f"could not build the record: {exc}"
+                    result.status = "failed"
+                    result.message = f"could not build the record: {type(exc).__name__}: {exc}"
+            result.ros = _ros_info(collector, info)
         if executor is not None:
             executor.shutdown()
         if collector is not None:
@@ -458,11 +536,40 @@ def run_ros(scenario, scenario_arg: str, controller: str, seed: int,
     return result
 
 
-def _ros_info(collector, info: dict) -> dict[str, Any]:
+def node_flags(collector) -> dict[str, dict[str, Any]]:
+    """The ``ros.*`` channels of every controller status row, summarised per DG."""
+    from lrmpc_ros.nodes import messages as M
+
+    codec = M.RowCodec()
+    out = {}
+    for dg in collector.dgs:
+        cols: dict[str, list[np.ndarray]] = {}
+        for msg in collector.status_msgs[dg].values():
+            for key, v in codec.decode(msg.name, M.values_of(msg)).items():
+                if key.startswith("ros."):
+                    cols.setdefault(key[4:], []).append(np.atleast_1d(v))
+        out[dg] = _flag_summary({k: np.concatenate(v) for k, v in cols.items()})
+    return out
+
+
+def remove_stale_tmp_dirs() -> None:
+    """Params dirs of launchers that died without cleaning up (SIGKILL): their PID is gone."""
+    import re
+
+    from lrmpc_ros.orchestrator.processes import alive
+
+    for d in Path(tempfile.gettempdir()).glob("lrmpc-ros-*-*"):
+        m = re.fullmatch(r"lrmpc-ros-(\d+)-\w+", d.name)
+        if m and d.is_dir() and not alive(int(m.group(1))):
+            shutil.rmtree(d, ignore_errors=True)
+
+
+def _ros_info(collector, info: dict | None) -> dict[str, Any]:
     done = done_values(collector.done)
-    out: dict[str, Any] = {"steps_recorded": info["steps_recorded"],
-                           "status_rows_missing": info["rows_missing"],
-                           "node_flags": info["flags"]}
+    out: dict[str, Any] = {"node_flags": node_flags(collector)}
+    if info is not None:
+        out.update(steps_recorded=info["steps_recorded"],
+                   status_rows_missing=info["rows_missing"])
     if done:
         out["plant"] = {k: v for k, v in done.items() if not k.startswith("event.")}
     out["nodes"] = {name: {k: v for k, v in d.items() if not k.startswith("_")}
@@ -516,8 +623,8 @@ def add_ros_arguments(p) -> None:
                    "without it (flagged)")
     g.add_argument("--startup-timeout", type=float, default=120.0,
                    help="seconds to wait for every node to be up and matched")
-    g.add_argument("--clock-every", type=int, default=1,
-                   help="publish /clock every N steps (1: every step)")
+    g.add_argument("--clock-every", type=int, default=4,
+                   help="publish /clock every N steps (default 4: 1 kHz of simulated time)")
 
 
 def options_from_args(args) -> RosOptions:
@@ -567,6 +674,12 @@ def main_ros(args, scenario, settings, out: Path, write_outputs, print_summary) 
         opt = options_from_args(args)
     except ValueError as exc:
         print(f"lrmpc-launch: {exc}", file=sys.stderr)
+        return 2
+    try:
+        import rclpy  # noqa: F401
+    except ImportError as exc:
+        print(f"lrmpc-launch: --mode ros needs ROS 2 (rclpy): {exc}; "
+              "use --mode inprocess without it", file=sys.stderr)
         return 2
     opt.log_dir = Path(out) / "logs"
     t0 = time.perf_counter()

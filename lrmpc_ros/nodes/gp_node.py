@@ -1,0 +1,96 @@
+"""``gp_estimator`` node: one DG's GP load-current estimator as a thin ROS adapter.
+
+    gp_estimator --ros-args -r __ns:=/dg1 --params-file config/gp_estimator.yaml
+
+On every ``measurement`` (step k) it calls ``GPLoadEstimator.step(k, i_o)`` and publishes
+the prediction on ``gp_estimate`` stamped with the step it is FOR (k+1, t_k + T_s): the
+controller uses it at k+1, so the estimator never sits on the control path. The
+prediction dataclass is flattened generically (lrmpc_ros.nodes.messages.flatten): mean
+(H,2) [A], var (H,2) [A^2], radius (H,2) [A], dmu (2,) [A], the validity flags and the
+hyperparameters, rebuilt bit for bit by the controller node.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from lrmpc_ros.control.factory import make_estimator
+from lrmpc_ros.model.params import DGParameters
+from lrmpc_ros.nodes import messages as M
+from lrmpc_ros.nodes import qos
+from lrmpc_ros.nodes.common import Readiness, run_node
+from lrmpc_ros.nodes.params import ParamSpec, declare, declare_core_overrides, on_set_callback
+
+
+def estimator_specs() -> list[ParamSpec]:
+    return [
+        ParamSpec("T_s", DGParameters().T_s,
+                  "sampling period, only to stamp the estimate with t_k + T_s", "s",
+                  read_only=True, positive=True),
+    ]
+
+
+class GPEstimatorNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__("gp_estimator", **kwargs)
+        self.dg = self.get_namespace().strip("/") or "dg1"
+        self._specs = estimator_specs()
+        p = declare(self, self._specs)
+        self.T_s = float(p["T_s"])
+        self._core = declare_core_overrides(self, {s.name for s in self._specs}, (), "GP")
+        self.estimator = make_estimator(self._core)
+        self.add_on_set_parameters_callback(on_set_callback(self._specs, fixed=self._core))
+        self._next_k = 0
+        self.counts = {"steps": 0, "gaps": 0, "stale_measurements": 0, "bad_messages": 0,
+                       "step_us_mean": 0.0, "step_us_max": 0.0}
+        self._busy = 0.0
+        self._writer = M.JointStateWriter(f"{self.dg}/dq")
+        self._encoder = M.EstimateEncoder()
+        self.pub = self.create_publisher(JointState, M.ESTIMATE, qos.LOCKSTEP)
+        self.sub = self.create_subscription(JointState, M.MEASUREMENT, self._on_measurement,
+                                            qos.LOCKSTEP)
+        self.readiness = Readiness(self, self.dg, [self.sub], counters=lambda: self.counts)
+        self.get_logger().info(f"GP estimator for {self.dg} ready")
+
+    def _on_measurement(self, msg: JointState) -> None:
+        try:
+            m = M.decode_measurement(msg)
+        except ValueError as exc:
+            self.counts["bad_messages"] += 1
+            self.get_logger().error(f"bad measurement: {exc}", throttle_duration_sec=1.0)
+            return
+        if m.k < self._next_k:
+            self.counts["stale_measurements"] += 1
+            return
+        if m.k != self._next_k:
+            self.counts["gaps"] += 1
+            self.get_logger().warn(f"measurement gap: expected step {self._next_k}, got {m.k}")
+        t0 = time.perf_counter()
+        est = self.estimator.step(m.k, m.i_o_dq)
+        self._next_k = m.k + 1
+        names, values = self._encoder.encode(m.k + 1, est)
+        self.pub.publish(self._writer.fill(m.t + self.T_s, values, names))
+        dt = time.perf_counter() - t0
+        c = self.counts
+        c["steps"] += 1
+        self._busy += dt
+        c["step_us_mean"] = round(1e6 * self._busy / c["steps"], 1)
+        c["step_us_max"] = max(c["step_us_max"], round(1e6 * dt, 1))
+
+    def destroy_node(self):
+        close = getattr(self.estimator, "close", None)
+        if callable(close):
+            close()
+        return super().destroy_node()
+
+
+def main(args=None) -> int:
+    return run_node(GPEstimatorNode, args=args, name="gp_estimator")
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv))

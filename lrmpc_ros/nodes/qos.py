@@ -1,0 +1,70 @@
+"""QoS profiles of every topic of the ROS mode, chosen on purpose (see docs/ros.md).
+
+* ``LOCKSTEP``: measurement, GP estimate, command. Reliable (a lost sample would stall the
+  lockstep until the timeout and change the trajectory), transient-local (a reader that
+  matches the writer a moment late, at start-up, still gets the samples published before:
+  discovery order can never lose step 0), keep-last 100. In lockstep at most one or two
+  samples per DG are outstanding, so 100 is ample; in free-running mode it lets a slow
+  reader fall behind by 25 ms of simulated time before it loses data.
+* ``RECORD``: controller status rows and plant truth. The orchestrator records them and
+  the plant never waits for it, so the writer's history is what absorbs a slow recorder:
+  reliable, transient-local, keep-last 4000 (one second of simulated time at 4 kHz, a few
+  MB per writer). The orchestrator checks that every step arrived.
+* ``LATCHED``: start trigger, done signal: reliable, transient-local, depth 1, so a late
+  subscriber still sees the last value (like a latched topic in ROS 1).
+* ``REFERENCE``: the controller's reference subscription: reliable, volatile, depth 10, so
+  it matches any reliable publisher (a transient-local reader would refuse a volatile
+  writer, e.g. ``ros2 topic pub`` with default QoS).
+* ``CLOCK``: /clock, the profile rclpy's TimeSource subscribes with (best effort, depth 1):
+  only the newest time matters.
+* ``DIAGNOSTICS``: /diagnostics, reliable, volatile, depth 10 (diagnostic_updater's).
+"""
+
+from __future__ import annotations
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+LOCKSTEP_DEPTH = 100
+RECORD_DEPTH = 4000
+
+LOCKSTEP = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=LOCKSTEP_DEPTH,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+RECORD = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=RECORD_DEPTH,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+LATCHED = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+REFERENCE = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
+CLOCK = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
+DIAGNOSTICS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)

@@ -1,0 +1,334 @@
+"""``plant_sim`` node: the microgrid simulator behind topics (a thin ROS adapter).
+
+    plant_sim --ros-args -p scenario:=single-dg-harmonic -p mode:=lockstep
+
+Per DG it publishes ``/<dg>/measurement`` (noisy sample of step k, stamped t_k) and
+``/<dg>/plant_truth`` (per step the true state and the fine abc waveform of [t_k, t_k+1),
+for recording and THD; sent in blocks of ``truth_every_steps``), subscribes
+``/<dg>/command``; it publishes
+``/clock`` and, at the end, ``/plant/done`` (diagnostic_msgs/DiagnosticStatus, latched).
+
+Lockstep (default): the plant advances from k to k+1 only when every DG's command for
+step k has arrived, so results are deterministic and independent of wall-clock speed.
+If a command is ``timeout_s`` late (steady clock) the previous applied command of that
+DG is held, the step is counted as missed (``missed`` channel of plant_truth, and the
+done message) and the run goes on: never a deadlock. Free-running: a steady wall timer
+advances one step per T_s / real_time_factor, holding the previous command of any DG
+whose command has not arrived yet.
+
+Start: with ``autostart`` the run starts ``start_delay_s`` after every command
+subscription has matched a publisher; otherwise (the orchestrator) on ``/plant/start``.
+This node is the clock source, so it keeps use_sim_time false.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Empty
+
+from lrmpc_ros.nodes import messages as M
+from lrmpc_ros.nodes import qos
+from lrmpc_ros.nodes.common import Readiness, run_node, steady_clock
+from lrmpc_ros.nodes.params import ParameterError, ParamSpec, declare, on_set_callback
+from plant_sim_node.scenario import load_scenario
+from plant_sim_node.simulator import MicrogridSimulator
+from plant_sim_node.transforms import inv_park
+
+MODES = ("lockstep", "free")
+#: per-step fields of the simulator's log sent on plant_truth (those the log has)
+TRUTH_FIELDS = ("x", "i_o", "u_cmd", "u_applied", "saturated", "violation")
+
+
+def plant_specs() -> list[ParamSpec]:
+    return [
+        ParamSpec("scenario", "single-dg-harmonic",
+                  "scenario name in config/scenarios or path to a scenario YAML", read_only=True),
+        ParamSpec("seed", 0, "seed of the measurement noise", read_only=True, lo=0, hi=2**31 - 1),
+        ParamSpec("mode", "lockstep", "lockstep: wait for every DG's command; free: wall timer",
+                  read_only=True, choices=MODES),
+        ParamSpec("timeout_s", 5.0, "lockstep: wall time to wait for the commands of a step "
+                  "before holding the previous ones (counted as missed)", "s", lo=1e-3, hi=3600.0),
+        ParamSpec("real_time_factor", 0.1, "free mode: simulated seconds per wall second", "-",
+                  lo=1e-4, hi=100.0),
+        ParamSpec("autostart", True, "start once every command subscription has matched a "
+                  "publisher (false: wait for /plant/start)", read_only=True),
+        ParamSpec("start_delay_s", 0.5, "autostart: wait this long after matching", "s",
+                  lo=0.0, hi=3600.0, read_only=True),
+        ParamSpec("clock_every_steps", 4, "publish /clock every this many steps (4: 1 kHz "
+                  "of simulated time, every node with use_sim_time receives it)", "steps",
+                  lo=1, hi=1_000_000, read_only=True),
+        ParamSpec("publish_truth", True, "publish /<dg>/plant_truth (true state, abc waveforms)",
+                  read_only=True),
+        ParamSpec("truth_every_steps", 10, "steps per plant_truth message (a block of rows: "
+                  "fewer, larger messages; each message costs ~65 us of CPU per end)", "steps",
+                  lo=1, hi=100_000, read_only=True),
+    ]
+
+
+class PlantSimNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__("plant_sim", **kwargs)
+        self._specs = plant_specs()
+        p = declare(self, self._specs)
+        try:
+            self.scenario = load_scenario(p["scenario"])
+        except (ValueError, FileNotFoundError) as exc:
+            raise ParameterError(f"parameter 'scenario': {exc}") from None
+        self.sim = MicrogridSimulator(self.scenario, seed=int(p["seed"]))
+        self.mode = p["mode"]
+        self.timeout_s = float(p["timeout_s"])
+        self.rtf = float(p["real_time_factor"])
+        self.autostart = bool(p["autostart"])
+        self.start_delay_s = float(p["start_delay_s"])
+        self.clock_every = int(p["clock_every_steps"])
+        self.publish_truth = bool(p["publish_truth"])
+        self.truth_every = int(p["truth_every_steps"])
+        self._truth_k0 = 0
+        self._missed_log: list[list[bool]] = []
+        log = self.sim.log
+        self._truth_fields = [f for f in TRUTH_FIELDS if hasattr(type(log), f)]
+        self.add_on_set_parameters_callback(on_set_callback(self._specs, self._apply_param))
+
+        self.dgs = tuple(self.sim.dg_names)
+        self._index = {dg: i for i, dg in enumerate(self.dgs)}
+        self._cmds: list[np.ndarray | None] = [None] * len(self.dgs)
+        self._n_cmds = 0
+        self._missed_now = [False] * len(self.dgs)
+        self.missed = dict.fromkeys(self.dgs, 0)
+        self.late = dict.fromkeys(self.dgs, 0)
+        self.started = False
+        self.finished = False
+        self._wait_since = 0.0
+        self._ready_since: float | None = None
+        self._t_start = 0.0
+        self._row_codec = M.RowCodec()
+        # wall time [s] summed over steps: commands' round trip (measurement published ->
+        # last command in), plant step until the next measurement is out, whole advance
+        self._timing = [0.0, 0.0, 0.0]
+
+        self.pub_meas, self.pub_truth, self.subs_cmd = {}, {}, []
+        self._meas_w, self._truth_w = {}, {}
+        for dg in self.dgs:
+            self.pub_meas[dg] = self.create_publisher(JointState, M.dg_topic(dg, M.MEASUREMENT),
+                                                      qos.LOCKSTEP)
+            if self.publish_truth:
+                self.pub_truth[dg] = self.create_publisher(JointState, M.dg_topic(dg, M.TRUTH),
+                                                           qos.RECORD)
+            self._meas_w[dg] = M.JointStateWriter(f"{dg}/dq", M.MEASUREMENT_CHANNELS)
+            self._truth_w[dg] = M.JointStateWriter(f"{dg}/dq")
+            self.subs_cmd.append(self.create_subscription(
+                JointState, M.dg_topic(dg, M.COMMAND),
+                lambda msg, i=self._index[dg]: self._on_command(i, msg), qos.LOCKSTEP))
+        self.pub_clock = self.create_publisher(Clock, M.CLOCK, qos.CLOCK)
+        self._clock_msg = Clock()
+        self.pub_done = self.create_publisher(DiagnosticStatus, M.DONE, qos.LATCHED)
+        self.sub_start = self.create_subscription(Empty, M.START, self._on_start, qos.LATCHED)
+
+        self._steady = steady_clock()
+        self._poll = self.create_timer(0.02, self._poll_start, clock=self._steady)
+        self._watchdog = None
+        self._free_timer = None
+        self.readiness = Readiness(self, "plant", self.subs_cmd, counters=self._counters)
+        self.readiness.extra_ready = lambda: (True, "running" if self.started else "ready")
+        self.get_logger().info(
+            f"scenario {self.scenario.name}: {len(self.dgs)} DG(s) {list(self.dgs)}, "
+            f"{self.sim.n_steps} steps of {self.sim.T_s * 1e6:.0f} us, mode {self.mode}, "
+            f"{'autostart' if self.autostart else 'waiting for ' + M.START}")
+
+    # ---- parameters / status ---------------------------------------------------------
+    def _apply_param(self, name: str, value) -> None:
+        if name == "timeout_s":
+            self.timeout_s = float(value)
+        elif name == "real_time_factor":
+            self.rtf = float(value)
+            if self._free_timer is not None:
+                self._free_timer.cancel()
+                self.destroy_timer(self._free_timer)
+                self._free_timer = self.create_timer(self.sim.T_s / self.rtf, self._free_tick,
+                                                     clock=self._steady)
+
+    def _counters(self) -> dict:
+        c = {"step": self.sim.k, "n_steps": self.sim.n_steps, "finished": self.finished}
+        c.update({f"missed.{dg}": n for dg, n in self.missed.items()})
+        c.update({f"late_commands.{dg}": n for dg, n in self.late.items()})
+        return c
+
+    # ---- start -----------------------------------------------------------------------
+    def _poll_start(self) -> None:
+        if self.started:
+            return
+        if not self.autostart:
+            return
+        ready, _ = self.readiness.status()
+        now = time.monotonic()
+        if not ready:
+            self._ready_since = None
+        elif self._ready_since is None:
+            self._ready_since = now
+        elif now - self._ready_since >= self.start_delay_s:
+            self._start()
+
+    def _on_start(self, _msg: Empty) -> None:
+        if not self.started:
+            self._start()
+
+    def _start(self) -> None:
+        self.started = True
+        self._poll.cancel()
+        self._t_start = time.monotonic()
+        self.get_logger().info("run started")
+        if self.sim.n_steps == 0:
+            self._finish()
+            return
+        if self.mode == "lockstep":
+            self._watchdog = self.create_timer(min(max(self.timeout_s / 4.0, 1e-3), 0.1),
+                                               self._check_timeout, clock=self._steady)
+        else:
+            self._free_timer = self.create_timer(self.sim.T_s / self.rtf, self._free_tick,
+                                                 clock=self._steady)
+        self._publish_measurements()
+
+    # ---- lockstep ----------------------------------------------------------------------
+    def _on_command(self, i: int, msg: JointState) -> None:
+        try:
+            step, u = M.decode_command(msg)
+        except ValueError as exc:
+            self.get_logger().error(f"bad command from {self.dgs[i]}: {exc}",
+                                    throttle_duration_sec=1.0)
+            return
+        if not self.started or self.finished or step != self.sim.k:
+            if step < self.sim.k:
+                self.late[self.dgs[i]] += 1
+            return
+        if self._cmds[i] is None:
+            self._n_cmds += 1
+        self._cmds[i] = u
+        if self.mode == "lockstep" and self._n_cmds == len(self.dgs):
+            self._timing[0] += time.monotonic() - self._wait_since
+            self._advance()
+
+    def _check_timeout(self) -> None:
+        if (self.started and not self.finished and self._n_cmds < len(self.dgs)
+                and time.monotonic() - self._wait_since >= self.timeout_s):
+            missing = [dg for dg, c in zip(self.dgs, self._cmds, strict=True) if c is None]
+            self.get_logger().warn(
+                f"step {self.sim.k}: no command from {missing} within {self.timeout_s} s; "
+                "holding the previous command", throttle_duration_sec=1.0)
+            self._advance()
+
+    def _free_tick(self) -> None:
+        if self.started and not self.finished:
+            self._advance()
+
+    def _advance(self) -> None:
+        """Apply the commands of step k (holding the previous for missing ones), step."""
+        t0 = time.monotonic()
+        sim = self.sim
+        k = sim.k
+        held = sim.u_prev
+        u = {}
+        for i, dg in enumerate(self.dgs):
+            c = self._cmds[i]
+            if c is None:
+                self.missed[dg] += 1
+                self._missed_now[i] = True
+                u[dg] = held[dg]
+            else:
+                self._missed_now[i] = False
+                u[dg] = c
+        self._cmds = [None] * len(self.dgs)
+        self._n_cmds = 0
+        sim.step(u)
+        if sim.k < sim.n_steps:
+            self._publish_measurements()  # the critical path first
+        self._timing[1] += time.monotonic() - t0
+        if self.publish_truth:
+            self._publish_truth(k)
+        if sim.k % self.clock_every == 0 or sim.k >= sim.n_steps:
+            self._clock_msg.clock = M.stamp(sim.t)
+            self.pub_clock.publish(self._clock_msg)
+        self._timing[2] += time.monotonic() - t0
+        if sim.k >= sim.n_steps:
+            self._finish()
+
+    def _publish_measurements(self) -> None:
+        meas = self.sim.measure()
+        self._wait_since = time.monotonic()
+        for dg in self.dgs:
+            m = meas[dg]
+            self.pub_meas[dg].publish(self._meas_w[dg].fill(m.t, M.measurement_values(m)))
+
+    def _publish_truth(self, k: int) -> None:
+        """Note step k's missed flags; every truth_every steps (and at the end) publish
+        the block of steps since the last one, gathered from the simulator's log."""
+        self._missed_log.append(list(self._missed_now))
+        k0 = self._truth_k0
+        if k + 1 - k0 < self.truth_every and k + 1 < self.sim.n_steps:
+            return
+        self._truth_k0 = k + 1
+        missed = np.array(self._missed_log, dtype=float)
+        self._missed_log = []
+        log = self.sim.log
+        ns = self.sim.substeps
+        n = k + 1 - k0
+        fine = slice(k0 * ns, (k + 1) * ns)
+        t_fine = np.arange(k0 * ns, (k + 1) * ns) * log.h_fine  # as log.t_fine, elementwise
+        theta = log.omega * t_fine
+        per_step = {name: getattr(log, name) for name in self._truth_fields}
+        v_f, io_f = log.v_dq_fine, log.i_o_dq_fine
+        t = log.t[k0:k + 1]
+        for i, dg in enumerate(self.dgs):
+            block = {"step": np.arange(k0, k + 1, dtype=float), "t": t}
+            for name, d in per_step.items():
+                block[name] = np.asarray(d[dg][k0:k + 1], dtype=float)
+            block["missed"] = missed[:, i]
+            block["t_fine"] = t_fine.reshape(n, ns)
+            for key, d in (("v_abc", v_f[dg][fine]), ("i_o_abc", io_f[dg][fine])):
+                abc = inv_park(d[:, 0], d[:, 1], theta)  # (3, n ns)
+                block[key] = abc.reshape(3, n, ns).transpose(1, 0, 2)
+            names, values = self._row_codec.encode(block)
+            self.pub_truth[dg].publish(self._truth_w[dg].fill(float(t[0]), values, names))
+
+    def _finish(self) -> None:
+        self.finished = True
+        for t in (self._watchdog, self._free_timer):
+            if t is not None:
+                t.cancel()
+        wall = time.monotonic() - self._t_start
+        sim = self.sim
+        total_missed = sum(self.missed.values())
+        st = DiagnosticStatus(
+            level=DiagnosticStatus.OK if total_missed == 0 else DiagnosticStatus.WARN,
+            name=self.get_fully_qualified_name(),
+            message=f"done: {sim.k} steps, {sim.t:.6f} s simulated in {wall:.3f} s wall",
+            hardware_id=self.scenario.name,
+        )
+        values = {"steps": str(sim.k), "sim_time_s": repr(sim.t), "wall_time_s": repr(wall),
+                  "mode": self.mode}
+        values.update({f"missed.{dg}": str(n) for dg, n in self.missed.items()})
+        values.update({f"late_commands.{dg}": str(n) for dg, n in self.late.items()})
+        n = max(sim.k, 1)
+        for key, v in zip(("round_trip_us", "step_critical_us", "advance_us"), self._timing,
+                          strict=True):
+            values[f"timing.{key}"] = f"{1e6 * v / n:.1f}"
+        for j, (t, text) in enumerate(sim.log.events):
+            values[f"event.{j}.t"] = repr(float(t))
+            values[f"event.{j}.text"] = str(text)
+        st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        self.pub_done.publish(st)
+        self.get_logger().info(st.message + (f", {total_missed} missed" if total_missed else ""))
+
+
+def main(args=None) -> int:
+    return run_node(PlantSimNode, args=args, name="plant_sim")
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv))

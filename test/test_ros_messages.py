@@ -1,0 +1,145 @@
+"""Message conversions of the ROS nodes: every number crosses bit for bit."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy", reason="rclpy (ROS 2) not importable: ROS message tests skipped")
+
+from sensor_msgs.msg import JointState  # noqa: E402
+
+from lrmpc_ros.nodes import messages as M  # noqa: E402
+
+pytestmark = pytest.mark.ros
+
+
+def _msg(names, values) -> JointState:
+    m = JointState()
+    m.name = list(names)
+    m.position = M._as_double_array(values)
+    return m
+
+
+def _assert_same(a, b, path="obj"):
+    if dataclasses.is_dataclass(a):
+        assert type(a) is type(b), path
+        for f in dataclasses.fields(a):
+            _assert_same(getattr(a, f.name), getattr(b, f.name), f"{path}.{f.name}")
+    elif isinstance(a, np.ndarray):
+        assert isinstance(b, np.ndarray) and a.dtype == b.dtype and a.shape == b.shape, path
+        assert a.tobytes() == b.tobytes(), path  # bit for bit (NaN included)
+    elif isinstance(a, float) and math.isnan(a):
+        assert isinstance(b, float) and math.isnan(b), path
+    elif isinstance(a, tuple):
+        assert isinstance(b, tuple) and len(a) == len(b), path
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            _assert_same(x, y, f"{path}[{i}]")
+    else:
+        assert type(a) is type(b) and a == b, (path, a, b)
+
+
+def test_stamp_roundtrip():
+    for k in (0, 1, 3999, 123456):
+        t = k * 250e-6
+        st = M.stamp(t)
+        assert st.sec * 10**9 + st.nanosec == round(t * 1e9)
+
+
+def test_measurement_roundtrip():
+    from plant_sim_node.simulator import Measurement
+
+    v = np.array([489.123456789, -0.1]), np.array([1.0 / 3.0, 2e-17]), np.array([-5.5, math.pi])
+    m = Measurement(17, 17 * 250e-6, *v, 0.7)
+    back = M.decode_measurement(_msg(M.MEASUREMENT_CHANNELS, M.measurement_values(m)))
+    assert back.k == 17 and back.t == m.t and back.theta == m.theta
+    assert back.x.tobytes() == m.x.tobytes() and back.i_o_dq.tobytes() == m.i_o_dq.tobytes()
+
+
+def test_row_codec_roundtrip_and_blocks():
+    rows = [{"k": k, "t": k * 250e-6, "x_meas": np.arange(4) + k / 7, "status": 0,
+             "gp_mean": np.array([np.nan, 1e-300]), "margin.v_d": 0.5 * k} for k in range(5)]
+    c = M.RowCodec()
+    names, values = c.encode(M.stack_rows(rows))
+    assert names[:5] == [f"k[{j}]" for j in range(5)] and M.block_length(names) == 5
+    assert "x_meas[4,3]" in names and "margin.v_d[0]" in names
+    back = M.unstack_rows(c.decode(names, values))
+    assert len(back) == 5
+    for a, b in zip(rows, back, strict=True):
+        assert list(a) == list(b)
+        for key in a:
+            np.testing.assert_array_equal(np.asarray(a[key], float), np.asarray(b[key], float))
+
+
+def test_block_writer_splits_on_layout_change():
+    sent = []
+    w = M.BlockWriter(3, lambda t0, names, values: sent.append((t0, names, values)))
+    for k in range(4):
+        w.add(k * 1.0, {"k": k, "a": np.zeros(2)})
+    w.add(4.0, {"k": 4, "a": np.zeros(3)})  # a new layout flushes the pending row first
+    w.flush()
+    assert [M.block_length(n) for _, n, _ in sent] == [3, 1, 1]
+    assert [t0 for t0, _, _ in sent] == [0.0, 3.0, 4.0]
+
+
+def test_gp_prediction_roundtrip_bit_identical():
+    from lrmpc_ros.control.factory import make_estimator
+
+    est = make_estimator({"refit_interval": 0})
+    rng = np.random.default_rng(1)
+    codec, enc = M.DataclassCodec(), M.EstimateEncoder()
+    for k in range(80):
+        pred = est.step(k, np.array([300.0, -20.0]) + rng.normal(0, 1, 2))
+        names, values = enc.encode(k + 1, pred)
+        step, back = M.decode_estimate(_msg(names, values), codec)
+        assert step == k + 1
+        _assert_same(pred, back)
+        slow_names, slow_values = M.encode_estimate(k + 1, pred)  # uncached path agrees
+        assert slow_names == names and slow_values.tobytes() == values.tobytes()
+    est.close()
+    assert any(n.startswith("mean[") for n in names) and "valid:bool" in names
+
+
+def test_generic_flatten_handles_none_strings_tuples_and_dtypes():
+    pred = _Demo(k=None, a=np.arange(6.0).reshape(3, 2), flags=np.array([True, False]),
+                 n=(3, 4), inner=(Inner("se", (1.5, 2.5)),), empty=(), z=np.zeros((0, 2)))
+    names, values = M.flatten(pred)
+    assert "k:none" in names and "flags[1]:bool" in names and "n.1:int" in names
+    back = M.DataclassCodec(allowed_modules=(__name__ + ".",)).decode(names, np.asarray(values))
+    assert back.k is None and back.n == (3, 4) and back.empty == () and back.z.shape == (0, 2)
+    assert back.flags.dtype == np.bool_ and back.a.tobytes() == pred.a.tobytes()
+    assert back.inner[0].name == "se" and back.inner[0].vals == (1.5, 2.5)
+
+
+@dataclasses.dataclass(frozen=True)
+class Inner:
+    name: str
+    vals: tuple[float, ...]
+
+
+@dataclasses.dataclass(frozen=True)
+class _Demo:
+    k: int | None
+    a: np.ndarray
+    flags: np.ndarray
+    n: tuple
+    inner: tuple
+    empty: tuple
+    z: np.ndarray
+
+
+def test_decoder_refuses_foreign_classes():
+    with pytest.raises(ValueError, match="not a class of this project"):
+        M.DataclassCodec().decode(["__class__=os.PathLike", "x"], np.array([math.nan, 1.0]))
+
+
+def test_reference_decoding():
+    r, omega = M.decode_reference(_msg(["v_d", "v_q"], [480.0, 1.0]))
+    assert r.tolist() == [480.0, 1.0] and omega is None
+    with pytest.raises(ValueError, match="v_d, v_q"):
+        M.decode_reference(_msg(["v_d"], [480.0]))
+    with pytest.raises(ValueError, match="finite"):
+        M.decode_reference(_msg(["v_d", "v_q"], [math.nan, 0.0]))

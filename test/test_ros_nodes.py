@@ -1,0 +1,229 @@
+"""The ROS nodes spun in-process in one executor: same numbers as --mode inprocess,
+lockstep over several DGs, the timeouts, and parameter validation."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy", reason="rclpy (ROS 2) not importable: ROS node tests skipped")
+
+from rclpy.parameter import Parameter  # noqa: E402
+
+from lrmpc_ros.control.factory import default_settings  # noqa: E402
+from lrmpc_ros.nodes.params import ParameterError  # noqa: E402
+from lrmpc_ros.orchestrator.inprocess import run_inprocess  # noqa: E402
+from plant_sim_node.scenario import load_scenario  # noqa: E402
+
+pytestmark = pytest.mark.ros
+
+
+#: wall-clock measurements: the only recorded values that differ between two runs
+TIMING_KEYS = ("solve_time_us",)
+
+
+def assert_records_equal(a, b):
+    """Two RunRecords hold the same numbers, bit for bit (NaN where NaN)."""
+    assert sorted(a.dgs) == sorted(b.dgs)
+    for dg in a.dgs:
+        assert sorted(a.dgs[dg]) == sorted(b.dgs[dg]), dg
+        for key, x in a.dgs[dg].items():
+            if key in TIMING_KEYS:
+                continue
+            y = b.dgs[dg][key]
+            assert x.shape == y.shape, (dg, key, x.shape, y.shape)
+            assert np.array_equal(x, y, equal_nan=True), (dg, key, np.nanmax(np.abs(x - y)))
+    assert sorted(a.fine) == sorted(b.fine)
+    for key, x in a.fine.items():
+        assert np.array_equal(x, b.fine[key], equal_nan=True), key
+    assert a.events == b.events
+    meta_a = {k: v for k, v in a.meta.items() if k != "mode"}
+    meta_b = {k: v for k, v in b.meta.items() if k != "mode"}
+    assert meta_a == meta_b
+
+
+@pytest.mark.parametrize("controller", ["pi", "lrmpc"])
+def test_nodes_reproduce_inprocess_bit_for_bit(ros_spin, data_dir, controller):
+    path = data_dir / "ros-short.yaml"
+    sc = load_scenario(path)
+    settings = default_settings(sc.dg_names, controller)
+    ref, _ = run_inprocess(sc, controller, 3, settings, progress=False)
+    run = ros_spin(path, controller, seed=3, settings=settings)
+    assert run.info["rows_missing"] == {"dg1": 0}
+    assert run.record.meta["mode"] == "ros"
+    assert_records_equal(run.record, ref)
+    assert run.collector.done is not None
+
+
+def test_lockstep_two_dgs(ros_spin, data_dir):
+    path = data_dir / "ros-two-dg.yaml"
+    sc = load_scenario(path)
+    settings = default_settings(sc.dg_names, "pi")
+    ref, _ = run_inprocess(sc, "pi", 0, settings, progress=False)
+    run = ros_spin(path, "pi", settings=settings)
+    assert_records_equal(run.record, ref)
+    # dg2 tracks its own reference (480 V) from the scenario, not the params file's
+    assert run.record.dgs["dg2"]["r"][0].tolist() == [480.0, 0.0]
+
+
+def test_plant_times_out_and_holds_without_controllers(ros_spin, data_dir):
+    """No controller at all: every step times out, the previous command is held and
+    counted as missed; the run still ends (never a deadlock)."""
+    path = data_dir / "ros-short.yaml"
+    run = ros_spin(path, "pi", skip=("/dg1/lrmpc", "/dg1/gp_estimator"),
+                   overrides={"/plant_sim": {"timeout_s": 0.002}}, timeout_s=60)
+    done = {kv.key: kv.value for kv in run.collector.done.values}
+    assert done["missed.dg1"] == "200" and done["steps"] == "200"
+    assert run.record.dgs["dg1"]["missed"].sum() == 200
+    assert np.all(run.record.dgs["dg1"]["status"] == 4)  # status 'missed' placeholders
+
+
+def test_controller_proceeds_without_estimate_after_timeout(ros_spin, data_dir):
+    """No GP node: from k = 1 on the controller waits estimate_timeout_s, then computes
+    without the estimate (flagged); the run completes with every step computed."""
+    path = data_dir / "ros-short.yaml"
+    run = ros_spin(path, "pi", skip=("/dg1/gp_estimator",),
+                   overrides={"/dg1/lrmpc": {"estimate_timeout_s": 0.002}})
+    from lrmpc_ros.orchestrator.ros_mode import node_flags
+
+    flags = node_flags(run.collector)["dg1"]
+    assert flags["estimate_timeout"] == 199 and flags["estimate_used"] == 0
+    assert run.record.dgs["dg1"]["missed"].sum() == 0
+    assert np.isnan(run.record.dgs["dg1"]["gp_mean"]).all()
+
+
+# --- parameters ------------------------------------------------------------------------
+def _params(**kw):
+    return [Parameter(k, value=v) for k, v in kw.items()]
+
+
+@pytest.mark.parametrize("node, params, name", [
+    ("lrmpc", {"controller": "foo"}, "controller"),
+    ("lrmpc", {"estimate_timeout_s": -1.0}, "estimate_timeout_s"),
+    ("lrmpc", {"reference.v_d": 1e6}, "reference.v_d"),
+    ("lrmpc", {"model.L_f": 0.0}, "model.L_f"),
+    ("lrmpc", {"controller": "pi", "pi.f_current_hz": -3.0}, "pi.f_current_hz"),
+    ("plant", {"mode": "bogus"}, "mode"),
+    ("plant", {"scenario": "no-such-scenario"}, "scenario"),
+    ("plant", {"timeout_s": 0.0}, "timeout_s"),
+    ("gp", {"window": -5}, "window"),
+])
+def test_bad_parameter_at_startup_names_it(ros_context, node, params, name):
+    from lrmpc_ros.nodes.gp_node import GPEstimatorNode
+    from lrmpc_ros.nodes.lrmpc_node import LrmpcNode
+    from plant_sim_node.node import PlantSimNode
+
+    cls = {"lrmpc": LrmpcNode, "plant": PlantSimNode, "gp": GPEstimatorNode}[node]
+    with pytest.raises((ParameterError, ValueError), match=name.replace(".", r"\.")):
+        cls(context=ros_context, namespace="/dg1", parameter_overrides=_params(**params))
+
+
+def test_parameter_changes_are_validated(ros_context):
+    from lrmpc_ros.nodes.lrmpc_node import LrmpcNode
+
+    node = LrmpcNode(context=ros_context, namespace="/dg1",
+                     parameter_overrides=_params(controller="pi", **{"pi.f_current_hz": 1500.0}))
+    try:
+        ok = node.set_parameters([Parameter("reference.v_d", value=480.0)])[0]
+        assert ok.successful and node.r.tolist() == [480.0, 0.0]
+        bad = node.set_parameters([Parameter("reference.v_d", value=math.nan)])[0]
+        assert not bad.successful and "reference.v_d" in bad.reason  # ROS range check or ours
+        assert node.r.tolist() == [480.0, 0.0]
+        ro = node.set_parameters([Parameter("controller", value="mpc")])[0]
+        assert not ro.successful and "read-only" in ro.reason.lower()
+        core = node.set_parameters([Parameter("pi.f_current_hz", value=900.0)])[0]
+        assert not core.successful and "pi.f_current_hz" in core.reason
+        t = node.set_parameters([Parameter("estimate_timeout_s", value=0.25)])[0]
+        assert t.successful and node.timeout_s == 0.25
+        neg = node.set_parameters([Parameter("estimate_timeout_s", value=-0.25)])[0]
+        assert not neg.successful and "estimate_timeout_s" in neg.reason
+    finally:
+        node.destroy_node()
+
+
+def test_node_process_exits_nonzero_naming_the_parameter(ros_domain):
+    """The console script of a node: a bad value -> exit code 2, a line naming it."""
+    p = subprocess.run([sys.executable, "-m", "lrmpc_ros.nodes.lrmpc_node", "--ros-args",
+                        "-r", "__ns:=/dg1", "-p", "controller:=foo"],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2
+    assert "parameter 'controller' must be one of" in p.stderr
+
+
+class ListTap:
+    """A stand-in for a rosbag2 writer on the orchestrator's hook."""
+
+    def __init__(self):
+        self.seen: list[tuple[str, str, int]] = []
+        self.closed = False
+
+    def topics(self):
+        return [("/dg1/measurement", "sensor_msgs/msg/JointState"),
+                ("/clock", "rosgraph_msgs/msg/Clock")]
+
+    def write(self, topic, msgtype, data, t_ns):
+        assert isinstance(data, bytes) and t_ns > 0
+        self.seen.append((topic, msgtype, len(data)))
+
+    def close(self):
+        self.closed = True
+
+
+def test_recording_hook_gets_serialized_messages(ros_spin, data_dir):
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+
+    tap = ListTap()
+    ros_spin(data_dir / "ros-short.yaml", "pi", taps=[tap])
+    topics = {t for t, _, _ in tap.seen}
+    assert {"/dg1/measurement", "/dg1/controller_status", "/dg1/plant_truth"} <= topics
+    assert sum(t == "/dg1/measurement" for t, _, _ in tap.seen) == 200
+    assert JointState is not None and deserialize_message is not None
+
+
+def test_free_running_mode_completes(ros_spin, data_dir):
+    """Free-running plant on a wall timer: the run completes at the set real-time factor;
+    a command that is late is held (counted), never waited for."""
+    run = ros_spin(data_dir / "ros-short.yaml", "pi",
+                   overrides={"/plant_sim": {"mode": "free", "real_time_factor": 0.05}})
+    done = {kv.key: kv.value for kv in run.collector.done.values}
+    assert done["mode"] == "free" and done["steps"] == "200"
+    assert 0.05 * 200 * 250e-6 / 0.05 * 0.8 < run.wall_s  # not faster than the set pace
+    assert run.record.dgs["dg1"]["missed"].sum() == int(done["missed.dg1"])
+
+
+def test_reference_topic_sets_the_reference(ros_context):
+    """/<dg>/reference (the droop layer's input) from a default-QoS publisher."""
+    import time
+
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+
+    from lrmpc_ros.nodes.common import make_executor
+    from lrmpc_ros.nodes.lrmpc_node import LrmpcNode
+
+    node = LrmpcNode(context=ros_context, namespace="/dg1", parameter_overrides=_params(controller="pi"))
+    src = Node("ref_source", context=ros_context)
+    pub = src.create_publisher(JointState, "/dg1/reference", 10)
+    ex = make_executor(ros_context)
+    ex.add_node(node)
+    ex.add_node(src)
+    try:
+        deadline = time.monotonic() + 20
+        while node.r.tolist() != [470.0, 5.0]:
+            pub.publish(JointState(name=["v_d", "v_q"], position=[470.0, 5.0]))
+            ex.spin_once(timeout_sec=0.05)
+            assert time.monotonic() < deadline, "reference never applied"
+        pub.publish(JointState(name=["v_d"], position=[1.0]))  # malformed: ignored, counted
+        while node.counts["bad_messages"] == 0:
+            ex.spin_once(timeout_sec=0.05)
+            assert time.monotonic() < deadline
+        assert node.r.tolist() == [470.0, 5.0]
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        src.destroy_node()

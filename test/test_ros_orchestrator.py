@@ -1,0 +1,160 @@
+"""lrmpc-launch --mode ros: every node its own process. Same numbers as in-process, a dead
+node fails the run naming it, and no process is ever left behind."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy", reason="rclpy (ROS 2) not importable: ROS orchestrator tests skipped")
+
+from lrmpc_ros.control.factory import default_settings  # noqa: E402
+from lrmpc_ros.orchestrator import cli  # noqa: E402
+from lrmpc_ros.orchestrator.inprocess import run_inprocess  # noqa: E402
+from lrmpc_ros.orchestrator.processes import alive, group_members  # noqa: E402
+from lrmpc_ros.orchestrator.ros_mode import (  # noqa: E402
+    RosOptions,
+    remove_stale_tmp_dirs,
+    run_ros,
+)
+from plant_sim_node.scenario import load_scenario  # noqa: E402
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+def wait_gone(pids, timeout_s=10.0) -> list[int]:
+    """PIDs still alive (or with a live process in their group) after ``timeout_s``."""
+    end = time.monotonic() + timeout_s
+    while True:
+        left = [p for p in pids if alive(p) or group_members(p)]
+        if not left or time.monotonic() > end:
+            return left
+        time.sleep(0.05)
+
+
+@pytest.mark.parametrize("scenario, controller", [("ros-short", "lrmpc"), ("ros-two-dg", "pi")])
+def test_ros_mode_equals_inprocess_and_cleans_up(data_dir, ros_domain, scenario, controller):
+    path = data_dir / f"{scenario}.yaml"
+    sc = load_scenario(path)
+    settings = default_settings(sc.dg_names, controller)
+    ref, _ = run_inprocess(sc, controller, 1, settings, progress=False)
+    res = run_ros(sc, str(path), controller, 1, settings,
+                  RosOptions(domain_id=ros_domain, progress=False))
+    assert res.status == "ok", res.message
+    rec = res.record
+    for dg in sc.dg_names:
+        assert sorted(rec.dgs[dg]) == sorted(ref.dgs[dg])
+        for key, x in ref.dgs[dg].items():
+            if key == "solve_time_us":  # wall time
+                continue
+            y = rec.dgs[dg][key]
+            assert x.shape == y.shape and np.array_equal(x, y, equal_nan=True), (dg, key)
+        assert res.ros["node_flags"][dg]["estimate_used"] == sc.n_steps - 1
+    assert sorted(rec.fine) == sorted(ref.fine)
+    for key, x in ref.fine.items():
+        assert np.array_equal(x, rec.fine[key]), key
+    assert rec.events == ref.events
+    # every process ended by our SIGINT, cleanly, and nothing is left
+    nodes = ["/plant_sim"] + [f"/{dg}/{n}" for dg in sc.dg_names for n in ("gp_estimator", "lrmpc")]
+    assert res.exit_codes == dict.fromkeys(nodes, 0)
+    assert wait_gone(res.pids, 2.0) == []
+    assert res.tmp_dir and not Path(res.tmp_dir).exists()  # the params files are gone
+
+
+def test_killed_node_fails_the_run_naming_it(data_dir, ros_domain, tmp_path):
+    sc = load_scenario("single-dg-harmonic")
+    settings = default_settings(sc.dg_names, "pi")
+
+    def kill_controller_soon(procs):
+        victim = next(r for r in procs.procs if r.launch.name == "/dg1/lrmpc")
+        threading.Timer(0.3, os.kill, (victim.pid, signal.SIGKILL)).start()
+
+    res = run_ros(sc, "single-dg-harmonic", "pi", 0, settings,
+                  RosOptions(domain_id=ros_domain, progress=False, log_dir=tmp_path),
+                  on_started=kill_controller_soon)
+    assert res.status == "failed"
+    assert res.failed_node == "/dg1/lrmpc"
+    assert "node /dg1/lrmpc" in res.message and "code -9" in res.message
+    assert res.exit_codes["/dg1/lrmpc"] == -signal.SIGKILL
+    assert wait_gone(res.pids, 2.0) == []
+
+
+def test_cli_ros_mode_writes_outputs(data_dir, ros_domain, tmp_path):
+    out = tmp_path / "out"
+    rc = cli.main(["--scenario", str(data_dir / "ros-short.yaml"), "--controller", "pi",
+                   "--out", str(out), "--domain-id", str(ros_domain), "--no-figures", "--quiet"])
+    assert rc == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["mode"] == "ros" and s["status"] == "ok" and s["steps"] == 200
+    assert s["dgs"]["dg1"]["missed_steps"] == 0
+    assert (out / "report.md").is_file() and (out / "logs" / "dg1_lrmpc.log").is_file()
+    assert s["ros"]["plant"]["steps"] == "200"
+
+
+def test_cli_bad_parameter_fails_naming_node_and_parameter(data_dir, ros_domain, tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("/**/lrmpc:\n  ros__parameters:\n    pi:\n      f_current_hz: -3.0\n")
+    out = tmp_path / "out"
+    rc = cli.main(["--scenario", str(data_dir / "ros-short.yaml"), "--controller", "pi",
+                   "--params-file", str(bad), "--out", str(out), "--domain-id", str(ros_domain),
+                   "--quiet"])
+    assert rc == 1
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "failed" and s["failure"]["node"] == "/dg1/lrmpc"
+    assert "exited with code 2 during start-up" in s["failure"]["message"]
+    assert "pi.f_current_hz" in s["failure"]["message"]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
+def test_launcher_killed_or_interrupted_leaves_no_orphans(ros_domain, tmp_path, sig):
+    """SIGKILL: the kernel (PR_SET_PDEATHSIG) stops the nodes. SIGINT (Ctrl-C): the launcher
+    stops them itself, writes an 'interrupted' summary and exits 130."""
+    out = tmp_path / "out"
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    p = subprocess.Popen(
+        [sys.executable, "-m", "lrmpc_ros.orchestrator.cli", "--mode", "ros", "--controller", "pi",
+         "--scenario", "single-dg-harmonic", "--out", str(out), "--no-figures"],
+        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    pids: list[int] = []
+    try:
+        deadline = time.monotonic() + 120
+        for line in p.stderr:  # "  started /dg1/lrmpc (pid 1234)", one line per node
+            m = re.search(r"started (\S+) \(pid (\d+)\)", line)
+            if m:
+                pids.append(int(m.group(2)))
+            if len(pids) == 3:
+                break
+        plant_log = out / "logs" / "plant_sim.log"
+        while "run started" not in (plant_log.read_text() if plant_log.exists() else ""):
+            assert time.monotonic() < deadline and p.poll() is None, "the run did not start"
+            time.sleep(0.05)
+        time.sleep(0.2)  # mid-run
+        p.send_signal(sig)
+        rc = p.wait(timeout=60)
+        assert wait_gone(pids, 10.0) == [], "node processes outlived the launcher"
+        if sig == signal.SIGINT:
+            assert rc == 130
+            s = json.loads((out / "summary.json").read_text())
+            assert s["status"] == "interrupted"
+        else:  # a SIGKILLed launcher leaves its params dir; the next launch removes it
+            stale = list(Path(tempfile.gettempdir()).glob(f"lrmpc-ros-{p.pid}-*"))
+            remove_stale_tmp_dirs()
+            assert all(not d.exists() for d in stale)
+    finally:
+        if p.poll() is None:
+            p.kill()
+        for pid in pids:  # never leave anything behind, even if the test failed
+            try:
+                os.killpg(pid, signal.SIGKILL)
+            except OSError:
+                pass
