@@ -36,6 +36,7 @@ from std_msgs.msg import Empty
 from lrmpc_ros.nodes import messages as M
 from lrmpc_ros.nodes import qos
 from lrmpc_ros.nodes.common import Readiness, run_node, steady_clock
+from lrmpc_ros.nodes.diagnostics import attach_health
 from lrmpc_ros.nodes.params import ParameterError, ParamSpec, declare, on_set_callback
 from plant_sim_node.scenario import load_scenario
 from plant_sim_node.simulator import MicrogridSimulator
@@ -94,7 +95,7 @@ class PlantSimNode(Node):
         self._missed_log: list[list[bool]] = []
         log = self.sim.log
         self._truth_fields = [f for f in TRUTH_FIELDS if hasattr(type(log), f)]
-        self.add_on_set_parameters_callback(on_set_callback(self._specs, self._apply_param))
+        self._param_cb = on_set_callback(self._specs, self._apply_param)
 
         self.dgs = tuple(self.sim.dg_names)
         self._index = {dg: i for i, dg in enumerate(self.dgs)}
@@ -137,6 +138,12 @@ class PlantSimNode(Node):
         self._free_timer = None
         self.readiness = Readiness(self, "plant", self.subs_cmd, counters=self._counters)
         self.readiness.extra_ready = lambda: (True, "running" if self.started else "ready")
+        self.health = attach_health(
+            self, "plant", inputs={f"command.{dg}": sub for dg, sub in zip(self.dgs, self.subs_cmd, strict=True)},
+            counters=self._counters, active=lambda: self.started and not self.finished,
+            values=lambda: {"sim_time_s": float(self.sim.t), "mode": self.mode})
+        self.add_on_set_parameters_callback(self._param_cb)
+        self.health.watch_node_parameters()  # rejected changes show on /diagnostics
         self.get_logger().info(
             f"scenario {self.scenario.name}: {len(self.dgs)} DG(s) {list(self.dgs)}, "
             f"{self.sim.n_steps} steps of {self.sim.T_s * 1e6:.0f} us, mode {self.mode}, "

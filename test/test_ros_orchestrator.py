@@ -158,3 +158,26 @@ def test_launcher_killed_or_interrupted_leaves_no_orphans(ros_domain, tmp_path, 
                 os.killpg(pid, signal.SIGKILL)
             except OSError:
                 pass
+
+
+def test_cli_record_writes_a_bag_that_reproduces_the_summary(data_dir, ros_domain, tmp_path):
+    """lrmpc-launch --record: the rosbag2 (MCAP) reopens with rosbags and lrmpc-report
+    recomputes the live run's THD, errors and tube margins exactly."""
+    from rosbags.rosbag2 import Reader
+
+    from lrmpc_ros import report_cli
+
+    out = tmp_path / "out"
+    rc = cli.main(["--scenario", str(data_dir / "ros-short.yaml"), "--controller", "lrmpc",
+                   "--out", str(out), "--domain-id", str(ros_domain), "--no-figures", "--quiet",
+                   "--record"])
+    assert rc == 0
+    with Reader(out / "bag") as reader:
+        topics = {c.topic for c in reader.connections}
+        assert {"/dg1/controller_status", "/dg1/plant_truth", "/plant/done"} <= topics
+    assert report_cli.main([str(out / "bag")]) == 0
+    live = json.loads((out / "summary.json").read_text())["dgs"]["dg1"]
+    again = json.loads((out / "bag-report" / "summary.json").read_text())
+    assert again["status"] == "ok"
+    for key in ("thd_percent", "v_d_rms_error", "v_q_rms_error", "fallbacks", "tube"):
+        assert again["dgs"]["dg1"][key] == live[key], key

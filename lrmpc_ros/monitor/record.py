@@ -388,7 +388,8 @@ class BagTap:
                    mode="ros")
 
     def topics(self) -> list[tuple[str, str]]:
-        return list(REPORT_TOPICS)
+        # /plant/done (REPORT_TOPICS) is handed over by the collector's own reader
+        return []
 
     def write(self, topic: str, msgtype: str, data: bytes, t_ns: int) -> None:
         self.writer.write(topic, msgtype, data, t_ns if t_ns else time.time_ns())

@@ -326,6 +326,31 @@ class NodeHealth:
             return result
         return watched
 
+    def watch_node_parameters(self) -> None:
+        """Count every rejected parameter change of the node, including those rclpy itself
+        rejects (read-only, out of the descriptor's range) before any on-set callback runs:
+        a change seen by the pre-set hook but not by the post-set hook (which rclpy calls
+        only on success) was rejected. ``set_parameters`` is synchronous, so the check at
+        the next report is exact."""
+        self._param_pending: list[str] = []
+
+        def pre(params):
+            self._param_pending.extend(p.name for p in params)
+            return params
+
+        def post(params):
+            done = {p.name for p in params}
+            self._param_pending = [n for n in self._param_pending if n not in done]
+
+        self.node.add_pre_set_parameters_callback(pre)
+        self.node.add_post_set_parameters_callback(post)
+
+    def _collect_rejected_parameters(self) -> None:
+        pending = getattr(self, "_param_pending", None)
+        if pending:
+            self.event("parameter_rejected", ", ".join(sorted(set(pending))))
+            pending.clear()
+
     # ---- the report -------------------------------------------------------------------
     def evaluate(self, now: float | None = None) -> HealthReport:
         now = time.monotonic() if now is None else now
@@ -343,6 +368,7 @@ class NodeHealth:
     def publish(self) -> HealthReport:
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
+        self._collect_rejected_parameters()
         rep = self.evaluate()
         self.last_report = rep
         st = DiagnosticStatus(level=bytes([rep.level]), name=self.name, message=rep.message,

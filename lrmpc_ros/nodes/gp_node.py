@@ -23,6 +23,7 @@ from lrmpc_ros.model.params import DGParameters
 from lrmpc_ros.nodes import messages as M
 from lrmpc_ros.nodes import qos
 from lrmpc_ros.nodes.common import Readiness, run_node
+from lrmpc_ros.nodes.diagnostics import attach_health
 from lrmpc_ros.nodes.params import ParamSpec, declare, declare_core_overrides, on_set_callback
 
 
@@ -43,7 +44,7 @@ class GPEstimatorNode(Node):
         self.T_s = float(p["T_s"])
         self._core = declare_core_overrides(self, {s.name for s in self._specs}, (), "GP")
         self.estimator = make_estimator(self._core)
-        self.add_on_set_parameters_callback(on_set_callback(self._specs, fixed=self._core))
+        self._param_cb = on_set_callback(self._specs, fixed=self._core)
         self._next_k = 0
         self.counts = {"steps": 0, "gaps": 0, "stale_measurements": 0, "bad_messages": 0,
                        "step_us_mean": 0.0, "step_us_max": 0.0}
@@ -54,6 +55,10 @@ class GPEstimatorNode(Node):
         self.sub = self.create_subscription(JointState, M.MEASUREMENT, self._on_measurement,
                                             qos.LOCKSTEP)
         self.readiness = Readiness(self, self.dg, [self.sub], counters=lambda: self.counts)
+        self.health = attach_health(self, self.dg, inputs={"measurement": self.sub},
+                                    counters=lambda: self.counts)
+        self.add_on_set_parameters_callback(self._param_cb)
+        self.health.watch_node_parameters()  # rejected changes show on /diagnostics
         self.get_logger().info(f"GP estimator for {self.dg} ready")
 
     def _on_measurement(self, msg: JointState) -> None:

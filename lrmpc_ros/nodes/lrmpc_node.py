@@ -30,6 +30,7 @@ from lrmpc_ros.model.params import DGParameters
 from lrmpc_ros.nodes import messages as M
 from lrmpc_ros.nodes import qos
 from lrmpc_ros.nodes.common import Readiness, run_node, steady_clock
+from lrmpc_ros.nodes.diagnostics import attach_health
 from lrmpc_ros.nodes.params import (
     ParamSpec,
     declare,
@@ -94,8 +95,7 @@ class LrmpcNode(Node):
         self.omega: float | None = None
         self.timeout_s = float(p["estimate_timeout_s"])
         self.wait_for_estimate = bool(p["wait_for_estimate"])
-        self.add_on_set_parameters_callback(
-            on_set_callback(self._specs, self._apply_param, fixed=self._core))
+        self._param_cb = on_set_callback(self._specs, self._apply_param, fixed=self._core)
 
         self._estimates: dict[int, object] = {}
         self._pending: M.MeasurementView | None = None
@@ -104,7 +104,9 @@ class LrmpcNode(Node):
         self._t_meas = 0.0
         self._est_codec = M.DataclassCodec()
         self.counts = {"steps": 0, "estimate_timeouts": 0, "late_estimates": 0,
-                       "stale_measurements": 0, "fallbacks": 0, "bad_messages": 0}
+                       "stale_measurements": 0, "fallbacks": 0, "solver_failures": 0,
+                       "bad_messages": 0}
+        self._last = {"status": "none", "solve_time_us": 0.0}
 
         frame = f"{self.dg}/dq"
         self._cmd = M.JointStateWriter(frame, M.COMMAND_CHANNELS)
@@ -126,6 +128,13 @@ class LrmpcNode(Node):
         self._flusher = self.create_timer(0.05, self._flush_status, clock=self._steady)
         required = [self.sub_meas] + ([self.sub_est] if self.wait_for_estimate else [])
         self.readiness = Readiness(self, self.dg, required, counters=lambda: self.counts)
+        self.health = attach_health(
+            self, self.dg, inputs={"measurement": self.sub_meas, "gp_estimate": self.sub_est},
+            counters=lambda: self.counts,
+            values=lambda: {"controller": self.kind, **self._last,
+                            "reference.v_d": float(self.r[0]), "reference.v_q": float(self.r[1])})
+        self.add_on_set_parameters_callback(self._param_cb)
+        self.health.watch_node_parameters()  # rejected changes show on /diagnostics
         self.get_logger().info(
             f"{self.kind} controller for {self.dg} ready: r = {self.r.tolist()} V, "
             f"estimate timeout {self.timeout_s} s")
@@ -218,6 +227,8 @@ class LrmpcNode(Node):
         self.counts["steps"] += 1
         fallback = bool(getattr(out, "fallback", False))
         self.counts["fallbacks"] += fallback
+        self.counts["solver_failures"] += out.status == "ancillary"  # no QP, no candidate
+        self._last = {"status": out.status, "solve_time_us": float(out.solve_time_us)}
         row = controller_row(k, m.t, m, r, out, est)
         row["ros.estimate_used"] = float(est is not None)
         row["ros.estimate_timeout"] = float(timed_out)

@@ -244,6 +244,10 @@ def make_collector(dgs, n_steps: int, context=None, taps=()):
 
         def _on_done(self, msg) -> None:
             self.done = msg
+            if self.taps:  # from this (matched, latched) reader: a late raw reader can miss it
+                data = self._serialize(msg)
+                for tap in self.taps:
+                    tap.write(M.DONE, "diagnostic_msgs/msg/DiagnosticStatus", data, time.time_ns())
 
         def _on_diag(self, msg) -> None:
             for st in msg.status:
@@ -623,6 +627,10 @@ def add_ros_arguments(p) -> None:
                    "without it (flagged)")
     g.add_argument("--startup-timeout", type=float, default=120.0,
                    help="seconds to wait for every node to be up and matched")
+    g.add_argument("--record", nargs="?", const="", default=None, metavar="BAG",
+                   help="also write a rosbag2 (MCAP, rosbags library) of every topic of the "
+                   "run, readable by ros2 bag, Foxglove, PlotJuggler and lrmpc-report "
+                   "(default path: OUT/bag)")
     g.add_argument("--clock-every", type=int, default=4,
                    help="publish /clock every N steps (default 4: 1 kHz of simulated time)")
 
@@ -685,7 +693,24 @@ def main_ros(args, scenario, settings, out: Path, write_outputs, print_summary) 
     t0 = time.perf_counter()
     print(f"lrmpc-launch: ROS mode, domain {opt.domain_id}, discovery {opt.discovery}, "
           f"plant {opt.plant_mode}; node logs in {opt.log_dir}/", file=sys.stderr)
-    res = run_ros(scenario, args.scenario, args.controller, args.seed, settings, opt)
+    tap = None
+    if getattr(args, "record", None) is not None:
+        from lrmpc_ros.monitor.record import BagTap
+
+        bag = Path(args.record) if args.record else Path(out) / "bag"
+        if bag.exists():
+            print(f"lrmpc-launch: --record: {bag} exists; choose another path", file=sys.stderr)
+            return 2
+        bag.parent.mkdir(parents=True, exist_ok=True)
+        tap = BagTap.for_run(bag, scenario, args.controller, args.seed)
+        opt.taps = [tap]
+    try:
+        res = run_ros(scenario, args.scenario, args.controller, args.seed, settings, opt)
+    finally:
+        if tap is not None:  # close the bag whatever happened: nothing recorded is lost
+            tap.set_run_meta(timing=getattr(locals().get("res"), "timing", {}))
+            tap.close()
+            print(f"  recording in {bag}", file=sys.stderr)
     if res.status == "ok" and res.record is not None:
         summary = summarize(res.record, status="ok", **res.timing)
         summary["ros"] = res.ros

@@ -1,0 +1,62 @@
+"""Every project node publishes its health on /diagnostics; rejected parameters show there."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+pytestmark = pytest.mark.ros
+
+
+def test_nodes_report_health_and_rejected_parameters(ros_context, data_dir):
+    from conftest import _node_class
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+
+    from lrmpc_ros.control.factory import default_settings
+    from lrmpc_ros.nodes import qos
+    from lrmpc_ros.nodes.common import make_executor
+    from lrmpc_ros.orchestrator.ros_mode import RosOptions, plan_nodes
+    from plant_sim_node.scenario import load_scenario
+
+    path = data_dir / "ros-short.yaml"
+    sc = load_scenario(path)
+    nodes = {}
+    ex = make_executor(ros_context)
+    seen: dict[str, DiagnosticStatus] = {}
+    try:
+        for launch in plan_nodes(sc, str(path), "lrmpc", 0, default_settings(sc.dg_names, "lrmpc"),
+                                 RosOptions()):
+            params = dict(launch.params, autostart=False) if launch.executable == "plant_sim" \
+                else launch.params
+            cls = _node_class(launch.executable)
+            nodes[launch.name] = cls(context=ros_context, namespace=launch.namespace,
+                                     parameter_overrides=[Parameter(k, value=v)
+                                                          for k, v in params.items()])
+        listener = Node("listener", context=ros_context)
+        listener.create_subscription(
+            DiagnosticArray, "/diagnostics",
+            lambda m: seen.update({s.name: s for s in m.status if s.name.endswith(": health")}),
+            qos.DIAGNOSTICS)
+        for n in [*nodes.values(), listener]:
+            ex.add_node(n)
+        lrmpc = next(n for name, n in nodes.items() if name.endswith("/lrmpc"))
+        result = lrmpc.set_parameters([Parameter("pi.f_current_hz", value=1000.0)])[0]
+        assert not result.successful and "read-only" in result.reason
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 3.0 and len(seen) < 3:
+            ex.spin_once(timeout_sec=0.05)
+        t1 = time.monotonic()
+        while time.monotonic() - t1 < 1.2:  # one more period for the rejection to show
+            ex.spin_once(timeout_sec=0.05)
+    finally:
+        ex.shutdown()
+        for n in nodes.values():
+            n.destroy_node()
+    names = set(seen)
+    assert {"/plant_sim: health", "/dg1/gp_estimator: health", "/dg1/lrmpc: health"} <= names, names
+    st = seen["/dg1/lrmpc: health"]
+    text = st.message + " ".join(f"{kv.key}={kv.value}" for kv in st.values)
+    assert st.level != DiagnosticStatus.OK and "reject" in text, (st.level, text)
