@@ -121,7 +121,7 @@ def read_bag(path: str | Path) -> tuple[BagCollector, dict[str, Any], dict[str, 
             if m and c.msgtype == JOINT_STATE:
                 dg_topics.setdefault(m.group("dg"), set()).add(m.group("kind"))
                 conns.append(c)
-            elif c.topic == DONE:
+            elif c.topic == DONE or c.topic == "/diagnostics":
                 conns.append(c)
         dgs = meta.get("dgs") or sorted(dg for dg, kinds in dg_topics.items()
                                         if kinds == {"controller_status", "plant_truth"})
@@ -129,15 +129,25 @@ def read_bag(path: str | Path) -> tuple[BagCollector, dict[str, Any], dict[str, 
             raise ValueError(f"{path}: no /<dg>/controller_status + /<dg>/plant_truth topics "
                              f"(topics: {sorted(counts)})")
         col = BagCollector(dgs, int(meta.get("n_steps", 0)))
+        from_diag: dict[str, str] = {}
         for conn, _t, raw in reader.messages(connections=conns):
             msg = _deserialize(ts, raw, conn.msgtype)
             if conn.topic == DONE:
                 col.done = msg
                 continue
+            if conn.topic == "/diagnostics":  # each lrmpc node's health carries its controller
+                for st in msg.status:
+                    if st.name.endswith("/lrmpc: health"):
+                        vals = {kv.key: kv.value for kv in st.values}
+                        if vals.get("controller"):
+                            from_diag[st.name.split("/")[1]] = vals["controller"]
+                continue
             m = _DG.match(conn.topic)
             dg = m.group("dg")
             if dg in col.status_msgs:
                 col.store(dg, m.group("kind"), msg)
+    if from_diag and not meta.get("controllers"):
+        meta = {**meta, "controllers": from_diag}
     if not col.n_steps:
         col.n_steps = col.done_steps() if col.done is not None else min(
             col.truth_steps.values(), default=0)

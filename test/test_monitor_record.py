@@ -317,7 +317,7 @@ def test_bag_tap_writes_what_lrmpc_report_reads(tmp_path):
 
     sc = load_scenario(str(ROOT / "test/data/ros-short.yaml"))
     tap = BagTap.for_run(tmp_path / "tap.bag", sc, "lrmpc", 3)
-    assert ("/plant/done", "diagnostic_msgs/msg/DiagnosticStatus") in tap.topics()
+    assert tap.topics() == []  # /plant/done comes from the collector's own (latched) reader
     w = M.JointStateWriter("dg1/dq")
     for k0 in range(0, 40, 10):
         rows = {"k": np.arange(k0, k0 + 10.0), "status": np.zeros(10)}
