@@ -28,11 +28,13 @@ def stats(a) -> str:
     return f"{np.median(a):8.1f} {np.percentile(a, 99):8.1f} {a.max():9.1f}"
 
 
-def run(kind: str, scenario: str):
+def run(kind: str, scenario: str, refit_mode: str):
     sc = load_scenario(scenario)
     sim = MicrogridSimulator(sc, seed=0)
     dg = sim.dg_names[0]
-    st = build_dg_stack(kind, sc, dg, default_settings([dg], kind)[dg])
+    settings = default_settings([dg], kind)[dg]
+    settings["gp_estimator"]["refit_mode"] = refit_mode
+    st = build_dg_stack(kind, sc, dg, settings)
     t_gp, t_ctrl, t_qp, t_plant = [], [], [], []
     est = None
     pc = time.perf_counter
@@ -59,14 +61,19 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--scenario", default="single-dg-harmonic")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--refit-mode", default="sync", choices=("sync", "thread"),
+                    help="sync (default): the GP's hyperparameter fits run inside its step, so "
+                    "each part is timed alone (the fits show as the GP's max); thread: as "
+                    "shipped in-process, the fits share the interpreter with the control step")
     args = ap.parse_args()
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-          f"load {os.getloadavg()[0]:.2f}; scenario {args.scenario}; {args.repeat} runs each")
+          f"load {os.getloadavg()[0]:.2f}; scenario {args.scenario}; {args.repeat} runs each; "
+          f"GP refit_mode {args.refit_mode}")
     print(f"{'controller':10s} {'part':22s} {'median':>8s} {'p99':>8s} {'max':>9s}  [us]")
     for kind in ("lrmpc", "rmpc", "mpc", "pi"):
         acc = [[], [], [], []]
         for _ in range(args.repeat):
-            for a, b in zip(acc, run(kind, args.scenario), strict=True):
+            for a, b in zip(acc, run(kind, args.scenario, args.refit_mode), strict=True):
                 a.extend(b)
         gp, ctrl, qp, plant = acc
         total = np.asarray(gp) + np.asarray(ctrl)
