@@ -151,6 +151,9 @@ class GridLog(SimulationLog):
             for j, g in enumerate(self.dg_names)
         }
 
+    def abc_source_fine(self, lo: int) -> dict:
+        return self._common_fine(lo, lo + 2)
+
     def _abc(self, lo):
         nf = self.n_fine
         key = (lo, nf)
@@ -392,31 +395,7 @@ class GridSimulator(MicrogridSimulator):
         if k >= self._cap:
             self._alloc(2 * self._cap)
         N = len(self.dg_names)
-        nu = self.n_u
-        U_new = np.empty(nu)
-        sat = self._sat_buf[k]
-        for j, g in enumerate(self.dg_names):
-            try:
-                ug = u[g]
-            except KeyError:
-                raise ValueError(
-                    f"step(): missing command for {g!r}; need {list(self.dg_names)}"
-                ) from None
-            ud, uq = float(ug[0]), float(ug[1])
-            if not (math.isfinite(ud) and math.isfinite(uq)) or len(ug) != 2:
-                raise ValueError(f"step(): command for {g!r} must be 2 finite numbers, got {ug!r}")
-            self._ucmd_buf[k, 2 * j] = ud
-            self._ucmd_buf[k, 2 * j + 1] = uq
-            mag = math.hypot(ud, uq)
-            umax = self.u_max[g]
-            if mag > umax:
-                f = umax / mag
-                ud *= f
-                uq *= f
-                sat[j] = True
-                self.log.saturation_count[g] += 1
-            U_new[2 * j] = ud
-            U_new[2 * j + 1] = uq
+        U_new = self._take_commands(u, k)
         self._set_frequencies(frequencies)
         dw = TWO_PI * (self._freq - self.f_0)
         self._dw = dw

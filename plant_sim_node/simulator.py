@@ -190,6 +190,11 @@ class SimulationLog:
             for j, g in enumerate(self.dg_names)
         }
 
+    def abc_source_fine(self, lo: int) -> dict:
+        """The fine dq data (channels lo, lo+1: 0 = v, 2 = i_f, 4 = i_o) from which the abc
+        waveforms are computed with theta = omega_0 t (the common frame)."""
+        return self._fine(lo, lo + 2)
+
     @property
     def v_dq_fine(self):
         return self._fine(0, 2)
@@ -567,23 +572,10 @@ class MicrogridSimulator:
         self._meas_cache = (self.k, out)
         return out
 
-    def step(self, u: dict, frequencies: dict | None = None) -> None:
-        """Apply the commands u[dg] (dq inverter voltage, V) computed at k; advance to k+1.
-
-        ``frequencies`` ({dg: Hz}) needs a scenario with a ``network`` section (GridSimulator);
-        here only f_0 itself is accepted (the frames rotate at omega_0)."""
-        if frequencies:
-            for g, f in frequencies.items():
-                if f != self.f_0:
-                    raise ValueError(
-                        f"step(): frequency {f!r} for {g!r}: DG frequencies other than f_0 "
-                        "need a scenario with a 'network' section"
-                    )
-        k = self.k
-        if k >= self._cap:
-            self._alloc(2 * self._cap)
-        nu = self.n_u
-        U_new = np.empty(nu)
+    def _take_commands(self, u: dict, k: int) -> np.ndarray:
+        """Validate step k's commands, record them, saturate each to |u| <= u_max (counted);
+        returns the stacked applied inputs [u_d, u_q] per DG."""
+        U_new = np.empty(self.n_u)
         sat = self._sat_buf[k]
         for j, g in enumerate(self.dg_names):
             try:
@@ -607,6 +599,24 @@ class MicrogridSimulator:
                 self.log.saturation_count[g] += 1
             U_new[2 * j] = ud
             U_new[2 * j + 1] = uq
+        return U_new
+
+    def step(self, u: dict, frequencies: dict | None = None) -> None:
+        """Apply the commands u[dg] (dq inverter voltage, V) computed at k; advance to k+1.
+
+        ``frequencies`` ({dg: Hz}) needs a scenario with a ``network`` section (GridSimulator);
+        here only f_0 itself is accepted (the frames rotate at omega_0)."""
+        if frequencies:
+            for g, f in frequencies.items():
+                if f != self.f_0:
+                    raise ValueError(
+                        f"step(): frequency {f!r} for {g!r}: DG frequencies other than f_0 "
+                        "need a scenario with a 'network' section"
+                    )
+        k = self.k
+        if k >= self._cap:
+            self._alloc(2 * self._cap)
+        U_new = self._take_commands(u, k)
         self._uapp_buf[k] = U_new
 
         # record the sample at t_k (true and as measured)
