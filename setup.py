@@ -36,6 +36,7 @@ setup(
             "plant_sim = plant_sim_node.node:main",
             "gp_estimator = lrmpc_ros.nodes.gp_node:main",
             "lrmpc = lrmpc_ros.nodes.lrmpc_node:main",
+            "droop = droop_node.node:main",
         ],
     },
 )

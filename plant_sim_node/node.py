@@ -45,6 +45,8 @@ from plant_sim_node.transforms import inv_park
 MODES = ("lockstep", "free")
 #: per-step fields of the simulator's log sent on plant_truth (those the log has)
 TRUTH_FIELDS = ("x", "i_o", "u_cmd", "u_applied", "saturated", "violation")
+#: network scenarios (GridSimulator) add the true P, Q and the frame angle of each DG
+GRID_TRUTH_FIELDS = ("p", "q", "delta")
 
 
 def plant_specs() -> list[ParamSpec]:
@@ -94,12 +96,17 @@ class PlantSimNode(Node):
         self._truth_k0 = 0
         self._missed_log: list[list[bool]] = []
         log = self.sim.log
+        self.grid = hasattr(log, "bus_names")  # a network scenario: GridSimulator
         self._truth_fields = [f for f in TRUTH_FIELDS if hasattr(type(log), f)]
+        if self.grid:
+            self._truth_fields += list(GRID_TRUTH_FIELDS)
+        self.bus_names = tuple(log.bus_names) if self.grid else ()
         self._param_cb = on_set_callback(self._specs, self._apply_param)
 
         self.dgs = tuple(self.sim.dg_names)
         self._index = {dg: i for i, dg in enumerate(self.dgs)}
         self._cmds: list[np.ndarray | None] = [None] * len(self.dgs)
+        self._freqs: list[float | None] = [None] * len(self.dgs)  # droop: f of step k [Hz]
         self._n_cmds = 0
         self._missed_now = [False] * len(self.dgs)
         self.missed = dict.fromkeys(self.dgs, 0)
@@ -127,6 +134,10 @@ class PlantSimNode(Node):
             self.subs_cmd.append(self.create_subscription(
                 JointState, M.dg_topic(dg, M.COMMAND),
                 lambda msg, i=self._index[dg]: self._on_command(i, msg), qos.LOCKSTEP))
+        self.pub_bus = None
+        if self.publish_truth and self.grid:
+            self.pub_bus = self.create_publisher(JointState, M.BUS_TRUTH, qos.RECORD)
+            self._bus_w = M.JointStateWriter("common/dq")
         self.pub_clock = self.create_publisher(Clock, M.CLOCK, qos.CLOCK)
         self._clock_msg = Clock()
         self.pub_done = self.create_publisher(DiagnosticStatus, M.DONE, qos.LATCHED)
@@ -205,7 +216,7 @@ class PlantSimNode(Node):
     # ---- lockstep ----------------------------------------------------------------------
     def _on_command(self, i: int, msg: JointState) -> None:
         try:
-            step, u = M.decode_command(msg)
+            step, u, f = M.decode_command(msg)
         except ValueError as exc:
             self.get_logger().error(f"bad command from {self.dgs[i]}: {exc}",
                                     throttle_duration_sec=1.0)
@@ -217,6 +228,7 @@ class PlantSimNode(Node):
         if self._cmds[i] is None:
             self._n_cmds += 1
         self._cmds[i] = u
+        self._freqs[i] = f if f is not None and np.isfinite(f) else None
         if self.mode == "lockstep" and self._n_cmds == len(self.dgs):
             self._timing[0] += time.monotonic() - self._wait_since
             self._advance()
@@ -250,9 +262,14 @@ class PlantSimNode(Node):
             else:
                 self._missed_now[i] = False
                 u[dg] = c
+        freqs = {dg: f for dg, f in zip(self.dgs, self._freqs, strict=True) if f is not None}
         self._cmds = [None] * len(self.dgs)
+        self._freqs = [None] * len(self.dgs)
         self._n_cmds = 0
-        sim.step(u)
+        if self.grid:  # a DG without a frequency this step keeps its last one
+            sim.step(u, frequencies=freqs)
+        else:
+            sim.step(u)
         if sim.k < sim.n_steps:
             self._publish_measurements()  # the critical path first
         self._timing[1] += time.monotonic() - t0
@@ -289,7 +306,7 @@ class PlantSimNode(Node):
         t_fine = np.arange(k0 * ns, (k + 1) * ns) * log.h_fine  # as log.t_fine, elementwise
         theta = log.omega * t_fine
         per_step = {name: getattr(log, name) for name in self._truth_fields}
-        v_f, io_f = log.v_dq_fine, log.i_o_dq_fine
+        v_f, io_f = log.abc_source_fine(0), log.abc_source_fine(4)
         t = log.t[k0:k + 1]
         for i, dg in enumerate(self.dgs):
             block = {"step": np.arange(k0, k + 1, dtype=float), "t": t}
@@ -302,6 +319,17 @@ class PlantSimNode(Node):
                 block[key] = abc.reshape(3, n, ns).transpose(1, 0, 2)
             names, values = self._row_codec.encode(block)
             self.pub_truth[dg].publish(self._truth_w[dg].fill(float(t[0]), values, names))
+        if self.pub_bus is not None:
+            block = {"step": np.arange(k0, k + 1, dtype=float), "t": t}
+            v_dq, f_hz, v_fine = log.bus_v_dq, log.bus_frequency, log.bus_v_dq_fine
+            for b in self.bus_names:
+                block[f"{b}.v_dq"] = np.asarray(v_dq[b][k0:k + 1], dtype=float)
+                block[f"{b}.f_hz"] = np.asarray(f_hz[b][k0:k + 1], dtype=float)
+                d = v_fine[b][fine]
+                abc = inv_park(d[:, 0], d[:, 1], theta)
+                block[f"{b}.v_abc"] = abc.reshape(3, n, ns).transpose(1, 0, 2)
+            names, values = self._row_codec.encode(block)
+            self.pub_bus.publish(self._bus_w.fill(float(t[0]), values, names))
 
     def _finish(self) -> None:
         self.finished = True

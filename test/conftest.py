@@ -29,8 +29,11 @@ except ImportError as _exc:  # pragma: no cover - depends on the environment
     ROS_SKIP_REASON = f"rclpy not importable ({_exc}); ROS 2 tests skipped"
 
 DATA = Path(__file__).parent / "data"
-_OFFSET = os.getpid() % 40  # two pytest runs at once rarely collide
-_DOMAINS = itertools.cycle([60 + (_OFFSET + i) % 40 for i in range(40)])
+# ROS domains of the tests: 60-99, or LRMPC_TEST_DOMAINS="lo-hi" (inclusive)
+_LO, _HI = (int(x) for x in os.environ.get("LRMPC_TEST_DOMAINS", "60-99").split("-"))
+_N = _HI - _LO + 1
+_OFFSET = os.getpid() % _N  # two pytest runs at once rarely collide
+_DOMAINS = itertools.cycle([_LO + (_OFFSET + i) % _N for i in range(_N)])
 
 
 def pytest_collection_modifyitems(config, items):
@@ -44,7 +47,8 @@ def pytest_collection_modifyitems(config, items):
 
 @pytest.fixture
 def ros_domain(monkeypatch) -> int:
-    """A ROS domain id of its own (60-99) for this test; also set in the environment."""
+    """A ROS domain id of its own (60-99, see LRMPC_TEST_DOMAINS) for this test; also set
+    in the environment."""
     d = next(_DOMAINS)
     monkeypatch.setenv("ROS_DOMAIN_ID", str(d))
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")

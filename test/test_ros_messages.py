@@ -143,3 +143,26 @@ def test_reference_decoding():
         M.decode_reference(_msg(["v_d"], [480.0]))
     with pytest.raises(ValueError, match="finite"):
         M.decode_reference(_msg(["v_d", "v_q"], [math.nan, 0.0]))
+
+
+def test_command_with_frequency_and_droop_reference_round_trip():
+    from droop_node.config import droop_config
+    from droop_node.droop import DroopController
+
+    step, u, f = M.decode_command(_msg(M.COMMAND_CHANNELS, [3.0, 1.5, -2.5]))
+    assert (step, u.tolist(), f) == (3, [1.5, -2.5], None)
+    step, u, f = M.decode_command(_msg(M.COMMAND_CHANNELS_F, [4.0, 1.0, 2.0, 59.9123456789]))
+    assert (step, u.tolist(), f) == (4, [1.0, 2.0], 59.9123456789)
+    with pytest.raises(ValueError, match="command layout"):
+        M.decode_command(_msg(["step", "u_d", "u_q", "x"], [0.0, 0.0, 0.0, 0.0]))
+    core = DroopController(droop_config("dg1", None, None, {"m": 0.6, "n": 0.5,
+                                                            "virtual_resistance_pu": 0.15}))
+    d = core.make_step([489.9, 1.3], [120.7, -33.1])
+    ref = M.decode_droop_reference(_msg(M.DROOP_REFERENCE_CHANNELS,
+                                        M.droop_reference_values(7, d)))
+    assert ref.k == 7 and np.array_equal(ref.r, d.v_ref)
+    assert (ref.omega, ref.f_hz) == (d.omega, d.f_hz)  # bit for bit
+    assert ref.row == {"p": d.p, "q": d.q, "p_filt": d.p_filtered, "q_filt": d.q_filtered,
+                       "f_hz": d.f_hz}
+    with pytest.raises(ValueError, match="droop reference layout"):
+        M.decode_droop_reference(_msg(["v_d", "v_q"], [1.0, 2.0]))

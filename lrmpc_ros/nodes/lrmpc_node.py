@@ -12,10 +12,16 @@ step is computed without it and flagged ``ros.estimate_timeout``; a measurement 
 arriving while k still waits also releases k. The controller core is the same object the
 in-process runner uses (lrmpc_ros.control.factory.make_controller) with the same
 settings, so both modes give the same commands.
+
+With ``wait_for_reference`` (droop, network scenarios) step k also waits for the droop
+node's reference OF step k (``reference`` with a ``step`` channel: v*, omega, f, P, Q),
+released by the same timeout (then the last reference is held), and the command carries
+that step's frequency ``f`` [Hz] for the plant: run_inprocess_network's data flow.
 """
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from dataclasses import fields
@@ -69,6 +75,10 @@ def controller_specs() -> list[ParamSpec]:
                   "large so results never depend on load", "s", lo=0.0, hi=3600.0),
         ParamSpec("wait_for_estimate", True,
                   "wait for the estimate of step k (False: use it only if already there)"),
+        ParamSpec("wait_for_reference", False,
+                  "droop: compute step k only with the reference of step k from the droop "
+                  "node (/<dg>/reference with a step channel) and send its frequency f in the "
+                  "command; the same estimate_timeout_s releases a late one", read_only=True),
         ParamSpec("status_every_steps", 10,
                   "controller_status rows per message (per-step rows sent in blocks: each "
                   "message costs ~65 us of CPU per end); a block older than 50 ms is sent "
@@ -95,6 +105,9 @@ class LrmpcNode(Node):
         self.omega: float | None = None
         self.timeout_s = float(p["estimate_timeout_s"])
         self.wait_for_estimate = bool(p["wait_for_estimate"])
+        self.wait_for_reference = bool(p["wait_for_reference"])
+        self._refs: dict[int, M.DroopReference] = {}
+        self.f_hz: float | None = None  # the droop frequency last received (sent in commands)
         self._param_cb = on_set_callback(self._specs, self._apply_param, fixed=self._core)
 
         self._estimates: dict[int, object] = {}
@@ -105,11 +118,12 @@ class LrmpcNode(Node):
         self._est_codec = M.DataclassCodec()
         self.counts = {"steps": 0, "estimate_timeouts": 0, "late_estimates": 0,
                        "stale_measurements": 0, "fallbacks": 0, "solver_failures": 0,
-                       "bad_messages": 0}
+                       "bad_messages": 0, "reference_timeouts": 0, "late_references": 0}
         self._last = {"status": "none", "solve_time_us": 0.0}
 
         frame = f"{self.dg}/dq"
-        self._cmd = M.JointStateWriter(frame, M.COMMAND_CHANNELS)
+        self._cmd = M.JointStateWriter(
+            frame, M.COMMAND_CHANNELS_F if self.wait_for_reference else M.COMMAND_CHANNELS)
         self._status = M.JointStateWriter(frame)
         self._status_rows = M.BlockWriter(
             p["status_every_steps"],
@@ -126,7 +140,8 @@ class LrmpcNode(Node):
         self._watchdog = self.create_timer(max(self.timeout_s / 2.0, 1e-3), self._check_timeout,
                                            clock=self._steady)
         self._flusher = self.create_timer(0.05, self._flush_status, clock=self._steady)
-        required = [self.sub_meas] + ([self.sub_est] if self.wait_for_estimate else [])
+        required = ([self.sub_meas] + ([self.sub_est] if self.wait_for_estimate else [])
+                    + ([self.sub_ref] if self.wait_for_reference else []))
         self.readiness = Readiness(self, self.dg, required, counters=lambda: self.counts)
         self.health = attach_health(
             self, self.dg, inputs={"measurement": self.sub_meas, "gp_estimate": self.sub_est},
@@ -168,7 +183,7 @@ class LrmpcNode(Node):
         if self._pending is not None:  # k-1 still waits: the plant moved on, release it
             self._compute(self._pending, timed_out=True)
         self._t_meas = time.perf_counter()
-        if m.k == 0 or not self.wait_for_estimate or m.k in self._estimates:
+        if self._inputs_ready(m.k):
             self._compute(m)
         else:
             self._pending = m
@@ -185,14 +200,30 @@ class LrmpcNode(Node):
             self.counts["late_estimates"] += 1
             return
         self._estimates[step] = est
+        self._release(step)
+
+    def _inputs_ready(self, k: int) -> bool:
+        """The inputs of step k besides its measurement are there (or not waited for)."""
+        est_ok = k == 0 or not self.wait_for_estimate or k in self._estimates
+        return est_ok and (not self.wait_for_reference or k in self._refs)
+
+    def _release(self, step: int) -> None:
         p = self._pending
-        if p is not None and p.k == step:
+        if p is not None and p.k == step and self._inputs_ready(step):
             self._pending = None
             self._compute(p)
 
     def _on_reference(self, msg: JointState) -> None:
         try:
-            self.r, self.omega = M.decode_reference(msg)
+            if msg.name[:1] == ["step"]:  # the droop node's reference of one step
+                ref = M.decode_droop_reference(msg)
+                if ref.k < self._next_k:
+                    self.counts["late_references"] += 1
+                    return
+                self._refs[ref.k] = ref
+                self._release(ref.k)
+            else:
+                self.r, self.omega = M.decode_reference(msg)
         except ValueError as exc:
             self.counts["bad_messages"] += 1
             self.get_logger().error(f"bad reference ignored: {exc}")
@@ -216,20 +247,35 @@ class LrmpcNode(Node):
         if self._estimates:
             for s in [s for s in self._estimates if s < k]:
                 del self._estimates[s]
+        ref = self._refs.pop(k, None)
+        if self._refs:
+            for s in [s for s in self._refs if s < k]:
+                del self._refs[s]
+        if ref is not None:  # droop: this step's reference and frequency (held if one is late)
+            self.r, self.omega, self.f_hz = ref.r, ref.omega, ref.f_hz
         r = self.r
         out = self.controller.step(ControllerInput(k, m.t, m.x, m.i_o_dq, r, est, self.omega))
-        self.pub_cmd.publish(self._cmd.fill(m.t, (float(k), out.u[0], out.u[1])))
+        if self.wait_for_reference:
+            f = self.f_hz if self.f_hz is not None else math.nan
+            self.pub_cmd.publish(self._cmd.fill(m.t, (float(k), out.u[0], out.u[1], f)))
+        else:
+            self.pub_cmd.publish(self._cmd.fill(m.t, (float(k), out.u[0], out.u[1])))
         t_out = time.perf_counter()
         self._next_k = k + 1
         # off the critical path: the plant is already stepping
         if timed_out:
             self.counts["estimate_timeouts"] += 1
+        if self.wait_for_reference and ref is None:
+            self.counts["reference_timeouts"] += 1
         self.counts["steps"] += 1
         fallback = bool(getattr(out, "fallback", False))
         self.counts["fallbacks"] += fallback
         self.counts["solver_failures"] += out.status == "ancillary"  # no QP, no candidate
         self._last = {"status": out.status, "solve_time_us": float(out.solve_time_us)}
         row = controller_row(k, m.t, m, r, out, est)
+        if self.wait_for_reference:  # as run_inprocess_network records it
+            row.update(ref.row if ref is not None else
+                       dict.fromkeys(("p", "q", "p_filt", "q_filt", "f_hz"), math.nan))
         row["ros.estimate_used"] = float(est is not None)
         row["ros.estimate_timeout"] = float(timed_out)
         row["ros.fallback"] = float(fallback)

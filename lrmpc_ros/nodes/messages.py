@@ -39,6 +39,7 @@ COMMAND = "command"
 STATUS = "controller_status"
 REFERENCE = "reference"
 TRUTH = "plant_truth"
+BUS_TRUTH = "/plant/bus_truth"  # network scenarios: per bus v_dq, PLL f, abc (blocks)
 CLOCK = "/clock"
 START = "/plant/start"
 DONE = "/plant/done"
@@ -54,7 +55,11 @@ def dg_topic(dg: str, name: str) -> str:
 # ------------------------------------------------------------------------------------
 MEASUREMENT_CHANNELS = ["step", "t", "v_d", "v_q", "i_fd", "i_fq", "i_od", "i_oq", "theta"]
 COMMAND_CHANNELS = ["step", "u_d", "u_q"]
+#: a DG under droop control: the command also carries the frame frequency f [Hz] of step k
+COMMAND_CHANNELS_F = ["step", "u_d", "u_q", "f"]
 REFERENCE_CHANNELS = ["v_d", "v_q"]  # optional third: "omega" [rad/s]
+#: the droop node's reference of step k (lockstep): r, omega [rad/s], f [Hz] and its P, Q
+DROOP_REFERENCE_CHANNELS = ["step", "v_d", "v_q", "omega", "f", "p", "q", "p_filt", "q_filt"]
 
 _NS = 1_000_000_000
 
@@ -129,11 +134,48 @@ def decode_measurement(msg: JointState) -> MeasurementView:
     return MeasurementView(int(v[0]), float(v[1]), v[2:4], v[4:6], v[6:8], float(v[8]))
 
 
-def decode_command(msg: JointState) -> tuple[int, np.ndarray]:
+def decode_command(msg: JointState) -> tuple[int, np.ndarray, float | None]:
+    """(step, u, f): f [Hz] the DG's frame frequency of that step, None without droop."""
     v = values_of(msg)
-    if len(v) != 3:
-        raise ValueError(f"command layout {list(msg.name)} != {COMMAND_CHANNELS}")
-    return int(v[0]), v[1:3].copy()
+    if len(v) == 3:
+        return int(v[0]), v[1:3].copy(), None
+    if len(v) == 4 and msg.name[3:4] == ["f"]:
+        return int(v[0]), v[1:3].copy(), float(v[3])
+    raise ValueError(f"command layout {list(msg.name)} != {COMMAND_CHANNELS} "
+                     f"or {COMMAND_CHANNELS_F}")
+
+
+@dataclass(frozen=True)
+class DroopReference:
+    """One step of the droop node (/<dg>/reference with a ``step`` channel)."""
+
+    k: int
+    r: np.ndarray  # [v*_d, v*_q] [V]
+    omega: float  # [rad/s]
+    f_hz: float  # [Hz]
+    extras: dict  # p, q, p_filt, q_filt [W, var] for the recorded row
+
+    @property
+    def row(self) -> dict[str, float]:
+        return {**self.extras, "f_hz": self.f_hz}
+
+
+def droop_reference_values(k: int, d) -> list[float]:
+    """Channel values (DROOP_REFERENCE_CHANNELS) of a droop core output ``d``."""
+    return [float(k), float(d.v_ref[0]), float(d.v_ref[1]), float(d.omega), float(d.f_hz),
+            float(d.p), float(d.q), float(d.p_filtered), float(d.q_filtered)]
+
+
+def decode_droop_reference(msg: JointState) -> DroopReference:
+    v = values_of(msg)
+    if list(msg.name) != DROOP_REFERENCE_CHANNELS:
+        raise ValueError(f"droop reference layout {list(msg.name)} != {DROOP_REFERENCE_CHANNELS}")
+    v = v.copy()
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"reference must be finite, got {v.tolist()}")
+    return DroopReference(int(v[0]), v[1:3], float(v[3]), float(v[4]),
+                          {"p": float(v[5]), "q": float(v[6]), "p_filt": float(v[7]),
+                           "q_filt": float(v[8])})
 
 
 def decode_reference(msg: JointState) -> tuple[np.ndarray, float | None]:

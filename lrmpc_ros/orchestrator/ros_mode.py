@@ -4,7 +4,8 @@
     lrmpc-launch --mode ros --domain-id 42 --discovery localhost
 
 Sequence: write one params file per node (a temp dir, removed at the end), start
-plant_sim and per DG gp_estimator + lrmpc (processes.py), create the recorder node, wait
+plant_sim and per DG gp_estimator + lrmpc (network scenarios: + droop; the GP only for
+lrmpc) (processes.py; ``external_dgs`` are left to ``run_dg`` on another machine), create the recorder node, wait
 until every node reports on /diagnostics that its subscriptions have matched publishers
 (and the recorder's have too), publish /plant/start, record /<dg>/controller_status and
 /<dg>/plant_truth until /plant/done and every step has arrived, stop the processes, and
@@ -32,7 +33,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from lrmpc_ros.orchestrator.inprocess import attach_plant_log, run_meta
+from lrmpc_ros.orchestrator.inprocess import attach_network_log, attach_plant_log, run_meta
 from lrmpc_ros.orchestrator.processes import NodeLaunch, ProcessSet, child_env, cpu_seconds
 from lrmpc_ros.orchestrator.progress import Progress
 from lrmpc_ros.orchestrator.record import STATUS_CODES, DGRecorder, RunRecord
@@ -75,6 +76,9 @@ class RosOptions:
     log_dir: Path | None = None  # node logs (default: the temp dir, removed)
     progress: bool = True
     taps: list = field(default_factory=list)
+    #: DGs whose nodes run elsewhere (another machine: ``lrmpc-launch --only-dg``); the
+    #: orchestrator does not start them but waits for them like for its own
+    external_dgs: tuple[str, ...] = ()
 
 
 @dataclass
@@ -119,9 +123,12 @@ def plan_nodes(scenario, scenario_arg: str, controller: str, seed: int,
             "use_sim_time": False,
         },
     )]
+    network = is_network(scenario)
     for dg in scenario.dg_names:
         spec = scenario.dgs[dg]
         s = settings.get(dg, {})
+        # a network run uses the GP only with lrmpc, as run_inprocess_network
+        use_gp = not network or controller == "lrmpc"
         gp = dict(s.get("gp_estimator", {}))
         gp.update({"T_s": float(spec.parameters.T_s), "use_sim_time": True})
         ctl = dict(s.get("lrmpc", {}))
@@ -132,13 +139,41 @@ def plan_nodes(scenario, scenario_arg: str, controller: str, seed: int,
             "estimate_timeout_s": float(opt.estimate_timeout_s),
             "use_sim_time": True,
         })
+        if network:
+            ctl.update({"wait_for_reference": True, "wait_for_estimate": use_gp})
         ctl.update({f"model.{k}": float(v) for k, v in spec.parameters.to_dict().items()})
-        nodes.append(NodeLaunch(name=f"/{dg}/gp_estimator", executable="gp_estimator",
-                                module="lrmpc_ros.nodes.gp_node", namespace=f"/{dg}", params=gp))
+        if network:
+            nodes.append(NodeLaunch(name=f"/{dg}/droop", executable="droop",
+                                    module="droop_node.node", namespace=f"/{dg}",
+                                    params={**droop_params(scenario, dg), "use_sim_time": True}))
+        if use_gp:
+            nodes.append(NodeLaunch(name=f"/{dg}/gp_estimator", executable="gp_estimator",
+                                    module="lrmpc_ros.nodes.gp_node", namespace=f"/{dg}",
+                                    params=gp))
         nodes.append(NodeLaunch(name=f"/{dg}/lrmpc", executable="lrmpc",
                                 module="lrmpc_ros.nodes.lrmpc_node", namespace=f"/{dg}",
                                 params=ctl))
     return nodes
+
+
+def is_network(scenario) -> bool:
+    return getattr(scenario, "network", None) is not None
+
+
+def droop_config_of(scenario, dg: str):
+    """The DroopConfig run_inprocess_network builds for ``dg`` (config/droop.yaml < scenario)."""
+    from droop_node.config import droop_config
+
+    return droop_config(dg, scenario.dgs[dg].nominal, None, scenario.dgs[dg].droop)
+
+
+def droop_params(scenario, dg: str) -> dict[str, Any]:
+    """The droop node's parameters: every field of that DroopConfig (resolved)."""
+    from dataclasses import fields
+
+    cfg = droop_config_of(scenario, dg)
+    return {f.name: (getattr(cfg, f.name) if isinstance(getattr(cfg, f.name), str)
+                     else float(getattr(cfg, f.name))) for f in fields(cfg)}
 
 
 # ------------------------------------------------------------------------------------
@@ -168,17 +203,19 @@ class RemoteLog:
 
 
 class RemotePlant:
-    """Stands in for the MicrogridSimulator in attach_plant_log: ``dg_names`` and ``log``."""
+    """Stands in for the MicrogridSimulator in attach_plant_log (``dg_names``, ``log``) and,
+    for a network run, attach_network_log (``bus_names``; the log's per-bus series)."""
 
-    def __init__(self, log: RemoteLog):
+    def __init__(self, log: RemoteLog, bus_names=()):
         self.log = log
         self.dg_names = log.dg_names
+        self.bus_names = tuple(bus_names)
 
 
 # ------------------------------------------------------------------------------------
 # the recorder node
 # ------------------------------------------------------------------------------------
-def make_collector(dgs, n_steps: int, context=None, taps=()):
+def make_collector(dgs, n_steps: int, context=None, taps=(), bus_truth: bool = False):
     """The orchestrator's node (built lazily: rclpy only imported in ROS mode)."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     from rclpy.node import Node
@@ -198,6 +235,9 @@ def make_collector(dgs, n_steps: int, context=None, taps=()):
             self.truth_msgs = {dg: {} for dg in self.dgs}  # first step of a block -> msg
             self.truth_steps = dict.fromkeys(self.dgs, 0)
             self.status_steps = dict.fromkeys(self.dgs, 0)
+            self.bus_msgs: dict[int, Any] = {}
+            self.bus_steps = 0
+            self.bus_truth = bus_truth
             self.done: DiagnosticStatus | None = None
             self.diag: dict[str, dict[str, str]] = {}
             self.ready: dict[str, bool] = {}
@@ -210,6 +250,9 @@ def make_collector(dgs, n_steps: int, context=None, taps=()):
                 self.subs.append(self.create_subscription(
                     JointState, M.dg_topic(dg, M.TRUTH),
                     lambda msg, dg=dg: self._store_truth(dg, msg), qos.RECORD))
+            if bus_truth:
+                self.subs.append(self.create_subscription(
+                    JointState, M.BUS_TRUTH, self._store_bus, qos.RECORD))
             self.subs.append(self.create_subscription(DiagnosticStatus, M.DONE, self._on_done,
                                                       qos.LATCHED))
             self.create_subscription(DiagnosticArray, M.DIAGNOSTICS, self._on_diag,
@@ -229,6 +272,12 @@ def make_collector(dgs, n_steps: int, context=None, taps=()):
             self.truth_msgs[dg][int(msg.position[0])] = msg
             if self.taps:
                 self._tap(M.dg_topic(dg, M.TRUTH), msg)
+
+        def _store_bus(self, msg) -> None:
+            self.bus_steps += M.block_length(msg.name)
+            self.bus_msgs[int(msg.position[0])] = msg
+            if self.taps:
+                self._tap(M.BUS_TRUTH, msg)
 
         def _store_status(self, dg: str, msg) -> None:
             self.status_steps[dg] += M.block_length(msg.name)
@@ -260,8 +309,9 @@ def make_collector(dgs, n_steps: int, context=None, taps=()):
             return all(s.get_publisher_count() >= 1 for s in self.subs)
 
         def steps_recorded(self) -> int:
-            return min(min(self.status_steps[dg], self.truth_steps[dg])
-                       for dg in self.dgs) if self.dgs else 0
+            n = min(min(self.status_steps[dg], self.truth_steps[dg])
+                    for dg in self.dgs) if self.dgs else 0
+            return min(n, self.bus_steps) if self.bus_truth else n
 
         def complete(self) -> bool:
             return self.done is not None and self.steps_recorded() >= self.done_steps()
@@ -368,14 +418,41 @@ def build_record(collector, scenario, controller: str, seed: int) -> tuple[RunRe
     while f"event.{j}.t" in done:
         events.append((float(done[f"event.{j}.t"]), done[f"event.{j}.text"]))
         j += 1
-    rec = RunRecord(meta=run_meta(scenario, controller, "ros", seed),
-                    dgs={dg: recorders[dg].freeze() for dg in dgs})
+    meta = run_meta(scenario, controller, "ros", seed)
+    bus_names: list[str] = []
+    log = RemoteLog(dgs, per_step, t_fine, fine, events)
+    if is_network(scenario):
+        meta["droop"] = {dg: droop_config_of(scenario, dg).as_dict() for dg in dgs}
+        bus_names = _attach_bus_truth(log, collector, codec, n)
+        meta["network"] = {"dgs": list(dgs), "buses": bus_names}
+    rec = RunRecord(meta=meta, dgs={dg: recorders[dg].freeze() for dg in dgs})
     if n:
-        attach_plant_log(rec, RemotePlant(RemoteLog(dgs, per_step, t_fine, fine, events)))
+        plant = RemotePlant(log, bus_names)
+        attach_plant_log(rec, plant)
+        if is_network(scenario):
+            attach_network_log(rec, plant)
     else:
         rec.events = events
     info = {"rows_missing": missing_rows, "steps_recorded": n}
     return rec, info
+
+
+def _attach_bus_truth(log: RemoteLog, collector, codec, n: int) -> list[str]:
+    """Per-bus series of the first n steps from /plant/bus_truth onto ``log`` (the
+    attributes attach_network_log reads); returns the bus names in the plant's order."""
+    from lrmpc_ros.nodes import messages as M
+
+    rows = [r for _, msg in sorted(collector.bus_msgs.items())
+            for r in M.unstack_rows(codec.decode(msg.name, M.values_of(msg)))][:n]
+    names = [key[:-len(".v_dq")] for key in (rows[0] if rows else {}) if key.endswith(".v_dq")]
+    log.t = np.array([r["t"] for r in rows], dtype=float)
+    log.bus_v_dq = {b: np.array([r[f"{b}.v_dq"] for r in rows]).reshape(-1, 2) for b in names}
+    log.bus_voltage = {b: np.hypot(v[:, 0], v[:, 1]) for b, v in log.bus_v_dq.items()}
+    log.bus_frequency = {b: np.array([r[f"{b}.f_hz"] for r in rows], dtype=float)
+                         for b in names}
+    log.bus_v_abc = {b: (np.concatenate([r[f"{b}.v_abc"] for r in rows], axis=1) if rows
+                         else np.zeros((3, 0))) for b in names}
+    return names
 
 
 def _flag_summary(flags: dict[str, np.ndarray]) -> dict[str, Any]:
@@ -416,17 +493,19 @@ def run_ros(scenario, scenario_arg: str, controller: str, seed: int,
     node mid-run).
     """
     opt = opt or RosOptions()
-    if getattr(scenario, "network", None) is not None:
-        return RosRunResult(
-            record=None, timing={}, status="failed",
-            message=f"scenario {scenario.name!r} has a network section (droop layer, shared "
-            "buses): not supported by --mode ros yet; use --mode inprocess")
     remove_stale_tmp_dirs()
     tmp = Path(tempfile.mkdtemp(prefix=f"lrmpc-ros-{os.getpid()}-"))
     log_dir = Path(opt.log_dir) if opt.log_dir else tmp / "logs"
     env = child_env(opt.domain_id, opt.discovery)
-    nodes = plan_nodes(scenario, scenario_arg, controller, seed, settings, opt)
-    expected = [n.name for n in nodes]
+    planned = plan_nodes(scenario, scenario_arg, controller, seed, settings, opt)
+    expected = [n.name for n in planned]
+    external = set(opt.external_dgs)
+    unknown = sorted(external - set(scenario.dg_names))
+    if unknown:
+        return RosRunResult(record=None, timing={}, status="failed",
+                            message=f"--external-dgs: unknown DG(s) {unknown}; the scenario "
+                            f"has {list(scenario.dg_names)}")
+    nodes = [n for n in planned if n.namespace.strip("/") not in external]
     result = RosRunResult(record=None, timing={}, status="failed", tmp_dir=str(tmp))
     t_launch = time.perf_counter()
     saved_env = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
@@ -449,7 +528,8 @@ def run_ros(scenario, scenario_arg: str, controller: str, seed: int,
                     os.environ[k] = env[k]
             ctx = Context()
             rclpy.init(context=ctx, domain_id=int(opt.domain_id))
-            collector = make_collector(scenario.dg_names, scenario.n_steps, ctx, opt.taps)
+            collector = make_collector(scenario.dg_names, scenario.n_steps, ctx, opt.taps,
+                                       bus_truth=is_network(scenario))
             executor = make_executor(ctx)
             executor.add_node(collector)
 
@@ -538,6 +618,80 @@ def run_ros(scenario, scenario_arg: str, controller: str, seed: int,
             _keep_logs(tmp, result)
         shutil.rmtree(tmp, ignore_errors=True)
     return result
+
+
+def run_dg(scenario, scenario_arg: str, controller: str, seed: int,
+           settings: Mapping[str, Mapping[str, Any]], dg: str, opt: RosOptions | None = None,
+           linger_s: float = 2.0) -> int:
+    """``lrmpc-launch --only-dg DG``: start the nodes of one DG only (the same nodes and
+    parameters the orchestrator would start for it), for a run whose orchestrator was told
+    ``--external-dgs DG``; stop them ``linger_s`` after /plant/done (so their last status
+    rows reach the recorder), or when one dies or on Ctrl-C. Returns the exit code."""
+    opt = opt or RosOptions()
+    if dg not in scenario.dg_names:
+        print(f"lrmpc-launch: --only-dg: unknown DG {dg!r}; the scenario has "
+              f"{list(scenario.dg_names)}", file=sys.stderr)
+        return 2
+    nodes = [n for n in plan_nodes(scenario, scenario_arg, controller, seed, settings, opt)
+             if n.namespace.strip("/") == dg]
+    tmp = Path(tempfile.mkdtemp(prefix=f"lrmpc-ros-{os.getpid()}-"))
+    log_dir = Path(opt.log_dir) if opt.log_dir else tmp / "logs"
+    env = child_env(opt.domain_id, opt.discovery)
+    procs = ProcessSet(env, tmp / "params", log_dir)
+    ctx = node = executor = None
+    code = 1
+    try:
+        with procs:
+            for n in nodes:  # before our own participant exists (fork without threads)
+                r = procs.start(n)
+                print(f"  started {n.name} (pid {r.pid})", file=sys.stderr, flush=True)
+            import rclpy
+            from diagnostic_msgs.msg import DiagnosticStatus
+            from rclpy.context import Context
+            from rclpy.node import Node
+
+            from lrmpc_ros.nodes import messages as M
+            from lrmpc_ros.nodes import qos
+            from lrmpc_ros.nodes.common import make_executor
+
+            for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE"):
+                os.environ[k] = env[k]
+            ctx = Context()
+            rclpy.init(context=ctx, domain_id=int(opt.domain_id))
+            node = Node(f"lrmpc_launch_{dg}", context=ctx)
+            executor = make_executor(ctx)
+            executor.add_node(node)
+            done = []
+            node.create_subscription(DiagnosticStatus, M.DONE, done.append, qos.LATCHED)
+            print(f"lrmpc-launch: nodes of {dg} up; waiting for the run to end (/plant/done)",
+                  file=sys.stderr, flush=True)
+            done_at = None
+            while True:
+                executor.spin_once(timeout_sec=0.1)
+                dead = procs.dead()
+                if dead:
+                    r = dead[0]
+                    print(f"lrmpc-launch: node {r.launch.name} (pid {r.pid}) exited with code "
+                          f"{r.proc.returncode}; last output:\n{r.tail()}", file=sys.stderr)
+                    break
+                if done and done_at is None:
+                    done_at = time.monotonic()
+                if done_at is not None and time.monotonic() - done_at >= linger_s:
+                    code = 0
+                    break
+    except KeyboardInterrupt:
+        code = 130
+    finally:
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        if ctx is not None:
+            ctx.try_shutdown()
+        shutil.rmtree(tmp, ignore_errors=True)
+    if code == 0:
+        print(f"lrmpc-launch: run ended; nodes of {dg} stopped", file=sys.stderr)
+    return code
 
 
 def node_flags(collector) -> dict[str, dict[str, Any]]:
@@ -631,6 +785,13 @@ def add_ros_arguments(p) -> None:
                    help="also write a rosbag2 (MCAP, rosbags library) of every topic of the "
                    "run, readable by ros2 bag, Foxglove, PlotJuggler and lrmpc-report "
                    "(default path: OUT/bag)")
+    g.add_argument("--external-dgs", default="", metavar="DG[,DG...]",
+                   help="DGs whose nodes run elsewhere (another machine, started there with "
+                   "--only-dg): not started here, but waited for; use --discovery subnet")
+    g.add_argument("--only-dg", default=None, metavar="DG",
+                   help="start only the nodes of this DG (droop, gp_estimator, lrmpc) for a run "
+                   "whose orchestrator runs elsewhere with --external-dgs DG; they stop when "
+                   "the run ends")
     g.add_argument("--clock-every", type=int, default=4,
                    help="publish /clock every N steps (default 4: 1 kHz of simulated time)")
 
@@ -650,6 +811,7 @@ def options_from_args(args) -> RosOptions:
         real_time_factor=args.real_time_factor, plant_timeout_s=args.command_timeout,
         estimate_timeout_s=args.estimate_timeout, startup_timeout_s=args.startup_timeout,
         clock_every_steps=args.clock_every, progress=not args.quiet,
+        external_dgs=tuple(d.strip() for d in args.external_dgs.split(",") if d.strip()),
     )
 
 
@@ -690,6 +852,11 @@ def main_ros(args, scenario, settings, out: Path, write_outputs, print_summary) 
               "use --mode inprocess without it", file=sys.stderr)
         return 2
     opt.log_dir = Path(out) / "logs"
+    if args.only_dg:
+        print(f"lrmpc-launch: nodes of {args.only_dg} only, domain {opt.domain_id}, discovery "
+              f"{opt.discovery}; node logs in {opt.log_dir}/", file=sys.stderr)
+        return run_dg(scenario, args.scenario, args.controller, args.seed, settings,
+                      args.only_dg, opt)
     t0 = time.perf_counter()
     print(f"lrmpc-launch: ROS mode, domain {opt.domain_id}, discovery {opt.discovery}, "
           f"plant {opt.plant_mode}; node logs in {opt.log_dir}/", file=sys.stderr)

@@ -1,0 +1,121 @@
+"""``droop`` node: one DG's droop power sharing as a thin ROS adapter.
+
+    droop --ros-args -r __ns:=/dg1 --params-file config/droop.yaml -p use_sim_time:=true
+
+On every ``measurement`` (step k) it calls ``DroopController.make_step(v_dq, i_o_dq)`` and
+publishes ``reference`` for the same step k (stamped t_k, channels
+``step v_d v_q omega f p q p_filt q_filt``: the voltage reference [V], the frame speed
+[rad/s] and frequency [Hz] of that step, and the instantaneous / filtered powers [W, var]
+for the record). The lrmpc node of the DG (with ``wait_for_reference``) computes step k
+only with the reference of step k and echoes ``f`` in its command, from which the plant
+rotates the DG's frame over [t_k, t_k+1): the data flow of ``run_inprocess_network``.
+
+Parameters: the fields of :class:`droop_node.droop.DroopConfig` (config/droop.yaml), each
+read-only with its unit; the core validates them together (its error names the key).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from droop_node.droop import M_UNITS, N_UNITS, DroopConfig, DroopController
+from lrmpc_ros.nodes import messages as M
+from lrmpc_ros.nodes import qos
+from lrmpc_ros.nodes.common import Readiness, run_node
+from lrmpc_ros.nodes.diagnostics import attach_health
+from lrmpc_ros.nodes.params import ParameterError, ParamSpec, declare, on_set_callback
+
+
+def droop_specs() -> list[ParamSpec]:
+    d = DroopConfig(m=0.6, n=0.5)
+    ro = {"read_only": True}
+    return [
+        ParamSpec("m", 0.6, "frequency droop gain (in m_unit; 0 disables)", lo=0.0, hi=1e9, **ro),
+        ParamSpec("n", 0.5, "voltage droop gain (in n_unit; 0 disables)", lo=0.0, hi=1e9, **ro),
+        ParamSpec("m_unit", d.m_unit, "unit of m", choices=M_UNITS, **ro),
+        ParamSpec("n_unit", d.n_unit, "unit of n", choices=N_UNITS, **ro),
+        ParamSpec("f_n", d.f_n, "no-load frequency", "Hz", positive=True, **ro),
+        ParamSpec("V_n", 0.0, "no-load d-axis voltage, dq peak phase (0: V_base sqrt(2/3))", "V",
+                  lo=0.0, hi=1e6, **ro),
+        ParamSpec("cutoff_hz", d.cutoff_hz, "cut-off of the first-order LPF on P and Q", "Hz",
+                  positive=True, **ro),
+        ParamSpec("T_s", d.T_s, "sampling period", "s", positive=True, **ro),
+        ParamSpec("S_base", d.S_base, "base power (unit conversions)", "VA", positive=True, **ro),
+        ParamSpec("V_base", d.V_base, "base voltage, line-to-line rms", "V", positive=True, **ro),
+        ParamSpec("transformer_ratio", d.transformer_ratio, "transformer ratio LV/HV", "-",
+                  positive=True, **ro),
+        ParamSpec("p_init", d.p_init, "initial state of the P filter", "W", lo=-1e12, hi=1e12, **ro),
+        ParamSpec("q_init", d.q_init, "initial state of the Q filter", "var", lo=-1e12, hi=1e12,
+                  **ro),
+        ParamSpec("virtual_resistance_pu", d.virtual_resistance_pu,
+                  "virtual resistance (per unit of V_base^2 / S_base)", "pu", lo=0.0, hi=1e3, **ro),
+        ParamSpec("virtual_reactance_pu", d.virtual_reactance_pu, "virtual reactance", "pu",
+                  lo=0.0, hi=1e3, **ro),
+        ParamSpec("virtual_impedance_cutoff_hz", d.virtual_impedance_cutoff_hz,
+                  "LPF cut-off on i_o for the virtual impedance (0: the sample itself)", "Hz",
+                  lo=0.0, hi=1e6, **ro),
+    ]
+
+
+class DroopNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__("droop", **kwargs)
+        self.dg = self.get_namespace().strip("/") or "dg1"
+        self._specs = droop_specs()
+        p = declare(self, self._specs)
+        values = {k: (float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else v)
+                  for k, v in p.items() if k != "use_sim_time"}
+        try:
+            self.config = DroopConfig.from_dict(values)
+        except ValueError as exc:
+            raise ParameterError(f"droop settings: {exc}") from None
+        self.core = DroopController(self.config)
+        self._param_cb = on_set_callback(self._specs)
+        self._next_k = 0
+        self.counts = {"steps": 0, "gaps": 0, "stale_measurements": 0, "bad_messages": 0,
+                       "step_us_max": 0.0}
+        self._writer = M.JointStateWriter(f"{self.dg}/dq", M.DROOP_REFERENCE_CHANNELS)
+        self.pub = self.create_publisher(JointState, M.REFERENCE, qos.LOCKSTEP)
+        self.sub = self.create_subscription(JointState, M.MEASUREMENT, self._on_measurement,
+                                            qos.LOCKSTEP)
+        self.readiness = Readiness(self, self.dg, [self.sub], counters=lambda: self.counts)
+        self.health = attach_health(self, self.dg, inputs={"measurement": self.sub},
+                                    counters=lambda: self.counts)
+        self.add_on_set_parameters_callback(self._param_cb)
+        self.health.watch_node_parameters()
+        self.get_logger().info(
+            f"droop for {self.dg} ready: m = {self.config.m} {self.config.m_unit}, "
+            f"n = {self.config.n} {self.config.n_unit}")
+
+    def _on_measurement(self, msg: JointState) -> None:
+        try:
+            m = M.decode_measurement(msg)
+        except ValueError as exc:
+            self.counts["bad_messages"] += 1
+            self.get_logger().error(f"bad measurement: {exc}", throttle_duration_sec=1.0)
+            return
+        if m.k < self._next_k:
+            self.counts["stale_measurements"] += 1
+            return
+        if m.k != self._next_k:
+            self.counts["gaps"] += 1
+            self.get_logger().warn(f"measurement gap: expected step {self._next_k}, got {m.k}")
+        t0 = time.perf_counter()
+        d = self.core.make_step(m.v_dq, m.i_o_dq)
+        self._next_k = m.k + 1
+        self.pub.publish(self._writer.fill(m.t, M.droop_reference_values(m.k, d)))
+        self.counts["steps"] += 1
+        self.counts["step_us_max"] = max(self.counts["step_us_max"],
+                                         round(1e6 * (time.perf_counter() - t0), 1))
+
+
+def main(args=None) -> int:
+    return run_node(DroopNode, args=args, name="droop")
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv))
