@@ -181,3 +181,22 @@ def test_cli_record_writes_a_bag_that_reproduces_the_summary(data_dir, ros_domai
     assert again["status"] == "ok"
     for key in ("thd_percent", "v_d_rms_error", "v_q_rms_error", "fallbacks", "tube"):
         assert again["dgs"]["dg1"][key] == live[key], key
+
+
+@pytest.mark.slow
+def test_four_dg_droop_through_the_nodes(ros_domain, tmp_path):
+    """The whole four-DG scenario as 13 processes (plant + per DG droop and lrmpc) over
+    DDS: every DG under 5 % THD, active power shared within 2 % of the droop ratios."""
+    out = tmp_path / "out"
+    rc = cli.main(["--scenario", "four-dg-droop", "--controller", "mpc", "--out", str(out),
+                   "--domain-id", str(ros_domain), "--no-figures", "--quiet"])
+    assert rc == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["mode"] == "ros" and s["status"] == "ok"
+    assert set(s["dgs"]) == {"dg1", "dg2", "dg3", "dg4"}
+    for dg, d in s["dgs"].items():
+        assert d["thd_percent"] < 5.0, dg
+        assert d["missed_steps"] == 0 and d["fallbacks"] == 0, dg
+    sh = s["sharing"]
+    for got, want in zip(sh["p_ratio"], sh["p_ratio_expected"], strict=True):
+        assert abs(got / want - 1) < 0.02
