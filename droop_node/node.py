@@ -25,7 +25,7 @@ from sensor_msgs.msg import JointState
 from droop_node.droop import M_UNITS, N_UNITS, DroopConfig, DroopController
 from lrmpc_ros.nodes import messages as M
 from lrmpc_ros.nodes import qos
-from lrmpc_ros.nodes.common import Readiness, run_node
+from lrmpc_ros.nodes.common import Readiness, accept_measurement, run_node
 from lrmpc_ros.nodes.diagnostics import attach_health
 from lrmpc_ros.nodes.params import ParameterError, ParamSpec, declare, on_set_callback
 
@@ -92,18 +92,9 @@ class DroopNode(Node):
             f"n = {self.config.n} {self.config.n_unit}")
 
     def _on_measurement(self, msg: JointState) -> None:
-        try:
-            m = M.decode_measurement(msg)
-        except ValueError as exc:
-            self.counts["bad_messages"] += 1
-            self.get_logger().error(f"bad measurement: {exc}", throttle_duration_sec=1.0)
+        m = accept_measurement(self, msg, self._next_k)
+        if m is None:
             return
-        if m.k < self._next_k:
-            self.counts["stale_measurements"] += 1
-            return
-        if m.k != self._next_k:
-            self.counts["gaps"] += 1
-            self.get_logger().warn(f"measurement gap: expected step {self._next_k}, got {m.k}")
         t0 = time.perf_counter()
         d = self.core.make_step(m.v_dq, m.i_o_dq)
         self._next_k = m.k + 1

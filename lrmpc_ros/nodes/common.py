@@ -96,6 +96,31 @@ def ros_session(args=None, context=None, domain_id=None, signal_handler_options=
         ctx.try_shutdown()
 
 
+def accept_measurement(node, msg, next_k: int, report_gaps: bool = True):
+    """Decode a /<dg>/measurement message for ``node`` expecting step ``next_k``.
+
+    Returns the MeasurementView, or None for a malformed message (counted in
+    ``node.counts["bad_messages"]``) or one older than ``next_k`` (``stale_measurements``).
+    With ``report_gaps`` a step after ``next_k`` is counted in ``gaps`` and logged, but
+    accepted. The one place where the nodes' measurement inputs are checked.
+    """
+    from lrmpc_ros.nodes import messages as M
+
+    try:
+        m = M.decode_measurement(msg)
+    except ValueError as exc:
+        node.counts["bad_messages"] += 1
+        node.get_logger().error(f"bad measurement: {exc}", throttle_duration_sec=1.0)
+        return None
+    if m.k < next_k:
+        node.counts["stale_measurements"] += 1
+        return None
+    if report_gaps and m.k != next_k:
+        node.counts["gaps"] += 1
+        node.get_logger().warn(f"measurement gap: expected step {next_k}, got {m.k}")
+    return m
+
+
 def steady_clock() -> Clock:
     return Clock(clock_type=STEADY)
 

@@ -22,7 +22,7 @@ from lrmpc_ros.control.factory import make_estimator
 from lrmpc_ros.model.params import DGParameters
 from lrmpc_ros.nodes import messages as M
 from lrmpc_ros.nodes import qos
-from lrmpc_ros.nodes.common import Readiness, run_node
+from lrmpc_ros.nodes.common import Readiness, accept_measurement, run_node
 from lrmpc_ros.nodes.diagnostics import attach_health
 from lrmpc_ros.nodes.params import ParamSpec, declare, declare_core_overrides, on_set_callback
 
@@ -62,18 +62,9 @@ class GPEstimatorNode(Node):
         self.get_logger().info(f"GP estimator for {self.dg} ready")
 
     def _on_measurement(self, msg: JointState) -> None:
-        try:
-            m = M.decode_measurement(msg)
-        except ValueError as exc:
-            self.counts["bad_messages"] += 1
-            self.get_logger().error(f"bad measurement: {exc}", throttle_duration_sec=1.0)
+        m = accept_measurement(self, msg, self._next_k)
+        if m is None:
             return
-        if m.k < self._next_k:
-            self.counts["stale_measurements"] += 1
-            return
-        if m.k != self._next_k:
-            self.counts["gaps"] += 1
-            self.get_logger().warn(f"measurement gap: expected step {self._next_k}, got {m.k}")
         t0 = time.perf_counter()
         est = self.estimator.step(m.k, m.i_o_dq)
         self._next_k = m.k + 1

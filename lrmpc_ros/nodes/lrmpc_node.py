@@ -35,7 +35,7 @@ from lrmpc_ros.control.factory import CONTROLLERS, make_controller
 from lrmpc_ros.model.params import DGParameters
 from lrmpc_ros.nodes import messages as M
 from lrmpc_ros.nodes import qos
-from lrmpc_ros.nodes.common import Readiness, run_node, steady_clock
+from lrmpc_ros.nodes.common import Readiness, accept_measurement, run_node, steady_clock
 from lrmpc_ros.nodes.diagnostics import attach_health
 from lrmpc_ros.nodes.params import (
     ParamSpec,
@@ -171,14 +171,8 @@ class LrmpcNode(Node):
 
     # ---- callbacks -----------------------------------------------------------------
     def _on_measurement(self, msg: JointState) -> None:
-        try:
-            m = M.decode_measurement(msg)
-        except ValueError as exc:
-            self.counts["bad_messages"] += 1
-            self.get_logger().error(f"bad measurement: {exc}", throttle_duration_sec=1.0)
-            return
-        if m.k < self._next_k:
-            self.counts["stale_measurements"] += 1
+        m = accept_measurement(self, msg, self._next_k, report_gaps=False)
+        if m is None:
             return
         if self._pending is not None:  # k-1 still waits: the plant moved on, release it
             self._compute(self._pending, timed_out=True)
