@@ -144,12 +144,9 @@ class GridLog(SimulationLog):
         return hit
 
     def _common_fine(self, lo, hi):
-        nf = self.n_fine
-        buf = self._sim._fine_buf
-        return {
-            g: buf[:nf, N_OUT_PER_DG * j + lo : N_OUT_PER_DG * j + hi]
-            for j, g in enumerate(self.dg_names)
-        }
+        """Fine dq data in the common frame: the base log's view (``_fine`` is overridden
+        here to rotate into each DG's own frame)."""
+        return SimulationLog._fine(self, lo, hi)
 
     def abc_source_fine(self, lo: int) -> dict:
         return self._common_fine(lo, lo + 2)
