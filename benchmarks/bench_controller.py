@@ -61,14 +61,20 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--scenario", default="single-dg-harmonic")
     ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--refit-mode", default="sync", choices=("sync", "thread"),
-                    help="sync (default): the GP's hyperparameter fits run inside its step, so "
-                    "each part is timed alone (the fits show as the GP's max); thread: as "
-                    "shipped in-process, the fits share the interpreter with the control step")
+    ap.add_argument(
+        "--refit-mode",
+        default="sync",
+        choices=("sync", "thread"),
+        help="sync (default): the GP's hyperparameter fits run inside its step, so "
+        "each part is timed alone (the fits show as the GP's max); thread: as "
+        "shipped in-process, the fits share the interpreter with the control step",
+    )
     args = ap.parse_args()
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-          f"load {os.getloadavg()[0]:.2f}; scenario {args.scenario}; {args.repeat} runs each; "
-          f"GP refit_mode {args.refit_mode}")
+    print(
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+        f"load {os.getloadavg()[0]:.2f}; scenario {args.scenario}; {args.repeat} runs each; "
+        f"GP refit_mode {args.refit_mode}"
+    )
     print(f"{'controller':10s} {'part':22s} {'median':>8s} {'p99':>8s} {'max':>9s}  [us]")
     for kind in ("lrmpc", "rmpc", "mpc", "pi"):
         acc = [[], [], [], []]

@@ -73,7 +73,7 @@ def time_fit(kernel: str, y: np.ndarray, repeats: int) -> np.ndarray:
     out = []
     for r in range(repeats):
         s = 100 + 97 * r
-        job = _FitJob(cfg, q, y[s:s + m].copy(), np.ones((m, 2), bool), (th, th), r)
+        job = _FitJob(cfg, q, y[s : s + m].copy(), np.ones((m, 2), bool), (th, th), r)
         t0 = time.perf_counter()
         res = run_fit_job(job)
         out.append(time.perf_counter() - t0)
@@ -86,43 +86,58 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=20000)
     ap.add_argument("--paced-steps", type=int, default=8000, help="2 s at 4 kHz")
     ap.add_argument("--fits", type=int, default=7)
-    ap.add_argument("--blas-threads", type=int, default=1,
-                    help="BLAS threads (threadpoolctl; 0 = leave as is). Default 1, the "
-                         "recommended setting (OPENBLAS_NUM_THREADS=1)")
+    ap.add_argument(
+        "--blas-threads",
+        type=int,
+        default=1,
+        help="BLAS threads (threadpoolctl; 0 = leave as is). Default 1, the "
+        "recommended setting (OPENBLAS_NUM_THREADS=1)",
+    )
     a = ap.parse_args()
     if a.blas_threads > 0:
         try:
             from threadpoolctl import threadpool_limits
+
             threadpool_limits(a.blas_threads)
         except ImportError:
             print("(threadpoolctl not available: BLAS threads left as is)")
     n = max(a.steps, a.paced_steps) + 500
     y, _ = switching_scenario(n_steps=n)
-    print(f"# GP estimator timing ({platform.python_version()}, numpy {np.__version__}, "
-          f"{os.cpu_count()} CPUs, load avg {os.getloadavg()[0]:.2f}, "
-          f"BLAS threads {a.blas_threads or 'default'})\n")
+    print(
+        f"# GP estimator timing ({platform.python_version()}, numpy {np.__version__}, "
+        f"{os.cpu_count()} CPUs, load avg {os.getloadavg()[0]:.2f}, "
+        f"BLAS threads {a.blas_threads or 'default'})\n"
+    )
     print("| case | median | p99 | max | note |")
     print("|---|---:|---:|---:|---|")
     for kernel in ("se", "harmonic"):
         cfg = GPConfig(kernel=kernel, refit_interval=0)
         us = time_steps(cfg, y[: a.steps + 100], warm=100)
-        print(f"| step, fast path, {kernel} | {stats(us)[0]:.1f} | {stats(us)[1]:.1f} | "
-              f"{stats(us)[2]:.1f} | {len(us)} steps, H=6, n=48 |")
+        print(
+            f"| step, fast path, {kernel} | {stats(us)[0]:.1f} | {stats(us)[1]:.1f} | "
+            f"{stats(us)[2]:.1f} | {len(us)} steps, H=6, n=48 |"
+        )
     us = time_steps(GPConfig(refit_interval=0), y[:4100], warm=100, bad_every=40)
-    print(f"| step, slow path (NaN in window), se | {stats(us)[0]:.1f} | {stats(us)[1]:.1f} | "
-          f"{stats(us)[2]:.1f} | one NaN every 40 steps: every step downdates the tables |")
+    print(
+        f"| step, slow path (NaN in window), se | {stats(us)[0]:.1f} | {stats(us)[1]:.1f} | "
+        f"{stats(us)[2]:.1f} | one NaN every 40 steps: every step downdates the tables |"
+    )
     for kernel in ("se", "harmonic"):
         ms = time_fit(kernel, y, a.fits)
-        print(f"| refit (ms), {kernel} | {np.median(ms):.1f} | - | {ms.max():.1f} | "
-              f"{a.fits} fits, 384 samples, 2 axes, 3 starts |")
+        print(
+            f"| refit (ms), {kernel} | {np.median(ms):.1f} | - | {ms.max():.1f} | "
+            f"{a.fits} fits, 384 samples, 2 axes, 3 starts |"
+        )
     for mode in ("thread", "process"):
         for kernel in ("se", "harmonic"):
             cfg = GPConfig(kernel=kernel, refit_mode=mode)
             us, fits, joins = time_paced(cfg, y[: a.paced_steps])
             over = int(np.sum(us > 250.0))
-            print(f"| step, paced 4 kHz, refit in {mode}, {kernel} | {stats(us)[0]:.1f} | "
-                  f"{stats(us)[1]:.1f} | {stats(us)[2]:.1f} | {fits} fits, {over} of {len(us)} "
-                  f"steps > 250 us, {joins} late fits joined |")
+            print(
+                f"| step, paced 4 kHz, refit in {mode}, {kernel} | {stats(us)[0]:.1f} | "
+                f"{stats(us)[1]:.1f} | {stats(us)[2]:.1f} | {fits} fits, {over} of {len(us)} "
+                f"steps > 250 us, {joins} late fits joined |"
+            )
 
 
 if __name__ == "__main__":

@@ -52,12 +52,24 @@ def main(argv=None) -> int:
     ap.add_argument("--domain-id", type=int, default=97)
     ap.add_argument("--clock-every", type=int, default=4)
     ap.add_argument("--truth-every", type=int, default=10)
-    ap.add_argument("--gp-refit-mode", default=None, choices=("thread", "process", "sync"),
-                    help="override the GP's refit_mode (all modes give the same numbers)")
-    ap.add_argument("--gp", action="append", default=[], metavar="KEY=VALUE",
-                    help="override a GP setting (YAML value), e.g. --gp refit_interval=0")
-    ap.add_argument("--pin", action="store_true",
-                    help="experiment: plant + controller on CPU 0, GP + recorder on CPU 1")
+    ap.add_argument(
+        "--gp-refit-mode",
+        default=None,
+        choices=("thread", "process", "sync"),
+        help="override the GP's refit_mode (all modes give the same numbers)",
+    )
+    ap.add_argument(
+        "--gp",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a GP setting (YAML value), e.g. --gp refit_interval=0",
+    )
+    ap.add_argument(
+        "--pin",
+        action="store_true",
+        help="experiment: plant + controller on CPU 0, GP + recorder on CPU 1",
+    )
     ap.add_argument("--json", type=Path, default=None, help="write the figures here")
     a = ap.parse_args(argv)
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -78,8 +90,13 @@ def main(argv=None) -> int:
             for kv in a.gp:
                 key, _, value = kv.partition("=")
                 s["gp_estimator"][key] = yaml.safe_load(value)
-        opt = RosOptions(domain_id=a.domain_id, clock_every_steps=a.clock_every,
-                         truth_every_steps=a.truth_every, progress=True)
+        opt = RosOptions(
+            domain_id=a.domain_id,
+            clock_every_steps=a.clock_every,
+            truth_every_steps=a.truth_every,
+            progress=True,
+        )
+
         def pin(procs):
             if not a.pin:
                 return
@@ -95,8 +112,11 @@ def main(argv=None) -> int:
     steps = int(plant["steps"])
     wall = float(plant["wall_time_s"])
     out = {
-        "scenario": sc.name, "controller": a.controller, "steps": steps,
-        "clock_every_steps": a.clock_every, "truth_every_steps": a.truth_every,
+        "scenario": sc.name,
+        "controller": a.controller,
+        "steps": steps,
+        "clock_every_steps": a.clock_every,
+        "truth_every_steps": a.truth_every,
         "gp_refit_mode": a.gp_refit_mode,
         "status": res.status,
         "wall_per_step_ms": 1e3 * wall / steps,
@@ -119,8 +139,9 @@ def main(argv=None) -> int:
         import numpy as np
 
         out["controller_core_us_median"] = float(np.median(st))
-    out["cpu_us_per_step"] = {k: (round(1e6 * v / steps, 1) if v is not None else None)
-                              for k, v in res.cpu_s.items()}
+    out["cpu_us_per_step"] = {
+        k: (round(1e6 * v / steps, 1) if v is not None else None) for k, v in res.cpu_s.items()
+    }
     print(json.dumps(out, indent=2))
     if a.json:
         a.json.write_text(json.dumps(out, indent=2) + "\n")

@@ -27,9 +27,12 @@ def random_case(seed):
     n, m, q = 6, 2, 2
     while True:
         A = rng.normal(size=(n, n)) / np.sqrt(n)
-        A *= 1.02 / np.max(np.abs(np.linalg.eigvals(A)))        # slightly unstable
+        A *= 1.02 / np.max(np.abs(np.linalg.eigvals(A)))  # slightly unstable
         B = rng.normal(size=(n, m))
-        if np.linalg.matrix_rank(np.hstack([np.linalg.matrix_power(A, k) @ B for k in range(n)])) == n:
+        if (
+            np.linalg.matrix_rank(np.hstack([np.linalg.matrix_power(A, k) @ B for k in range(n)]))
+            == n
+        ):
             break
     E = rng.normal(size=(n, q)) * 0.5
     C = np.eye(n)[:m]
@@ -44,7 +47,9 @@ def random_case(seed):
         return r, wbar, h1
 
     def plant(x, u, k, wbar, h1):
-        return A @ x + B @ u + E @ (wbar[0] + rng.uniform(-1, 1, q) * h1) + rng.uniform(-0.01, 0.01, n)
+        return (
+            A @ x + B @ u + E @ (wbar[0] + rng.uniform(-1, 1, q) * h1) + rng.uniform(-0.01, 0.01, n)
+        )
 
     return model, cons, dist, np.eye(n), 0.1 * np.eye(m), np.zeros(n), data, plant
 
@@ -53,14 +58,18 @@ def lc_case(seed):
     rng = np.random.default_rng(seed)
     mdl = delay_augmented_model(1.5e-3, 100e-6, 100e-6, 2 * np.pi * 60, 250e-6, 202e-6)
     umax = 2000 / np.sqrt(3)
-    cons = Constraints(Box([-650, -650, -1500, -1500, -umax, -umax], [650, 650, 1500, 1500, umax, umax]),
-                       Box([-umax, -umax], [umax, umax]))
+    cons = Constraints(
+        Box([-650, -650, -1500, -1500, -umax, -umax], [650, 650, 1500, 1500, umax, umax]),
+        Box([-umax, -umax], [umax, umax]),
+    )
     dist = BoxDisturbance([20.0, 20.0], L2=np.array([15.0, 15.0, 15.0, 15.0, 0.0, 0.0]))
     sx = np.array([490, 490, 300, 300, 490, 490.0])
     vref = np.array([489.9, 0.0])
 
     def load(k):
-        return np.array([300.0, -100.0]) + 60.0 * np.array([np.sin(2 * np.pi * 0.01 * k), np.cos(2 * np.pi * 0.01 * k)])
+        return np.array([300.0, -100.0]) + 60.0 * np.array(
+            [np.sin(2 * np.pi * 0.01 * k), np.cos(2 * np.pi * 0.01 * k)]
+        )
 
     def data(k, x):
         wbar = np.array([load(k + j) for j in range(5)])
@@ -71,18 +80,37 @@ def lc_case(seed):
         return mdl.A @ x + mdl.B @ u + mdl.E @ (load(k) + rng.uniform(-1, 1, 2) * h1)
 
     x0 = steady_state(mdl, vref, load(0))[0]
-    return mdl, cons, dist, np.diag([1, 1, 0.1, 0.1, 0, 0]) / sx**2, 0.1 * np.eye(2) / 490**2, x0, data, plant
+    return (
+        mdl,
+        cons,
+        dist,
+        np.diag([1, 1, 0.1, 0.1, 0, 0]) / sx**2,
+        0.1 * np.eye(2) / 490**2,
+        x0,
+        data,
+        plant,
+    )
 
 
 def reference_u(ctrl, x, r, wbar, h1):
     q, lo, up, _ = ctrl.qp_vectors(x, r, wbar, h1)
     s = osqp.OSQP()
-    s.setup(ctrl._Pqp, q, ctrl._Aqp, np.minimum(lo, up), up, verbose=False, eps_abs=1e-10, eps_rel=1e-10,
-            polishing=True, max_iter=200000)
+    s.setup(
+        ctrl._Pqp,
+        q,
+        ctrl._Aqp,
+        np.minimum(lo, up),
+        up,
+        verbose=False,
+        eps_abs=1e-10,
+        eps_rel=1e-10,
+        polishing=True,
+        max_iter=200000,
+    )
     res = s.solve(raise_error=False)
     z = res.x
     x0 = z[: ctrl.n] * ctrl.sx
-    u0 = z[ctrl._nX: ctrl._nX + ctrl.m] * ctrl.su
+    u0 = z[ctrl._nX : ctrl._nX + ctrl.m] * ctrl.su
     return u0 + ctrl.K @ (x - x0)
 
 
@@ -109,10 +137,12 @@ def run(name, case, opts, steps, seed):
     rep = ctrl.mrpi.report if ctrl.mrpi is not None else None
     tube = f"s={rep.s} alpha={rep.alpha:.2e} m={rep.m}" if rep else "no tube"
     print(f"{name:34s} setup {setup_s:5.2f}s  QP {nz:3d} var {nrow:3d} rows  {tube}")
-    print(f"{'':34s} step  median {np.median(w):6.1f} us  p90 {np.percentile(w, 90):6.1f}  "
-          f"p99 {np.percentile(w, 99):6.1f}  | OSQP median {np.median(solve[50:]):5.1f} us  "
-          f"iters median {np.median(iters[50:]):.0f} max {np.max(iters)}  | "
-          f"max |u - u_ref|/u_max {max(errs) if errs else float('nan'):.1e}  {ctrl.status_counts}")
+    print(
+        f"{'':34s} step  median {np.median(w):6.1f} us  p90 {np.percentile(w, 90):6.1f}  "
+        f"p99 {np.percentile(w, 99):6.1f}  | OSQP median {np.median(solve[50:]):5.1f} us  "
+        f"iters median {np.median(iters[50:]):.0f} max {np.max(iters)}  | "
+        f"max |u - u_ref|/u_max {max(errs) if errs else float('nan'):.1e}  {ctrl.status_counts}"
+    )
 
 
 def main():
@@ -121,10 +151,12 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args()
     for name, case in (("random n=6 m=2", random_case), ("LC filter + delay n=6 m=2", lc_case)):
-        for label, opts in (("tube, Omega_0 = c_S + W", {}),
-                            ("tube, Omega_0 = S (rpi)", {"initial_constraint": "rpi"}),
-                            ("tube, x~_0 = x_t", {"initial_constraint": "measured"}),
-                            ("nominal MPC", {"tube": False})):
+        for label, opts in (
+            ("tube, Omega_0 = c_S + W", {}),
+            ("tube, Omega_0 = S (rpi)", {"initial_constraint": "rpi"}),
+            ("tube, x~_0 = x_t", {"initial_constraint": "measured"}),
+            ("nominal MPC", {"tube": False}),
+        ):
             run(f"{name}: {label}", case, opts, a.steps, a.seed)
 
 

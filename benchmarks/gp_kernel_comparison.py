@@ -34,8 +34,8 @@ Q = chi2.ppf(0.95, 2)
 
 def evaluate(y: np.ndarray, preds, H: int, t0: int, t_event: int):
     n = len(y)
-    steady = np.r_[t0:t_event - H, t_event + 250:n - H]
-    trans = np.r_[t_event - 1:t_event + 250]
+    steady = np.r_[t0 : t_event - H, t_event + 250 : n - H]
+    trans = np.r_[t_event - 1 : t_event + 250]
 
     def err(h, idx):
         return np.array([y[k + h] - preds[k].mean[h - 1] for k in idx])
@@ -70,13 +70,16 @@ def run(cfg: GPConfig, y: np.ndarray):
 def hold_baseline(y: np.ndarray, H: int, t0: int, t_event: int):
     """Feed-forward of the last measured current (no prediction)."""
     n = len(y)
-    steady = np.r_[t0:t_event - H, t_event + 250:n - H]
+    steady = np.r_[t0 : t_event - H, t_event + 250 : n - H]
     e1 = y[steady + 1] - y[steady]
     eH = y[steady + H] - y[steady]
-    trans = np.r_[t_event - 1:t_event + 250]
-    return {"rms1": float(np.sqrt(np.mean(e1**2))), "rmsH": float(np.sqrt(np.mean(eH**2))),
-            "trans": float(np.max(np.abs(y[trans + 1] - y[trans]))),
-            "transH": float(np.max(np.abs(y[trans[:-H] + H] - y[trans[:-H]])))}
+    trans = np.r_[t_event - 1 : t_event + 250]
+    return {
+        "rms1": float(np.sqrt(np.mean(e1**2))),
+        "rmsH": float(np.sqrt(np.mean(eH**2))),
+        "trans": float(np.max(np.abs(y[trans + 1] - y[trans]))),
+        "transH": float(np.max(np.abs(y[trans[:-H] + H] - y[trans[:-H]]))),
+    }
 
 
 METHODS = [
@@ -102,6 +105,7 @@ def main() -> None:
     a = ap.parse_args()
     try:
         from threadpoolctl import threadpool_limits
+
         threadpool_limits(1)
     except ImportError:
         pass
@@ -113,14 +117,18 @@ def main() -> None:
         print("| method | rms1 | rms6 | cov1 | cov6 | rad1 | dmu | drev | trans1 | trans6 |")
         print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
         b = hold_baseline(y, H, 700, t_event)
-        print(f"| hold last sample | {fmt(b['rms1'])} | {fmt(b['rmsH'])} | - | - | - | - | - "
-              f"| {fmt(b['trans'], p=1)} | {fmt(b['transH'], p=1)} |")
+        print(
+            f"| hold last sample | {fmt(b['rms1'])} | {fmt(b['rmsH'])} | - | - | - | - | - "
+            f"| {fmt(b['trans'], p=1)} | {fmt(b['transH'], p=1)} |"
+        )
         for name, kw in METHODS:
             preds, _ = run(GPConfig(refit_mode="sync", **kw), y)
             r = evaluate(y, preds, H, 700, t_event)
-            print(f"| {name} | {fmt(r['rms1'])} | {fmt(r['rmsH'])} | {fmt(r['cov1'], p=3)} | "
-                  f"{fmt(r['covH'], p=3)} | {fmt(r['rad1'])} | {fmt(r['dmu'], p=1)} | "
-                  f"{fmt(r['drev'], p=2)} | {fmt(r['trans'], p=1)} | {fmt(r['transH'], p=1)} |")
+            print(
+                f"| {name} | {fmt(r['rms1'])} | {fmt(r['rmsH'])} | {fmt(r['cov1'], p=3)} | "
+                f"{fmt(r['covH'], p=3)} | {fmt(r['rad1'])} | {fmt(r['dmu'], p=1)} | "
+                f"{fmt(r['drev'], p=2)} | {fmt(r['trans'], p=1)} | {fmt(r['transH'], p=1)} |"
+            )
     y, _ = switching_scenario(n_steps=n, f=60.0, seed=1)
     print("\n## window length n (f = 60 Hz, GLS constant mean)\n")
     print("| kernel | n | rms1 | rms6 | cov1 | cov6 | trans | run time [s] |")
@@ -129,9 +137,11 @@ def main() -> None:
         for w in (16, 32, 48, 64, 96):
             preds, dt = run(GPConfig(refit_mode="sync", kernel=kernel, window=w), y)
             r = evaluate(y, preds, H, 700, t_event)
-            print(f"| {kernel} | {w} | {fmt(r['rms1'])} | {fmt(r['rmsH'])} | "
-                  f"{fmt(r['cov1'], p=3)} | {fmt(r['covH'], p=3)} | {fmt(r['trans'], p=1)} | "
-                  f"{dt:.2f} |")
+            print(
+                f"| {kernel} | {w} | {fmt(r['rms1'])} | {fmt(r['rmsH'])} | "
+                f"{fmt(r['cov1'], p=3)} | {fmt(r['covH'], p=3)} | {fmt(r['trans'], p=1)} | "
+                f"{dt:.2f} |"
+            )
 
 
 if __name__ == "__main__":

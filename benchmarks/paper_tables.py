@@ -58,7 +58,10 @@ def main() -> None:
     print("| scenario | " + " | ".join(f"{c} (paper)" for c in CONTROLLERS) + " | fallbacks |")
     print("|---|" + "---|" * (len(CONTROLLERS) + 1))
     for scen, r in rows.items():
-        cells = [f"{fmt(r[c]['thd_percent'])} ({fmt(p)})" for c, p in zip(CONTROLLERS, PAPER[scen], strict=True)]
+        cells = [
+            f"{fmt(r[c]['thd_percent'])} ({fmt(p)})"
+            for c, p in zip(CONTROLLERS, PAPER[scen], strict=True)
+        ]
         fb = "/".join(str(r[c]["fallbacks"]) for c in CONTROLLERS)
         print(f"| {scen} | " + " | ".join(cells) + f" | {fb} |")
     print()

@@ -95,7 +95,9 @@ class FirstOrderLowPass:
 
     def frequency_response(self, f_hz: float) -> complex:
         """H(e^{j w T_s}) of the discrete filter at f_hz."""
-        z = complex(math.cos(2 * math.pi * f_hz * self.T_s), math.sin(2 * math.pi * f_hz * self.T_s))
+        z = complex(
+            math.cos(2 * math.pi * f_hz * self.T_s), math.sin(2 * math.pi * f_hz * self.T_s)
+        )
         return (1.0 - self.a) * z / (z - self.a)
 
 
@@ -152,8 +154,14 @@ class DroopConfig:
                 continue
             v = _finite(f.name, getattr(self, f.name))
             object.__setattr__(self, f.name, v)
-        for name in ("m", "n", "V_n", "virtual_resistance_pu", "virtual_reactance_pu",
-                     "virtual_impedance_cutoff_hz"):
+        for name in (
+            "m",
+            "n",
+            "V_n",
+            "virtual_resistance_pu",
+            "virtual_reactance_pu",
+            "virtual_impedance_cutoff_hz",
+        ):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
         for name in ("f_n", "cutoff_hz", "T_s", "S_base", "V_base", "transformer_ratio"):

@@ -39,25 +39,67 @@ def droop_specs() -> list[ParamSpec]:
         ParamSpec("m_unit", d.m_unit, "unit of m", choices=M_UNITS, **ro),
         ParamSpec("n_unit", d.n_unit, "unit of n", choices=N_UNITS, **ro),
         ParamSpec("f_n", d.f_n, "no-load frequency", "Hz", positive=True, **ro),
-        ParamSpec("V_n", 0.0, "no-load d-axis voltage, dq peak phase (0: V_base sqrt(2/3))", "V",
-                  lo=0.0, hi=1e6, **ro),
-        ParamSpec("cutoff_hz", d.cutoff_hz, "cut-off of the first-order LPF on P and Q", "Hz",
-                  positive=True, **ro),
+        ParamSpec(
+            "V_n",
+            0.0,
+            "no-load d-axis voltage, dq peak phase (0: V_base sqrt(2/3))",
+            "V",
+            lo=0.0,
+            hi=1e6,
+            **ro,
+        ),
+        ParamSpec(
+            "cutoff_hz",
+            d.cutoff_hz,
+            "cut-off of the first-order LPF on P and Q",
+            "Hz",
+            positive=True,
+            **ro,
+        ),
         ParamSpec("T_s", d.T_s, "sampling period", "s", positive=True, **ro),
         ParamSpec("S_base", d.S_base, "base power (unit conversions)", "VA", positive=True, **ro),
         ParamSpec("V_base", d.V_base, "base voltage, line-to-line rms", "V", positive=True, **ro),
-        ParamSpec("transformer_ratio", d.transformer_ratio, "transformer ratio LV/HV", "-",
-                  positive=True, **ro),
-        ParamSpec("p_init", d.p_init, "initial state of the P filter", "W", lo=-1e12, hi=1e12, **ro),
-        ParamSpec("q_init", d.q_init, "initial state of the Q filter", "var", lo=-1e12, hi=1e12,
-                  **ro),
-        ParamSpec("virtual_resistance_pu", d.virtual_resistance_pu,
-                  "virtual resistance (per unit of V_base^2 / S_base)", "pu", lo=0.0, hi=1e3, **ro),
-        ParamSpec("virtual_reactance_pu", d.virtual_reactance_pu, "virtual reactance", "pu",
-                  lo=0.0, hi=1e3, **ro),
-        ParamSpec("virtual_impedance_cutoff_hz", d.virtual_impedance_cutoff_hz,
-                  "LPF cut-off on i_o for the virtual impedance (0: the sample itself)", "Hz",
-                  lo=0.0, hi=1e6, **ro),
+        ParamSpec(
+            "transformer_ratio",
+            d.transformer_ratio,
+            "transformer ratio LV/HV",
+            "-",
+            positive=True,
+            **ro,
+        ),
+        ParamSpec(
+            "p_init", d.p_init, "initial state of the P filter", "W", lo=-1e12, hi=1e12, **ro
+        ),
+        ParamSpec(
+            "q_init", d.q_init, "initial state of the Q filter", "var", lo=-1e12, hi=1e12, **ro
+        ),
+        ParamSpec(
+            "virtual_resistance_pu",
+            d.virtual_resistance_pu,
+            "virtual resistance (per unit of V_base^2 / S_base)",
+            "pu",
+            lo=0.0,
+            hi=1e3,
+            **ro,
+        ),
+        ParamSpec(
+            "virtual_reactance_pu",
+            d.virtual_reactance_pu,
+            "virtual reactance",
+            "pu",
+            lo=0.0,
+            hi=1e3,
+            **ro,
+        ),
+        ParamSpec(
+            "virtual_impedance_cutoff_hz",
+            d.virtual_impedance_cutoff_hz,
+            "LPF cut-off on i_o for the virtual impedance (0: the sample itself)",
+            "Hz",
+            lo=0.0,
+            hi=1e6,
+            **ro,
+        ),
     ]
 
 
@@ -67,8 +109,11 @@ class DroopNode(Node):
         self.dg = self.get_namespace().strip("/") or "dg1"
         self._specs = droop_specs()
         p = declare(self, self._specs)
-        values = {k: (float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else v)
-                  for k, v in p.items() if k != "use_sim_time"}
+        values = {
+            k: (float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else v)
+            for k, v in p.items()
+            if k != "use_sim_time"
+        }
         try:
             self.config = DroopConfig.from_dict(values)
         except ValueError as exc:
@@ -76,20 +121,28 @@ class DroopNode(Node):
         self.core = DroopController(self.config)
         self._param_cb = on_set_callback(self._specs)
         self._next_k = 0
-        self.counts = {"steps": 0, "gaps": 0, "stale_measurements": 0, "bad_messages": 0,
-                       "step_us_max": 0.0}
+        self.counts = {
+            "steps": 0,
+            "gaps": 0,
+            "stale_measurements": 0,
+            "bad_messages": 0,
+            "step_us_max": 0.0,
+        }
         self._writer = M.JointStateWriter(f"{self.dg}/dq", M.DROOP_REFERENCE_CHANNELS)
         self.pub = self.create_publisher(JointState, M.REFERENCE, qos.LOCKSTEP)
-        self.sub = self.create_subscription(JointState, M.MEASUREMENT, self._on_measurement,
-                                            qos.LOCKSTEP)
+        self.sub = self.create_subscription(
+            JointState, M.MEASUREMENT, self._on_measurement, qos.LOCKSTEP
+        )
         self.readiness = Readiness(self, self.dg, [self.sub], counters=lambda: self.counts)
-        self.health = attach_health(self, self.dg, inputs={"measurement": self.sub},
-                                    counters=lambda: self.counts)
+        self.health = attach_health(
+            self, self.dg, inputs={"measurement": self.sub}, counters=lambda: self.counts
+        )
         self.add_on_set_parameters_callback(self._param_cb)
         self.health.watch_node_parameters()
         self.get_logger().info(
             f"droop for {self.dg} ready: m = {self.config.m} {self.config.m_unit}, "
-            f"n = {self.config.n} {self.config.n_unit}")
+            f"n = {self.config.n} {self.config.n_unit}"
+        )
 
     def _on_measurement(self, msg: JointState) -> None:
         m = accept_measurement(self, msg, self._next_k)
@@ -100,8 +153,9 @@ class DroopNode(Node):
         self._next_k = m.k + 1
         self.pub.publish(self._writer.fill(m.t, M.droop_reference_values(m.k, d)))
         self.counts["steps"] += 1
-        self.counts["step_us_max"] = max(self.counts["step_us_max"],
-                                         round(1e6 * (time.perf_counter() - t0), 1))
+        self.counts["step_us_max"] = max(
+            self.counts["step_us_max"], round(1e6 * (time.perf_counter() - t0), 1)
+        )
 
 
 def main(args=None) -> int:

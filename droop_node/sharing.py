@@ -108,7 +108,9 @@ def network_summary(rec) -> dict[str, Any]:
             "f_hz": _num(F[g]),
             "f_droop_line_hz": _num(f_line),
             "f_minus_droop_line_hz": _num(F[g] - f_line),
-            "p_std_w": _num(float(np.std(p_ripple[ss]))) if p_ripple is not None and ss.any() else None,
+            "p_std_w": _num(float(np.std(p_ripple[ss])))
+            if p_ripple is not None and ss.any()
+            else None,
         }
     after: dict[str, list[dict[str, Any]]] = {g: [] for g in dgs}
     intervals = event_intervals(rec, t_end)
@@ -116,15 +118,19 @@ def network_summary(rec) -> dict[str, Any]:
         wa, wb = _averaging_window(a, b)
         mm = _mask(t, wa, wb)
         for g in dgs:
-            after[g].append({
-                "after": label,
-                "t_from_s": float(a),
-                "averaged_s": [float(wa), float(wb)],
-                "p_w": _num(mean(g, "p_true", mm)),
-                "q_var": _num(mean(g, "q_true", mm)),
-                "f_hz": _num(mean(g, "f_hz", mm)),
-                "v_d_ref_v": _num(float(np.mean(rec.dgs[g]["r"][mm, 0])) if mm.any() else math.nan),
-            })
+            after[g].append(
+                {
+                    "after": label,
+                    "t_from_s": float(a),
+                    "averaged_s": [float(wa), float(wb)],
+                    "p_w": _num(mean(g, "p_true", mm)),
+                    "q_var": _num(mean(g, "q_true", mm)),
+                    "f_hz": _num(mean(g, "f_hz", mm)),
+                    "v_d_ref_v": _num(
+                        float(np.mean(rec.dgs[g]["r"][mm, 0])) if mm.any() else math.nan
+                    ),
+                }
+            )
     buses = {}
     tb = rec.fine.get("bus.t")
     for b in meta.get("network", {}).get("buses", []):
@@ -148,20 +154,29 @@ def network_summary(rec) -> dict[str, Any]:
         key = f"bus.{b}.v_abc"
         if key in rec.fine and entry["f_hz"] is not None:
             try:
-                per = [metrics.thd_at_frequency(rec.fine[key][ph], float(meta["fine_dt"]),
-                                                entry["f_hz"], window, int(meta["thd_max_order"]))
-                       for ph in range(3)]
+                per = [
+                    metrics.thd_at_frequency(
+                        rec.fine[key][ph],
+                        float(meta["fine_dt"]),
+                        entry["f_hz"],
+                        window,
+                        int(meta["thd_max_order"]),
+                    )
+                    for ph in range(3)
+                ]
                 entry["thd_percent"] = _num(float(np.mean(per)))
             except ValueError:
                 pass
         for label, a, bb in intervals:
             wa, wb = _averaging_window(a, bb)
             mm = _mask(tb, wa, wb)
-            entry["after_events"].append({
-                "after": label,
-                "v_pu": _num(float(np.mean(vm[mm])) / v_rated) if mm.any() else None,
-                "f_hz": _num(float(np.mean(fb[mm]))) if mm.any() else None,
-            })
+            entry["after_events"].append(
+                {
+                    "after": label,
+                    "v_pu": _num(float(np.mean(vm[mm])) / v_rated) if mm.any() else None,
+                    "f_hz": _num(float(np.mean(fb[mm]))) if mm.any() else None,
+                }
+            )
         buses[b] = entry
     dg_updates = {}
     if "t" in rec.fine:
@@ -171,8 +186,10 @@ def network_summary(rec) -> dict[str, Any]:
             if key not in rec.fine or not math.isfinite(F[g]):
                 continue
             try:
-                per = [metrics.thd_at_frequency(rec.fine[key][ph], dt, F[g], window, order)
-                       for ph in range(3)]
+                per = [
+                    metrics.thd_at_frequency(rec.fine[key][ph], dt, F[g], window, order)
+                    for ph in range(3)
+                ]
             except ValueError:
                 continue
             dg_updates[g] = {
@@ -190,8 +207,19 @@ def network_summary(rec) -> dict[str, Any]:
 
 
 def _droop_brief(c: dict[str, Any]) -> dict[str, Any]:
-    keys = ("m", "m_unit", "n", "n_unit", "m_hz_per_w", "n_v_per_var", "f_n", "V_n",
-            "cutoff_hz", "virtual_resistance_pu", "virtual_reactance_pu")
+    keys = (
+        "m",
+        "m_unit",
+        "n",
+        "n_unit",
+        "m_hz_per_w",
+        "n_v_per_var",
+        "f_n",
+        "V_n",
+        "cutoff_hz",
+        "virtual_resistance_pu",
+        "virtual_reactance_pu",
+    )
     return {k: c[k] for k in keys if k in c}
 
 
@@ -201,9 +229,15 @@ def rec_thd_f0(rec, dg: str) -> dict[str, Any]:
     window = tuple(meta["thd_window_s"])
     m = _mask(rec.fine["t"], *window)
     try:
-        per = [metrics.thd_percent(rec.fine[f"{dg}.v_abc"][ph, m], float(meta["fine_dt"]),
-                                   float(meta["f0"]), int(meta["thd_max_order"]))
-               for ph in range(3)]
+        per = [
+            metrics.thd_percent(
+                rec.fine[f"{dg}.v_abc"][ph, m],
+                float(meta["fine_dt"]),
+                float(meta["f0"]),
+                int(meta["thd_max_order"]),
+            )
+            for ph in range(3)
+        ]
     except ValueError:
         return {"mean": None}
     return {"mean": _num(float(np.mean(per))), "f0_hz": float(meta["f0"])}

@@ -53,8 +53,11 @@ class BagCollector:
             self.truth_steps[dg] += n
 
     def steps_recorded(self) -> int:
-        return min(min(self.status_steps[dg], self.truth_steps[dg])
-                   for dg in self.dgs) if self.dgs else 0
+        return (
+            min(min(self.status_steps[dg], self.truth_steps[dg]) for dg in self.dgs)
+            if self.dgs
+            else 0
+        )
 
     def done_steps(self) -> int:
         if self.done is None:
@@ -123,11 +126,14 @@ def read_bag(path: str | Path) -> tuple[BagCollector, dict[str, Any], dict[str, 
                 conns.append(c)
             elif c.topic == DONE or c.topic == "/diagnostics":
                 conns.append(c)
-        dgs = meta.get("dgs") or sorted(dg for dg, kinds in dg_topics.items()
-                                        if kinds == {"controller_status", "plant_truth"})
+        dgs = meta.get("dgs") or sorted(
+            dg for dg, kinds in dg_topics.items() if kinds == {"controller_status", "plant_truth"}
+        )
         if not dgs:
-            raise ValueError(f"{path}: no /<dg>/controller_status + /<dg>/plant_truth topics "
-                             f"(topics: {sorted(counts)})")
+            raise ValueError(
+                f"{path}: no /<dg>/controller_status + /<dg>/plant_truth topics "
+                f"(topics: {sorted(counts)})"
+            )
         col = BagCollector(dgs, int(meta.get("n_steps", 0)))
         from_diag: dict[str, str] = {}
         for conn, _t, raw in reader.messages(connections=conns):
@@ -149,16 +155,22 @@ def read_bag(path: str | Path) -> tuple[BagCollector, dict[str, Any], dict[str, 
     if from_diag and not meta.get("controllers"):
         meta = {**meta, "controllers": from_diag}
     if not col.n_steps:
-        col.n_steps = col.done_steps() if col.done is not None else min(
-            col.truth_steps.values(), default=0)
+        col.n_steps = (
+            col.done_steps() if col.done is not None else min(col.truth_steps.values(), default=0)
+        )
     return col, meta, counts
 
 
 def _scenario_ns(meta: dict[str, Any]):
     """A stand-in with the attributes run_meta reads, from the bag's metadata."""
-    return SimpleNamespace(name=meta["scenario"], T_s=meta["T_s"], f0=meta["f0"],
-                           thd_window=tuple(meta["thd_window_s"]),
-                           thd_max_order=meta["thd_max_order"], fine_dt=meta["fine_dt"])
+    return SimpleNamespace(
+        name=meta["scenario"],
+        T_s=meta["T_s"],
+        f0=meta["f0"],
+        thd_window=tuple(meta["thd_window_s"]),
+        thd_max_order=meta["thd_max_order"],
+        fine_dt=meta["fine_dt"],
+    )
 
 
 def _controller_of(meta: dict[str, Any]) -> str | None:
@@ -172,8 +184,12 @@ def _controller_of(meta: dict[str, Any]) -> str | None:
     return None
 
 
-def record_from_bag(path: str | Path, scenario: str | None = None,
-                    controller: str | None = None, seed: int | None = None):
+def record_from_bag(
+    path: str | Path,
+    scenario: str | None = None,
+    controller: str | None = None,
+    seed: int | None = None,
+):
     """(RunRecord, summary dict) of a recorded run."""
     from lrmpc_ros.orchestrator.ros_mode import build_record
     from lrmpc_ros.orchestrator.summary import summarize
@@ -200,19 +216,27 @@ def record_from_bag(path: str | Path, scenario: str | None = None,
     status = "ok" if complete else "incomplete"
     timing = {k: float(v) for k, v in (meta.get("timing") or {}).items()}
     summary = summarize(rec, status=status, **timing)
-    summary["bag"] = {"path": str(path), "messages": counts,
-                      "steps_recorded": info["steps_recorded"],
-                      "status_rows_missing": info["rows_missing"],
-                      "plant_done": col.done is not None}
+    summary["bag"] = {
+        "path": str(path),
+        "messages": counts,
+        "steps_recorded": info["steps_recorded"],
+        "status_rows_missing": info["rows_missing"],
+        "plant_done": col.done is not None,
+    }
     return rec, summary
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="lrmpc-report", description=__doc__.split("\n")[0].replace("``", ""))
+    p = argparse.ArgumentParser(
+        prog="lrmpc-report", description=__doc__.split("\n")[0].replace("``", "")
+    )
     p.add_argument("bag", type=Path, help="rosbag2 directory (MCAP)")
     p.add_argument("--out", type=Path, default=None, help="output directory (default BAG-report)")
-    p.add_argument("--scenario", default=None,
-                   help="scenario name or YAML (default: from the bag's run metadata)")
+    p.add_argument(
+        "--scenario",
+        default=None,
+        help="scenario name or YAML (default: from the bag's run metadata)",
+    )
     p.add_argument("--controller", default=None, help="controller name (default: from the bag)")
     p.add_argument("--seed", type=int, default=None, help="seed (default: from the bag)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
@@ -233,16 +257,20 @@ def main(argv: list[str] | None = None) -> int:
         print(f"lrmpc-report: {exc}", file=sys.stderr)
         return 1
     except Exception as exc:  # noqa: BLE001 - name the cause, as lrmpc-launch does
-        print(f"lrmpc-report: could not build the record from {bag}: "
-              f"{type(exc).__name__}: {exc}", file=sys.stderr)
+        print(
+            f"lrmpc-report: could not build the record from {bag}: {type(exc).__name__}: {exc}",
+            file=sys.stderr,
+        )
         return 1
     out = args.out or bag.parent / f"{bag.name}-report"
     write_outputs(rec, summary, out, with_figures=not args.no_figures)
     print_summary(summary)
     if summary["status"] != "ok":
-        print(f"  warning: the bag is incomplete ({summary['bag']['steps_recorded']} steps "
-              f"recorded, /plant/done {'seen' if summary['bag']['plant_done'] else 'missing'})",
-              file=sys.stderr)
+        print(
+            f"  warning: the bag is incomplete ({summary['bag']['steps_recorded']} steps "
+            f"recorded, /plant/done {'seen' if summary['bag']['plant_done'] else 'missing'})",
+            file=sys.stderr,
+        )
     print(f"  results in {out}/ (summary.json, report.md, figures)")
     return 0 if summary["status"] == "ok" else 1
 

@@ -178,8 +178,13 @@ class GridNetwork:
         C_io = {b: np.zeros((2, n)) for b in nodes}  # current drawn by the loads at bus b
         for ld in self.loads:
             ld.stamp(
-                A, G, C_io[ld.bus], self.own_slices(ld), self.slices[f"{ld.bus}.v"],
-                self.r_slices.get(ld.name), ld.name in key,
+                A,
+                G,
+                C_io[ld.bus],
+                self.own_slices(ld),
+                self.slices[f"{ld.bus}.v"],
+                self.r_slices.get(ld.name),
+                ld.name in key,
             )
         # current leaving each node into the lines
         C_line = {b: np.zeros((2, n)) for b in nodes}

@@ -99,8 +99,9 @@ class GridLog(SimulationLog):
     def bus_v_dq(self):
         K = self.n
         o = self._sim.network.n_out_dg
-        return {b: self._sim._y_buf[:K, o + 2 * i : o + 2 * i + 2]
-                for i, b in enumerate(self.bus_names)}
+        return {
+            b: self._sim._y_buf[:K, o + 2 * i : o + 2 * i + 2] for i, b in enumerate(self.bus_names)
+        }
 
     @property
     def bus_voltage(self):
@@ -157,8 +158,10 @@ class GridLog(SimulationLog):
         hit = self._abc_cache.get(key)
         if hit is None:
             theta = self.omega * self.t_fine
-            hit = {g: inv_park(d[:, 0], d[:, 1], theta)
-                   for g, d in self._common_fine(lo, lo + 2).items()}
+            hit = {
+                g: inv_park(d[:, 0], d[:, 1], theta)
+                for g, d in self._common_fine(lo, lo + 2).items()
+            }
             self._abc_cache = {k: v for k, v in self._abc_cache.items() if k[1] == nf}
             self._abc_cache[key] = hit
         return hit
@@ -167,8 +170,10 @@ class GridLog(SimulationLog):
     def bus_v_dq_fine(self):
         nf = self.n_fine
         o = self._sim.network.n_out_dg
-        return {b: self._sim._fine_buf[:nf, o + 2 * i : o + 2 * i + 2]
-                for i, b in enumerate(self.bus_names)}
+        return {
+            b: self._sim._fine_buf[:nf, o + 2 * i : o + 2 * i + 2]
+            for i, b in enumerate(self.bus_names)
+        }
 
     @property
     def bus_v_abc(self):
@@ -373,11 +378,15 @@ class GridSimulator(MicrogridSimulator):
             return
         for g, f in frequencies.items():
             if g not in self.dg_names:
-                raise ValueError(f"step(): frequencies: unknown DG {g!r}; DGs are {list(self.dg_names)}")
+                raise ValueError(
+                    f"step(): frequencies: unknown DG {g!r}; DGs are {list(self.dg_names)}"
+                )
             try:
                 fv = float(f)
             except (TypeError, ValueError):
-                raise ValueError(f"step(): frequency for {g!r} must be a number, got {f!r}") from None
+                raise ValueError(
+                    f"step(): frequency for {g!r} must be a number, got {f!r}"
+                ) from None
             if not (math.isfinite(fv) and 0.5 * self.f_0 < fv < 1.5 * self.f_0):
                 raise ValueError(
                     f"step(): frequency for {g!r} must be finite and within 0.5..1.5 f_0, got {f!r}"

@@ -357,7 +357,10 @@ class ConstantPowerLoad(LoadModel):
         return {"i": self.steady_current(v)}
 
     def describe(self) -> str:
-        return f"constant_power P {self.P / 1e3:g} kW Q {self.Q / 1e3:g} kvar tau {self.tau * 1e3:g} ms"
+        return (
+            f"constant_power P {self.P / 1e3:g} kW Q {self.Q / 1e3:g} kvar "
+            f"tau {self.tau * 1e3:g} ms"
+        )
 
 
 def make_load(spec: LoadSpec, v_rated: float, omega: float) -> LoadModel:

@@ -51,27 +51,79 @@ GRID_TRUTH_FIELDS = ("p", "q", "delta")
 
 def plant_specs() -> list[ParamSpec]:
     return [
-        ParamSpec("scenario", "single-dg-harmonic",
-                  "scenario name in config/scenarios or path to a scenario YAML", read_only=True),
+        ParamSpec(
+            "scenario",
+            "single-dg-harmonic",
+            "scenario name in config/scenarios or path to a scenario YAML",
+            read_only=True,
+        ),
         ParamSpec("seed", 0, "seed of the measurement noise", read_only=True, lo=0, hi=2**31 - 1),
-        ParamSpec("mode", "lockstep", "lockstep: wait for every DG's command; free: wall timer",
-                  read_only=True, choices=MODES),
-        ParamSpec("timeout_s", 5.0, "lockstep: wall time to wait for the commands of a step "
-                  "before holding the previous ones (counted as missed)", "s", lo=1e-3, hi=3600.0),
-        ParamSpec("real_time_factor", 0.1, "free mode: simulated seconds per wall second", "-",
-                  lo=1e-4, hi=100.0),
-        ParamSpec("autostart", True, "start once every command subscription has matched a "
-                  "publisher (false: wait for /plant/start)", read_only=True),
-        ParamSpec("start_delay_s", 0.5, "autostart: wait this long after matching", "s",
-                  lo=0.0, hi=3600.0, read_only=True),
-        ParamSpec("clock_every_steps", 4, "publish /clock every this many steps (4: 1 kHz "
-                  "of simulated time, every node with use_sim_time receives it)", "steps",
-                  lo=1, hi=1_000_000, read_only=True),
-        ParamSpec("publish_truth", True, "publish /<dg>/plant_truth (true state, abc waveforms)",
-                  read_only=True),
-        ParamSpec("truth_every_steps", 10, "steps per plant_truth message (a block of rows: "
-                  "fewer, larger messages; each message costs ~65 us of CPU per end)", "steps",
-                  lo=1, hi=100_000, read_only=True),
+        ParamSpec(
+            "mode",
+            "lockstep",
+            "lockstep: wait for every DG's command; free: wall timer",
+            read_only=True,
+            choices=MODES,
+        ),
+        ParamSpec(
+            "timeout_s",
+            5.0,
+            "lockstep: wall time to wait for the commands of a step "
+            "before holding the previous ones (counted as missed)",
+            "s",
+            lo=1e-3,
+            hi=3600.0,
+        ),
+        ParamSpec(
+            "real_time_factor",
+            0.1,
+            "free mode: simulated seconds per wall second",
+            "-",
+            lo=1e-4,
+            hi=100.0,
+        ),
+        ParamSpec(
+            "autostart",
+            True,
+            "start once every command subscription has matched a "
+            "publisher (false: wait for /plant/start)",
+            read_only=True,
+        ),
+        ParamSpec(
+            "start_delay_s",
+            0.5,
+            "autostart: wait this long after matching",
+            "s",
+            lo=0.0,
+            hi=3600.0,
+            read_only=True,
+        ),
+        ParamSpec(
+            "clock_every_steps",
+            4,
+            "publish /clock every this many steps (4: 1 kHz "
+            "of simulated time, every node with use_sim_time receives it)",
+            "steps",
+            lo=1,
+            hi=1_000_000,
+            read_only=True,
+        ),
+        ParamSpec(
+            "publish_truth",
+            True,
+            "publish /<dg>/plant_truth (true state, abc waveforms)",
+            read_only=True,
+        ),
+        ParamSpec(
+            "truth_every_steps",
+            10,
+            "steps per plant_truth message (a block of rows: "
+            "fewer, larger messages; each message costs ~65 us of CPU per end)",
+            "steps",
+            lo=1,
+            hi=100_000,
+            read_only=True,
+        ),
     ]
 
 
@@ -124,16 +176,23 @@ class PlantSimNode(Node):
         self.pub_meas, self.pub_truth, self.subs_cmd = {}, {}, []
         self._meas_w, self._truth_w = {}, {}
         for dg in self.dgs:
-            self.pub_meas[dg] = self.create_publisher(JointState, M.dg_topic(dg, M.MEASUREMENT),
-                                                      qos.LOCKSTEP)
+            self.pub_meas[dg] = self.create_publisher(
+                JointState, M.dg_topic(dg, M.MEASUREMENT), qos.LOCKSTEP
+            )
             if self.publish_truth:
-                self.pub_truth[dg] = self.create_publisher(JointState, M.dg_topic(dg, M.TRUTH),
-                                                           qos.RECORD)
+                self.pub_truth[dg] = self.create_publisher(
+                    JointState, M.dg_topic(dg, M.TRUTH), qos.RECORD
+                )
             self._meas_w[dg] = M.JointStateWriter(f"{dg}/dq", M.MEASUREMENT_CHANNELS)
             self._truth_w[dg] = M.JointStateWriter(f"{dg}/dq")
-            self.subs_cmd.append(self.create_subscription(
-                JointState, M.dg_topic(dg, M.COMMAND),
-                lambda msg, i=self._index[dg]: self._on_command(i, msg), qos.LOCKSTEP))
+            self.subs_cmd.append(
+                self.create_subscription(
+                    JointState,
+                    M.dg_topic(dg, M.COMMAND),
+                    lambda msg, i=self._index[dg]: self._on_command(i, msg),
+                    qos.LOCKSTEP,
+                )
+            )
         self.pub_bus = None
         if self.publish_truth and self.grid:
             self.pub_bus = self.create_publisher(JointState, M.BUS_TRUTH, qos.RECORD)
@@ -150,15 +209,20 @@ class PlantSimNode(Node):
         self.readiness = Readiness(self, "plant", self.subs_cmd, counters=self._counters)
         self.readiness.extra_ready = lambda: (True, "running" if self.started else "ready")
         self.health = attach_health(
-            self, "plant", inputs={f"command.{dg}": sub for dg, sub in zip(self.dgs, self.subs_cmd, strict=True)},
-            counters=self._counters, active=lambda: self.started and not self.finished,
-            values=lambda: {"sim_time_s": float(self.sim.t), "mode": self.mode})
+            self,
+            "plant",
+            inputs={f"command.{dg}": sub for dg, sub in zip(self.dgs, self.subs_cmd, strict=True)},
+            counters=self._counters,
+            active=lambda: self.started and not self.finished,
+            values=lambda: {"sim_time_s": float(self.sim.t), "mode": self.mode},
+        )
         self.add_on_set_parameters_callback(self._param_cb)
         self.health.watch_node_parameters()  # rejected changes show on /diagnostics
         self.get_logger().info(
             f"scenario {self.scenario.name}: {len(self.dgs)} DG(s) {list(self.dgs)}, "
             f"{self.sim.n_steps} steps of {self.sim.T_s * 1e6:.0f} us, mode {self.mode}, "
-            f"{'autostart' if self.autostart else 'waiting for ' + M.START}")
+            f"{'autostart' if self.autostart else 'waiting for ' + M.START}"
+        )
 
     # ---- parameters / status ---------------------------------------------------------
     def _apply_param(self, name: str, value) -> None:
@@ -169,8 +233,9 @@ class PlantSimNode(Node):
             if self._free_timer is not None:
                 self._free_timer.cancel()
                 self.destroy_timer(self._free_timer)
-                self._free_timer = self.create_timer(self.sim.T_s / self.rtf, self._free_tick,
-                                                     clock=self._steady)
+                self._free_timer = self.create_timer(
+                    self.sim.T_s / self.rtf, self._free_tick, clock=self._steady
+                )
 
     def _counters(self) -> dict:
         c = {"step": self.sim.k, "n_steps": self.sim.n_steps, "finished": self.finished}
@@ -206,11 +271,13 @@ class PlantSimNode(Node):
             self._finish()
             return
         if self.mode == "lockstep":
-            self._watchdog = self.create_timer(min(max(self.timeout_s / 4.0, 1e-3), 0.1),
-                                               self._check_timeout, clock=self._steady)
+            self._watchdog = self.create_timer(
+                min(max(self.timeout_s / 4.0, 1e-3), 0.1), self._check_timeout, clock=self._steady
+            )
         else:
-            self._free_timer = self.create_timer(self.sim.T_s / self.rtf, self._free_tick,
-                                                 clock=self._steady)
+            self._free_timer = self.create_timer(
+                self.sim.T_s / self.rtf, self._free_tick, clock=self._steady
+            )
         self._publish_measurements()
 
     # ---- lockstep ----------------------------------------------------------------------
@@ -218,8 +285,9 @@ class PlantSimNode(Node):
         try:
             step, u, f = M.decode_command(msg)
         except ValueError as exc:
-            self.get_logger().error(f"bad command from {self.dgs[i]}: {exc}",
-                                    throttle_duration_sec=1.0)
+            self.get_logger().error(
+                f"bad command from {self.dgs[i]}: {exc}", throttle_duration_sec=1.0
+            )
             return
         if not self.started or self.finished or step != self.sim.k:
             if step < self.sim.k:
@@ -234,12 +302,18 @@ class PlantSimNode(Node):
             self._advance()
 
     def _check_timeout(self) -> None:
-        if (self.started and not self.finished and self._n_cmds < len(self.dgs)
-                and time.monotonic() - self._wait_since >= self.timeout_s):
+        if (
+            self.started
+            and not self.finished
+            and self._n_cmds < len(self.dgs)
+            and time.monotonic() - self._wait_since >= self.timeout_s
+        ):
             missing = [dg for dg, c in zip(self.dgs, self._cmds, strict=True) if c is None]
             self.get_logger().warn(
                 f"step {self.sim.k}: no command from {missing} within {self.timeout_s} s; "
-                "holding the previous command", throttle_duration_sec=1.0)
+                "holding the previous command",
+                throttle_duration_sec=1.0,
+            )
             self._advance()
 
     def _free_tick(self) -> None:
@@ -307,11 +381,11 @@ class PlantSimNode(Node):
         theta = log.omega * t_fine
         per_step = {name: getattr(log, name) for name in self._truth_fields}
         v_f, io_f = log.abc_source_fine(0), log.abc_source_fine(4)
-        t = log.t[k0:k + 1]
+        t = log.t[k0 : k + 1]
         for i, dg in enumerate(self.dgs):
             block = {"step": np.arange(k0, k + 1, dtype=float), "t": t}
             for name, d in per_step.items():
-                block[name] = np.asarray(d[dg][k0:k + 1], dtype=float)
+                block[name] = np.asarray(d[dg][k0 : k + 1], dtype=float)
             block["missed"] = missed[:, i]
             block["t_fine"] = t_fine.reshape(n, ns)
             for key, d in (("v_abc", v_f[dg][fine]), ("i_o_abc", io_f[dg][fine])):
@@ -323,8 +397,8 @@ class PlantSimNode(Node):
             block = {"step": np.arange(k0, k + 1, dtype=float), "t": t}
             v_dq, f_hz, v_fine = log.bus_v_dq, log.bus_frequency, log.bus_v_dq_fine
             for b in self.bus_names:
-                block[f"{b}.v_dq"] = np.asarray(v_dq[b][k0:k + 1], dtype=float)
-                block[f"{b}.f_hz"] = np.asarray(f_hz[b][k0:k + 1], dtype=float)
+                block[f"{b}.v_dq"] = np.asarray(v_dq[b][k0 : k + 1], dtype=float)
+                block[f"{b}.f_hz"] = np.asarray(f_hz[b][k0 : k + 1], dtype=float)
                 d = v_fine[b][fine]
                 abc = inv_park(d[:, 0], d[:, 1], theta)
                 block[f"{b}.v_abc"] = abc.reshape(3, n, ns).transpose(1, 0, 2)
@@ -345,13 +419,18 @@ class PlantSimNode(Node):
             message=f"done: {sim.k} steps, {sim.t:.6f} s simulated in {wall:.3f} s wall",
             hardware_id=self.scenario.name,
         )
-        values = {"steps": str(sim.k), "sim_time_s": repr(sim.t), "wall_time_s": repr(wall),
-                  "mode": self.mode}
+        values = {
+            "steps": str(sim.k),
+            "sim_time_s": repr(sim.t),
+            "wall_time_s": repr(wall),
+            "mode": self.mode,
+        }
         values.update({f"missed.{dg}": str(n) for dg, n in self.missed.items()})
         values.update({f"late_commands.{dg}": str(n) for dg, n in self.late.items()})
         n = max(sim.k, 1)
-        for key, v in zip(("round_trip_us", "step_critical_us", "advance_us"), self._timing,
-                          strict=True):
+        for key, v in zip(
+            ("round_trip_us", "step_critical_us", "advance_us"), self._timing, strict=True
+        ):
             values[f"timing.{key}"] = f"{1e6 * v / n:.1f}"
         for j, (t, text) in enumerate(sim.log.events):
             values[f"event.{j}.t"] = repr(float(t))

@@ -380,9 +380,7 @@ _TYPE_KEYS = {
 }
 
 
-def _parse_load(
-    ctx: _Ctx, raw: Any, i: int, dg_names, duration: float, bus_names=()
-) -> LoadSpec:
+def _parse_load(ctx: _Ctx, raw: Any, i: int, dg_names, duration: float, bus_names=()) -> LoadSpec:
     key = f"loads[{i}]"
     d = ctx.mapping(raw, key)
     if "type" not in d:
@@ -606,7 +604,9 @@ def _parse_network(ctx: _Ctx, raw: Any, dgs: dict[str, DGSpec]) -> NetworkSpec:
     for i, ln in enumerate(lines_raw):
         key = f"network.lines[{i}]"
         ln = ctx.mapping(ln, key)
-        ctx.check_keys(ln, key, {"name", "from", "to", "R", "X", "side"}, {"name", "from", "to", "X"})
+        ctx.check_keys(
+            ln, key, {"name", "from", "to", "R", "X", "side"}, {"name", "from", "to", "X"}
+        )
         nm = ctx.string(ln["name"], f"{key}.name")
         if nm in names or nm in nodes:
             raise ctx.err(f"{key}.name", f"duplicate name {nm!r}")

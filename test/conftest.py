@@ -112,9 +112,18 @@ class Run:
     wall_s: float = 0.0
 
 
-def spin_run(ctx, scenario_path, controller: str = "pi", seed: int = 0, settings=None,
-             overrides: dict[str, dict[str, Any]] | None = None, skip=(),
-             timeout_s: float = 120.0, opt=None, taps=()) -> Run:
+def spin_run(
+    ctx,
+    scenario_path,
+    controller: str = "pi",
+    seed: int = 0,
+    settings=None,
+    overrides: dict[str, dict[str, Any]] | None = None,
+    skip=(),
+    timeout_s: float = 120.0,
+    opt=None,
+    taps=(),
+) -> Run:
     """Run a scenario with the nodes in one executor; ``overrides[node_fqn]`` adds params,
     ``skip`` leaves nodes out (e.g. the GP, to test the estimate timeout)."""
     from rclpy.parameter import Parameter
@@ -140,8 +149,11 @@ def spin_run(ctx, scenario_path, controller: str = "pi", seed: int = 0, settings
                 continue
             params = dict(launch.params, **(overrides or {}).get(launch.name, {}))
             cls = _node_class(launch.executable)
-            node = cls(context=ctx, namespace=launch.namespace,
-                       parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+            node = cls(
+                context=ctx,
+                namespace=launch.namespace,
+                parameter_overrides=[Parameter(k, value=v) for k, v in params.items()],
+            )
             nodes[launch.name] = node
             ex.add_node(node)
         col = make_collector(sc.dg_names, sc.n_steps, ctx, taps)
@@ -154,15 +166,20 @@ def spin_run(ctx, scenario_path, controller: str = "pi", seed: int = 0, settings
             def plant_ok():
                 return col.ready.get("/plant_sim")
         else:  # no controller: nothing publishes controller_status, the plant is never "ready"
+
             def matched():
-                return all(s.get_publisher_count() >= 1 for s in col.subs
-                           if not s.topic_name.endswith("controller_status"))
+                return all(
+                    s.get_publisher_count() >= 1
+                    for s in col.subs
+                    if not s.topic_name.endswith("controller_status")
+                )
 
             def complete():
                 return col.done is not None and min(col.truth_steps.values()) >= col.done_steps()
 
             def plant_ok():
                 return "/plant_sim" in col.diag
+
         while not (plant_ok() and matched()):
             ex.spin_once(timeout_sec=0.05)
             assert time.monotonic() < deadline, f"not ready: {col.diag}"
@@ -171,7 +188,8 @@ def spin_run(ctx, scenario_path, controller: str = "pi", seed: int = 0, settings
         while not complete():
             ex.spin_once(timeout_sec=0.05)
             assert time.monotonic() < deadline, (
-                f"run did not complete: {col.steps_recorded()} steps, done={col.done}")
+                f"run did not complete: {col.steps_recorded()} steps, done={col.done}"
+            )
         wall = time.perf_counter() - t0
         rec, info = build_record(col, sc, controller, seed)
         return Run(sc, rec, info, col, nodes, wall)

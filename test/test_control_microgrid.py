@@ -95,8 +95,14 @@ def test_parametric_bound_envelope_is_exact_at_a_vertex():
     from lrmpc_ros.model import delay_augmented_model, steady_state
 
     p = DGParameters()
-    cfg = replace(TubeControllerConfig(), w2_load_current_pu=0.0, w2_reference_band_pu=0.0,
-                  w2_dv_pu=0.0, w2_di_pu=0.0, w2_du_pu=0.0)
+    cfg = replace(
+        TubeControllerConfig(),
+        w2_load_current_pu=0.0,
+        w2_reference_band_pu=0.0,
+        w2_dv_pu=0.0,
+        w2_di_pu=0.0,
+        w2_du_pu=0.0,
+    )
     L2 = parametric_envelope_bound(p, cfg)
     nom = delay_augmented_model(p.R_f, p.L_f, p.C_f, p.omega_0, p.T_s, p.delay)
     x_r, u_r = steady_state(nom, [p.v_peak, 0.0], [0.0, 0.0])
@@ -104,8 +110,14 @@ def test_parametric_bound_envelope_is_exact_at_a_vertex():
     for sR in (-1, 0, 1):
         for sL in (-1, 0, 1):
             for sC in (-1, 0, 1):
-                t = delay_augmented_model(p.R_f * (1 + 0.1 * sR), p.L_f * (1 + 0.2 * sL),
-                                          p.C_f * (1 + 0.1 * sC), p.omega_0, p.T_s, p.delay)
+                t = delay_augmented_model(
+                    p.R_f * (1 + 0.1 * sR),
+                    p.L_f * (1 + 0.2 * sL),
+                    p.C_f * (1 + 0.1 * sC),
+                    p.omega_0,
+                    p.T_s,
+                    p.delay,
+                )
                 w2 = t.A @ x_r + t.B @ u_r - x_r  # true one-step map minus the nominal fixed point
                 worst = np.maximum(worst, np.abs(w2))
     np.testing.assert_allclose(L2, worst, rtol=1e-9, atol=1e-9)
@@ -113,12 +125,20 @@ def test_parametric_bound_envelope_is_exact_at_a_vertex():
 
 def _inp(k, p, i_o=(0.0, 0.0), estimate=None):
     x = np.array([p.v_peak, 0.0, 0.0, p.omega_0 * p.C_f * p.v_peak])
-    return ControllerInput(k, k * p.T_s, x, np.asarray(i_o, float), np.array([p.v_peak, 0.0]),
-                           estimate)
+    return ControllerInput(
+        k, k * p.T_s, x, np.asarray(i_o, float), np.array([p.v_peak, 0.0]), estimate
+    )
 
 
-@pytest.mark.parametrize("kind,expected", [("infeasible", "candidate"), ("no_candidate", "ancillary"),
-                                           ("non_finite", "candidate"), ("max_iter", "candidate")])
+@pytest.mark.parametrize(
+    "kind,expected",
+    [
+        ("infeasible", "candidate"),
+        ("no_candidate", "ancillary"),
+        ("non_finite", "candidate"),
+        ("max_iter", "candidate"),
+    ],
+)
 def test_each_fallback_yields_a_finite_admissible_command(kind, expected):
     p = DGParameters()
     c = MicrogridTubeController("rmpc", p)
@@ -141,11 +161,17 @@ def test_lrmpc_without_estimate_uses_worst_case_set_and_says_so():
     assert out.margins["v_d"] == pytest.approx(r.margins["v_d"])
 
 
-@pytest.mark.parametrize("key,value,match", [
-    ("mpc.horizon", 0, "horizon"), ("mpc.r_u", 0.0, "r_u"), ("mpc.cost", "x", "cost"),
-    ("mpc.q_v", -1.0, "q_v"), ("mpc.nope", 1.0, "mpc.nope"),
-    ("mpc.reference_integral_gain", 1.5, "reference_integral_gain"),
-])
+@pytest.mark.parametrize(
+    "key,value,match",
+    [
+        ("mpc.horizon", 0, "horizon"),
+        ("mpc.r_u", 0.0, "r_u"),
+        ("mpc.cost", "x", "cost"),
+        ("mpc.q_v", -1.0, "q_v"),
+        ("mpc.nope", 1.0, "mpc.nope"),
+        ("mpc.reference_integral_gain", 1.5, "reference_integral_gain"),
+    ],
+)
 def test_bad_controller_parameter_is_named(key, value, match):
     with pytest.raises(ValueError, match=match):
         make_controller("rmpc", DGParameters(), {key: value})

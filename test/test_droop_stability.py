@@ -91,7 +91,10 @@ def test_simulator_reproduces_the_unstable_mode():
         d["dgs"][g] = {"parameters": {"L_f": 1e-7, "C_f": 1e-7, "R_f": 1e-5}, "uncertainty": None}
     sim = MicrogridSimulator(parse_scenario(d))
     c1, c2 = _table1()
-    droops = {g: DroopController(DroopConfig(m=c.m, n=0.0)) for g, c in zip(sim.dg_names, (c1, c2), strict=True)}
+    droops = {
+        g: DroopController(DroopConfig(m=c.m, n=0.0))
+        for g, c in zip(sim.dg_names, (c1, c2), strict=True)
+    }
     u = sim.u_prev
     while not sim.done:
         meas = sim.measure()

@@ -32,6 +32,10 @@ def test_run_is_bit_identical_to_golden(scenario, controller):
 
 
 def test_every_shipped_case_has_a_golden_file():
-    missing = [f"{s}__{c}" for s in golden.scenarios() for c in golden.CONTROLLERS
-               if not golden.golden_path(s, c).exists()]
+    missing = [
+        f"{s}__{c}"
+        for s in golden.scenarios()
+        for c in golden.CONTROLLERS
+        if not golden.golden_path(s, c).exists()
+    ]
     assert not missing

@@ -34,8 +34,10 @@ N = 48
 
 
 def _finite(p):
-    return all(np.isfinite(getattr(p, f)).all()
-               for f in ("mean", "var", "radius", "dmu", "dmu_revision", "resid", "innovation"))
+    return all(
+        np.isfinite(getattr(p, f)).all()
+        for f in ("mean", "var", "radius", "dmu", "dmu_revision", "resid", "innovation")
+    )
 
 
 def _fixed(**kw):
@@ -63,8 +65,14 @@ def test_fewer_samples_than_window_uses_the_available_ones():
         assert p.n_samples == (k + 1, k + 1) and p.valid == (k == N - 1)
         assert p.fast_path == (k == N - 1)
         if k in (5, 20):
-            mu, var = posterior(kern, np.array([200.0, 4.0]), 0.1, np.arange(k + 1), Y[:k + 1, 0],
-                                np.arange(k + 1, k + 7))
+            mu, var = posterior(
+                kern,
+                np.array([200.0, 4.0]),
+                0.1,
+                np.arange(k + 1),
+                Y[: k + 1, 0],
+                np.arange(k + 1, k + 7),
+            )
             np.testing.assert_allclose(p.mean[:, 0], mu, rtol=1e-9)
             np.testing.assert_allclose(p.var[:, 0], var, rtol=1e-8)
 
@@ -89,8 +97,9 @@ def test_bad_sample_is_skipped_and_flagged(bad):
     t, Yw, M = est.window_data()
     assert not M[-1, 0] and M[:, 1].all()
     kern = make_kernel("se")
-    mu, var = posterior(kern, np.array([200.0, 4.0]), 0.1, t[M[:, 0]], Yw[M[:, 0], 0],
-                        100 + np.arange(1, 7))
+    mu, var = posterior(
+        kern, np.array([200.0, 4.0]), 0.1, t[M[:, 0]], Yw[M[:, 0], 0], 100 + np.arange(1, 7)
+    )
     np.testing.assert_allclose(p.mean[:, 0], mu, rtol=1e-9)
     np.testing.assert_allclose(p.var[:, 0], var, rtol=1e-8)
     # q axis untouched: still the fast-path numbers
@@ -114,8 +123,10 @@ def test_hold_policy_keeps_the_fast_path():
     assert M.all() and np.array_equal(Yw[-1], Y[99])  # the last valid sample held
 
 
-@pytest.mark.parametrize("sample", [None, "abc", (1.0,), (1.0, 2.0, 3.0), [[1.0, 2.0, 3.0]],
-                                    object(), {"d": 1.0}, (1.0, "x")])
+@pytest.mark.parametrize(
+    "sample",
+    [None, "abc", (1.0,), (1.0, 2.0, 3.0), [[1.0, 2.0, 3.0]], object(), {"d": 1.0}, (1.0, "x")],
+)
 def test_malformed_samples_never_raise(sample):
     est = GPLoadEstimator(_fixed())
     for k in range(60):
@@ -170,8 +181,9 @@ def test_gap_in_time_index_is_missing_data():
     t, Yw, M = est.window_data()
     assert t[-1] == 65 and not M[-6:-1].any()
     kern = make_kernel("se")
-    mu, _ = posterior(kern, np.array([200.0, 4.0]), 0.1, t[M[:, 0]], Yw[M[:, 0], 0],
-                      65 + np.arange(1, 7))
+    mu, _ = posterior(
+        kern, np.array([200.0, 4.0]), 0.1, t[M[:, 0]], Yw[M[:, 0], 0], 65 + np.arange(1, 7)
+    )
     np.testing.assert_allclose(p.mean[:, 0], mu, rtol=1e-9)
     p = est.step(10_000, Y[66])  # a gap longer than the window
     assert p.n_samples == (1, 1) and _finite(p)
@@ -192,8 +204,9 @@ def test_long_outage_holds_the_last_value_and_flags_stale():
 @pytest.mark.parametrize("kernel", ["se", "harmonic"])
 @pytest.mark.parametrize("mean", ["constant", "window"])
 def test_constant_signal_predicts_the_constant_and_fits(kernel, mean):
-    cfg = GPConfig(kernel=kernel, mean=mean, refit_mode="sync", refit_interval=100,
-                   refit_latency=10)
+    cfg = GPConfig(
+        kernel=kernel, mean=mean, refit_mode="sync", refit_interval=100, refit_latency=10
+    )
     est = GPLoadEstimator(cfg)
     for k in range(300):
         p = est.step(k, (412.3, -0.1))
@@ -204,8 +217,9 @@ def test_constant_signal_predicts_the_constant_and_fits(kernel, mean):
 
 
 def test_zero_mean_constant_signal_does_not_fail():
-    est = GPLoadEstimator(GPConfig(mean="zero", refit_mode="sync", refit_interval=100,
-                                   refit_latency=10))
+    est = GPLoadEstimator(
+        GPConfig(mean="zero", refit_mode="sync", refit_interval=100, refit_latency=10)
+    )
     for k in range(300):
         p = est.step(k, (412.3, 0.0))
     assert p.fitted and not p.fit_failed and _finite(p)
@@ -256,20 +270,35 @@ def test_internal_error_is_caught(monkeypatch):
     assert not p.valid and p.bad_sample and _finite(p) and "internal" in est.last_error
 
 
-_values = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.just(1e308),
-                    st.floats(-1e3, 1e3))
-_samples = st.one_of(st.tuples(_values, _values), st.none(), st.text(max_size=3),
-                     st.lists(_values, max_size=3))
+_values = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True), st.just(1e308), st.floats(-1e3, 1e3)
+)
+_samples = st.one_of(
+    st.tuples(_values, _values), st.none(), st.text(max_size=3), st.lists(_values, max_size=3)
+)
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(st.lists(st.tuples(st.integers(-2, 60), _samples), min_size=1, max_size=80),
-       st.sampled_from(["skip", "hold"]), st.sampled_from([None, 3.0]),
-       st.sampled_from(["constant", "window", "zero"]))
+@given(
+    st.lists(st.tuples(st.integers(-2, 60), _samples), min_size=1, max_size=80),
+    st.sampled_from(["skip", "hold"]),
+    st.sampled_from([None, 3.0]),
+    st.sampled_from(["constant", "window", "zero"]),
+)
 def test_fuzz_never_raises_never_nan(events, policy, changepoint, mean):
-    est = GPLoadEstimator(GPConfig(refit_mode="sync", refit_interval=20, refit_latency=3,
-                                   window=8, n_restarts=0, max_iter=20, mean=mean,
-                                   bad_sample_policy=policy, changepoint_sigma=changepoint))
+    est = GPLoadEstimator(
+        GPConfig(
+            refit_mode="sync",
+            refit_interval=20,
+            refit_latency=3,
+            window=8,
+            n_restarts=0,
+            max_iter=20,
+            mean=mean,
+            bad_sample_policy=policy,
+            changepoint_sigma=changepoint,
+        )
+    )
     k = 0
     for dk, sample in events:
         k += dk
@@ -285,8 +314,16 @@ def test_missing_samples_equal_exact_gp_on_the_valid_ones(mean, kernel):
     """1..10 missing samples anywhere in the window (the newest included): the downdate
     of the precomputed predictor ('constant', 'zero'; up to n/8 missing) or the direct
     computation equals the exact GP on the valid samples."""
-    cfg = GPConfig(kernel=kernel, mean=mean, refit_interval=0, h=100.0, lengthscale=4.0,
-                   sigma_n=2.0, harmonic_amplitude=100.0, envelope_lengthscale=100.0)
+    cfg = GPConfig(
+        kernel=kernel,
+        mean=mean,
+        refit_interval=0,
+        h=100.0,
+        lengthscale=4.0,
+        sigma_n=2.0,
+        harmonic_amplitude=100.0,
+        envelope_lengthscale=100.0,
+    )
     kern = make_kernel(kernel)
     th = cfg.theta0()
     rng = np.random.default_rng(5)
@@ -298,8 +335,9 @@ def test_missing_samples_equal_exact_gp_on_the_valid_ones(mean, kernel):
         for j in range(N):  # refill the window
             est.step(k + j, Y[k + j])
         k += N
-        drop = set(rng.choice(N, size=n_miss, replace=False).tolist()) | ({N - 1} if n_miss == 3
-                                                                           else set())
+        drop = set(rng.choice(N, size=n_miss, replace=False).tolist()) | (
+            {N - 1} if n_miss == 3 else set()
+        )
         for j in range(N):
             kk = k + j
             p = est.step(kk, (np.nan, Y[kk, 1]) if j in drop else Y[kk])

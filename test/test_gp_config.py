@@ -24,8 +24,9 @@ def test_defaults():
 
 
 def test_from_dict_roundtrip_and_unknown_keys():
-    c = GPConfig.from_dict({"window": 32, "h_bounds": [1.0, 10.0], "h": 5.0,
-                            "harmonic_orders": [6]})
+    c = GPConfig.from_dict(
+        {"window": 32, "h_bounds": [1.0, 10.0], "h": 5.0, "harmonic_orders": [6]}
+    )
     assert c.h_bounds == (1.0, 10.0) and c.harmonic_orders == (6,)
     assert GPConfig.from_dict(c.to_dict()) == c
     assert GPConfig.from_dict(None) == GPConfig()
@@ -42,49 +43,52 @@ def test_estimator_accepts_a_mapping():
         GPLoadEstimator(42)
 
 
-@pytest.mark.parametrize("kwargs,name", [
-    ({"window": 1}, "window"),
-    ({"window": 4.0}, "window"),
-    ({"window": True}, "window"),
-    ({"horizon": 0}, "horizon"),
-    ({"kernel": "rbf"}, "kernel"),
-    ({"mean": "median"}, "mean"),
-    ({"noisy_prediction": 1}, "noisy_prediction"),
-    ({"confidence": 1.0}, "confidence"),
-    ({"confidence": 0.0}, "confidence"),
-    ({"chi2_dof": 0}, "chi2_dof"),
-    ({"h": -1.0}, "h"),
-    ({"h": float("nan")}, "h"),
-    ({"h": 5000.0}, "h=5000.0 must lie within h_bounds"),
-    ({"h_bounds": (10.0, 1.0)}, "h_bounds must be ordered"),
-    ({"h_bounds": (0.0, 1.0), "h": 0.5}, "h_bounds"),
-    ({"h_bounds": 3.0}, "h_bounds must be a pair"),
-    ({"lengthscale_bounds": (1.0, float("inf"))}, "lengthscale_bounds"),
-    ({"sigma_n": 0.05}, "sigma_n=0.05 must lie within sigma_n_bounds"),
-    ({"harmonic_orders": ()}, "harmonic_orders"),
-    ({"harmonic_orders": (6, 0)}, "harmonic_orders"),
-    ({"harmonic_orders": 6}, "harmonic_orders"),
-    ({"kernel": "harmonic", "harmonic_orders": (6, 40)}, "Nyquist"),
-    ({"f0": 0.0}, "f0"),
-    ({"Ts": -1.0}, "Ts"),
-    ({"refit_interval": -1}, "refit_interval"),
-    ({"refit_latency": 401}, "refit_latency"),
-    ({"refit_mode": "async"}, "refit_mode"),
-    ({"fit_window": 1}, "fit_window"),
-    ({"min_fit_samples": 1}, "min_fit_samples"),
-    ({"fit_window": 10, "min_fit_samples": 11}, "min_fit_samples"),
-    ({"n_restarts": -1}, "n_restarts"),
-    ({"max_iter": 0}, "max_iter"),
-    ({"seed": -3}, "seed"),
-    ({"bad_sample_policy": "drop"}, "bad_sample_policy"),
-    ({"max_abs": 0.0}, "max_abs"),
-    ({"dmu_window": 0}, "dmu_window"),
-    ({"min_valid_samples": 49}, "min_valid_samples"),
-    ({"prior_mean": (1.0,)}, "prior_mean"),
-    ({"prior_mean": (1.0, float("nan"))}, "prior_mean"),
-    ({"prior_mean": "ab"}, "prior_mean"),
-    ({"changepoint_sigma": 0.0}, "changepoint_sigma"),
-])
+@pytest.mark.parametrize(
+    "kwargs,name",
+    [
+        ({"window": 1}, "window"),
+        ({"window": 4.0}, "window"),
+        ({"window": True}, "window"),
+        ({"horizon": 0}, "horizon"),
+        ({"kernel": "rbf"}, "kernel"),
+        ({"mean": "median"}, "mean"),
+        ({"noisy_prediction": 1}, "noisy_prediction"),
+        ({"confidence": 1.0}, "confidence"),
+        ({"confidence": 0.0}, "confidence"),
+        ({"chi2_dof": 0}, "chi2_dof"),
+        ({"h": -1.0}, "h"),
+        ({"h": float("nan")}, "h"),
+        ({"h": 5000.0}, "h=5000.0 must lie within h_bounds"),
+        ({"h_bounds": (10.0, 1.0)}, "h_bounds must be ordered"),
+        ({"h_bounds": (0.0, 1.0), "h": 0.5}, "h_bounds"),
+        ({"h_bounds": 3.0}, "h_bounds must be a pair"),
+        ({"lengthscale_bounds": (1.0, float("inf"))}, "lengthscale_bounds"),
+        ({"sigma_n": 0.05}, "sigma_n=0.05 must lie within sigma_n_bounds"),
+        ({"harmonic_orders": ()}, "harmonic_orders"),
+        ({"harmonic_orders": (6, 0)}, "harmonic_orders"),
+        ({"harmonic_orders": 6}, "harmonic_orders"),
+        ({"kernel": "harmonic", "harmonic_orders": (6, 40)}, "Nyquist"),
+        ({"f0": 0.0}, "f0"),
+        ({"Ts": -1.0}, "Ts"),
+        ({"refit_interval": -1}, "refit_interval"),
+        ({"refit_latency": 401}, "refit_latency"),
+        ({"refit_mode": "async"}, "refit_mode"),
+        ({"fit_window": 1}, "fit_window"),
+        ({"min_fit_samples": 1}, "min_fit_samples"),
+        ({"fit_window": 10, "min_fit_samples": 11}, "min_fit_samples"),
+        ({"n_restarts": -1}, "n_restarts"),
+        ({"max_iter": 0}, "max_iter"),
+        ({"seed": -3}, "seed"),
+        ({"bad_sample_policy": "drop"}, "bad_sample_policy"),
+        ({"max_abs": 0.0}, "max_abs"),
+        ({"dmu_window": 0}, "dmu_window"),
+        ({"min_valid_samples": 49}, "min_valid_samples"),
+        ({"prior_mean": (1.0,)}, "prior_mean"),
+        ({"prior_mean": (1.0, float("nan"))}, "prior_mean"),
+        ({"prior_mean": "ab"}, "prior_mean"),
+        ({"changepoint_sigma": 0.0}, "changepoint_sigma"),
+    ],
+)
 def test_validation_names_the_argument(kwargs, name):
     with pytest.raises(ValueError, match=name):
         GPConfig(**kwargs)

@@ -35,8 +35,9 @@ def _signal(seed: int = 1) -> np.ndarray:
 def _sk_se(h, lam, sn, noisy):
     k = C(h * h, "fixed") * RBF(length_scale=lam / math.sqrt(2.0), length_scale_bounds="fixed")
     if noisy:  # WhiteKernel: the predictive variance includes the noise
-        return GaussianProcessRegressor(k + WhiteKernel(sn * sn, "fixed"), alpha=0.0,
-                                        optimizer=None, normalize_y=False)
+        return GaussianProcessRegressor(
+            k + WhiteKernel(sn * sn, "fixed"), alpha=0.0, optimizer=None, normalize_y=False
+        )
     return GaussianProcessRegressor(k, alpha=sn * sn, optimizer=None, normalize_y=False)
 
 
@@ -131,8 +132,9 @@ def test_harmonic_kernel_against_dense_reference(envelope):
     p = np.array([20.0, 15.0, 120.0, 40.0] + ([300.0] if envelope else []))
     sn = 0.2
     y = _signal(4)
-    ref = _dense_posterior(lambda a, b: _harmonic_dense_reference(a, b, p, (F6, F12), envelope),
-                           y, sn, True)
+    ref = _dense_posterior(
+        lambda a, b: _harmonic_dense_reference(a, b, p, (F6, F12), envelope), y, sn, True
+    )
     mu, var = posterior(kern, p, sn, T_TRAIN, y, T_TEST, mean="window")
     np.testing.assert_allclose(mu, ref[0], rtol=1e-8)
     np.testing.assert_allclose(var, ref[1], rtol=1e-8)
@@ -151,14 +153,22 @@ def test_harmonic_without_envelope_equals_sklearn_composition():
 
     def feats(t):
         t = np.asarray(t, float)
-        return np.column_stack([eps * t,
-                                a6 * np.cos(2 * np.pi * F6 * t), a6 * np.sin(2 * np.pi * F6 * t),
-                                a12 * np.cos(2 * np.pi * F12 * t), a12 * np.sin(2 * np.pi * F12 * t)])
+        return np.column_stack(
+            [
+                eps * t,
+                a6 * np.cos(2 * np.pi * F6 * t),
+                a6 * np.sin(2 * np.pi * F6 * t),
+                a12 * np.cos(2 * np.pi * F12 * t),
+                a12 * np.sin(2 * np.pi * F12 * t),
+            ]
+        )
 
     big = 1e15
-    k_sk = (C(h * h, "fixed") * RBF([eps * lam / math.sqrt(2.0), big, big, big, big], "fixed")
-            + DotProduct(sigma_0=0.0, sigma_0_bounds="fixed")
-            + WhiteKernel(sn * sn, "fixed"))
+    k_sk = (
+        C(h * h, "fixed") * RBF([eps * lam / math.sqrt(2.0), big, big, big, big], "fixed")
+        + DotProduct(sigma_0=0.0, sigma_0_bounds="fixed")
+        + WhiteKernel(sn * sn, "fixed")
+    )
     y = _signal(5)
     gpr = GaussianProcessRegressor(k_sk, alpha=0.0, optimizer=None, normalize_y=False)
     gpr.fit(feats(T_TRAIN), y - y.mean())
@@ -169,13 +179,20 @@ def test_harmonic_without_envelope_equals_sklearn_composition():
     np.testing.assert_allclose(var, std_sk**2, rtol=1e-8)
 
 
-@pytest.mark.parametrize("kern,p", [
-    (SEKernel(), np.array([3.0, 5.0])),
-    (HarmonicKernel(freqs=(F6, F12), orders=(6, 12), envelope=False),
-     np.array([3.0, 5.0, 2.0, 1.5])),
-    (HarmonicKernel(freqs=(F6, F12), orders=(6, 12), envelope=True),
-     np.array([3.0, 5.0, 2.0, 1.5, 40.0])),
-])
+@pytest.mark.parametrize(
+    "kern,p",
+    [
+        (SEKernel(), np.array([3.0, 5.0])),
+        (
+            HarmonicKernel(freqs=(F6, F12), orders=(6, 12), envelope=False),
+            np.array([3.0, 5.0, 2.0, 1.5]),
+        ),
+        (
+            HarmonicKernel(freqs=(F6, F12), orders=(6, 12), envelope=True),
+            np.array([3.0, 5.0, 2.0, 1.5, 40.0]),
+        ),
+    ],
+)
 def test_kernel_gradients_finite_difference(kern, p):
     tau = np.arange(0.0, 30.0)
     g = kern.grad(tau, p)
@@ -201,8 +218,10 @@ def test_nlml_gradient_and_value(kind):
     Kf = kern(np.abs(t[:, None] - t[None, :]).astype(float), theta[:-1])
     Kf += theta[-1] ** 2 * np.eye(len(t))
     sign, logdet = np.linalg.slogdet(Kf)
-    ref = sum(0.5 * y @ np.linalg.solve(Kf, y) + 0.5 * logdet + 0.5 * len(t) * math.log(2 * math.pi)
-              for y in Y.T)
+    ref = sum(
+        0.5 * y @ np.linalg.solve(Kf, y) + 0.5 * logdet + 0.5 * len(t) * math.log(2 * math.pi)
+        for y in Y.T
+    )
     assert f == pytest.approx(ref, rel=1e-10)
     for i in range(len(theta)):
         e = 1e-6
@@ -263,8 +282,10 @@ def test_reml_gradient_and_shift_invariance():
         up, dn = theta.copy(), theta.copy()
         up[i] += 1e-6
         dn[i] -= 1e-6
-        fd = (nlml_and_grad(up, kern, [(t, Y)], restricted=True)[0]
-              - nlml_and_grad(dn, kern, [(t, Y)], restricted=True)[0]) / 2e-6
+        fd = (
+            nlml_and_grad(up, kern, [(t, Y)], restricted=True)[0]
+            - nlml_and_grad(dn, kern, [(t, Y)], restricted=True)[0]
+        ) / 2e-6
         assert g[i] == pytest.approx(fd, rel=1e-5, abs=1e-6)
     # value: -log of the density of the contrasts B y, B (m-1, m) orthonormal, B 1 = 0
     th = np.exp(theta)
@@ -273,7 +294,9 @@ def test_reml_gradient_and_shift_invariance():
     B = Q[:, 1:].T
     S = B @ Kf @ B.T
     _, logdet = np.linalg.slogdet(S)
-    ref = sum(0.5 * (B @ y) @ np.linalg.solve(S, B @ y) + 0.5 * logdet
-              + 0.5 * 23 * math.log(2 * math.pi) for y in Y.T)
+    ref = sum(
+        0.5 * (B @ y) @ np.linalg.solve(S, B @ y) + 0.5 * logdet + 0.5 * 23 * math.log(2 * math.pi)
+        for y in Y.T
+    )
     # the standard REML differs from this contrast density by c/2 log(m) only
     assert f == pytest.approx(ref + 0.5 * Y.shape[1] * math.log(24), rel=1e-9)

@@ -112,12 +112,28 @@ def _check_against_posterior(est, p, kern, mean, tol_fn):
         np.testing.assert_allclose(p.var[:, a], var, rtol=rtol_var)
 
 
-@pytest.mark.parametrize("kernel,mean", [("se", "constant"), ("se", "window"), ("se", "zero"),
-                                         ("harmonic", "constant"), ("harmonic", "window")])
+@pytest.mark.parametrize(
+    "kernel,mean",
+    [
+        ("se", "constant"),
+        ("se", "window"),
+        ("se", "zero"),
+        ("harmonic", "constant"),
+        ("harmonic", "window"),
+    ],
+)
 def test_fast_path_equals_direct_computation(scenario, kernel, mean):
     """Fixed, well-conditioned hyperparameters (cond(K) ~ 1e3..1e5): 1e-10 relative."""
-    cfg = GPConfig(kernel=kernel, mean=mean, refit_interval=0, h=100.0, lengthscale=4.0,
-                   sigma_n=2.0, harmonic_amplitude=100.0, envelope_lengthscale=100.0)
+    cfg = GPConfig(
+        kernel=kernel,
+        mean=mean,
+        refit_interval=0,
+        h=100.0,
+        lengthscale=4.0,
+        sigma_n=2.0,
+        harmonic_amplitude=100.0,
+        envelope_lengthscale=100.0,
+    )
     kern = make_kernel(kernel)
 
     def tol(th, t, y):
@@ -206,8 +222,16 @@ def test_band_covers_95_percent_with_true_hyperparameters(gp_data):
 def test_band_covers_95_percent_with_fitted_hyperparameters(gp_data):
     """Hyperparameters fitted every 800 steps (REML, 8 chunks of the window), starting
     from wrong values: the ellipse still covers 95 % +/- 2 % after the first fits."""
-    cfg = GPConfig(window=32, refit_mode="sync", refit_interval=800, refit_latency=100,
-                   h=20.0, lengthscale=20.0, sigma_n=1.0, sigma_n_bounds=(0.01, 10.0))
+    cfg = GPConfig(
+        window=32,
+        refit_mode="sync",
+        refit_interval=800,
+        refit_latency=100,
+        h=20.0,
+        lengthscale=20.0,
+        sigma_n=1.0,
+        sigma_n_bounds=(0.01, 10.0),
+    )
     preds = _run(cfg, gp_data)
     n0 = 1000
     assert preds[n0].fitted and not preds[-1].fit_failed
@@ -223,10 +247,27 @@ def test_band_covers_95_percent_with_fitted_hyperparameters(gp_data):
 def _fingerprint(preds):
     out = []
     for p in preds:
-        out.append((p.k, p.mean.tobytes(), p.var.tobytes(), p.radius.tobytes(), p.dmu.tobytes(),
-                    p.dmu_revision.tobytes(), p.resid.tobytes(), p.innovation.tobytes(), p.valid, p.stale, p.fitted,
-                    p.fit_failed, p.bad_sample, p.fast_path, p.n_samples, p.fit_count,
-                    tuple(h.values for h in p.hyperparameters)))
+        out.append(
+            (
+                p.k,
+                p.mean.tobytes(),
+                p.var.tobytes(),
+                p.radius.tobytes(),
+                p.dmu.tobytes(),
+                p.dmu_revision.tobytes(),
+                p.resid.tobytes(),
+                p.innovation.tobytes(),
+                p.valid,
+                p.stale,
+                p.fitted,
+                p.fit_failed,
+                p.bad_sample,
+                p.fast_path,
+                p.n_samples,
+                p.fit_count,
+                tuple(h.values for h in p.hyperparameters),
+            )
+        )
     return out
 
 
@@ -247,13 +288,17 @@ def test_two_runs_are_identical(scenario, sync_reference):
 
 def test_threaded_refit_equals_synchronous(scenario, sync_reference):
     for _ in range(2):
-        assert _fingerprint(_run(GPConfig(refit_mode="thread", **DET_CFG), scenario[:700])) \
+        assert (
+            _fingerprint(_run(GPConfig(refit_mode="thread", **DET_CFG), scenario[:700]))
             == sync_reference
+        )
 
 
 def test_process_refit_equals_synchronous(scenario, sync_reference):
-    assert _fingerprint(_run(GPConfig(refit_mode="process", **DET_CFG), scenario[:700])) \
+    assert (
+        _fingerprint(_run(GPConfig(refit_mode="process", **DET_CFG), scenario[:700]))
         == sync_reference
+    )
 
 
 def test_blas_thread_count_does_not_matter(scenario, sync_reference):
@@ -283,10 +328,10 @@ def test_time_origin_does_not_matter(scenario):
 def test_changepoint_reset_stops_the_se_overshoot(scenario):
     """After the switching event (step 600) the plain SE predictor rings (errors of
     ~1 kA); with changepoint_sigma the window restarts at the event."""
+
     def worst(cfg):
         preds = _run(cfg, scenario[:800])
-        return preds, max(np.abs(scenario[k + 1] - preds[k].mean[0]).max()
-                          for k in range(598, 700))
+        return preds, max(np.abs(scenario[k + 1] - preds[k].mean[0]).max() for k in range(598, 700))
 
     base = dict(refit_mode="sync", refit_latency=100)
     _, plain = worst(GPConfig(**base))

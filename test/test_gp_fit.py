@@ -21,7 +21,6 @@ def _single_threaded_blas():
         yield
 
 
-
 def _draws(kern, p, sn, m, n_draws, seed):
     """Exact draws (m, n_draws) from the GP with noise, inputs 0..m-1."""
     t = np.arange(m)
@@ -39,8 +38,9 @@ def test_se_fit_recovers_known_hyperparameters(seed):
     kern = make_kernel("se")
     true = np.array([30.0, 6.0, 0.5])
     t, Y = _draws(kern, true[:2], true[2], 64, 40, seed)
-    out = fit_hyperparameters(kern, [(t, Y)], np.array([5.0, 20.0, 2.0]), SE_BOUNDS,
-                              n_restarts=2, seed=0)
+    out = fit_hyperparameters(
+        kern, [(t, Y)], np.array([5.0, 20.0, 2.0]), SE_BOUNDS, n_restarts=2, seed=0
+    )
     assert out.success
     np.testing.assert_allclose(out.theta[:2], true[:2], rtol=0.10)
     np.testing.assert_allclose(out.theta[2], true[2], rtol=0.15)
@@ -55,8 +55,9 @@ def test_harmonic_fit_recovers_amplitudes():
     true = np.array([10.0, 8.0, 100.0, 40.0, 0.5])
     t, Y = _draws(kern, true[:-1], true[-1], 48, 60, 3)
     bounds = np.array([[1e-2, 1e3], [1.0, 1e3], [1e-3, 1e3], [1e-3, 1e3], [1e-3, 1e2]])
-    out = fit_hyperparameters(kern, [(t, Y)], np.array([20.0, 8.0, 20.0, 20.0, 0.1]), bounds,
-                              n_restarts=2, seed=0)
+    out = fit_hyperparameters(
+        kern, [(t, Y)], np.array([20.0, 8.0, 20.0, 20.0, 0.1]), bounds, n_restarts=2, seed=0
+    )
     assert out.success
     np.testing.assert_allclose(out.theta[2:4], true[2:4], rtol=0.15)
     np.testing.assert_allclose(out.theta[0], true[0], rtol=0.20)
@@ -78,8 +79,9 @@ def test_fit_respects_bounds_and_is_deterministic():
 def test_fit_of_constant_data_does_not_fail():
     kern = make_kernel("se")
     t = np.arange(48)
-    out = fit_hyperparameters(kern, [(t, np.zeros((48, 1)))], np.array([50.0, 8.0, 0.1]),
-                              SE_BOUNDS, seed=0)
+    out = fit_hyperparameters(
+        kern, [(t, np.zeros((48, 1)))], np.array([50.0, 8.0, 0.1]), SE_BOUNDS, seed=0
+    )
     assert out.success and np.isfinite(out.theta).all()
     # no signal: the amplitude and noise go to their lower bounds
     assert out.theta[0] == pytest.approx(SE_BOUNDS[0, 0], rel=1e-6)

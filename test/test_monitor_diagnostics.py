@@ -19,8 +19,11 @@ from lrmpc_ros.nodes.diagnostics import (
 
 
 def test_fresh_inputs_are_ok_and_report_ages():
-    rep = evaluate_health(10.0, {"measurement": InputState(9.9, 40, stale_after_s=1.0)},
-                          values={"solve_time_us": 45.25, "controller": "lrmpc"})
+    rep = evaluate_health(
+        10.0,
+        {"measurement": InputState(9.9, 40, stale_after_s=1.0)},
+        values={"solve_time_us": 45.25, "controller": "lrmpc"},
+    )
     assert rep.level == OK and rep.message == "ok"
     assert rep.values["age.measurement"] == "0.100"
     assert rep.values["count.measurement"] == "40"
@@ -28,8 +31,13 @@ def test_fresh_inputs_are_ok_and_report_ages():
 
 
 def test_stale_input_warns_and_names_it():
-    rep = evaluate_health(10.0, {"measurement": InputState(7.5, 3, stale_after_s=1.0),
-                                 "gp_estimate": InputState(9.95, 3, stale_after_s=1.0)})
+    rep = evaluate_health(
+        10.0,
+        {
+            "measurement": InputState(7.5, 3, stale_after_s=1.0),
+            "gp_estimate": InputState(9.95, 3, stale_after_s=1.0),
+        },
+    )
     assert rep.level == WARN
     assert rep.message == "stale input: measurement (2.5 s)"
     assert [r.key for r in rep.reasons] == ["measurement"]
@@ -51,15 +59,18 @@ def test_inactive_node_is_not_stale():
     assert rep.level == OK and rep.message == "idle"
 
 
-@pytest.mark.parametrize("counter, level, reason", [
-    ("fallbacks", WARN, "fallback used"),
-    ("estimate_timeouts", WARN, "deadline missed"),
-    ("deadline_missed", WARN, "deadline missed"),
-    ("missed.dg1", WARN, "deadline missed"),
-    ("solver_failures", ERROR, "solver failure"),
-    ("parameter_rejected", WARN, "parameter rejected"),
-    ("bad_messages", WARN, "bad message"),
-])
+@pytest.mark.parametrize(
+    "counter, level, reason",
+    [
+        ("fallbacks", WARN, "fallback used"),
+        ("estimate_timeouts", WARN, "deadline missed"),
+        ("deadline_missed", WARN, "deadline missed"),
+        ("missed.dg1", WARN, "deadline missed"),
+        ("solver_failures", ERROR, "solver failure"),
+        ("parameter_rejected", WARN, "parameter rejected"),
+        ("bad_messages", WARN, "bad message"),
+    ],
+)
 def test_recent_events_raise_the_level(counter, level, reason):
     rep = evaluate_health(10.0, events={counter: EventState(3, 8.0, recent=2)}, hold_s=5.0)
     assert rep.level == level
@@ -72,9 +83,11 @@ def test_recent_events_raise_the_level(counter, level, reason):
 
 def test_event_detail_and_explicit_error_order():
     rep = evaluate_health(
-        10.0, {"measurement": InputState(5.0, 1, 1.0)},
+        10.0,
+        {"measurement": InputState(5.0, 1, 1.0)},
         {"parameter_rejected": EventState(1, 9.5, "reference.v_d: must be <= 5000", 1)},
-        error="QP solver crashed")
+        error="QP solver crashed",
+    )
     assert rep.level == ERROR
     assert rep.message.startswith("QP solver crashed; ")
     assert "parameter rejected: reference.v_d: must be <= 5000" in rep.message
@@ -129,19 +142,30 @@ def test_live_node_goes_warn_when_input_goes_stale(monitor_domain):
     try:
         dut = Node("lrmpc", namespace="/dg1", context=ctx)
         got = []
-        sub = dut.create_subscription(JointState, "/dg1/measurement",
-                                      lambda m: got.append(m), qos.LOCKSTEP)
+        sub = dut.create_subscription(
+            JointState, "/dg1/measurement", lambda m: got.append(m), qos.LOCKSTEP
+        )
         counts = {"fallbacks": 0}
-        health = attach_health(dut, "dg1", inputs={"measurement": sub},
-                               counters=lambda: counts, values=lambda: {"kind": "lrmpc"},
-                               period_s=0.2, stale_after_s=0.4, hold_s=0.5)
+        health = attach_health(
+            dut,
+            "dg1",
+            inputs={"measurement": sub},
+            counters=lambda: counts,
+            values=lambda: {"kind": "lrmpc"},
+            period_s=0.2,
+            stale_after_s=0.4,
+            hold_s=0.5,
+        )
         src = Node("plant", context=ctx)
         pub = src.create_publisher(JointState, "/dg1/measurement", qos.LOCKSTEP)
         listener = Node("listener", context=ctx)
         seen = []
         listener.create_subscription(
-            DiagnosticArray, "/diagnostics",
-            lambda m: seen.extend((time.monotonic(), s) for s in m.status), qos.DIAGNOSTICS)
+            DiagnosticArray,
+            "/diagnostics",
+            lambda m: seen.extend((time.monotonic(), s) for s in m.status),
+            qos.DIAGNOSTICS,
+        )
         ex = SingleThreadedExecutor(context=ctx)
         for n in (dut, src, listener):
             ex.add_node(n)
@@ -161,8 +185,9 @@ def test_live_node_goes_warn_when_input_goes_stale(monitor_domain):
     assert mine, f"no health status seen ({[s.name for _, s in seen]})"
     before = [s for t, s in mine if t < t_stop]
     after = [s for t, s in mine if t > t_stop + 0.7]
-    assert before and all(s.level == bytes([OK]) for s in before), \
-        [(s.level, s.message) for s in before]
+    assert before and all(s.level == bytes([OK]) for s in before), [
+        (s.level, s.message) for s in before
+    ]
     assert after and after[-1].level == bytes([WARN])
     assert "stale input: measurement" in after[-1].message
     vals = {kv.key: kv.value for kv in after[-1].values}

@@ -30,9 +30,13 @@ def joint_state(ts, t, names, values, frame="dg1/dq"):
     return T["sensor_msgs/msg/JointState"](
         header=T["std_msgs/msg/Header"](
             stamp=T["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9),
-            frame_id=frame),
-        name=list(names), position=np.asarray(values, float), velocity=np.zeros(0),
-        effort=np.zeros(0))
+            frame_id=frame,
+        ),
+        name=list(names),
+        position=np.asarray(values, float),
+        velocity=np.zeros(0),
+        effort=np.zeros(0),
+    )
 
 
 # ---- units and channels ------------------------------------------------------------
@@ -50,13 +54,25 @@ def test_units_and_aliases():
 
 
 def test_channels_decode_rows_and_blocks():
-    d = C.decode(["k", "t", "r[0]", "r[1]", "A[0,0]", "A[0,1]", "A[1,0]", "A[1,1]"],
-                 [3, 0.1, 5, 6, 1, 2, 3, 4])
+    d = C.decode(
+        ["k", "t", "r[0]", "r[1]", "A[0,0]", "A[0,1]", "A[1,0]", "A[1,1]"],
+        [3, 0.1, 5, 6, 1, 2, 3, 4],
+    )
     assert d["k"] == 3.0 and d["r"].tolist() == [5, 6]
     assert d["A"].tolist() == [[1, 2], [3, 4]]
     assert C.rows(["k", "t"], [1, 2], "k") == [{"k": 1.0, "t": 2.0}]
-    names = ["k[0]", "k[1]", "status[0]", "status[1]", "r[0,0]", "r[0,1]", "r[1,0]", "r[1,1]",
-             "margin.u[0]", "margin.u[1]"]
+    names = [
+        "k[0]",
+        "k[1]",
+        "status[0]",
+        "status[1]",
+        "r[0,0]",
+        "r[0,1]",
+        "r[1,0]",
+        "r[1,1]",
+        "margin.u[0]",
+        "margin.u[1]",
+    ]
     rows = C.rows(names, [10, 11, 0, 2, 1, 2, 3, 4, 0.5, 0.6], "k")
     assert [r["k"] for r in rows] == [10.0, 11.0]
     assert rows[1]["status"] == 2.0 and rows[1]["r"].tolist() == [3, 4]
@@ -82,8 +98,12 @@ def test_echo_joint_state_named_channels_with_units(ts):
 
 
 def test_echo_status_row_names_status_and_aliases(ts):
-    msg = joint_state(ts, 0.0, ["k", "status", "x_meas[0]", "x_meas[2]", "solve_time_us"],
-                      [7, 2, 489.0, 11.0, 42.5])
+    msg = joint_state(
+        ts,
+        0.0,
+        ["k", "status", "x_meas[0]", "x_meas[2]", "solve_time_us"],
+        [7, 2, 489.0, 11.0, 42.5],
+    )
     text = E.format_message(msg)
     assert "status:        2 (ancillary)" in text
     assert "x_meas[2]:     11  # A i_fd" in text
@@ -93,14 +113,27 @@ def test_echo_status_row_names_status_and_aliases(ts):
 def test_echo_generic_message_is_yaml_like(ts):
     T = ts.types
     st = T["diagnostic_msgs/msg/DiagnosticStatus"](
-        level=1, name="/dg1/lrmpc: health", message="stale input: measurement (2.0 s)",
-        hardware_id="dg1", values=[T["diagnostic_msgs/msg/KeyValue"](key="fallbacks", value="3")])
+        level=1,
+        name="/dg1/lrmpc: health",
+        message="stale input: measurement (2.0 s)",
+        hardware_id="dg1",
+        values=[T["diagnostic_msgs/msg/KeyValue"](key="fallbacks", value="3")],
+    )
     arr = T["diagnostic_msgs/msg/DiagnosticArray"](
-        header=T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=2, nanosec=5),
-                                        frame_id=""), status=[st])
+        header=T["std_msgs/msg/Header"](
+            stamp=T["builtin_interfaces/msg/Time"](sec=2, nanosec=5), frame_id=""
+        ),
+        status=[st],
+    )
     text = E.format_message(arr)
-    assert text.splitlines()[:6] == ["header:", "  stamp:", "    sec: 2", "    nanosec: 5",
-                                     "  frame_id: ''", "status:"]
+    assert text.splitlines()[:6] == [
+        "header:",
+        "  stamp:",
+        "    sec: 2",
+        "    nanosec: 5",
+        "  frame_id: ''",
+        "status:",
+    ]
     assert "- level: 1" in text and "  name: '/dg1/lrmpc: health'" in text
     assert "  - key: fallbacks" in text and "    value: 3" in text
     assert "OK" not in text  # constants are not fields
@@ -114,12 +147,15 @@ def test_echo_csv_rows_under_one_header(ts):
     fmt = E.CsvFormatter(E.parse_fields(["step,v_d"]))
     out = []
     for k in range(3):
-        out += fmt.lines(joint_state(ts, k * 250e-6, MEAS, [k, k * 250e-6, 489.0 + k, 0, 0, 0,
-                                                               0, 0, 0]))
+        out += fmt.lines(
+            joint_state(ts, k * 250e-6, MEAS, [k, k * 250e-6, 489.0 + k, 0, 0, 0, 0, 0, 0])
+        )
     assert out == ["stamp,step,v_d", "0.0,0,489.0", "0.00025,1,490.0", "0.0005,2,491.0"]
     generic = E.CsvFormatter(raw=True).lines(joint_state(ts, 1.5, ["a", "b"], [1.0, 2.0]))
-    assert generic[0] == ("header.stamp.sec,header.stamp.nanosec,header.frame_id,name[0],"
-                          "name[1],position[0],position[1]")
+    assert generic[0] == (
+        "header.stamp.sec,header.stamp.nanosec,header.frame_id,name[0],"
+        "name[1],position[0],position[1]"
+    )
     assert generic[1] == "1,500000000,dg1/dq,a,b,1.0,2.0"
 
 
@@ -167,8 +203,13 @@ def _truth_block(k0: int, n: int, ns: int, f0: float, dt: float, h5: float = 0.0
     names += [f"t_fine[{j},{s}]" for j in range(n) for s in range(ns)]
     vals += tf.reshape(-1).tolist()
     w = 2 * math.pi * f0
-    abc = np.stack([400 * np.cos(w * tf - p) + 400 * h5 * np.cos(5 * (w * tf - p))
-                    for p in (0, 2 * math.pi / 3, -2 * math.pi / 3)], axis=1)  # (n, 3, ns)
+    abc = np.stack(
+        [
+            400 * np.cos(w * tf - p) + 400 * h5 * np.cos(5 * (w * tf - p))
+            for p in (0, 2 * math.pi / 3, -2 * math.pi / 3)
+        ],
+        axis=1,
+    )  # (n, 3, ns)
     names += [f"v_abc[{j},{p},{s}]" for j in range(n) for p in range(3) for s in range(ns)]
     vals += abc.reshape(-1).tolist()
     return names, vals
@@ -176,8 +217,11 @@ def _truth_block(k0: int, n: int, ns: int, f0: float, dt: float, h5: float = 0.0
 
 def _status_block(k0: int, n: int, status=0):
     names, vals = [], []
-    cols = {"k": [k0 + j for j in range(n)], "status": [status] * n,
-            "solve_time_us": [40.0 + j for j in range(n)]}
+    cols = {
+        "k": [k0 + j for j in range(n)],
+        "status": [status] * n,
+        "solve_time_us": [40.0 + j for j in range(n)],
+    }
     for key, v in cols.items():
         names += [f"{key}[{j}]" for j in range(n)]
         vals += v
@@ -202,8 +246,13 @@ def test_dashboard_frame_from_state():
     for blk in range(20):
         st.on_status("dg1", *_status_block(blk * 10, 10, status=0 if blk < 19 else 2), wall=100.0)
     st.on_reference("dg1", ["v_d", "v_q", "omega"], [489.9, 0.0, 2 * math.pi * 59.9], 100.0)
-    st.on_diagnostics([("/dg1/lrmpc: health", 1, "stale input: measurement (2.5 s)", {}),
-                       ("/plant_sim", 0, "running", {"ready": "true"})], wall=99.5)
+    st.on_diagnostics(
+        [
+            ("/dg1/lrmpc: health", 1, "stale input: measurement (2.5 s)", {}),
+            ("/plant_sim", 0, "running", {"ready": "true"}),
+        ],
+        wall=99.5,
+    )
     st.now = 100.5
     thd, src = D.running_thd(st.dgs["dg1"], 60.0, 3)
     assert thd == pytest.approx(5.0, abs=1e-9) and src == "abc, 3 cyc"
@@ -283,11 +332,18 @@ def test_types_missing_from_the_store_come_from_installed_msg_files():
         ensure_type(ts, "diagnostic_msgs/msg/DiagnosticArray")
     except ValueError as exc:
         pytest.skip(f"message definitions not installed here: {exc}")
-    assert {"diagnostic_msgs/msg/DiagnosticStatus", "diagnostic_msgs/msg/KeyValue",
-            "std_msgs/msg/Header", "builtin_interfaces/msg/Time"} <= set(ts.fielddefs)
+    assert {
+        "diagnostic_msgs/msg/DiagnosticStatus",
+        "diagnostic_msgs/msg/KeyValue",
+        "std_msgs/msg/Header",
+        "builtin_interfaces/msg/Time",
+    } <= set(ts.fielddefs)
     jazzy = jazzy_typestore()
-    for t in ("diagnostic_msgs/msg/DiagnosticArray", "sensor_msgs/msg/JointState",
-              "rcl_interfaces/msg/Log"):
+    for t in (
+        "diagnostic_msgs/msg/DiagnosticArray",
+        "sensor_msgs/msg/JointState",
+        "rcl_interfaces/msg/Log",
+    ):
         ensure_type(ts, t)
         assert ts.hash_rihs01(t) == jazzy.hash_rihs01(t), t
     with pytest.raises(ValueError, match="neither in the ROS 2 Jazzy typestore"):

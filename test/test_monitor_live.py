@@ -38,8 +38,12 @@ def _domain(offset: int) -> int:
 
 def _env(domain: int) -> dict[str, str]:
     env = dict(os.environ)
-    env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               ROS_STATIC_PEERS="", PYTHONUNBUFFERED="1")
+    env.update(
+        ROS_DOMAIN_ID=str(domain),
+        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+        ROS_STATIC_PEERS="",
+        PYTHONUNBUFFERED="1",
+    )
     env.pop("ROS_LOCALHOST_ONLY", None)
     return env
 
@@ -47,8 +51,13 @@ def _env(domain: int) -> dict[str, str]:
 @pytest.fixture(scope="module")
 def system():
     domain = _domain(0)
-    proc = subprocess.Popen([sys.executable, str(HERE), "--fake-system"], env=_env(domain),
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, str(HERE), "--fake-system"],
+        env=_env(domain),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     try:
         line = proc.stdout.readline()
         assert line.startswith("ready"), line + proc.stdout.read() if proc.poll() else line
@@ -110,10 +119,14 @@ def test_list_and_nodes_see_every_node(system):
     assert not any(n.startswith("/_") for n in nodes)
     pubs = dict(nodes["/fake_plant"].publishers)
     assert pubs["/dg1/plant_truth"] == ["sensor_msgs/msg/JointState"]
-    assert ("/dg1/measurement", ["sensor_msgs/msg/JointState"]) in nodes["/dg1/fake_lrmpc"].subscribers
+    assert ("/dg1/measurement", ["sensor_msgs/msg/JointState"]) in nodes[
+        "/dg1/fake_lrmpc"
+    ].subscribers
     text = G.format_topics(list(rows.values()))
-    assert any(ln.split() == ["/aux/temperature", "std_msgs/msg/Float64", "1", "0"]
-               for ln in text.splitlines())
+    assert any(
+        ln.split() == ["/aux/temperature", "std_msgs/msg/Float64", "1", "0"]
+        for ln in text.splitlines()
+    )
 
 
 def test_cli_list_json_and_echo_csv(system):
@@ -122,14 +135,34 @@ def test_cli_list_json_and_echo_csv(system):
         exe_cmd = [sys.executable, "-m", "lrmpc_ros.monitor.cli"]
     else:
         exe_cmd = [exe]
-    out = subprocess.run(exe_cmd + ["list", "--json", "--domain-id", str(system)],
-                         env=_env(system), capture_output=True, text=True, timeout=30)
+    out = subprocess.run(
+        exe_cmd + ["list", "--json", "--domain-id", str(system)],
+        env=_env(system),
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
     assert out.returncode == 0, out.stderr
     rows = {r["name"]: r for r in json.loads(out.stdout)}
     assert rows["/dg1/plant_truth"]["types"] == ["sensor_msgs/msg/JointState"]
-    out = subprocess.run(exe_cmd + ["echo", "/dg1/measurement", "--csv", "--count", "3",
-                                    "--field", "step,v_d,i_od", "--qos-durability", "volatile"],
-                         env=_env(system), capture_output=True, text=True, timeout=30)
+    out = subprocess.run(
+        exe_cmd
+        + [
+            "echo",
+            "/dg1/measurement",
+            "--csv",
+            "--count",
+            "3",
+            "--field",
+            "step,v_d,i_od",
+            "--qos-durability",
+            "volatile",
+        ],
+        env=_env(system),
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
     assert out.returncode == 0, out.stderr
     lines = out.stdout.strip().splitlines()
     assert lines[0] == "stamp,step,v_d,i_od"
@@ -165,8 +198,12 @@ def test_echo_shows_named_fields(system):
     lines = text.splitlines()
     assert lines[0].startswith("stamp: ") and lines[0].endswith("  # s")
     assert "frame_id: dg1/dq" in lines
-    for expect in ("  v_d:   489.5  # V", "  v_q:   0.5  # V", "  i_od:  300  # A",
-                   "  i_oq:  20  # A"):
+    for expect in (
+        "  v_d:   489.5  # V",
+        "  v_q:   0.5  # V",
+        "  i_od:  300  # A",
+        "  i_oq:  20  # A",
+    ):
         assert expect in lines, text
     # a latched topic of a type the project never uses, generic view
     Args.topic, Args.field = "/aux/temperature", None
@@ -211,9 +248,14 @@ def test_dashboard_renders_live_values(system):
             st.now = time.monotonic()
             frame = D.render(st)
             d = st.dgs.get("dg1")
-            if (d is not None and d.steps and d.gp_mean is not None and "/dg1/fake_lrmpc: health"
-                    in st.nodes and D.running_thd(d, F0, 3)[0] is not None
-                    and d.omega is not None):
+            if (
+                d is not None
+                and d.steps
+                and d.gp_mean is not None
+                and "/dg1/fake_lrmpc: health" in st.nodes
+                and D.running_thd(d, F0, 3)[0] is not None
+                and d.omega is not None
+            ):
                 break
     lines = frame.splitlines()
     row = next((ln for ln in lines if ln.startswith("dg1") and "cyc" in ln), None)
@@ -235,8 +277,13 @@ def test_dashboard_cli_redraws_and_exits_cleanly_on_ctrl_c(system):
 
     exe = VENV_BIN / "lrmpc-monitor"
     cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "lrmpc_ros.monitor.cli"]
-    proc = subprocess.Popen(cmd + ["dashboard", "--rate", "5"], env=_env(system),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        cmd + ["dashboard", "--rate", "5"],
+        env=_env(system),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     time.sleep(5.0)  # discovery (up to 3 s), then frames with data
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=15)
@@ -289,8 +336,9 @@ def fake_system() -> None:  # pragma: no cover - runs in the subprocess
     pub_truth = plant.create_publisher(JointState, "/dg1/plant_truth", qos.RECORD)
     pub_ref = plant.create_publisher(JointState, "/dg1/reference", qos.LATCHED)
     pub_clock = plant.create_publisher(Clock, "/clock", qos.CLOCK)
-    latched = QoSProfile(depth=1, durability=qos.LATCHED.durability,
-                         reliability=qos.LATCHED.reliability)
+    latched = QoSProfile(
+        depth=1, durability=qos.LATCHED.durability, reliability=qos.LATCHED.reliability
+    )
     pub_temp = thermo.create_publisher(Float64, "/aux/temperature", latched)
     pub_temp.publish(Float64(data=21.5))
     sub = ctl.create_subscription(JointState, "/dg1/measurement", lambda m: None, qos.LOCKSTEP)
@@ -312,18 +360,38 @@ def fake_system() -> None:  # pragma: no cover - runs in the subprocess
         pub_clock.publish(Clock(clock=M.stamp(t)))
         if (n + 1) % 10 == 0:
             k0 = n - 9
-            rows = [{"k": k0 + j, "t": (k0 + j) * T_S, "status": 0, "solve_time_us": 45.0,
-                     "r": [489.9, 0.0], "gp_mean": [300.0, 20.0], "gp_radius": [6.0, 4.0],
-                     "margin.v_d": 1.25, "margin.u": 3.5} for j in range(10)]
+            rows = [
+                {
+                    "k": k0 + j,
+                    "t": (k0 + j) * T_S,
+                    "status": 0,
+                    "solve_time_us": 45.0,
+                    "r": [489.9, 0.0],
+                    "gp_mean": [300.0, 20.0],
+                    "gp_radius": [6.0, 4.0],
+                    "margin.v_d": 1.25,
+                    "margin.u": 3.5,
+                }
+                for j in range(10)
+            ]
             names, values = _block(rows)
             pub_status.publish(block_w.fill(k0 * T_S, values, names))
             trows = []
             for j in range(10):
                 tf = (np.arange(SUBSTEPS) + (k0 + j) * SUBSTEPS) * dt
-                abc = [400 * np.cos(w * tf - p) + 400 * H5 * np.cos(5 * (w * tf - p))
-                       for p in (0, 2 * math.pi / 3, -2 * math.pi / 3)]
-                trows.append({"step": k0 + j, "t": (k0 + j) * T_S, "missed": 0.0,
-                              "t_fine": tf, "v_abc": np.array(abc)})
+                abc = [
+                    400 * np.cos(w * tf - p) + 400 * H5 * np.cos(5 * (w * tf - p))
+                    for p in (0, 2 * math.pi / 3, -2 * math.pi / 3)
+                ]
+                trows.append(
+                    {
+                        "step": k0 + j,
+                        "t": (k0 + j) * T_S,
+                        "missed": 0.0,
+                        "t_fine": tf,
+                        "v_abc": np.array(abc),
+                    }
+                )
             names, values = _block(trows)
             pub_truth.publish(block_w.fill(k0 * T_S, values, names))
         k[0] += 1

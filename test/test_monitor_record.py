@@ -28,8 +28,12 @@ def _domain(offset: int) -> int:
 
 def _env(domain: int) -> dict[str, str]:
     env = dict(os.environ)
-    env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               ROS_STATIC_PEERS="", PYTHONUNBUFFERED="1")
+    env.update(
+        ROS_DOMAIN_ID=str(domain),
+        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+        ROS_STATIC_PEERS="",
+        PYTHONUNBUFFERED="1",
+    )
     env.pop("ROS_LOCALHOST_ONLY", None)
     return env
 
@@ -48,8 +52,13 @@ def _truth_blocks(n_blocks: int, h7: float = 0.03):
         names, values = [], []
         steps = np.arange(b * 10, b * 10 + 10)
         tf = (steps[:, None] * SUBSTEPS + np.arange(SUBSTEPS)) * dt
-        abc = np.stack([400 * np.cos(w * tf - p) + 400 * h7 * np.cos(7 * (w * tf - p))
-                        for p in (0, 2 * math.pi / 3, -2 * math.pi / 3)], axis=1)
+        abc = np.stack(
+            [
+                400 * np.cos(w * tf - p) + 400 * h7 * np.cos(7 * (w * tf - p))
+                for p in (0, 2 * math.pi / 3, -2 * math.pi / 3)
+            ],
+            axis=1,
+        )
         for key, a in (("step", steps.astype(float)), ("t_fine", tf), ("v_abc", abc)):
             for idx in np.ndindex(*a.shape):
                 names.append(f"{key}[{','.join(map(str, idx))}]")
@@ -81,8 +90,13 @@ def _publishers(ctx):
         "/clock": node.create_publisher(Clock, "/clock", qos.CLOCK),
         "/aux/value": node.create_publisher(Float64, "/aux/value", qos.RECORD),
     }
-    done = DiagnosticStatus(level=DiagnosticStatus.OK, name="/plant_sim", message="done",
-                            hardware_id="test", values=[KeyValue(key="steps", value="200")])
+    done = DiagnosticStatus(
+        level=DiagnosticStatus.OK,
+        name="/plant_sim",
+        message="done",
+        hardware_id="test",
+        values=[KeyValue(key="steps", value="200")],
+    )
     return node, pubs, done
 
 
@@ -131,8 +145,10 @@ def test_bag_roundtrip_of_own_messages(tmp_path):
                 pubs["/clock"].publish(Clock(clock=M.stamp(t0)))
                 s.spin_once(0.01)
             end = time.monotonic() + 10
-            while (writer.counts["/dg1/plant_truth"] < len(blocks)
-                   or writer.counts["/aux/value"] < len(blocks)) and time.monotonic() < end:
+            while (
+                writer.counts["/dg1/plant_truth"] < len(blocks)
+                or writer.counts["/aux/value"] < len(blocks)
+            ) and time.monotonic() < end:
                 s.spin_once(0.05)
             writer.close()
             writer.close()  # idempotent
@@ -163,8 +179,9 @@ def test_bag_roundtrip_of_own_messages(tmp_path):
         assert list(m.name) == names and m.position.tolist() == values
         assert m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 == pytest.approx(t0, abs=1e-9)
         assert m.header.frame_id == "dg1/dq"
-    assert [ts.deserialize_cdr(x, "std_msgs/msg/Float64").data
-            for x in got["/aux/value"]] == sent["/aux/value"]
+    assert [ts.deserialize_cdr(x, "std_msgs/msg/Float64").data for x in got["/aux/value"]] == sent[
+        "/aux/value"
+    ]
     assert len(got["/plant/done"]) == 1
     dmsg = ts.deserialize_cdr(got["/plant/done"][0], "diagnostic_msgs/msg/DiagnosticStatus")
     assert dmsg.hardware_id == "test" and dmsg.values[0].value == "200"
@@ -188,8 +205,10 @@ def test_bag_roundtrip_of_own_messages(tmp_path):
     mcap_file = next(bag.glob("*.mcap"))
     with mcap_file.open("rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        decoded = [(ch.topic, msg) for _s, ch, _m, msg in reader.iter_decoded_messages(
-            topics=["/dg1/plant_truth"])]
+        decoded = [
+            (ch.topic, msg)
+            for _s, ch, _m, msg in reader.iter_decoded_messages(topics=["/dg1/plant_truth"])
+        ]
     assert len(decoded) == len(blocks)
     assert list(decoded[0][1].name) == blocks[0][1]
 
@@ -217,10 +236,14 @@ def test_record_subprocess_closes_cleanly_on_signal(tmp_path, sig):
         pubs["/plant/done"].publish(done)
         for i in range(n):
             pubs["/aux/value"].publish(Float64(data=float(i)))
-        proc = subprocess.Popen(_monitor_cmd() + ["record", "--out", str(bag), "/aux/value",
-                                                  "/plant/done", "--no-run-meta"],
-                                env=_env(domain), stdout=subprocess.PIPE,
-                                stderr=subprocess.STDOUT, text=True)
+        proc = subprocess.Popen(
+            _monitor_cmd()
+            + ["record", "--out", str(bag), "/aux/value", "/plant/done", "--no-run-meta"],
+            env=_env(domain),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
         end = time.monotonic() + 20
         while pubs["/aux/value"].get_subscription_count() < 1 and time.monotonic() < end:
             ex.spin_once(timeout_sec=0.05)
@@ -262,21 +285,48 @@ def test_full_system_report_from_bag_equals_live_summary(tmp_path):
     to discover a new one (measured here), and it must match the plant's writers before
     the plant exits (their transient-local history then delivers every step)."""
     launch = VENV_BIN / "lrmpc-launch"
-    if not all((VENV_BIN / x).exists() for x in ("lrmpc-launch", "plant_sim", "lrmpc",
-                                                  "gp_estimator")):
+    if not all(
+        (VENV_BIN / x).exists() for x in ("lrmpc-launch", "plant_sim", "lrmpc", "gp_estimator")
+    ):
         pytest.skip("the node executables are not installed (make venv)")
     domain = _domain(7)
     env = _env(domain)
     bag = tmp_path / "run.bag"
     live = tmp_path / "live"
-    rec = subprocess.Popen(_monitor_cmd() + ["record", "--out", str(bag)], env=env,
-                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    rec = subprocess.Popen(
+        _monitor_cmd() + ["record", "--out", str(bag)],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     try:
         time.sleep(1.0)
         run = subprocess.run(
-            [str(launch), "--mode", "ros", "--scenario", str(ROOT / "test/data/ros-short.yaml"),
-             "--controller", "lrmpc", "--domain-id", str(domain), "--out", str(live),
-             "--plant-mode", "free", "--real-time-factor", "0.0125", "--no-figures", "--quiet"], env=env, capture_output=True, text=True, timeout=300)
+            [
+                str(launch),
+                "--mode",
+                "ros",
+                "--scenario",
+                str(ROOT / "test/data/ros-short.yaml"),
+                "--controller",
+                "lrmpc",
+                "--domain-id",
+                str(domain),
+                "--out",
+                str(live),
+                "--plant-mode",
+                "free",
+                "--real-time-factor",
+                "0.0125",
+                "--no-figures",
+                "--quiet",
+            ],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
         time.sleep(0.5)
         rec.send_signal(signal.SIGINT)
         rec_out, _ = rec.communicate(timeout=30)
@@ -286,12 +336,19 @@ def test_full_system_report_from_bag_equals_live_summary(tmp_path):
     assert rec.returncode == 0, rec_out
     summary_path = live / "summary.json"
     if run.returncode != 0 or not summary_path.exists():
-        pytest.skip(f"the live ROS-mode run itself failed (exit {run.returncode}): "
-                    f"{(run.stderr or run.stdout).strip().splitlines()[-3:]}")
+        pytest.skip(
+            f"the live ROS-mode run itself failed (exit {run.returncode}): "
+            f"{(run.stderr or run.stdout).strip().splitlines()[-3:]}"
+        )
     live_summary = json.loads(summary_path.read_text())
     out = tmp_path / "from-bag"
-    rep = subprocess.run([str(VENV_BIN / "lrmpc-report"), str(bag), "--out", str(out),
-                          "--no-figures"], env=env, capture_output=True, text=True, timeout=120)
+    rep = subprocess.run(
+        [str(VENV_BIN / "lrmpc-report"), str(bag), "--out", str(out), "--no-figures"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert rep.returncode == 0, rep.stderr + rep.stdout
     bag_summary = json.loads((out / "summary.json").read_text())
     assert bag_summary["status"] == "ok"
@@ -300,8 +357,9 @@ def test_full_system_report_from_bag_equals_live_summary(tmp_path):
     for dg, d in live_summary["dgs"].items():
         assert bag_summary["dgs"][dg]["thd_percent"] == d["thd_percent"], dg
         assert bag_summary["dgs"][dg] == d, dg
-    assert (out / "report.md").read_text().split("## Per DG")[1].split("## Figures")[0] \
-        .replace("n/a", "") != ""
+    assert (out / "report.md").read_text().split("## Per DG")[1].split("## Figures")[0].replace(
+        "n/a", ""
+    ) != ""
 
 
 def test_bag_tap_writes_what_lrmpc_report_reads(tmp_path):
@@ -323,16 +381,23 @@ def test_bag_tap_writes_what_lrmpc_report_reads(tmp_path):
         rows = {"k": np.arange(k0, k0 + 10.0), "status": np.zeros(10)}
         names = [f"{key}[{j}]" for key in rows for j in range(10)]
         values = np.concatenate(list(rows.values()))
-        tap.write("/dg1/controller_status", "sensor_msgs/msg/JointState",
-                  serialize_message(w.fill(k0 * T_S, values, names)), 1000 + k0)
+        tap.write(
+            "/dg1/controller_status",
+            "sensor_msgs/msg/JointState",
+            serialize_message(w.fill(k0 * T_S, values, names)),
+            1000 + k0,
+        )
         tnames = [f"step[{j}]" for j in range(10)]
-        tap.write("/dg1/plant_truth", "sensor_msgs/msg/JointState",
-                  serialize_message(w.fill(k0 * T_S, np.arange(k0, k0 + 10.0), tnames)),
-                  1000 + k0)
-    done = DiagnosticStatus(name="/plant_sim", hardware_id="ros-short",
-                            values=[KeyValue(key="steps", value="40")])
-    tap.write("/plant/done", "diagnostic_msgs/msg/DiagnosticStatus", serialize_message(done),
-              2000)
+        tap.write(
+            "/dg1/plant_truth",
+            "sensor_msgs/msg/JointState",
+            serialize_message(w.fill(k0 * T_S, np.arange(k0, k0 + 10.0), tnames)),
+            1000 + k0,
+        )
+    done = DiagnosticStatus(
+        name="/plant_sim", hardware_id="ros-short", values=[KeyValue(key="steps", value="40")]
+    )
+    tap.write("/plant/done", "diagnostic_msgs/msg/DiagnosticStatus", serialize_message(done), 2000)
     tap.set_run_meta(timing={"wall_time_s": 1.5})
     tap.close()
     meta = read_run_meta(tmp_path / "tap.bag")

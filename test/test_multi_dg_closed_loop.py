@@ -130,9 +130,13 @@ def test_record_contents(two):
     k = n - 1
     assert d["r"][k, 1] == pytest.approx(-rv * d["i_o_meas"][k, 1], abs=1e-9)
     assert d["r"][k, 0] == pytest.approx(
-        rec.meta["droop"]["dg2"]["V_n"] - rec.meta["droop"]["dg2"]["n_v_per_var"] * d["q_filt"][k]
-        - rv * d["i_o_meas"][k, 0], abs=1e-9)
+        rec.meta["droop"]["dg2"]["V_n"]
+        - rec.meta["droop"]["dg2"]["n_v_per_var"] * d["q_filt"][k]
+        - rv * d["i_o_meas"][k, 0],
+        abs=1e-9,
+    )
     # frequencies drive the plant: delta integrates 2 pi (f - f_0)
     dl = np.unwrap(d["delta"])
     assert dl[-1] - dl[0] == pytest.approx(
-        2 * math.pi * np.sum(d["f_hz"][:-1] - 60.0) * sc.T_s, rel=1e-9)
+        2 * math.pi * np.sum(d["f_hz"][:-1] - 60.0) * sc.T_s, rel=1e-9
+    )

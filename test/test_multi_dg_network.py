@@ -44,8 +44,13 @@ def one_dg(loads, network, f0=F0, duration=0.04, initial="steady_state"):
 TWO = dict(
     name="two",
     duration=0.02,
-    dgs={"dg1": {}, "dg2": {"reference": {"v_d": 485.0, "v_q": 3.0},
-                            "uncertainty": {"dR_rel": -0.1, "dL_rel": 0.1, "dC_rel": 0.05}}},
+    dgs={
+        "dg1": {},
+        "dg2": {
+            "reference": {"v_d": 485.0, "v_q": 3.0},
+            "uncertainty": {"dR_rel": -0.1, "dL_rel": 0.1, "dC_rel": 0.05},
+        },
+    },
     network={
         "buses": {"pcc": {"shunt_Q": 10e3, "shunt_P": 2e3}},
         "lines": [
@@ -54,10 +59,30 @@ TWO = dict(
         ],
     },
     loads=[
-        {"name": "z1", "type": "constant_impedance", "bus": "pcc", "t_on": 0.0, "S": 340e3, "pf": 0.9},
-        {"name": "z2", "type": "constant_impedance", "bus": "pcc", "t_on": 0.0051, "S": 200e3,
-         "pf": 0.8},
-        {"name": "z3", "type": "constant_impedance", "bus": "dg2", "t_on": 0.0, "S": 50e3, "pf": 0.95},
+        {
+            "name": "z1",
+            "type": "constant_impedance",
+            "bus": "pcc",
+            "t_on": 0.0,
+            "S": 340e3,
+            "pf": 0.9,
+        },
+        {
+            "name": "z2",
+            "type": "constant_impedance",
+            "bus": "pcc",
+            "t_on": 0.0051,
+            "S": 200e3,
+            "pf": 0.8,
+        },
+        {
+            "name": "z3",
+            "type": "constant_impedance",
+            "bus": "dg2",
+            "t_on": 0.0,
+            "S": 50e3,
+            "pf": 0.95,
+        },
     ],
     measurement_noise={"variance": 0.0},
 )
@@ -110,8 +135,9 @@ def _refit_for_frequency(ld, f):
 
 def test_one_dg_at_another_frequency_equals_single_dg_simulator_at_that_f0():
     f1 = 59.7
-    ref = MicrogridSimulator(one_dg([_refit_for_frequency(RL, f1)], False, f0=f1, duration=0.06,
-                                    initial="zero"))
+    ref = MicrogridSimulator(
+        one_dg([_refit_for_frequency(RL, f1)], False, f0=f1, duration=0.06, initial="zero")
+    )
     sim = MicrogridSimulator(one_dg([RL], True, duration=0.06, initial="zero"))
     p = ref.nominal_params["dg1"]  # the same controller (model at 59.7 Hz) in both
     ca, cb = LQRLoop(p, ref.u_prev["dg1"]), LQRLoop(p, sim.u_prev["dg1"])
@@ -134,8 +160,14 @@ def test_other_frequency_cpl_steady_state_and_harmonic_staircase():
     f1 = 59.7
     for loads, tol_end in (([RL, CPL], 1e-6), ([RL, HARM], None)):
         ref = MicrogridSimulator(
-            one_dg([_refit_for_frequency(ld, f1) if ld is RL else ld for ld in loads], False,
-                   f0=f1, duration=0.1, initial="zero"))
+            one_dg(
+                [_refit_for_frequency(ld, f1) if ld is RL else ld for ld in loads],
+                False,
+                f0=f1,
+                duration=0.1,
+                initial="zero",
+            )
+        )
         sim = MicrogridSimulator(one_dg(loads, True, duration=0.1, initial="zero"))
         p = ref.nominal_params["dg1"]
         ca, cb = LQRLoop(p, ref.u_prev["dg1"]), LQRLoop(p, sim.u_prev["dg1"])
@@ -187,8 +219,10 @@ def phasor_solution(sc, sim, w, emf):
         z = complex(Z * ld.pf, Z * math.sqrt(1 - ld.pf**2) * w / W0)
         Y[idx[ld.bus], idx[ld.bus]] += 1 / z
     V = np.linalg.solve(Y, Inj)
-    lines = {ln.name: (V[idx[ln.from_bus]] - V[idx[ln.to_bus]]) / _line_z(ln.R, ln.X, w)
-             for ln in sc.network.lines}
+    lines = {
+        ln.name: (V[idx[ln.from_bus]] - V[idx[ln.to_bus]]) / _line_z(ln.R, ln.X, w)
+        for ln in sc.network.lines
+    }
     return dict(zip(names, V, strict=True)), lines
 
 
@@ -249,9 +283,16 @@ def test_two_dg_at_a_common_off_nominal_frequency_matches_the_phasor_solution():
     for g in sim.dg_names:
         x = sim.log.x[g]
         assert np.max(np.abs(x[:, 0] + 1j * x[:, 1] - V[g])) < 1e-8 * V_PEAK
-        p_exp = 1.5 * (V[g] * np.conj((emf[g] - V[g]) / complex(sim.true_params[g].R_f,
-                                                                   w * sim.true_params[g].L_f)
-                                      - 1j * w * sim.true_params[g].C_f * V[g])).real
+        p_exp = (
+            1.5
+            * (
+                V[g]
+                * np.conj(
+                    (emf[g] - V[g]) / complex(sim.true_params[g].R_f, w * sim.true_params[g].L_f)
+                    - 1j * w * sim.true_params[g].C_f * V[g]
+                )
+            ).real
+        )
         assert sim.log.p[g] == pytest.approx(np.full(sim.k, p_exp), rel=1e-7)
     assert np.allclose(sim.log.frequency["dg1"], f)
     # the bus voltage rotates at f - f_0 in the common frame (the PLL's lock: closed-loop tests)
@@ -270,15 +311,19 @@ class AbcNetwork:
         self.sc = sc
         self.dgs = list(sim.dg_names)
         self.p = {g: sim.true_params[g] for g in self.dgs}
-        self.lines = [(ln.name, ln.from_bus, ln.to_bus, ln.R * RATIO2, ln.X * RATIO2 / W0)
-                      for ln in sc.network.lines]
+        self.lines = [
+            (ln.name, ln.from_bus, ln.to_bus, ln.R * RATIO2, ln.X * RATIO2 / W0)
+            for ln in sc.network.lines
+        ]
         bus = sc.network.buses["pcc"]
         self.Cb = bus.shunt_Q / (V_LL**2 * W0)
         self.Gb = bus.shunt_P / V_LL**2
         self.loads = []
         for ld in sc.loads:
             Z = V_LL**2 / ld.S
-            self.loads.append((ld.name, ld.bus, ld.t_on, Z * ld.pf, Z * math.sqrt(1 - ld.pf**2) / W0))
+            self.loads.append(
+                (ld.name, ld.bus, ld.t_on, Z * ld.pf, Z * math.sqrt(1 - ld.pf**2) / W0)
+            )
         names = [f"{g}.v" for g in self.dgs] + [f"{g}.i_f" for g in self.dgs] + ["pcc.v"]
         names += [f"{n}.i" for n, *_ in self.lines] + [f"{n}.i" for n, *_ in self.loads]
         self.idx = {n: slice(3 * i, 3 * i + 3) for i, n in enumerate(names)}
@@ -322,8 +367,9 @@ def test_two_dg_different_frequencies_against_abc_reference():
     K = sim.n_steps
     u0 = sim.u_prev
     cmds = [{g: u0[g] + rng.uniform(-20, 20, 2) for g in sim.dg_names} for _ in range(K)]
-    freqs = [{"dg1": 60.3 if k < K // 2 else 59.8, "dg2": 59.7 if k < K // 2 else 60.2}
-             for k in range(K)]
+    freqs = [
+        {"dg1": 60.3 if k < K // 2 else 59.8, "dg2": 59.7 if k < K // 2 else 60.2} for k in range(K)
+    ]
     for k in range(K):
         sim.step(cmds[k], frequencies=freqs[k])
     T, d_dl = sim.T_s, sim.true_params["dg1"].delay
@@ -345,9 +391,16 @@ def test_two_dg_different_frequencies_against_abc_reference():
                     on[name] = True
             u = new if a >= tk + d_dl - 1e-12 else prev
             sel = (t_fine >= a - 1e-12) & (t_fine < b - 1e-12)
-            sol = solve_ivp(ref.rhs, (a, b), y, method="DOP853", rtol=1e-11, atol=1e-9,
-                            t_eval=np.concatenate([t_fine[sel], [b]]),
-                            args=(u, delta, dw, tk, on))
+            sol = solve_ivp(
+                ref.rhs,
+                (a, b),
+                y,
+                method="DOP853",
+                rtol=1e-11,
+                atol=1e-9,
+                t_eval=np.concatenate([t_fine[sel], [b]]),
+                args=(u, delta, dw, tk, on),
+            )
             ys[:, sel] = sol.y[:, :-1]
             y = sol.y[:, -1]
         delta = delta + np.array(dw) * T
@@ -372,8 +425,12 @@ def test_api_frequencies_measurement_and_log():
         assert me.p == pytest.approx(1.5 * float(me.v_dq @ me.i_o_dq))
         assert me.q == pytest.approx(1.5 * (me.v_dq[1] * me.i_o_dq[0] - me.v_dq[0] * me.i_o_dq[1]))
     u = sim.u_prev
-    for bad, match in (({"dg1": float("nan")}, "dg1"), ({"dg3": 60.0}, "dg3"),
-                       ({"dg2": 10.0}, "dg2"), ({"dg1": "x"}, "dg1")):
+    for bad, match in (
+        ({"dg1": float("nan")}, "dg1"),
+        ({"dg3": 60.0}, "dg3"),
+        ({"dg2": 10.0}, "dg2"),
+        ({"dg1": "x"}, "dg1"),
+    ):
         with pytest.raises(ValueError, match=match):
             sim.step(u, frequencies=bad)
     assert sim.k == 0
@@ -463,10 +520,13 @@ def test_shipped_network_scenarios(name, n_dg):
         assert sc.dgs[g].droop["m"] > 0 and sc.dgs[g].droop["n"] > 0
         # virtual resistance proportional to the frequency droop gain (docs/multi_dg.md)
         assert sc.dgs[g].droop["virtual_resistance_pu"] == pytest.approx(
-            0.15 * sc.dgs[g].droop["m"] / sc.dgs["dg1"].droop["m"])
+            0.15 * sc.dgs[g].droop["m"] / sc.dgs["dg1"].droop["m"]
+        )
     if name == "two-dg-droop":  # the paper's case
         assert [(sc.dgs[g].droop["m"], sc.dgs[g].droop["n"]) for g in sc.dg_names] == [
-            (0.6, 0.5), (0.9, 0.87)]
+            (0.6, 0.5),
+            (0.9, 0.87),
+        ]
         assert [(ln.R, ln.X) for ln in sc.network.lines] == [(0.35, 1.16)] * 2
         z, cpl = sc.loads
         assert (z.S, z.pf, z.t_on, cpl.P, cpl.Q, cpl.t_on) == (340e3, 0.9, 0.35, 500e3, 0.0, 0.7)

@@ -13,16 +13,46 @@ from lrmpc_ros.orchestrator.record import RunRecord
 from lrmpc_ros.params_file import node_parameters
 
 DATA = Path(__file__).parent / "data"
-REQUIRED_TOP = {"scenario", "controller", "mode", "status", "seed", "sim_time_s", "wall_time_s",
-                "startup_s", "steps", "dgs"}
-REQUIRED_DG = {"thd_percent", "thd_window_s", "v_d_rms_error", "v_q_rms_error",
-               "constraint_violations", "fallbacks", "missed_steps", "solve_time_us", "tube"}
+REQUIRED_TOP = {
+    "scenario",
+    "controller",
+    "mode",
+    "status",
+    "seed",
+    "sim_time_s",
+    "wall_time_s",
+    "startup_s",
+    "steps",
+    "dgs",
+}
+REQUIRED_DG = {
+    "thd_percent",
+    "thd_window_s",
+    "v_d_rms_error",
+    "v_q_rms_error",
+    "constraint_violations",
+    "fallbacks",
+    "missed_steps",
+    "solve_time_us",
+    "tube",
+}
 
 
 def test_inprocess_run_writes_summary_report_and_figures(tmp_path, capsys):
     out = tmp_path / "run"
-    rc = cli.main(["--mode", "inprocess", "--scenario", str(DATA / "single-dg-rl-only.yaml"),
-                   "--controller", "rmpc", "--out", str(out), "--quiet"])
+    rc = cli.main(
+        [
+            "--mode",
+            "inprocess",
+            "--scenario",
+            str(DATA / "single-dg-rl-only.yaml"),
+            "--controller",
+            "rmpc",
+            "--out",
+            str(out),
+            "--quiet",
+        ]
+    )
     assert rc == 0
     s = json.loads((out / "summary.json").read_text())
     assert REQUIRED_TOP <= set(s)
@@ -36,8 +66,13 @@ def test_inprocess_run_writes_summary_report_and_figures(tmp_path, capsys):
     report = (out / "report.md").read_text()
     assert "rmpc" in report and "THD" in report
     pngs = sorted(p.name for p in out.glob("*.png"))
-    assert {"dg1_v_dq.png", "dg1_v_abc.png", "dg1_load_current_gp.png", "dg1_control_input.png",
-            "dg1_tube_margins.png"} <= set(pngs)
+    assert {
+        "dg1_v_dq.png",
+        "dg1_v_abc.png",
+        "dg1_load_current_gp.png",
+        "dg1_control_input.png",
+        "dg1_tube_margins.png",
+    } <= set(pngs)
     printed = capsys.readouterr().out
     assert "THD" in printed and "results in" in printed
     # the saved record reproduces the summary's THD
@@ -57,9 +92,22 @@ def test_unknown_scenario_is_a_clear_error(tmp_path, capsys):
 def test_bad_parameter_in_params_file_is_named(tmp_path, capsys):
     bad = tmp_path / "bad.yaml"
     bad.write_text("/**/lrmpc:\n  ros__parameters:\n    mpc:\n      horizon: 0\n")
-    rc = cli.main(["--mode", "inprocess", "--scenario", str(DATA / "single-dg-rl-only.yaml"),
-                   "--controller", "mpc", "--params-file", str(bad), "--out", str(tmp_path / "o"),
-                   "--quiet", "--no-figures"])
+    rc = cli.main(
+        [
+            "--mode",
+            "inprocess",
+            "--scenario",
+            str(DATA / "single-dg-rl-only.yaml"),
+            "--controller",
+            "mpc",
+            "--params-file",
+            str(bad),
+            "--out",
+            str(tmp_path / "o"),
+            "--quiet",
+            "--no-figures",
+        ]
+    )
     assert rc == 2
     assert "mpc.horizon" in capsys.readouterr().err
 

@@ -51,8 +51,9 @@ def test_ros_two_dg_droop_equals_inprocess(data_dir, droop_domain, controller):
     sc = load_scenario(path)
     settings = default_settings(sc.dg_names, controller)
     ref, _ = run_inprocess(sc, controller, 1, settings, progress=False)
-    res = run_ros(sc, str(path), controller, 1, settings,
-                  RosOptions(domain_id=droop_domain, progress=False))
+    res = run_ros(
+        sc, str(path), controller, 1, settings, RosOptions(domain_id=droop_domain, progress=False)
+    )
     assert res.status == "ok", res.message
     assert_records_equal(res.record, ref)
     per_dg = ("droop", "gp_estimator", "lrmpc") if controller == "lrmpc" else ("droop", "lrmpc")
@@ -63,6 +64,7 @@ def test_ros_two_dg_droop_equals_inprocess(data_dir, droop_domain, controller):
     s_ros, s_ref = summarize(res.record), summarize(ref)
     assert s_ros["sharing"] == s_ref["sharing"]
     assert s_ros["network"] == s_ref["network"]
-    assert {dg: d["thd_percent"] for dg, d in s_ros["dgs"].items()} == \
-        {dg: d["thd_percent"] for dg, d in s_ref["dgs"].items()}
+    assert {dg: d["thd_percent"] for dg, d in s_ros["dgs"].items()} == {
+        dg: d["thd_percent"] for dg, d in s_ref["dgs"].items()
+    }
     assert res.tmp_dir and not Path(res.tmp_dir).exists()

@@ -27,19 +27,27 @@ def test_nodes_report_health_and_rejected_parameters(ros_context, data_dir):
     ex = make_executor(ros_context)
     seen: dict[str, DiagnosticStatus] = {}
     try:
-        for launch in plan_nodes(sc, str(path), "lrmpc", 0, default_settings(sc.dg_names, "lrmpc"),
-                                 RosOptions()):
-            params = dict(launch.params, autostart=False) if launch.executable == "plant_sim" \
+        for launch in plan_nodes(
+            sc, str(path), "lrmpc", 0, default_settings(sc.dg_names, "lrmpc"), RosOptions()
+        ):
+            params = (
+                dict(launch.params, autostart=False)
+                if launch.executable == "plant_sim"
                 else launch.params
+            )
             cls = _node_class(launch.executable)
-            nodes[launch.name] = cls(context=ros_context, namespace=launch.namespace,
-                                     parameter_overrides=[Parameter(k, value=v)
-                                                          for k, v in params.items()])
+            nodes[launch.name] = cls(
+                context=ros_context,
+                namespace=launch.namespace,
+                parameter_overrides=[Parameter(k, value=v) for k, v in params.items()],
+            )
         listener = Node("listener", context=ros_context)
         listener.create_subscription(
-            DiagnosticArray, "/diagnostics",
+            DiagnosticArray,
+            "/diagnostics",
             lambda m: seen.update({s.name: s for s in m.status if s.name.endswith(": health")}),
-            qos.DIAGNOSTICS)
+            qos.DIAGNOSTICS,
+        )
         for n in [*nodes.values(), listener]:
             ex.add_node(n)
         lrmpc = next(n for name, n in nodes.items() if name.endswith("/lrmpc"))

@@ -60,8 +60,17 @@ def test_measurement_roundtrip():
 
 
 def test_row_codec_roundtrip_and_blocks():
-    rows = [{"k": k, "t": k * 250e-6, "x_meas": np.arange(4) + k / 7, "status": 0,
-             "gp_mean": np.array([np.nan, 1e-300]), "margin.v_d": 0.5 * k} for k in range(5)]
+    rows = [
+        {
+            "k": k,
+            "t": k * 250e-6,
+            "x_meas": np.arange(4) + k / 7,
+            "status": 0,
+            "gp_mean": np.array([np.nan, 1e-300]),
+            "margin.v_d": 0.5 * k,
+        }
+        for k in range(5)
+    ]
     c = M.RowCodec()
     names, values = c.encode(M.stack_rows(rows))
     assert names[:5] == [f"k[{j}]" for j in range(5)] and M.block_length(names) == 5
@@ -104,8 +113,15 @@ def test_gp_prediction_roundtrip_bit_identical():
 
 
 def test_generic_flatten_handles_none_strings_tuples_and_dtypes():
-    pred = _Demo(k=None, a=np.arange(6.0).reshape(3, 2), flags=np.array([True, False]),
-                 n=(3, 4), inner=(Inner("se", (1.5, 2.5)),), empty=(), z=np.zeros((0, 2)))
+    pred = _Demo(
+        k=None,
+        a=np.arange(6.0).reshape(3, 2),
+        flags=np.array([True, False]),
+        n=(3, 4),
+        inner=(Inner("se", (1.5, 2.5)),),
+        empty=(),
+        z=np.zeros((0, 2)),
+    )
     names, values = M.flatten(pred)
     assert "k:none" in names and "flags[1]:bool" in names and "n.1:int" in names
     back = M.DataclassCodec(allowed_modules=(__name__ + ".",)).decode(names, np.asarray(values))
@@ -155,14 +171,19 @@ def test_command_with_frequency_and_droop_reference_round_trip():
     assert (step, u.tolist(), f) == (4, [1.0, 2.0], 59.9123456789)
     with pytest.raises(ValueError, match="command layout"):
         M.decode_command(_msg(["step", "u_d", "u_q", "x"], [0.0, 0.0, 0.0, 0.0]))
-    core = DroopController(droop_config("dg1", None, None, {"m": 0.6, "n": 0.5,
-                                                            "virtual_resistance_pu": 0.15}))
+    core = DroopController(
+        droop_config("dg1", None, None, {"m": 0.6, "n": 0.5, "virtual_resistance_pu": 0.15})
+    )
     d = core.make_step([489.9, 1.3], [120.7, -33.1])
-    ref = M.decode_droop_reference(_msg(M.DROOP_REFERENCE_CHANNELS,
-                                        M.droop_reference_values(7, d)))
+    ref = M.decode_droop_reference(_msg(M.DROOP_REFERENCE_CHANNELS, M.droop_reference_values(7, d)))
     assert ref.k == 7 and np.array_equal(ref.r, d.v_ref)
     assert (ref.omega, ref.f_hz) == (d.omega, d.f_hz)  # bit for bit
-    assert ref.row == {"p": d.p, "q": d.q, "p_filt": d.p_filtered, "q_filt": d.q_filtered,
-                       "f_hz": d.f_hz}
+    assert ref.row == {
+        "p": d.p,
+        "q": d.q,
+        "p_filt": d.p_filtered,
+        "q_filt": d.q_filtered,
+        "f_hz": d.f_hz,
+    }
     with pytest.raises(ValueError, match="droop reference layout"):
         M.decode_droop_reference(_msg(["v_d", "v_q"], [1.0, 2.0]))

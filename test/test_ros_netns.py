@@ -76,42 +76,86 @@ def namespaces():
 
 
 def _in_ns(ns: str, *cmd: str) -> list[str]:
-    env = [f"ROS_DOMAIN_ID={DOMAIN}", "ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET",
-           "FASTDDS_BUILTIN_TRANSPORTS=UDPv4", "PYTHONUNBUFFERED=1"]
+    env = [
+        f"ROS_DOMAIN_ID={DOMAIN}",
+        "ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET",
+        "FASTDDS_BUILTIN_TRANSPORTS=UDPv4",
+        "PYTHONUNBUFFERED=1",
+    ]
     return ["ip", "netns", "exec", ns, "env", *env, *cmd]
 
 
 def test_dg2_in_another_namespace_gives_the_same_run(data_dir, namespaces, tmp_path):
     ns_a, ns_b, veth_b = namespaces
     path = data_dir / "ros-two-dg-droop.yaml"
-    common = ["--scenario", str(path), "--controller", "mpc", "--seed", "1",
-              "--domain-id", str(DOMAIN), "--discovery", "subnet"]
+    common = [
+        "--scenario",
+        str(path),
+        "--controller",
+        "mpc",
+        "--seed",
+        "1",
+        "--domain-id",
+        str(DOMAIN),
+        "--discovery",
+        "subnet",
+    ]
     dg2 = subprocess.Popen(
-        _in_ns(ns_a, str(BIN / "lrmpc-launch"), *common, "--only-dg", "dg2",
-               "--out", str(tmp_path / "a")),
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        _in_ns(
+            ns_a,
+            str(BIN / "lrmpc-launch"),
+            *common,
+            "--only-dg",
+            "dg2",
+            "--out",
+            str(tmp_path / "a"),
+        ),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     try:
         main = subprocess.run(
-            _in_ns(ns_b, str(BIN / "lrmpc-launch"), *common, "--external-dgs", "dg2",
-                   "--out", str(tmp_path / "b"), "--no-figures", "--quiet",
-                   "--startup-timeout", "60"),
-            capture_output=True, text=True, timeout=240)
+            _in_ns(
+                ns_b,
+                str(BIN / "lrmpc-launch"),
+                *common,
+                "--external-dgs",
+                "dg2",
+                "--out",
+                str(tmp_path / "b"),
+                "--no-figures",
+                "--quiet",
+                "--startup-timeout",
+                "60",
+            ),
+            capture_output=True,
+            text=True,
+            timeout=240,
+        )
         out_a, _ = dg2.communicate(timeout=60)
     finally:
         if dg2.poll() is None:
             dg2.kill()
             dg2.wait(timeout=10)
     assert main.returncode == 0, main.stdout + main.stderr
-    stats = json.loads(subprocess.run(["ip", "-n", ns_b, "-s", "-j", "link", "show", veth_b],
-                                      capture_output=True, text=True, check=True).stdout)
+    stats = json.loads(
+        subprocess.run(
+            ["ip", "-n", ns_b, "-s", "-j", "link", "show", veth_b],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout
+    )
     rx, tx = stats[0]["stats64"]["rx"]["bytes"], stats[0]["stats64"]["tx"]["bytes"]
     assert rx > 100_000 and tx > 100_000, (rx, tx)  # the lockstep traffic crossed the veth
     assert dg2.returncode == 0, out_a
     logs_b = sorted(p.name for p in (tmp_path / "b" / "logs").iterdir())
     logs_a = sorted(p.name for p in (tmp_path / "a" / "logs").iterdir())
     assert not any(n.startswith("dg2") for n in logs_b), logs_b  # dg2 ran only in A
-    assert any(n.startswith("dg2_droop") for n in logs_a) and \
-        any(n.startswith("dg2_lrmpc") for n in logs_a), logs_a
+    assert any(n.startswith("dg2_droop") for n in logs_a) and any(
+        n.startswith("dg2_lrmpc") for n in logs_a
+    ), logs_a
 
     s_ros = json.loads((tmp_path / "b" / "summary.json").read_text())
     sc = load_scenario(path)

@@ -74,8 +74,13 @@ def test_plant_times_out_and_holds_without_controllers(ros_spin, data_dir):
     """No controller at all: every step times out, the previous command is held and
     counted as missed; the run still ends (never a deadlock)."""
     path = data_dir / "ros-short.yaml"
-    run = ros_spin(path, "pi", skip=("/dg1/lrmpc", "/dg1/gp_estimator"),
-                   overrides={"/plant_sim": {"timeout_s": 0.002}}, timeout_s=60)
+    run = ros_spin(
+        path,
+        "pi",
+        skip=("/dg1/lrmpc", "/dg1/gp_estimator"),
+        overrides={"/plant_sim": {"timeout_s": 0.002}},
+        timeout_s=60,
+    )
     done = {kv.key: kv.value for kv in run.collector.done.values}
     assert done["missed.dg1"] == "200" and done["steps"] == "200"
     assert run.record.dgs["dg1"]["missed"].sum() == 200
@@ -86,8 +91,12 @@ def test_controller_proceeds_without_estimate_after_timeout(ros_spin, data_dir):
     """No GP node: from k = 1 on the controller waits estimate_timeout_s, then computes
     without the estimate (flagged); the run completes with every step computed."""
     path = data_dir / "ros-short.yaml"
-    run = ros_spin(path, "pi", skip=("/dg1/gp_estimator",),
-                   overrides={"/dg1/lrmpc": {"estimate_timeout_s": 0.002}})
+    run = ros_spin(
+        path,
+        "pi",
+        skip=("/dg1/gp_estimator",),
+        overrides={"/dg1/lrmpc": {"estimate_timeout_s": 0.002}},
+    )
     from lrmpc_ros.orchestrator.ros_mode import node_flags
 
     flags = node_flags(run.collector)["dg1"]
@@ -101,17 +110,20 @@ def _params(**kw):
     return [Parameter(k, value=v) for k, v in kw.items()]
 
 
-@pytest.mark.parametrize("node, params, name", [
-    ("lrmpc", {"controller": "foo"}, "controller"),
-    ("lrmpc", {"estimate_timeout_s": -1.0}, "estimate_timeout_s"),
-    ("lrmpc", {"reference.v_d": 1e6}, "reference.v_d"),
-    ("lrmpc", {"model.L_f": 0.0}, "model.L_f"),
-    ("lrmpc", {"controller": "pi", "pi.f_current_hz": -3.0}, "pi.f_current_hz"),
-    ("plant", {"mode": "bogus"}, "mode"),
-    ("plant", {"scenario": "no-such-scenario"}, "scenario"),
-    ("plant", {"timeout_s": 0.0}, "timeout_s"),
-    ("gp", {"window": -5}, "window"),
-])
+@pytest.mark.parametrize(
+    "node, params, name",
+    [
+        ("lrmpc", {"controller": "foo"}, "controller"),
+        ("lrmpc", {"estimate_timeout_s": -1.0}, "estimate_timeout_s"),
+        ("lrmpc", {"reference.v_d": 1e6}, "reference.v_d"),
+        ("lrmpc", {"model.L_f": 0.0}, "model.L_f"),
+        ("lrmpc", {"controller": "pi", "pi.f_current_hz": -3.0}, "pi.f_current_hz"),
+        ("plant", {"mode": "bogus"}, "mode"),
+        ("plant", {"scenario": "no-such-scenario"}, "scenario"),
+        ("plant", {"timeout_s": 0.0}, "timeout_s"),
+        ("gp", {"window": -5}, "window"),
+    ],
+)
 def test_bad_parameter_at_startup_names_it(ros_context, node, params, name):
     from lrmpc_ros.nodes.gp_node import GPEstimatorNode
     from lrmpc_ros.nodes.lrmpc_node import LrmpcNode
@@ -125,8 +137,11 @@ def test_bad_parameter_at_startup_names_it(ros_context, node, params, name):
 def test_parameter_changes_are_validated(ros_context):
     from lrmpc_ros.nodes.lrmpc_node import LrmpcNode
 
-    node = LrmpcNode(context=ros_context, namespace="/dg1",
-                     parameter_overrides=_params(controller="pi", **{"pi.f_current_hz": 1500.0}))
+    node = LrmpcNode(
+        context=ros_context,
+        namespace="/dg1",
+        parameter_overrides=_params(controller="pi", **{"pi.f_current_hz": 1500.0}),
+    )
     try:
         ok = node.set_parameters([Parameter("reference.v_d", value=480.0)])[0]
         assert ok.successful and node.r.tolist() == [480.0, 0.0]
@@ -147,9 +162,21 @@ def test_parameter_changes_are_validated(ros_context):
 
 def test_node_process_exits_nonzero_naming_the_parameter(ros_domain):
     """The console script of a node: a bad value -> exit code 2, a line naming it."""
-    p = subprocess.run([sys.executable, "-m", "lrmpc_ros.nodes.lrmpc_node", "--ros-args",
-                        "-r", "__ns:=/dg1", "-p", "controller:=foo"],
-                       capture_output=True, text=True, timeout=60)
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "lrmpc_ros.nodes.lrmpc_node",
+            "--ros-args",
+            "-r",
+            "__ns:=/dg1",
+            "-p",
+            "controller:=foo",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert p.returncode == 2
     assert "parameter 'controller' must be one of" in p.stderr
 
@@ -162,8 +189,10 @@ class ListTap:
         self.closed = False
 
     def topics(self):
-        return [("/dg1/measurement", "sensor_msgs/msg/JointState"),
-                ("/clock", "rosgraph_msgs/msg/Clock")]
+        return [
+            ("/dg1/measurement", "sensor_msgs/msg/JointState"),
+            ("/clock", "rosgraph_msgs/msg/Clock"),
+        ]
 
     def write(self, topic, msgtype, data, t_ns):
         assert isinstance(data, bytes) and t_ns > 0
@@ -188,8 +217,11 @@ def test_recording_hook_gets_serialized_messages(ros_spin, data_dir):
 def test_free_running_mode_completes(ros_spin, data_dir):
     """Free-running plant on a wall timer: the run completes at the set real-time factor;
     a command that is late is held (counted), never waited for."""
-    run = ros_spin(data_dir / "ros-short.yaml", "pi",
-                   overrides={"/plant_sim": {"mode": "free", "real_time_factor": 0.05}})
+    run = ros_spin(
+        data_dir / "ros-short.yaml",
+        "pi",
+        overrides={"/plant_sim": {"mode": "free", "real_time_factor": 0.05}},
+    )
     done = {kv.key: kv.value for kv in run.collector.done.values}
     assert done["mode"] == "free" and done["steps"] == "200"
     assert 0.05 * 200 * 250e-6 / 0.05 * 0.8 < run.wall_s  # not faster than the set pace
@@ -206,7 +238,9 @@ def test_reference_topic_sets_the_reference(ros_context):
     from lrmpc_ros.nodes.common import make_executor
     from lrmpc_ros.nodes.lrmpc_node import LrmpcNode
 
-    node = LrmpcNode(context=ros_context, namespace="/dg1", parameter_overrides=_params(controller="pi"))
+    node = LrmpcNode(
+        context=ros_context, namespace="/dg1", parameter_overrides=_params(controller="pi")
+    )
     src = Node("ref_source", context=ros_context)
     pub = src.create_publisher(JointState, "/dg1/reference", 10)
     ex = make_executor(ros_context)

@@ -32,6 +32,7 @@ from plant_sim_node.scenario import load_scenario  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
+
 def wait_gone(pids, timeout_s=10.0) -> list[int]:
     """PIDs still alive (or with a live process in their group) after ``timeout_s``."""
     end = time.monotonic() + timeout_s
@@ -48,8 +49,9 @@ def test_ros_mode_equals_inprocess_and_cleans_up(data_dir, ros_domain, scenario,
     sc = load_scenario(path)
     settings = default_settings(sc.dg_names, controller)
     ref, _ = run_inprocess(sc, controller, 1, settings, progress=False)
-    res = run_ros(sc, str(path), controller, 1, settings,
-                  RosOptions(domain_id=ros_domain, progress=False))
+    res = run_ros(
+        sc, str(path), controller, 1, settings, RosOptions(domain_id=ros_domain, progress=False)
+    )
     assert res.status == "ok", res.message
     rec = res.record
     for dg in sc.dg_names:
@@ -79,9 +81,15 @@ def test_killed_node_fails_the_run_naming_it(data_dir, ros_domain, tmp_path):
         victim = next(r for r in procs.procs if r.launch.name == "/dg1/lrmpc")
         threading.Timer(0.3, os.kill, (victim.pid, signal.SIGKILL)).start()
 
-    res = run_ros(sc, "single-dg-harmonic", "pi", 0, settings,
-                  RosOptions(domain_id=ros_domain, progress=False, log_dir=tmp_path),
-                  on_started=kill_controller_soon)
+    res = run_ros(
+        sc,
+        "single-dg-harmonic",
+        "pi",
+        0,
+        settings,
+        RosOptions(domain_id=ros_domain, progress=False, log_dir=tmp_path),
+        on_started=kill_controller_soon,
+    )
     assert res.status == "failed"
     assert res.failed_node == "/dg1/lrmpc"
     assert "node /dg1/lrmpc" in res.message and "code -9" in res.message
@@ -91,8 +99,20 @@ def test_killed_node_fails_the_run_naming_it(data_dir, ros_domain, tmp_path):
 
 def test_cli_ros_mode_writes_outputs(data_dir, ros_domain, tmp_path):
     out = tmp_path / "out"
-    rc = cli.main(["--scenario", str(data_dir / "ros-short.yaml"), "--controller", "pi",
-                   "--out", str(out), "--domain-id", str(ros_domain), "--no-figures", "--quiet"])
+    rc = cli.main(
+        [
+            "--scenario",
+            str(data_dir / "ros-short.yaml"),
+            "--controller",
+            "pi",
+            "--out",
+            str(out),
+            "--domain-id",
+            str(ros_domain),
+            "--no-figures",
+            "--quiet",
+        ]
+    )
     assert rc == 0
     s = json.loads((out / "summary.json").read_text())
     assert s["mode"] == "ros" and s["status"] == "ok" and s["steps"] == 200
@@ -105,9 +125,21 @@ def test_cli_bad_parameter_fails_naming_node_and_parameter(data_dir, ros_domain,
     bad = tmp_path / "bad.yaml"
     bad.write_text("/**/lrmpc:\n  ros__parameters:\n    pi:\n      f_current_hz: -3.0\n")
     out = tmp_path / "out"
-    rc = cli.main(["--scenario", str(data_dir / "ros-short.yaml"), "--controller", "pi",
-                   "--params-file", str(bad), "--out", str(out), "--domain-id", str(ros_domain),
-                   "--quiet"])
+    rc = cli.main(
+        [
+            "--scenario",
+            str(data_dir / "ros-short.yaml"),
+            "--controller",
+            "pi",
+            "--params-file",
+            str(bad),
+            "--out",
+            str(out),
+            "--domain-id",
+            str(ros_domain),
+            "--quiet",
+        ]
+    )
     assert rc == 1
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] == "failed" and s["failure"]["node"] == "/dg1/lrmpc"
@@ -122,9 +154,25 @@ def test_launcher_killed_or_interrupted_leaves_no_orphans(ros_domain, tmp_path, 
     out = tmp_path / "out"
     env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     p = subprocess.Popen(
-        [sys.executable, "-m", "lrmpc_ros.orchestrator.cli", "--mode", "ros", "--controller", "pi",
-         "--scenario", "single-dg-harmonic", "--out", str(out), "--no-figures"],
-        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        [
+            sys.executable,
+            "-m",
+            "lrmpc_ros.orchestrator.cli",
+            "--mode",
+            "ros",
+            "--controller",
+            "pi",
+            "--scenario",
+            "single-dg-harmonic",
+            "--out",
+            str(out),
+            "--no-figures",
+        ],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     pids: list[int] = []
     try:
         deadline = time.monotonic() + 120
@@ -168,9 +216,21 @@ def test_cli_record_writes_a_bag_that_reproduces_the_summary(data_dir, ros_domai
     from lrmpc_ros import report_cli
 
     out = tmp_path / "out"
-    rc = cli.main(["--scenario", str(data_dir / "ros-short.yaml"), "--controller", "lrmpc",
-                   "--out", str(out), "--domain-id", str(ros_domain), "--no-figures", "--quiet",
-                   "--record"])
+    rc = cli.main(
+        [
+            "--scenario",
+            str(data_dir / "ros-short.yaml"),
+            "--controller",
+            "lrmpc",
+            "--out",
+            str(out),
+            "--domain-id",
+            str(ros_domain),
+            "--no-figures",
+            "--quiet",
+            "--record",
+        ]
+    )
     assert rc == 0
     with Reader(out / "bag") as reader:
         topics = {c.topic for c in reader.connections}
@@ -188,8 +248,20 @@ def test_four_dg_droop_through_the_nodes(ros_domain, tmp_path):
     """The whole four-DG scenario as 13 processes (plant + per DG droop and lrmpc) over
     DDS: every DG under 5 % THD, active power shared within 2 % of the droop ratios."""
     out = tmp_path / "out"
-    rc = cli.main(["--scenario", "four-dg-droop", "--controller", "mpc", "--out", str(out),
-                   "--domain-id", str(ros_domain), "--no-figures", "--quiet"])
+    rc = cli.main(
+        [
+            "--scenario",
+            "four-dg-droop",
+            "--controller",
+            "mpc",
+            "--out",
+            str(out),
+            "--domain-id",
+            str(ros_domain),
+            "--no-figures",
+            "--quiet",
+        ]
+    )
     assert rc == 0
     s = json.loads((out / "summary.json").read_text())
     assert s["mode"] == "ros" and s["status"] == "ok"

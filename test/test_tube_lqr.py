@@ -37,7 +37,9 @@ def test_P_solves_the_papers_lyapunov_equation():
     Q, R = np.diag(rng.uniform(0.5, 2, 6)), np.diag([0.3, 0.7])
     res = lqr(A, B, Q, R)
     A_K = A + B @ res.K
-    np.testing.assert_allclose(res.P, Q + res.K.T @ R @ res.K + A_K.T @ res.P @ A_K, rtol=1e-8, atol=1e-8)
+    np.testing.assert_allclose(
+        res.P, Q + res.K.T @ R @ res.K + A_K.T @ res.P @ A_K, rtol=1e-8, atol=1e-8
+    )
     np.testing.assert_allclose(lyapunov_terminal_weight(A, B, res.K, Q, R), res.P, rtol=1e-8)
     assert check_schur(A_K) < 1.0
 

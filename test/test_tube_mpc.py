@@ -28,7 +28,9 @@ X0 = np.array([-5.0, -2.0])
 
 
 def _ctrl(**opts):
-    return TubeMPC(MODEL, Constraints(X_SET, U_SET), W, N=9, Q=Q, R=R, options=TubeMPCOptions(**opts))
+    return TubeMPC(
+        MODEL, Constraints(X_SET, U_SET), W, N=9, Q=Q, R=R, options=TubeMPCOptions(**opts)
+    )
 
 
 def _independent_qp(ctrl: TubeMPC, x, r, wbar):
@@ -47,32 +49,45 @@ def _independent_qp(ctrl: TubeMPC, x, r, wbar):
     # terminal set in scaled coordinates: D (x_N - x_r)/sx <= theta
     D = ctrl.terminal.D
     sx, su = ctrl.sx, ctrl.su
-    H = ctrl.terminal.H                     # rows: x2 (upper), K (upper), -K (lower), scaled
-    b = np.array([hx / sx[1] - xr[1] / sx[1], hu / su[0] - ur[0] / su[0], hu / su[0] + ur[0] / su[0]])
+    H = ctrl.terminal.H  # rows: x2 (upper), K (upper), -K (lower), scaled
+    b = np.array(
+        [hx / sx[1] - xr[1] / sx[1], hu / su[0] - ur[0] / su[0], hu / su[0] + ur[0] / su[0]]
+    )
     assert H.shape[0] == 3
     theta = max(0.0, np.min(b / ctrl.terminal.h))
     P = ctrl.P
     nx, nu = n * (N + 1), m * N
 
     def split(z):
-        return z[:nx].reshape(N + 1, n), z[nx:nx + nu].reshape(N, m), z[nx + nu:]
+        return z[:nx].reshape(N + 1, n), z[nx : nx + nu].reshape(N, m), z[nx + nu :]
 
     def cost(z):
         X, U, _ = split(z)
         dx, du = X - xr, U - ur
-        return float(np.einsum("ki,ij,kj->", dx[:N], Q, dx[:N]) + np.einsum("ki,ij,kj->", du, R, du)
-                     + dx[N] @ P @ dx[N])
+        return float(
+            np.einsum("ki,ij,kj->", dx[:N], Q, dx[:N])
+            + np.einsum("ki,ij,kj->", du, R, du)
+            + dx[N] @ P @ dx[N]
+        )
 
     def eqs(z):
         X, U, mu = split(z)
         dyn = (X[1:] - X[:N] @ A.T - U @ B.T - wbar).ravel()
-        init = x - X[0] - mu                 # x_t - x~_0 = G0 mu, G0 = I (E = I), |mu| <= 0.1
+        init = x - X[0] - mu  # x_t - x~_0 = G0 mu, G0 = I (E = I), |mu| <= 0.1
         return np.concatenate([dyn, init])
 
     def ineqs(z):
         X, U, mu = split(z)
-        return np.concatenate([hx - X[:, 1], hu - U[:, 0], hu + U[:, 0], 0.1 - mu, 0.1 + mu,
-                               theta - D @ ((X[N] - xr) / sx)])
+        return np.concatenate(
+            [
+                hx - X[:, 1],
+                hu - U[:, 0],
+                hu + U[:, 0],
+                0.1 - mu,
+                0.1 + mu,
+                theta - D @ ((X[N] - xr) / sx),
+            ]
+        )
 
     nzv = nx + nu + 2
     # the constraints are affine and the cost quadratic: exact derivatives by probing
@@ -82,13 +97,25 @@ def _independent_qp(ctrl: TubeMPC, x, r, wbar):
     c0 = cost(np.zeros(nzv))
     g = np.array([(cost(e) - cost(-e)) / 2 for e in eye])
     Hd = np.array([[cost(ei + ej) for ej in eye] for ei in eye])
-    Hs = Hd - np.array([cost(e) for e in eye])[:, None] - np.array([cost(e) for e in eye])[None, :] + c0
+    Hs = (
+        Hd
+        - np.array([cost(e) for e in eye])[:, None]
+        - np.array([cost(e) for e in eye])[None, :]
+        + c0
+    )
     z0 = np.zeros(nzv)
     z0[:nx] = np.tile(x, N + 1)
-    res = minimize(cost, z0, jac=lambda z: Hs @ z + g, method="SLSQP",
-                   constraints=[{"type": "eq", "fun": eqs, "jac": lambda z: Jeq},
-                                {"type": "ineq", "fun": ineqs, "jac": lambda z: Jin}],
-                   options={"maxiter": 2000, "ftol": 1e-13})
+    res = minimize(
+        cost,
+        z0,
+        jac=lambda z: Hs @ z + g,
+        method="SLSQP",
+        constraints=[
+            {"type": "eq", "fun": eqs, "jac": lambda z: Jeq},
+            {"type": "ineq", "fun": ineqs, "jac": lambda z: Jin},
+        ],
+        options={"maxiter": 2000, "ftol": 1e-13},
+    )
     assert res.success, res.message
     X, U, _ = split(res.x)
     return X[0], U[0], res.fun
@@ -152,7 +179,7 @@ def _run(ctrl, x0, steps, rng, mode, r=None, h1=None, w_fn=None):
             w = w_fn(k)
         elif mode == "vertex":
             w = rng.choice([-0.1, 0.1], 2)
-        elif mode == "push":                       # drive x2 towards its bound
+        elif mode == "push":  # drive x2 towards its bound
             w = np.array([0.1, 0.1]) if x[1] < 1.8 else rng.choice([-0.1, 0.1], 2)
         else:
             w = rng.uniform(-0.1, 0.1, 2)
@@ -173,11 +200,11 @@ def test_monte_carlo_closed_loop_keeps_true_constraints(initial):
         total_x += vx
         total_u += vu
         fallbacks += ctrl.fallback_count
-        assert np.abs(x).max() < 1.0                # converged into the tube around 0
+        assert np.abs(x).max() < 1.0  # converged into the tube around 0
     assert total_x == 0 and total_u == 0
-    if initial == "rpi":                            # Omega_0 = S is RPI: QP always feasible
+    if initial == "rpi":  # Omega_0 = S is RPI: QP always feasible
         assert fallbacks == 0
-    else:                                           # the Theorem 1 candidate covers the rest
+    else:  # the Theorem 1 candidate covers the rest
         assert fallbacks <= 8
 
 
@@ -186,7 +213,7 @@ def test_recursive_feasibility_long_run(mode):
     """Omega_0 = S (RPI): the shifted plan is feasible, so the QP never fails (Theorem 1)."""
     ctrl = _ctrl(initial_constraint="rpi")
     rng = np.random.default_rng(3)
-    vx, vu, _ = _run(ctrl, X0, 600, rng, mode)     # disturbances at the vertices of W
+    vx, vu, _ = _run(ctrl, X0, 600, rng, mode)  # disturbances at the vertices of W
     assert (vx, vu) == (0, 0)
     assert ctrl.fallback_count == 0
     assert ctrl.status_counts["optimal"] == 600
@@ -223,7 +250,7 @@ def test_lrmpc_time_varying_halfwidths_keep_constraints():
     # ancillary law
     assert ctrl.status_counts["ancillary"] == 0
     assert ctrl.status_counts["optimal"] >= 190
-    assert max(margins) > 2 * min(margins)        # the tube really changes
+    assert max(margins) > 2 * min(margins)  # the tube really changes
 
 
 def test_forced_failures_exercise_each_fallback():
@@ -235,7 +262,7 @@ def test_forced_failures_exercise_each_fallback():
     xr, ur = ctrl.steady_state(np.zeros(1))
     assert res.u[0] == pytest.approx(np.clip(ur + ctrl.K @ (X0 - xr), -1, 1)[0])
     x = A @ X0 + B @ res.u
-    prev = ctrl.step(x, np.zeros(1))                 # optimal, plan stored
+    prev = ctrl.step(x, np.zeros(1))  # optimal, plan stored
     assert prev.status == StepStatus.OPTIMAL
     plan_X = ctrl._plan_unscaled()[0]
     plan_U = ctrl._plan_unscaled()[1]
@@ -246,7 +273,7 @@ def test_forced_failures_exercise_each_fallback():
         assert res.status == StepStatus.CANDIDATE, kind
         assert res.solver_status == f"forced:{kind}"
         assert np.isfinite(res.u).all() and np.isnan(res.objective)
-        if kind == "infeasible":                     # Theorem 1: x~_1|t, u~_1|t + feedback
+        if kind == "infeasible":  # Theorem 1: x~_1|t, u~_1|t + feedback
             np.testing.assert_allclose(res.x_nom_0, plan_X[1])
             np.testing.assert_allclose(res.u, np.clip(plan_U[1] + ctrl.K @ (x - plan_X[1]), -1, 1))
         x = A @ x + B @ res.u
@@ -263,7 +290,7 @@ def test_candidate_rejected_when_state_leaves_the_tube_and_real_infeasibility():
     ctrl = _ctrl()
     res = ctrl.step(X0, np.zeros(1))
     assert res.status == StepStatus.OPTIMAL
-    x_far = A @ X0 + B @ res.u + np.array([3.0, 0.0])       # disturbance far outside W
+    x_far = A @ X0 + B @ res.u + np.array([3.0, 0.0])  # disturbance far outside W
     ctrl.force_failure("infeasible")
     res = ctrl.step(x_far, np.zeros(1))
     assert res.status == StepStatus.ANCILLARY
@@ -281,7 +308,7 @@ def test_many_consecutive_candidates_stay_safe():
     for _ in range(3):
         res = ctrl.step(x, np.zeros(1))
         x = A @ x + B @ res.u + rng.uniform(-0.1, 0.1, 2)
-    ctrl.force_failure("infeasible", times=25)       # far beyond the horizon N = 9
+    ctrl.force_failure("infeasible", times=25)  # far beyond the horizon N = 9
     for _ in range(25):
         res = ctrl.step(x, np.zeros(1))
         assert res.status == StepStatus.CANDIDATE
@@ -300,7 +327,7 @@ def test_plain_mpc_is_lqr_near_the_reference():
         assert res.status == StepStatus.OPTIMAL
         np.testing.assert_allclose(res.u, ur + res_lqr.K @ (x - xr), atol=2e-4)
         assert res.margins_x.tolist() == [0.0] and res.margins_u.tolist() == [0.0]
-        np.testing.assert_allclose(res.x_nom_0, x, atol=1e-4)      # x~_0 = x_t without a tube
+        np.testing.assert_allclose(res.x_nom_0, x, atol=1e-4)  # x~_0 = x_t without a tube
     # with a disturbance-free model the nominal MPC keeps the constraints from X0
     vx, vu, x = _run(ctrl, X0, 40, np.random.default_rng(0), "uniform", w_fn=lambda k: np.zeros(2))
     assert (vx, vu) == (0, 0) and np.abs(x).max() < 1e-3
@@ -310,16 +337,30 @@ def test_polytope_constraints_and_paper_cost_option():
     octagon = np.array([[np.cos(a), np.sin(a)] for a in np.linspace(0, 2 * np.pi, 9)[:-1]])
     Xp = Polytope(np.vstack([[0.0, 1.0], [-1.0, 0.0]]), [2.0, 8.0])
     Up = Polytope(np.array([[1.0], [-1.0]]), [1.0, 1.0])
-    ctrl = TubeMPC(MODEL, Constraints(Xp, Up), W, N=9, Q=Q, R=R,
-                   options=TubeMPCOptions(initial_constraint="rpi"))
+    ctrl = TubeMPC(
+        MODEL,
+        Constraints(Xp, Up),
+        W,
+        N=9,
+        Q=Q,
+        R=R,
+        options=TubeMPCOptions(initial_constraint="rpi"),
+    )
     vx, vu, x = _run(ctrl, X0, 40, np.random.default_rng(6), "vertex")
     assert (vx, vu) == (0, 0) and ctrl.fallback_count == 0
     # a 2-input system with an octagonal input set: ancillary saturation stays inside
     A2 = np.array([[0.9, 0.3], [-0.2, 0.95]])
     m2 = LTIModel(A2, np.eye(2), np.eye(2), np.eye(2))
     Uo = Polytope(octagon, np.ones(8))
-    c2 = TubeMPC(m2, Constraints(Box([-5, -5], [5, 5]), Uo), BoxDisturbance([0.02, 0.02]), N=5,
-                 Q=np.eye(2), R=np.eye(2), options=TubeMPCOptions(cost="paper"))
+    c2 = TubeMPC(
+        m2,
+        Constraints(Box([-5, -5], [5, 5]), Uo),
+        BoxDisturbance([0.02, 0.02]),
+        N=5,
+        Q=np.eye(2),
+        R=np.eye(2),
+        options=TubeMPCOptions(cost="paper"),
+    )
     c2.force_failure("no_candidate")
     res = c2.step(np.array([4.0, -4.0]), np.array([1.0, 0.5]))
     assert res.status == StepStatus.ANCILLARY
@@ -328,8 +369,14 @@ def test_polytope_constraints_and_paper_cost_option():
     x = np.zeros(2)
     for _ in range(60):
         x = A2 @ x + c2.step(x, np.array([1.0, 0.5])).u
-    c3 = TubeMPC(m2, Constraints(Box([-5, -5], [5, 5]), Uo), BoxDisturbance([0.02, 0.02]), N=5,
-                 Q=np.eye(2), R=np.eye(2))
+    c3 = TubeMPC(
+        m2,
+        Constraints(Box([-5, -5], [5, 5]), Uo),
+        BoxDisturbance([0.02, 0.02]),
+        N=5,
+        Q=np.eye(2),
+        R=np.eye(2),
+    )
     x3 = np.zeros(2)
     for _ in range(60):
         x3 = A2 @ x3 + c3.step(x3, np.array([1.0, 0.5])).u
@@ -391,5 +438,12 @@ def test_non_centred_W_shifts_the_tube_and_keeps_constraints():
         viol += int(x[1] > 2.0) + int(abs(res.u[0]) > 1.0)
     assert viol == 0 and ctrl.status_counts["ancillary"] == 0
     with pytest.raises(ValueError, match="centred"):
-        TubeMPC(MODEL, Constraints(X_SET, U_SET), dist, N=9, Q=Q, R=R,
-                options=TubeMPCOptions(initial_constraint="measured"))
+        TubeMPC(
+            MODEL,
+            Constraints(X_SET, U_SET),
+            dist,
+            N=9,
+            Q=Q,
+            R=R,
+            options=TubeMPCOptions(initial_constraint="measured"),
+        )

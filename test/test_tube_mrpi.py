@@ -13,7 +13,14 @@ B_DI = np.array([[0.5], [1.0]])
 def _delay_case():
     mdl = delay_augmented_model(1.5e-3, 100e-6, 100e-6, 2 * np.pi * 60, 250e-6, 202e-6)
     sx = np.array([490, 490, 300, 300, 490, 490.0])
-    res = lqr(mdl.A, mdl.B, np.diag([1, 1, 0.1, 0.1, 0, 0]) / sx**2, 0.1 * np.eye(2) / 490**2, sx, [490, 490])
+    res = lqr(
+        mdl.A,
+        mdl.B,
+        np.diag([1, 1, 0.1, 0.1, 0, 0]) / sx**2,
+        0.1 * np.eye(2) / 490**2,
+        sx,
+        [490, 490],
+    )
     dist = BoxDisturbance([20.0, 20.0], L2=[5.0, 5.0, 8.0, 8.0, 0.0, 0.0])
     G0, hw, c = dist.directions(mdl.E)
     return mdl, res.A_K, dist, G0, hw, sx
@@ -43,7 +50,9 @@ def test_double_integrator_S_is_rpi_and_tight():
     for e, w in zip(E, Wp, strict=True):
         assert S.contains(res.A_K @ e + w, tol=1e-9)
     # outer approximation of S_K(inf), within the reported epsilon
-    Finf = minkowski_sum(*[Zonotope(np.zeros(2), np.linalg.matrix_power(res.A_K, j) @ W.G) for j in range(200)])
+    Finf = minkowski_sum(
+        *[Zonotope(np.zeros(2), np.linalg.matrix_power(res.A_K, j) @ W.G) for j in range(200)]
+    )
     hs, hf = S.support(D), Finf.support(D)
     assert (hs >= hf - 1e-12).all()
     eps = mr.epsilon(hw)
@@ -60,12 +69,12 @@ def test_non_full_dimensional_W_of_the_delay_model():
     assert W.support(e5) == 0.0
     for s in (1, 5, 20):
         As = np.linalg.matrix_power(A_K, s)
-        assert W.linear_map(As).support(e5) > 0.0      # never inside alpha W for any alpha
+        assert W.linear_map(As).support(e5) > 0.0  # never inside alpha W for any alpha
     mr = ParametricMRPI(A_K, G0, hw, eps_rel=1e-3, state_scale=sx)
     assert 0 < mr.alpha < 1
     S = mr.zonotope(hw)
     rng = np.random.default_rng(1)
-    D = rng.normal(size=(3000, 6)) * (1 / sx)         # directions balanced in the units
+    D = rng.normal(size=(3000, 6)) * (1 / sx)  # directions balanced in the units
     D = np.vstack([D, np.eye(6), -np.eye(6)])
     assert _invariance_violation(A_K, S, W, D) <= 1e-10 * S.support(D).max()
     pts = zip(S.sample(25, rng, vertices=True), W.sample(25, rng, vertices=True), strict=True)
@@ -85,7 +94,9 @@ def test_bound_valid_for_every_halfwidth_with_the_same_s_alpha():
     D = np.vstack([rng.normal(size=(1500, 6)) / sx, np.eye(6)])
     for _ in range(6):
         hw = hw_ref.copy()
-        hw[:2] = rng.uniform(0.0, 5.0, 2) * hw_ref[:2] * rng.choice([0.0, 1.0], 2)  # also 0 and very unequal
+        hw[:2] = (
+            rng.uniform(0.0, 5.0, 2) * hw_ref[:2] * rng.choice([0.0, 1.0], 2)
+        )  # also 0 and very unequal
         S = mr.zonotope(hw)
         W = Zonotope(np.zeros(6), G0 * hw[None, :])
         assert _invariance_violation(A_K, S, W, D) <= 1e-10 * max(S.support(D).max(), 1.0)
@@ -95,7 +106,7 @@ def test_retightening_matrix_equals_support_from_scratch():
     mdl, A_K, dist, G0, hw_ref, sx = _delay_case()
     mr = ParametricMRPI(A_K, G0, hw_ref, eps_rel=1e-3, state_scale=sx)
     rng = np.random.default_rng(3)
-    F = rng.normal(size=(12, 6))                       # arbitrary constraint rows
+    F = rng.normal(size=(12, 6))  # arbitrary constraint rows
     shift, M = mr.support_matrix(F)
     s, m, alpha_m, v = mr.report.s, mr.report.m, mr.report.alpha_m, mr.report.weights
     As = np.linalg.matrix_power(A_K, s)
@@ -111,7 +122,7 @@ def test_retightening_matrix_equals_support_from_scratch():
         gens += [beta * np.linalg.matrix_power(A_K, j) * v for j in range(m)]
         Z = Zonotope(np.zeros(6), np.hstack(gens))
         np.testing.assert_allclose(shift + M @ hw, Z.support(F), rtol=1e-11, atol=1e-9)
-        np.testing.assert_allclose(M @ hw, Z.support(-F), rtol=1e-11, atol=1e-9)   # symmetric
+        np.testing.assert_allclose(M @ hw, Z.support(-F), rtol=1e-11, atol=1e-9)  # symmetric
 
 
 def test_centred_and_shifted_W():

@@ -30,19 +30,23 @@ IO = np.array([300.0, -100.0])
 X_OP = Box([400, -100, 0, -400, 350, -150], [580, 100, 700, 300, 650, 150])
 U_OP = Box([350, -150], [650, 150])
 W_OP = Box([200, -200], [400, 0])
-DREL = 0.01                                  # +-1 % on R_f, L_f, C_f (see docs/tube.md)
+DREL = 0.01  # +-1 % on R_f, L_f, C_f (see docs/tube.md)
 
 
 def _vertex_models():
-    return [delay_augmented_model(RF * (1 + a), LF * (1 + b), CF * (1 + c), OMEGA, TS, DELAY)
-            for a, b, c in itertools.product((-DREL, DREL), repeat=3)]
+    return [
+        delay_augmented_model(RF * (1 + a), LF * (1 + b), CF * (1 + c), OMEGA, TS, DELAY)
+        for a, b, c in itertools.product((-DREL, DREL), repeat=3)
+    ]
 
 
 @pytest.fixture(scope="module")
 def setup():
     models = _vertex_models()
     L2 = 1.05 * parametric_bound(NOM.A, NOM.B, NOM.E, models, X_OP, U_OP, W_OP)
-    ctrl = TubeMPC(NOM, Constraints(X_SET, U_SET), BoxDisturbance([20.0, 20.0], L2=L2), N=5, Q=Q, R=R)
+    ctrl = TubeMPC(
+        NOM, Constraints(X_SET, U_SET), BoxDisturbance([20.0, 20.0], L2=L2), N=5, Q=Q, R=R
+    )
     return ctrl, models, L2
 
 
@@ -79,26 +83,35 @@ def test_closed_loop_with_true_perturbed_plants(setup):
             viol += int(not (X_SET.contains(x_next) and U_SET.contains(res.u)))
             x = x_next
         fallbacks += ctrl.fallback_count - start
-    assert w2_out == 0 and op_out == 0        # the disturbance really was inside W
+    assert w2_out == 0 and op_out == 0  # the disturbance really was inside W
     assert viol == 0
     assert fallbacks == 0
 
 
 def test_offset_free_tracking_under_constant_load():
-    ctrl = TubeMPC(NOM, Constraints(X_SET, U_SET), BoxDisturbance([20.0, 20.0], L2=5.0), N=5, Q=Q, R=R)
-    paper = TubeMPC(NOM, Constraints(X_SET, U_SET), BoxDisturbance([20.0, 20.0], L2=5.0), N=5, Q=Q, R=R,
-                    options=TubeMPCOptions(cost="paper"))
+    ctrl = TubeMPC(
+        NOM, Constraints(X_SET, U_SET), BoxDisturbance([20.0, 20.0], L2=5.0), N=5, Q=Q, R=R
+    )
+    paper = TubeMPC(
+        NOM,
+        Constraints(X_SET, U_SET),
+        BoxDisturbance([20.0, 20.0], L2=5.0),
+        N=5,
+        Q=Q,
+        R=R,
+        options=TubeMPCOptions(cost="paper"),
+    )
     for c, bound in ((ctrl, 1e-3), (paper, None)):
-        x = steady_state(NOM, VREF, np.zeros(2))[0]          # no load, then a 300 - j100 A load
+        x = steady_state(NOM, VREF, np.zeros(2))[0]  # no load, then a 300 - j100 A load
         for _ in range(300):
-            res = c.step(x, VREF, IO)                         # measured load current as feed-forward
+            res = c.step(x, VREF, IO)  # measured load current as feed-forward
             x = NOM.A @ x + NOM.B @ res.u + NOM.E @ IO
         err = np.abs(x[:2] - VREF).max()
         if bound is not None:
-            assert err < bound                                # offset-free (README item 2)
+            assert err < bound  # offset-free (README item 2)
             assert c.status_counts["optimal"] == 300
         else:
-            assert err > 1.0                                  # the literal ||u~||_R cost: offset
+            assert err > 1.0  # the literal ||u~||_R cost: offset
 
 
 def test_nominal_mpc_variant_and_fallback_on_the_realistic_model():
@@ -106,8 +119,15 @@ def test_nominal_mpc_variant_and_fallback_on_the_realistic_model():
     # inside the terminal set the MPC is the LQR law (P from the DARE): to 20 mV with the
     # default eps = 1e-5 (scaled units: 1e-5 of ~500 V, a few mV), to 0.1 mV with 1e-8
     for eps, tol in ((1e-5, 2e-2), (1e-8, 1e-4)):
-        mpc = TubeMPC(NOM, Constraints(X_SET, U_SET), None, N=5, Q=Q, R=R,
-                      options=TubeMPCOptions(tube=False, eps_abs=eps, eps_rel=eps, max_iter_cold=100000))
+        mpc = TubeMPC(
+            NOM,
+            Constraints(X_SET, U_SET),
+            None,
+            N=5,
+            Q=Q,
+            R=R,
+            options=TubeMPCOptions(tube=False, eps_abs=eps, eps_rel=eps, max_iter_cold=100000),
+        )
         res = mpc.step(x, VREF, IO)
         xr, ur = mpc.steady_state(VREF, IO)
         assert res.status == StepStatus.OPTIMAL

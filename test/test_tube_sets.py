@@ -77,7 +77,7 @@ def test_interval_hull_and_membership():
     np.testing.assert_allclose(hull.hi, [2.0, 1.0])
     assert Z.contains([2.0, 1.0])
     assert Z.contains([0.0, 0.0])
-    assert not Z.contains([2.0, -1.0])          # a hull corner that is not in Z
+    assert not Z.contains([2.0, -1.0])  # a hull corner that is not in Z
     assert not Z.contains([2.01, 1.0])
 
 

@@ -49,8 +49,8 @@ def test_maximal_invariant_set_is_invariant_and_maximal():
     pts = _sample_polytope(inv, 500, rng, 6.0)
     assert len(pts) > 100
     nxt = pts @ res.A_K.T
-    assert (nxt @ inv.F.T <= inv.f + 1e-9).all()          # invariance
-    assert (pts @ H.T <= b + 1e-9).all()                  # admissibility
+    assert (nxt @ inv.F.T <= inv.f + 1e-9).all()  # invariance
+    assert (pts @ H.T <= b + 1e-9).all()  # admissibility
     # maximality: a point of the constraint set outside O leaves it within k* + 1 steps
     cand = rng.uniform(-6, 6, size=(4000, 2))
     cand = cand[(cand @ H.T <= b).all(axis=1) & ~(cand @ inv.F.T <= inv.f + 1e-12).all(axis=1)]
@@ -70,12 +70,12 @@ def test_scaled_terminal_set_for_shifted_references():
     T = ScaledTerminalSet(res.A_K, H, np.array([5.0, 2.0, 5.0, 2.0, 1.0, 1.0]))
     rng = np.random.default_rng(1)
     for _ in range(20):
-        b = rng.uniform(0.05, 6.0, size=6)        # distances of a shifted steady state to the bounds
+        b = rng.uniform(0.05, 6.0, size=6)  # distances of a shifted steady state to the bounds
         th = T.theta(b)
         assert (th * T.h <= b + 1e-12).all()
         scaled = Polytope(T.D, th * np.ones(T.D.shape[0]))
         pts = _sample_polytope(scaled, 50, rng, 6.0 * max(th, 1e-3))
-        for x in pts:                              # theta O is invariant and admissible
+        for x in pts:  # theta O is invariant and admissible
             z = x.copy()
             for _ in range(30):
                 assert (H @ z <= b + 1e-9).all()

@@ -22,7 +22,7 @@ CONTROLLERS = ("lrmpc", "rmpc", "mpc", "pi")
 
 def _sub(settings: Mapping[str, Any], prefix: str) -> dict[str, Any]:
     p = prefix + "."
-    return {k[len(p):]: v for k, v in settings.items() if k.startswith(p)}
+    return {k[len(p) :]: v for k, v in settings.items() if k.startswith(p)}
 
 
 def dg_settings(files: Iterable[str | Path], dg: str, controller: str) -> dict[str, dict[str, Any]]:
@@ -70,7 +70,9 @@ def make_estimator(settings: Mapping[str, Any]):
     return GPLoadEstimator(GPConfig.from_dict(dict(settings)))
 
 
-def build_dg_stack(kind: str, scenario, dg: str, settings: Mapping[str, Mapping[str, Any]]) -> DGStack:
+def build_dg_stack(
+    kind: str, scenario, dg: str, settings: Mapping[str, Mapping[str, Any]]
+) -> DGStack:
     spec = scenario.dgs[dg]
     ctrl_settings = dict(settings.get("lrmpc", {}))
     ctrl_settings.pop("controller", None)

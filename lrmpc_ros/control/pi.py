@@ -78,8 +78,9 @@ class PIController:
         self.kp_v = params.C_f * w_cv
         self.ki_v = self.kp_v * w_cv / c.integral_ratio_voltage
         self.i_limit = c.current_limit_a or 1.5 * params.i_peak
-        m = delay_augmented_model(params.R_f, params.L_f, params.C_f, params.omega_0,
-                                  params.T_s, params.delay)
+        m = delay_augmented_model(
+            params.R_f, params.L_f, params.C_f, params.omega_0, params.T_s, params.delay
+        )
         # x^(k+1) = Ax x + Au u(k-1) + E i_o  (u(k) ~ u(k-1) over the short rest of the period)
         self._Ax = m.A[:4, :4].copy()
         self._Au = (m.A[:4, 4:] + m.B[:4]).copy()

@@ -150,7 +150,7 @@ class TubeControllerConfig:
         for key, v in settings.items():
             if not key.startswith(prefix):
                 continue
-            name = key[len(prefix):]
+            name = key[len(prefix) :]
             if name not in known:
                 raise ValueError(f"unknown parameter {key!r}; known: mpc.{sorted(known)}")
             default = known[name].default
@@ -179,8 +179,11 @@ def parametric_envelope_bound(p: DGParameters, cfg: TubeControllerConfig) -> np.
     r_c = np.array([p.v_peak, 0.0])
     r_h = np.full(2, cfg.w2_reference_band_pu * p.v_peak)
     w_h = np.full(2, cfg.w2_load_current_pu * p.i_peak)
-    dx_h = np.array([cfg.w2_dv_pu * p.v_peak] * 2 + [cfg.w2_di_pu * p.i_peak] * 2
-                    + [cfg.w2_du_pu * p.v_peak] * 2)
+    dx_h = np.array(
+        [cfg.w2_dv_pu * p.v_peak] * 2
+        + [cfg.w2_di_pu * p.i_peak] * 2
+        + [cfg.w2_du_pu * p.v_peak] * 2
+    )
     du_h = np.full(2, cfg.w2_du_pu * p.v_peak)
     L2 = np.zeros(nom.n)
     grid = (-1.0, 0.0, 1.0)
@@ -212,8 +215,10 @@ class MicrogridTubeController:
         self.N = N = int(cfg.horizon)
         v_lim = cfg.v_max_pu * p.v_peak
         i_lim = cfg.i_max_pu * p.i_peak
-        x_box = Box(np.array([-v_lim, -v_lim, -i_lim, -i_lim, -np.inf, -np.inf]),
-                    np.array([v_lim, v_lim, i_lim, i_lim, np.inf, np.inf]))
+        x_box = Box(
+            np.array([-v_lim, -v_lim, -i_lim, -i_lim, -np.inf, -np.inf]),
+            np.array([v_lim, v_lim, i_lim, i_lim, np.inf, np.inf]),
+        )
         self.u_set = input_polygon(p.u_max, int(cfg.u_polygon_sides))
         self.L2 = parametric_envelope_bound(p, cfg)
         if kind == "mpc":
@@ -232,8 +237,15 @@ class MicrogridTubeController:
             eps_abs=cfg.eps,
             eps_rel=cfg.eps,
         )
-        self.mpc = TubeMPC(LTIModel(m.A, m.B, m.E, m.C), Constraints(x=x_box, u=self.u_set),
-                           disturbance, N=N, Q=Q, R=R, options=opts)
+        self.mpc = TubeMPC(
+            LTIModel(m.A, m.B, m.E, m.C),
+            Constraints(x=x_box, u=self.u_set),
+            disturbance,
+            N=N,
+            Q=Q,
+            R=R,
+            options=opts,
+        )
         self.reset()
 
     def reset(self) -> None:
@@ -247,10 +259,14 @@ class MicrogridTubeController:
         N = self.N
         p = np.empty((N + 1, 2))
         p[0] = i_o
-        use_gp = (self.kind == "lrmpc" and estimate is not None and estimate.valid
-                  and estimate.mean.shape[0] >= N + 1)
+        use_gp = (
+            self.kind == "lrmpc"
+            and estimate is not None
+            and estimate.valid
+            and estimate.mean.shape[0] >= N + 1
+        )
         if use_gp:
-            p[1:] = estimate.mean[1:N + 1]
+            p[1:] = estimate.mean[1 : N + 1]
         else:
             p[1:] = i_o
         return p, use_gp
@@ -258,7 +274,7 @@ class MicrogridTubeController:
     def _learned_halfwidths(self, estimate) -> np.ndarray:
         """Half-widths of W-hat_1(k), eq. (distsethat): chi-square radius + Delta mu."""
         c = self.config
-        radius = np.max(estimate.radius[1:self.N + 1], axis=0)
+        radius = np.max(estimate.radius[1 : self.N + 1], axis=0)
         dmu = estimate.dmu_revision if c.lrmpc_use_revision_dmu else estimate.dmu
         # W-hat_1 is never taken larger than the worst-case W_1 of rmpc (it is a learned
         # subset of the same design envelope), nor smaller than the floor.
@@ -287,8 +303,15 @@ class MicrogridTubeController:
         res = self.mpc.step(z, r_eff, w_seq, halfwidths)
         u = np.asarray(res.u, dtype=float)
         self._u_prev = u
-        margins = {name: float(res.margins_x[i]) for i, name in enumerate(STATE_ROWS)
-                   if i < len(res.margins_x)} if self.mpc.tube else {}
+        margins = (
+            {
+                name: float(res.margins_x[i])
+                for i, name in enumerate(STATE_ROWS)
+                if i < len(res.margins_x)
+            }
+            if self.mpc.tube
+            else {}
+        )
         if self.mpc.tube and len(res.margins_u):
             margins["u"] = float(np.max(res.margins_u))
         extra = {

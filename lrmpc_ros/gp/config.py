@@ -235,20 +235,30 @@ class GPConfig:
         s(self, "n_restarts", _int("n_restarts", self.n_restarts, lo=0))
         s(self, "max_iter", _int("max_iter", self.max_iter, lo=1))
         s(self, "seed", _int("seed", self.seed, lo=0))
-        s(self, "bad_sample_policy", _choice("bad_sample_policy", self.bad_sample_policy,
-                                             BAD_SAMPLE_POLICIES))
+        s(
+            self,
+            "bad_sample_policy",
+            _choice("bad_sample_policy", self.bad_sample_policy, BAD_SAMPLE_POLICIES),
+        )
         s(self, "max_abs", _pos("max_abs", self.max_abs))
         if self.dmu_window is not None:
             s(self, "dmu_window", _int("dmu_window", self.dmu_window, lo=1))
         if self.min_valid_samples is not None:
-            s(self, "min_valid_samples",
-              _int("min_valid_samples", self.min_valid_samples, lo=1, hi=self.window))
+            s(
+                self,
+                "min_valid_samples",
+                _int("min_valid_samples", self.min_valid_samples, lo=1, hi=self.window),
+            )
         try:
             pm = tuple(float(x) for x in self.prior_mean)
         except (TypeError, ValueError):
-            raise ValueError(f"prior_mean must be a pair of numbers, got {self.prior_mean!r}") from None
+            raise ValueError(
+                f"prior_mean must be a pair of numbers, got {self.prior_mean!r}"
+            ) from None
         if len(pm) != 2 or not all(math.isfinite(x) for x in pm):
-            raise ValueError(f"prior_mean must be two finite numbers (d, q), got {self.prior_mean!r}")
+            raise ValueError(
+                f"prior_mean must be two finite numbers (d, q), got {self.prior_mean!r}"
+            )
         s(self, "prior_mean", pm)
         if self.changepoint_sigma is not None:
             s(self, "changepoint_sigma", _pos("changepoint_sigma", self.changepoint_sigma))
@@ -261,7 +271,9 @@ class GPConfig:
 
     @property
     def n_min_fit(self) -> int:
-        return min(self.window, self.n_fit) if self.min_fit_samples is None else self.min_fit_samples
+        return (
+            min(self.window, self.n_fit) if self.min_fit_samples is None else self.min_fit_samples
+        )
 
     @property
     def n_dmu(self) -> int:

@@ -51,8 +51,9 @@ _AXES = 2
 
 
 def kernel_from_config(cfg: GPConfig):
-    return make_kernel(cfg.kernel, orders=cfg.harmonic_orders, f0=cfg.f0, Ts=cfg.Ts,
-                       envelope=cfg.envelope)
+    return make_kernel(
+        cfg.kernel, orders=cfg.harmonic_orders, f0=cfg.f0, Ts=cfg.Ts, envelope=cfg.envelope
+    )
 
 
 @dataclass(frozen=True)
@@ -206,8 +207,9 @@ def _build_tables(cfg: GPConfig, kernel, thetas, q: float) -> _Tables:
     hyper = []
     for a in range(_AXES):
         th = np.asarray(thetas[a], dtype=float)
-        Wa, va = gp_weights(kernel, th[:-1], float(th[-1]), t_train, t_test, cfg.mean,
-                            cfg.noisy_prediction)
+        Wa, va = gp_weights(
+            kernel, th[:-1], float(th[-1]), t_train, t_test, cfg.mean, cfg.noisy_prediction
+        )
         if not (np.isfinite(Wa).all() and np.isfinite(va).all()):
             raise LinAlgError("non-finite predictive weights")
         W[a], var[:, a] = Wa, va
@@ -219,8 +221,15 @@ def _build_tables(cfg: GPConfig, kernel, thetas, q: float) -> _Tables:
         hyper.append(GPHyperparameters(kernel.name, names, tuple(float(x) for x in th)))
     radius = np.sqrt(q * var)
     thetas = tuple(_readonly(np.array(t, dtype=float)) for t in thetas)
-    return _Tables(thetas, _readonly(W), _readonly(var), _readonly(radius),
-                   _readonly(prior_var), tuple(hyper), None if P is None else _readonly(P))
+    return _Tables(
+        thetas,
+        _readonly(W),
+        _readonly(var),
+        _readonly(radius),
+        _readonly(prior_var),
+        tuple(hyper),
+        None if P is None else _readonly(P),
+    )
 
 
 @dataclass(frozen=True)
@@ -263,10 +272,10 @@ def _fit_datasets(cfg: GPConfig, y: np.ndarray, mask: np.ndarray) -> list[list |
         cols, parts, count = [], [], 0
         for j in range(nc):
             s = first + j * lc
-            sel = mask[s:s + lc, a]
+            sel = mask[s : s + lc, a]
             cnt = int(np.count_nonzero(sel))
             if cnt == lc:
-                cols.append(_centre(cfg, y[s:s + lc, a]))
+                cols.append(_centre(cfg, y[s : s + lc, a]))
                 count += cnt
             elif cnt >= 2:
                 idx = np.flatnonzero(sel)
@@ -294,10 +303,16 @@ def run_fit_job(job: _FitJob) -> _FitResult:
         if cfg.share_hyperparameters:
             ds = [d for axis_ds in data if axis_ds is not None for d in axis_ds]
             if ds:
-                out = fit_hyperparameters(kernel, ds, thetas[0], bounds,
-                                          n_restarts=cfg.n_restarts,
-                                          seed=[cfg.seed, job.fit_index, 2],
-                                          max_iter=cfg.max_iter, restricted=restricted)
+                out = fit_hyperparameters(
+                    kernel,
+                    ds,
+                    thetas[0],
+                    bounds,
+                    n_restarts=cfg.n_restarts,
+                    seed=[cfg.seed, job.fit_index, 2],
+                    max_iter=cfg.max_iter,
+                    restricted=restricted,
+                )
                 if not out.success:
                     notes.append(f"shared: {out.message}")
                 for a in range(_AXES):
@@ -311,28 +326,53 @@ def run_fit_job(job: _FitJob) -> _FitResult:
                 if data[a] is None:
                     continue
                 attempted[a] = True
-                out = fit_hyperparameters(kernel, data[a], thetas[a], bounds,
-                                          n_restarts=cfg.n_restarts,
-                                          seed=[cfg.seed, job.fit_index, a],
-                                          max_iter=cfg.max_iter, restricted=restricted)
+                out = fit_hyperparameters(
+                    kernel,
+                    data[a],
+                    thetas[a],
+                    bounds,
+                    n_restarts=cfg.n_restarts,
+                    seed=[cfg.seed, job.fit_index, a],
+                    max_iter=cfg.max_iter,
+                    restricted=restricted,
+                )
                 success[a], nlml[a] = out.success, out.nlml
                 if out.success:
                     thetas[a] = out.theta
                 else:
                     notes.append(f"{'dq'[a]}: {out.message}")
         if not any(success):
-            return _FitResult(tuple(job.thetas), tuple(attempted), (False, False),
-                              tuple(nlml), None, "fit failed: " + "; ".join(notes))
+            return _FitResult(
+                tuple(job.thetas),
+                tuple(attempted),
+                (False, False),
+                tuple(nlml),
+                None,
+                "fit failed: " + "; ".join(notes),
+            )
         try:
             tables = _build_tables(cfg, kernel, thetas, job.q)
         except (LinAlgError, ValueError, FloatingPointError) as exc:
-            return _FitResult(tuple(job.thetas), tuple(attempted), (False, False),
-                              tuple(nlml), None, f"tables: {exc}")
-        return _FitResult(tuple(thetas), tuple(attempted), tuple(success), tuple(nlml), tables,
-                          "; ".join(notes))
+            return _FitResult(
+                tuple(job.thetas),
+                tuple(attempted),
+                (False, False),
+                tuple(nlml),
+                None,
+                f"tables: {exc}",
+            )
+        return _FitResult(
+            tuple(thetas), tuple(attempted), tuple(success), tuple(nlml), tables, "; ".join(notes)
+        )
     except Exception as exc:  # noqa: BLE001 - a worker never takes the control loop down
-        return _FitResult(tuple(job.thetas), (True, True), (False, False),
-                          (math.nan, math.nan), None, f"{type(exc).__name__}: {exc}")
+        return _FitResult(
+            tuple(job.thetas),
+            (True, True),
+            (False, False),
+            (math.nan, math.nan),
+            None,
+            f"{type(exc).__name__}: {exc}",
+        )
 
 
 def _warmup() -> int:
@@ -401,8 +441,9 @@ class GPLoadEstimator:
         self._executor: Executor | None = None
         if cfg.refit_mode == "process" and cfg.refit_interval > 0:
             ctx = multiprocessing.get_context("spawn")
-            self._executor = ProcessPoolExecutor(max_workers=1, mp_context=ctx,
-                                                 initializer=_worker_init)
+            self._executor = ProcessPoolExecutor(
+                max_workers=1, mp_context=ctx, initializer=_worker_init
+            )
             try:
                 self._executor.submit(_warmup).result()  # start the worker now, not mid-run
             except Exception as exc:
@@ -596,8 +637,14 @@ class GPLoadEstimator:
         counts = np.count_nonzero(self._m2[s:e], axis=0)
         if int(counts.max()) < cfg.n_min_fit:
             return
-        job = _FitJob(cfg, self._q, self._y2[s:e].copy(),
-                      self._m2[s:e].copy(), self._tables.thetas, self._fit_index)
+        job = _FitJob(
+            cfg,
+            self._q,
+            self._y2[s:e].copy(),
+            self._m2[s:e].copy(),
+            self._tables.thetas,
+            self._fit_index,
+        )
         self._fit_index += 1
         self._next_fit_k = k + cfg.refit_interval
         pending = _Pending(adopt_k=k + cfg.refit_latency, started_k=k)
@@ -635,8 +682,13 @@ class GPLoadEstimator:
             return
         if res.message:
             self.last_error = f"refit: {res.message}"
-        for arr in (res.tables.W, res.tables.var, res.tables.radius, res.tables.prior_var,
-                    res.tables.P):
+        for arr in (
+            res.tables.W,
+            res.tables.var,
+            res.tables.radius,
+            res.tables.prior_var,
+            res.tables.P,
+        ):
             if arr is not None:
                 arr.flags.writeable = False  # (arrays unpickled from a worker process)
         self._tables = res.tables
@@ -690,9 +742,15 @@ class GPLoadEstimator:
                 if not ok and idx.shape[0] > 0:
                     th = tb.thetas[a]
                     try:
-                        Wa, va = gp_weights(self._kernel, th[:-1], float(th[-1]), idx - (n - 1),
-                                            self._offsets, self.config.mean,
-                                            self.config.noisy_prediction)
+                        Wa, va = gp_weights(
+                            self._kernel,
+                            th[:-1],
+                            float(th[-1]),
+                            idx - (n - 1),
+                            self._offsets,
+                            self.config.mean,
+                            self.config.noisy_prediction,
+                        )
                         ya = Y[idx, a]
                         ref = ya[-1] if self._shift else 0.0
                         mean[:, a] = ref + Wa @ (ya - ref)
@@ -727,14 +785,41 @@ class GPLoadEstimator:
         mx = ring.max(axis=0)
         dmu, rev, resid = _readonly(mx[0:2]), _readonly(mx[2:4]), _readonly(mx[4:6])
         nmin = self.config.n_min_valid
-        valid = ((not stale) and n_samples[0] >= nmin and n_samples[1] >= nmin
-                 and (self._fitted or self.config.refit_interval == 0))
-        return GPPrediction(k, mean, var, radius, dmu, rev, resid, self._innovation, valid,
-                            stale, self._fitted, self._fit_failed, bad, fast, n_samples,
-                            self._fit_count, tb.hyper)
+        valid = (
+            (not stale)
+            and n_samples[0] >= nmin
+            and n_samples[1] >= nmin
+            and (self._fitted or self.config.refit_interval == 0)
+        )
+        return GPPrediction(
+            k,
+            mean,
+            var,
+            radius,
+            dmu,
+            rev,
+            resid,
+            self._innovation,
+            valid,
+            stale,
+            self._fitted,
+            self._fit_failed,
+            bad,
+            fast,
+            n_samples,
+            self._fit_count,
+            tb.hyper,
+        )
 
-    def _downdate(self, a: int, idx: np.ndarray, ya: np.ndarray, ma: np.ndarray,
-                  mean: np.ndarray, var: np.ndarray) -> bool:
+    def _downdate(
+        self,
+        a: int,
+        idx: np.ndarray,
+        ya: np.ndarray,
+        ma: np.ndarray,
+        mean: np.ndarray,
+        var: np.ndarray,
+    ) -> bool:
         """Axis ``a`` with a few missing samples from the precomputed tables (exact)."""
         tb = self._tables
         J = np.flatnonzero(~ma)
@@ -773,9 +858,25 @@ class GPLoadEstimator:
         var = _readonly(np.tile(tb.prior_var, (H, 1)))
         radius = _readonly(np.sqrt(self._q * var))
         zeros = _readonly(np.zeros(_AXES))
-        return GPPrediction(self._k_last, mean, var, radius, zeros, zeros, zeros, zeros,
-                            False, True, self._fitted, self._fit_failed, bad, False, (0, 0),
-                            self._fit_count, tb.hyper)
+        return GPPrediction(
+            self._k_last,
+            mean,
+            var,
+            radius,
+            zeros,
+            zeros,
+            zeros,
+            zeros,
+            False,
+            True,
+            self._fitted,
+            self._fit_failed,
+            bad,
+            False,
+            (0, 0),
+            self._fit_count,
+            tb.hyper,
+        )
 
     def _fallback_prediction(self) -> GPPrediction:
         try:
@@ -786,5 +887,22 @@ class GPLoadEstimator:
             H = self.config.horizon
             z = _readonly(np.zeros((H, _AXES)))
             zz = _readonly(np.zeros(_AXES))
-            return GPPrediction(None, z, z, z, zz, zz, zz, zz, False, True, False, True, True,
-                                False, (0, 0), 0, self._initial_tables.hyper)
+            return GPPrediction(
+                None,
+                z,
+                z,
+                z,
+                zz,
+                zz,
+                zz,
+                zz,
+                False,
+                True,
+                False,
+                True,
+                True,
+                False,
+                (0, 0),
+                0,
+                self._initial_tables.hyper,
+            )

@@ -391,7 +391,8 @@ def fit_hyperparameters(
         if f < best_f:
             best_x, best_f, msg = np.clip(res.x, lo, hi), f, str(res.message)
     if best_x is None:
-        return FitOutcome(np.asarray(theta0, dtype=float).copy(), math.inf, False, 0,
-                          msg or "no start succeeded")
+        return FitOutcome(
+            np.asarray(theta0, dtype=float).copy(), math.inf, False, 0, msg or "no start succeeded"
+        )
     theta = np.clip(np.exp(best_x), bounds[:, 0], bounds[:, 1])  # exp(log(b)) may miss b by 1 ulp
     return FitOutcome(theta, best_f, True, n_ok, msg)

@@ -77,9 +77,14 @@ def switching_scenario(
     if segments is None:
         segments = (
             LoadSegment(0.0),
-            LoadSegment(0.5 * n_steps * Ts, i1=560.0, phi1=-math.acos(0.85),
-                        harmonics={h: (r * 460.0 * 1.3 / 560.0, p)
-                                   for h, (r, p) in DEFAULT_HARMONICS.items()}),
+            LoadSegment(
+                0.5 * n_steps * Ts,
+                i1=560.0,
+                phi1=-math.acos(0.85),
+                harmonics={
+                    h: (r * 460.0 * 1.3 / 560.0, p) for h, (r, p) in DEFAULT_HARMONICS.items()
+                },
+            ),
         )
     t = np.arange(n_steps) * Ts
     clean = np.zeros((n_steps, 2))

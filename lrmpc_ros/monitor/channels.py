@@ -34,7 +34,7 @@ def plan(names: Sequence[str]) -> list[tuple[str, int, tuple[int, ...] | None]]:
         j = i
         shape: list[int] | None = None
         while j < n and key[j].startswith(base + "[") and key[j].endswith("]"):
-            inner = key[j][len(base) + 1: -1]
+            inner = key[j][len(base) + 1 : -1]
             try:
                 idx = [int(s) for s in inner.split(",")] if inner else []
             except ValueError:
@@ -67,7 +67,7 @@ def decode(names: Sequence[str], values) -> dict[str, np.ndarray | float]:
             size = int(np.prod(shape)) if shape else 1
             if start + size > v.size:
                 continue
-            out[key] = v[start:start + size].reshape(shape)
+            out[key] = v[start : start + size].reshape(shape)
     return out
 
 

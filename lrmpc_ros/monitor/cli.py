@@ -50,9 +50,12 @@ def build_parser() -> argparse.ArgumentParser:
     from lrmpc_ros.monitor import dashboard, echo, hz, record
     from lrmpc_ros.monitor.graph import add_connection_arguments
 
-    p = argparse.ArgumentParser(prog="lrmpc-monitor", description=__doc__.split("\n")[0].replace("``", ""),
-                                formatter_class=argparse.RawDescriptionHelpFormatter,
-                                epilog="\n".join(__doc__.split("\n")[2:9]))
+    p = argparse.ArgumentParser(
+        prog="lrmpc-monitor",
+        description=__doc__.split("\n")[0].replace("``", ""),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="\n".join(__doc__.split("\n")[2:9]),
+    )
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     def cmd(name: str, help_text: str):
@@ -60,17 +63,31 @@ def build_parser() -> argparse.ArgumentParser:
         add_connection_arguments(sp)
         return sp
 
-    for name, text in (("list", "every topic with its type, publisher and subscriber counts"),
-                       ("nodes", "every node with its publisher, subscriber, service counts")):
+    for name, text in (
+        ("list", "every topic with its type, publisher and subscriber counts"),
+        ("nodes", "every node with its publisher, subscriber, service counts"),
+    ):
         sp = cmd(name, text)
-        sp.add_argument("-v", "--verbose", action="store_true",
-                        help="also the nodes of each topic / the topics of each node")
-        sp.add_argument("-a", "--all", action="store_true",
-                        help="include hidden topics and nodes (names starting with _)")
+        sp.add_argument(
+            "-v",
+            "--verbose",
+            action="store_true",
+            help="also the nodes of each topic / the topics of each node",
+        )
+        sp.add_argument(
+            "-a",
+            "--all",
+            action="store_true",
+            help="include hidden topics and nodes (names starting with _)",
+        )
         sp.add_argument("--json", action="store_true", help="machine-readable output")
-        sp.add_argument("--wait", type=float, default=2.0,
-                        help="seconds of discovery at least (up to 5 s while nothing is "
-                        "found; there is no ros2 daemon that would remember the graph)")
+        sp.add_argument(
+            "--wait",
+            type=float,
+            default=2.0,
+            help="seconds of discovery at least (up to 5 s while nothing is "
+            "found; there is no ros2 daemon that would remember the graph)",
+        )
         sp.set_defaults(func=_cmd_list if name == "list" else _cmd_nodes)
     sp = cmd("echo", "print the messages of a topic (YAML-like, or CSV)")
     echo.add_arguments(sp)
@@ -90,14 +107,18 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.domain_id is not None and not 0 <= args.domain_id <= 232:
-        print(f"lrmpc-monitor: --domain-id must be in 0..232, got {args.domain_id}",
-              file=sys.stderr)
+        print(
+            f"lrmpc-monitor: --domain-id must be in 0..232, got {args.domain_id}", file=sys.stderr
+        )
         return 2
     try:
         import rclpy  # noqa: F401
     except ImportError as exc:
-        print(f"lrmpc-monitor: rclpy is not importable ({exc}); run `make venv` or source a "
-              "ROS 2 Jazzy install", file=sys.stderr)
+        print(
+            f"lrmpc-monitor: rclpy is not importable ({exc}); run `make venv` or source a "
+            "ROS 2 Jazzy install",
+            file=sys.stderr,
+        )
         return 2
     try:
         return int(args.func(args) or 0)

@@ -43,8 +43,15 @@ STATE_ORDER = ("v_d", "v_q", "i_fd", "i_fq", "u")
 
 FRAME_SEPARATOR = "-" * 78  # between frames when the output is not a terminal
 LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
-ANSI = {"OK": "\x1b[32m", "WARN": "\x1b[33m", "ERROR": "\x1b[31m", "STALE": "\x1b[90m",
-        "dim": "\x1b[90m", "bold": "\x1b[1m", "reset": "\x1b[0m"}
+ANSI = {
+    "OK": "\x1b[32m",
+    "WARN": "\x1b[33m",
+    "ERROR": "\x1b[31m",
+    "STALE": "\x1b[90m",
+    "dim": "\x1b[90m",
+    "bold": "\x1b[1m",
+    "reset": "\x1b[0m",
+}
 
 
 class Ring:
@@ -59,16 +66,16 @@ class Ring:
         rows = np.atleast_2d(rows)
         m = rows.shape[0]
         if m >= self.capacity:
-            self.buf[:] = rows[-self.capacity:]
+            self.buf[:] = rows[-self.capacity :]
             self.n += m
             # keep the ring consistent: the next write position is n % capacity
             self.buf = np.roll(self.buf, self.n % self.capacity, axis=0)
             return
         i = self.n % self.capacity
         first = min(m, self.capacity - i)
-        self.buf[i:i + first] = rows[:first]
+        self.buf[i : i + first] = rows[:first]
         if first < m:
-            self.buf[:m - first] = rows[first:]
+            self.buf[: m - first] = rows[first:]
         self.n += m
 
     def __len__(self) -> int:
@@ -184,8 +191,9 @@ class DashboardState:
             c, s = math.cos(theta), math.sin(theta)
             alpha, beta = c * vd - s * vq, s * vd + c * vq
             r3 = math.sqrt(3.0) / 2.0
-            d.meas_abc.extend(np.array([[alpha, -0.5 * alpha + r3 * beta,
-                                         -0.5 * alpha - r3 * beta]]))
+            d.meas_abc.extend(
+                np.array([[alpha, -0.5 * alpha + r3 * beta, -0.5 * alpha - r3 * beta]])
+            )
 
     def on_reference(self, dg: str, names: Sequence[str], values, wall: float) -> None:
         d = self.dg(dg)
@@ -210,14 +218,17 @@ class DashboardState:
                 d.status_counts[code] += 1
             if "solve_time_us" in r:
                 d.solve_us.append(float(r["solve_time_us"]))
-            for key, attr in (("r", "ref_status"), ("gp_mean", "gp_mean"),
-                              ("gp_radius", "gp_radius")):
+            for key, attr in (
+                ("r", "ref_status"),
+                ("gp_mean", "gp_mean"),
+                ("gp_radius", "gp_radius"),
+            ):
                 a = r.get(key)
                 if isinstance(a, np.ndarray) and a.size >= 2:
                     setattr(d, attr, np.asarray(a, dtype=float).reshape(-1)[:2].copy())
             for key, val in r.items():
                 if key.startswith("margin.") and not isinstance(val, np.ndarray):
-                    d.margins[key[len("margin."):]] = float(val)
+                    d.margins[key[len("margin.") :]] = float(val)
 
     def on_truth(self, dg: str, names: Sequence[str], values, wall: float) -> None:
         """A plant_truth row or block: the fine abc samples (``v_abc``: (3, substeps))."""
@@ -263,8 +274,9 @@ def _exact_window(f0: float, fs: float, min_cycles: int) -> tuple[int, int] | No
     return m, n
 
 
-def running_thd(d: DGState, f0: float, min_cycles: int = 3, max_order: int = 50
-                ) -> tuple[float | None, str]:
+def running_thd(
+    d: DGState, f0: float, min_cycles: int = 3, max_order: int = 50
+) -> tuple[float | None, str]:
     """(THD [%] mean of the three phases, where it came from) over the latest window."""
     from plant_sim_node import metrics
 
@@ -335,8 +347,9 @@ def _paint(text: str, style: str, color: bool) -> str:
     return f"{ANSI[style]}{text}{ANSI['reset']}" if color and style in ANSI else text
 
 
-def render(state: DashboardState, color: bool = False, title: str = "lrmpc-monitor dashboard"
-           ) -> str:
+def render(
+    state: DashboardState, color: bool = False, title: str = "lrmpc-monitor dashboard"
+) -> str:
     """One frame of the dashboard as text (``color``: with ANSI colours)."""
     now = state.now
     L: list[str] = []
@@ -356,45 +369,75 @@ def render(state: DashboardState, color: bool = False, title: str = "lrmpc-monit
         L.append("waiting for /<dg>/measurement, /<dg>/controller_status or /<dg>/plant_truth ...")
     else:
         L.append("")
-        L.append(_paint(f"{'VOLTAGE':<8}{'v_d [V]':>10}{'v_d* [V]':>10}{'v_q [V]':>10}"
-                        f"{'v_q* [V]':>10}{'THD [%]':>9}  {'(window)':<22}{'last msg':>9}",
-                        "bold", color))
+        L.append(
+            _paint(
+                f"{'VOLTAGE':<8}{'v_d [V]':>10}{'v_d* [V]':>10}{'v_q [V]':>10}"
+                f"{'v_q* [V]':>10}{'THD [%]':>9}  {'(window)':<22}{'last msg':>9}",
+                "bold",
+                color,
+            )
+        )
         for d in dgs:
             ref = d.ref_status if d.ref_status is not None else d.ref_topic
             thd, src = running_thd(d, state.f0, state.thd_cycles, state.max_order)
-            last = max((t for t in (d.last_meas, d.last_status, d.last_truth) if t is not None),
-                       default=None)
+            last = max(
+                (t for t in (d.last_meas, d.last_status, d.last_truth) if t is not None),
+                default=None,
+            )
             stale = last is None or now - last > state.stale_s
             age = _paint(f"{_age(now, last):>9}", "STALE" if stale else "OK", color)
-            L.append(f"{d.name:<8}{_f(None if d.v_dq is None else d.v_dq[0], width=10)}"
-                     f"{_f(None if ref is None else ref[0], width=10)}"
-                     f"{_f(None if d.v_dq is None else d.v_dq[1], width=10)}"
-                     f"{_f(None if ref is None else ref[1], width=10)}"
-                     f"{_f(thd, width=9)}  {'(' + src + ')':<22}{age}")
+            L.append(
+                f"{d.name:<8}{_f(None if d.v_dq is None else d.v_dq[0], width=10)}"
+                f"{_f(None if ref is None else ref[0], width=10)}"
+                f"{_f(None if d.v_dq is None else d.v_dq[1], width=10)}"
+                f"{_f(None if ref is None else ref[1], width=10)}"
+                f"{_f(thd, width=9)}  {'(' + src + ')':<22}{age}"
+            )
         L.append("")
-        L.append(_paint(f"{'POWER':<8}{'P [kW]':>10}{'Q [kvar]':>10}{'f [Hz]':>10}"
-                        f"{'i_od [A]':>10}{'i_oq [A]':>10}", "bold", color))
+        L.append(
+            _paint(
+                f"{'POWER':<8}{'P [kW]':>10}{'Q [kvar]':>10}{'f [Hz]':>10}"
+                f"{'i_od [A]':>10}{'i_oq [A]':>10}",
+                "bold",
+                color,
+            )
+        )
         for d in dgs:
             p, q = _pq(d, state.f0)
             f = d.omega / (2 * math.pi) if d.omega is not None else None
-            L.append(f"{d.name:<8}{_f(None if p is None else p / 1e3, '{:.2f}', 10)}"
-                     f"{_f(None if q is None else q / 1e3, '{:.2f}', 10)}"
-                     f"{_f(f, '{:.3f}', 10)}"
-                     f"{_f(None if d.i_o is None else d.i_o[0], '{:.2f}', 10)}"
-                     f"{_f(None if d.i_o is None else d.i_o[1], '{:.2f}', 10)}")
+            L.append(
+                f"{d.name:<8}{_f(None if p is None else p / 1e3, '{:.2f}', 10)}"
+                f"{_f(None if q is None else q / 1e3, '{:.2f}', 10)}"
+                f"{_f(f, '{:.3f}', 10)}"
+                f"{_f(None if d.i_o is None else d.i_o[0], '{:.2f}', 10)}"
+                f"{_f(None if d.i_o is None else d.i_o[1], '{:.2f}', 10)}"
+            )
         L.append("")
-        L.append(_paint(f"{'GP':<8}{'i_od [A]':>10}{'band [A]':>10}{'i_oq [A]':>10}"
-                        f"{'band [A]':>10}   (mean predicted for the step, 95 % band width)",
-                        "bold", color))
+        L.append(
+            _paint(
+                f"{'GP':<8}{'i_od [A]':>10}{'band [A]':>10}{'i_oq [A]':>10}"
+                f"{'band [A]':>10}   (mean predicted for the step, 95 % band width)",
+                "bold",
+                color,
+            )
+        )
         for d in dgs:
             mu, rad = d.gp_mean, d.gp_radius
-            L.append(f"{d.name:<8}{_f(None if mu is None else float(mu[0]), '{:.2f}', 10)}"
-                     f"{_f(None if rad is None else 2 * float(rad[0]), '{:.2f}', 10)}"
-                     f"{_f(None if mu is None else float(mu[1]), '{:.2f}', 10)}"
-                     f"{_f(None if rad is None else 2 * float(rad[1]), '{:.2f}', 10)}")
+            L.append(
+                f"{d.name:<8}{_f(None if mu is None else float(mu[0]), '{:.2f}', 10)}"
+                f"{_f(None if rad is None else 2 * float(rad[0]), '{:.2f}', 10)}"
+                f"{_f(None if mu is None else float(mu[1]), '{:.2f}', 10)}"
+                f"{_f(None if rad is None else 2 * float(rad[1]), '{:.2f}', 10)}"
+            )
         L.append("")
-        L.append(_paint(f"{'CONTROL':<8}{'status':>10}{'step us':>10}{'p99 us':>10}"
-                        f"{'fallbacks':>10}{'missed':>8}{'steps':>9}", "bold", color))
+        L.append(
+            _paint(
+                f"{'CONTROL':<8}{'status':>10}{'step us':>10}{'p99 us':>10}"
+                f"{'fallbacks':>10}{'missed':>8}{'steps':>9}",
+                "bold",
+                color,
+            )
+        )
         for d in dgs:
             med, p99 = _median_p99(d.solve_us)
             fb = sum(n for c, n in d.status_counts.items() if c in FALLBACK_CODES)
@@ -404,17 +447,22 @@ def render(state: DashboardState, color: bool = False, title: str = "lrmpc-monit
             if d.status in FALLBACK_CODES:
                 st = _paint(st, "WARN", color)
             fbt = _paint(f"{fb:>10}", "WARN", color) if fb else f"{fb:>10}"
-            L.append(f"{d.name:<8}{st}{_f(med, '{:.1f}', 10)}{_f(p99, '{:.1f}', 10)}"
-                     f"{fbt}{missed:>8}{d.steps:>9}")
-        names = sorted({m for d in dgs for m in d.margins},
-                       key=lambda m: (STATE_ORDER.index(m) if m in STATE_ORDER else 99, m))
+            L.append(
+                f"{d.name:<8}{st}{_f(med, '{:.1f}', 10)}{_f(p99, '{:.1f}', 10)}"
+                f"{fbt}{missed:>8}{d.steps:>9}"
+            )
+        names = sorted(
+            {m for d in dgs for m in d.margins},
+            key=lambda m: (STATE_ORDER.index(m) if m in STATE_ORDER else 99, m),
+        )
         if names:
             L.append("")
             hdr = "".join(f"{m + ' [' + U.unit_of('margin.' + m) + ']':>11}" for m in names)
             L.append(_paint(f"{'MARGINS':<8}{hdr}   (tube tightening)", "bold", color))
             for d in dgs:
-                L.append(f"{d.name:<8}" + "".join(_f(d.margins.get(m), '{:.3f}', 11)
-                                                 for m in names))
+                L.append(
+                    f"{d.name:<8}" + "".join(_f(d.margins.get(m), "{:.3f}", 11) for m in names)
+                )
     if state.nodes:
         L.append("")
         L.append(_paint("NODES (/diagnostics)", "bold", color))
@@ -425,26 +473,36 @@ def render(state: DashboardState, color: bool = False, title: str = "lrmpc-monit
             stale = now - ns.wall > max(3.0, 3 * state.stale_s)
             if stale:
                 lvl = "STALE"
-            L.append(f"  {_paint(f'{lvl:<5}', lvl, color)} {name:<{w}}  {ns.message[:80]:<40}"
-                     f"  {_age(now, ns.wall):>7}")
+            L.append(
+                f"  {_paint(f'{lvl:<5}', lvl, color)} {name:<{w}}  {ns.message[:80]:<40}"
+                f"  {_age(now, ns.wall):>7}"
+            )
     return "\n".join(L)
 
 
 # ------------------------------------------------------------------------------------
 # the live loop
 # ------------------------------------------------------------------------------------
-_DG_TOPIC = re.compile(r"^/(?P<dg>[A-Za-z0-9_]+)/(?P<kind>measurement|controller_status|"
-                       r"plant_truth|reference)$")
+_DG_TOPIC = re.compile(
+    r"^/(?P<dg>[A-Za-z0-9_]+)/(?P<kind>measurement|controller_status|"
+    r"plant_truth|reference)$"
+)
 
 
 def add_arguments(p) -> None:
     p.add_argument("--rate", type=float, default=4.0, help="frames per second")
     p.add_argument("--f0", type=float, default=60.0, help="fundamental frequency [Hz]")
     p.add_argument("--cycles", type=int, default=3, help="THD over at least this many cycles")
-    p.add_argument("--no-truth", action="store_true",
-                   help="do not subscribe to plant_truth (less traffic; THD from measurement)")
-    p.add_argument("--once", action="store_true",
-                   help="collect for --wait seconds, print one frame (no ANSI) and exit")
+    p.add_argument(
+        "--no-truth",
+        action="store_true",
+        help="do not subscribe to plant_truth (less traffic; THD from measurement)",
+    )
+    p.add_argument(
+        "--once",
+        action="store_true",
+        help="collect for --wait seconds, print one frame (no ANSI) and exit",
+    )
     p.add_argument("--wait", type=float, default=3.0, help="seconds to collect with --once")
     p.add_argument("--no-color", action="store_true")
 
@@ -473,12 +531,16 @@ class LiveDashboard:
                 continue  # no publisher yet: its QoS is unknown, look again next scan
             if name == "/diagnostics" and "diagnostic_msgs/msg/DiagnosticArray" in types:
                 self.subs[name] = node.create_subscription(
-                    DiagnosticArray, name, self._on_diag,
-                    G.adapted_qos(node, name, depth=50, durability="volatile"))
+                    DiagnosticArray,
+                    name,
+                    self._on_diag,
+                    G.adapted_qos(node, name, depth=50, durability="volatile"),
+                )
                 continue
             if name == "/clock" and "rosgraph_msgs/msg/Clock" in types:
                 self.subs[name] = node.create_subscription(
-                    Clock, name, self._on_clock, G.adapted_qos(node, name, 1, "volatile"))
+                    Clock, name, self._on_clock, G.adapted_qos(node, name, 1, "volatile")
+                )
                 continue
             m = _DG_TOPIC.match(name)
             if not m or "sensor_msgs/msg/JointState" not in types:
@@ -486,15 +548,20 @@ class LiveDashboard:
             kind, dg = m.group("kind"), m.group("dg")
             if kind == "plant_truth" and not self.truth:
                 continue
-            handler = {"measurement": self.state.on_measurement,
-                       "controller_status": self.state.on_status,
-                       "plant_truth": self.state.on_truth,
-                       "reference": self.state.on_reference}[kind]
+            handler = {
+                "measurement": self.state.on_measurement,
+                "controller_status": self.state.on_status,
+                "plant_truth": self.state.on_truth,
+                "reference": self.state.on_reference,
+            }[kind]
             # transient-local where the publishers are: joining mid-run, the history the
             # project's writers keep fills the THD window and the counters at once
             self.subs[name] = node.create_subscription(
-                JointState, name, self._joint(handler, dg),
-                G.adapted_qos(node, name, depth=200, durability="auto"))
+                JointState,
+                name,
+                self._joint(handler, dg),
+                G.adapted_qos(node, name, depth=200, durability="auto"),
+            )
 
     @staticmethod
     def _joint(handler, dg: str):
@@ -502,13 +569,18 @@ class LiveDashboard:
 
         def cb(msg) -> None:
             handler(dg, msg.name, np.frombuffer(msg.position, dtype=np.float64), mono())
+
         return cb
 
     def _on_diag(self, msg) -> None:
         level = _level_of
         self.state.on_diagnostics(
-            ((st.name, level(st.level), st.message, {kv.key: kv.value for kv in st.values})
-             for st in msg.status), time.monotonic())
+            (
+                (st.name, level(st.level), st.message, {kv.key: kv.value for kv in st.values})
+                for st in msg.status
+            ),
+            time.monotonic(),
+        )
 
     def _on_clock(self, msg) -> None:
         self.state.on_clock(msg.clock.sec + msg.clock.nanosec * 1e-9)
@@ -562,4 +634,3 @@ def run(args, out=sys.stdout) -> int:
                 out.write("\x1b[?25h\n")
                 out.flush()
     return 0
-

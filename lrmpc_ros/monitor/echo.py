@@ -34,8 +34,11 @@ def field_names(msg: Any) -> list[str]:
         return list(get().keys())
     if dataclasses.is_dataclass(msg):  # rosbags' message classes (constants are ClassVars)
         # ROS field names are lower case; UPPER_CASE ones are the constants
-        return [f.name for f in dataclasses.fields(msg)
-                if f.name != "__msgtype__" and f.name == f.name.lower()]
+        return [
+            f.name
+            for f in dataclasses.fields(msg)
+            if f.name != "__msgtype__" and f.name == f.name.lower()
+        ]
     slots = getattr(type(msg), "__slots__", ())
     return [s.lstrip("_") for s in slots if not s.startswith("_check")]
 
@@ -43,7 +46,8 @@ def field_names(msg: Any) -> list[str]:
 def is_message(v: Any) -> bool:
     t = type(v)
     return hasattr(t, "get_fields_and_field_types") or (
-        hasattr(v, "__dataclass_fields__") and hasattr(t, "__msgtype__"))
+        hasattr(v, "__dataclass_fields__") and hasattr(t, "__msgtype__")
+    )
 
 
 def is_sequence(v: Any) -> bool:
@@ -135,10 +139,13 @@ def joint_state_pairs(msg: Any) -> list[tuple[str, float]]:
     return list(zip(names, (float(v) for v in vals), strict=False))
 
 
-def format_joint_state(msg: Any, patterns: Sequence[str] = (), precision: int = 6,
-                       show_units: bool = True) -> str:
-    lines = [f"stamp: {stamp_seconds(msg.header.stamp):.9f}  # s",
-             "frame_id: " + (msg.header.frame_id or "''")]
+def format_joint_state(
+    msg: Any, patterns: Sequence[str] = (), precision: int = 6, show_units: bool = True
+) -> str:
+    lines = [
+        f"stamp: {stamp_seconds(msg.header.stamp):.9f}  # s",
+        "frame_id: " + (msg.header.frame_id or "''"),
+    ]
     pairs = [(n, v) for n, v in joint_state_pairs(msg) if selected(n, patterns)]
     if pairs:
         lines.append("channels:")
@@ -187,8 +194,11 @@ def format_yaml(tree: Any, indent: int = 0, precision: int = 6, max_items: int =
                 inner = "  " * (indent + 1)
                 for x in v[:max_items]:
                     sub = format_yaml(x, indent + 1, precision, max_items)
-                    lines.append(pad + "- " + sub[len(inner):] if sub.startswith(inner)
-                                 else pad + "- " + sub.lstrip())
+                    lines.append(
+                        pad + "- " + sub[len(inner) :]
+                        if sub.startswith(inner)
+                        else pad + "- " + sub.lstrip()
+                    )
                 if len(v) > max_items:
                     lines.append(f"{pad}- '...' # {len(v) - max_items} more")
             elif isinstance(v, list):
@@ -215,8 +225,13 @@ def select_tree(tree: dict, patterns: Sequence[str]) -> dict:
     return out
 
 
-def format_message(msg: Any, patterns: Sequence[str] = (), raw: bool = False,
-                   precision: int = 6, max_items: int = 64) -> str:
+def format_message(
+    msg: Any,
+    patterns: Sequence[str] = (),
+    raw: bool = False,
+    precision: int = 6,
+    max_items: int = 64,
+) -> str:
     if not raw and is_joint_state(msg):
         return format_joint_state(msg, patterns, precision)
     tree = to_python(msg)
@@ -276,18 +291,34 @@ def add_arguments(p) -> None:
     p.add_argument("--once", action="store_true", help="print one message and exit")
     p.add_argument("--count", type=int, default=0, help="exit after this many messages")
     p.add_argument("--csv", action="store_true", help="one CSV row per message, header first")
-    p.add_argument("--field", action="append", default=None,
-                   help="channels / fields to show (fnmatch patterns; repeatable or a,b)")
-    p.add_argument("--raw", action="store_true",
-                   help="plain field view (as ros2 topic echo), also for JointState")
+    p.add_argument(
+        "--field",
+        action="append",
+        default=None,
+        help="channels / fields to show (fnmatch patterns; repeatable or a,b)",
+    )
+    p.add_argument(
+        "--raw",
+        action="store_true",
+        help="plain field view (as ros2 topic echo), also for JointState",
+    )
     p.add_argument("--type", default=None, help="message type if the topic is not up yet")
-    p.add_argument("--precision", type=int, default=6,
-                   help="significant digits of floats (0: full repr)")
-    p.add_argument("--timeout", type=float, default=10.0,
-                   help="seconds to wait for the topic to appear (0: forever)")
-    p.add_argument("--qos-durability", choices=("auto", "volatile"), default="auto",
-                   help="auto: transient-local when every publisher is (latched values and "
-                   "history are shown first, as ros2 topic echo); volatile: only new messages")
+    p.add_argument(
+        "--precision", type=int, default=6, help="significant digits of floats (0: full repr)"
+    )
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=10.0,
+        help="seconds to wait for the topic to appear (0: forever)",
+    )
+    p.add_argument(
+        "--qos-durability",
+        choices=("auto", "volatile"),
+        default="auto",
+        help="auto: transient-local when every publisher is (latched values and "
+        "history are shown first, as ros2 topic echo); volatile: only new messages",
+    )
     p.add_argument("--qos-depth", type=int, default=10, help="subscription depth (as ros2)")
 
 
@@ -300,14 +331,18 @@ def run(args, out=sys.stdout) -> int:
     with G.session(args.domain_id, args.discovery) as s:
         type_name = args.type
         if type_name is None:
-            G.wait_for_graph(s, timeout_s=args.timeout if args.timeout > 0 else 1e9,
-                             want_topic=topic)
+            G.wait_for_graph(
+                s, timeout_s=args.timeout if args.timeout > 0 else 1e9, want_topic=topic
+            )
             types = G.topic_types(s.node, topic)
             if not types:
                 if s.stop.stop:
                     return 130
-                print(f"lrmpc-monitor echo: no publisher of {topic} on domain {s.domain_id} "
-                      f"after {args.timeout:g} s", file=sys.stderr)
+                print(
+                    f"lrmpc-monitor echo: no publisher of {topic} on domain {s.domain_id} "
+                    f"after {args.timeout:g} s",
+                    file=sys.stderr,
+                )
                 return 1
             type_name = types[0]
         try:

@@ -27,12 +27,19 @@ def default_domain_id() -> int:
 
 
 def add_connection_arguments(p) -> None:
-    p.add_argument("--domain-id", type=int, default=None,
-                   help=f"ROS domain (default: $ROS_DOMAIN_ID, else {DEFAULT_DOMAIN_ID} as "
-                   "lrmpc-launch)")
-    p.add_argument("--discovery", choices=("localhost", "subnet"), default=None,
-                   help="DDS discovery range (default: $ROS_AUTOMATIC_DISCOVERY_RANGE, else "
-                   "localhost: nothing leaves this host)")
+    p.add_argument(
+        "--domain-id",
+        type=int,
+        default=None,
+        help=f"ROS domain (default: $ROS_DOMAIN_ID, else {DEFAULT_DOMAIN_ID} as lrmpc-launch)",
+    )
+    p.add_argument(
+        "--discovery",
+        choices=("localhost", "subnet"),
+        default=None,
+        help="DDS discovery range (default: $ROS_AUTOMATIC_DISCOVERY_RANGE, else "
+        "localhost: nothing leaves this host)",
+    )
 
 
 # ------------------------------------------------------------------------------------
@@ -98,9 +105,13 @@ class Session:
 
 
 @contextmanager
-def session(domain_id: int | None = None, discovery: str | None = None,
-            name: str = "_lrmpc_monitor", context=None, handle_signals: bool = True
-            ) -> Iterator[Session]:
+def session(
+    domain_id: int | None = None,
+    discovery: str | None = None,
+    name: str = "_lrmpc_monitor",
+    context=None,
+    handle_signals: bool = True,
+) -> Iterator[Session]:
     """An rclpy context on ``domain_id`` with one hidden node; shut down on exit.
 
     ``context``: an initialised rclpy Context to use (tests); then it is not shut down.
@@ -126,8 +137,12 @@ def session(domain_id: int | None = None, discovery: str | None = None,
         if own:
             ctx = Context()
             rclpy.init(context=ctx, domain_id=dom, signal_handler_options=SignalHandlerOptions.NO)
-        node = Node(f"{name}_{os.getpid()}_{id(stop) % 10000}", context=ctx,
-                    enable_rosout=False, start_parameter_services=False)
+        node = Node(
+            f"{name}_{os.getpid()}_{id(stop) % 10000}",
+            context=ctx,
+            enable_rosout=False,
+            start_parameter_services=False,
+        )
         executor = make_executor(ctx)
         executor.add_node(node)
         yield Session(ctx, node, executor, stop, dom)
@@ -175,8 +190,9 @@ def _own(node) -> tuple[str, str]:
 
 
 def _endpoints(infos, own) -> list[str]:
-    return sorted(_fqn(i.node_namespace, i.node_name) for i in infos
-                  if (i.node_name, i.node_namespace) != own)
+    return sorted(
+        _fqn(i.node_namespace, i.node_name) for i in infos if (i.node_name, i.node_namespace) != own
+    )
 
 
 def topics(node, include_hidden: bool = False) -> list[TopicInfo]:
@@ -211,13 +227,24 @@ def nodes(node, include_hidden: bool = False) -> list[NodeInfo]:
             srvs = node.get_service_names_and_types_by_node(name, ns)
         except Exception:  # noqa: BLE001 - the node left between the two queries
             continue
-        out.append(NodeInfo(fqn, sorted((t, list(ty)) for t, ty in pubs),
-                            sorted((t, list(ty)) for t, ty in subs), len(srvs)))
+        out.append(
+            NodeInfo(
+                fqn,
+                sorted((t, list(ty)) for t, ty in pubs),
+                sorted((t, list(ty)) for t, ty in subs),
+                len(srvs),
+            )
+        )
     return sorted(out, key=lambda n: n.name)
 
 
-def wait_for_graph(sess: Session, timeout_s: float = 5.0, settle_s: float = 1.0,
-                   want_topic: str | None = None, min_s: float = 2.0) -> None:
+def wait_for_graph(
+    sess: Session,
+    timeout_s: float = 5.0,
+    settle_s: float = 1.0,
+    want_topic: str | None = None,
+    min_s: float = 2.0,
+) -> None:
     """Spin until discovery has had its say; at most ``timeout_s``.
 
     Discovery is asynchronous and, with Fast DDS on loopback, a participant is sometimes
@@ -240,8 +267,11 @@ def wait_for_graph(sess: Session, timeout_s: float = 5.0, settle_s: float = 1.0,
         names = sorted((n, tuple(t)) for n, t in node.get_topic_names_and_types())
         others = sorted(n for n in node.get_node_names_and_namespaces() if n != own)
         # endpoints arrive after the participants: count them too
-        sig = (tuple(names), tuple(others),
-               tuple((node.count_publishers(n), node.count_subscribers(n)) for n, _ in names))
+        sig = (
+            tuple(names),
+            tuple(others),
+            tuple((node.count_publishers(n), node.count_subscribers(n)) for n, _ in names),
+        )
         now = time.monotonic()
         if sig != last_sig:
             last_sig, since = sig, now
@@ -294,10 +324,10 @@ def adapted_qos(node, topic: str, depth: int = 10, durability: str = "auto"):
         if any(i.qos_profile.reliability != ReliabilityPolicy.RELIABLE for i in infos):
             rel = ReliabilityPolicy.BEST_EFFORT
         if durability == "auto" and all(
-                i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos):
+            i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos
+        ):
             dur = DurabilityPolicy.TRANSIENT_LOCAL
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=rel,
-                      durability=dur)
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=rel, durability=dur)
 
 
 def format_topics(rows: list[TopicInfo], verbose: bool = False) -> str:
@@ -307,8 +337,9 @@ def format_topics(rows: list[TopicInfo], verbose: bool = False) -> str:
     wt = max(len(", ".join(r.types)) for r in rows)
     lines = [f"{'TOPIC':<{w}}  {'TYPE':<{wt}}  PUB  SUB"]
     for r in rows:
-        lines.append(f"{r.name:<{w}}  {', '.join(r.types):<{wt}}  {r.publishers:>3}  "
-                     f"{r.subscribers:>3}")
+        lines.append(
+            f"{r.name:<{w}}  {', '.join(r.types):<{wt}}  {r.publishers:>3}  {r.subscribers:>3}"
+        )
         if verbose:
             for n in r.publisher_nodes:
                 lines.append(f"{'':<{w}}    pub: {n}")
@@ -323,8 +354,9 @@ def format_nodes(rows: list[NodeInfo], verbose: bool = False) -> str:
     w = max(len(r.name) for r in rows)
     lines = [f"{'NODE':<{w}}  PUB  SUB  SRV"]
     for r in rows:
-        lines.append(f"{r.name:<{w}}  {len(r.publishers):>3}  {len(r.subscribers):>3}  "
-                     f"{r.services:>3}")
+        lines.append(
+            f"{r.name:<{w}}  {len(r.publishers):>3}  {len(r.subscribers):>3}  {r.services:>3}"
+        )
         if verbose:
             for t, ty in r.publishers:
                 lines.append(f"    pub {t} [{', '.join(ty)}]")

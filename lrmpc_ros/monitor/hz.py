@@ -68,7 +68,9 @@ class RateWindow:
             self.sim.append(stamp_s)
 
     def stats(self) -> tuple[PeriodStats | None, PeriodStats | None]:
-        return period_stats(np.fromiter(self.wall, float)), period_stats(np.fromiter(self.sim, float))
+        return period_stats(np.fromiter(self.wall, float)), period_stats(
+            np.fromiter(self.sim, float)
+        )
 
 
 def _fmt_period(s: float) -> str:
@@ -85,12 +87,16 @@ def format_stats(wall: PeriodStats | None, sim: PeriodStats | None, total: int) 
         return f"waiting ({total} message{'s' if total != 1 else ''})"
     parts = []
     if sim is not None:
-        parts.append(f"sim {sim.rate_hz:.3f} Hz (period {_fmt_period(sim.mean_s)}, "
-                     f"min {_fmt_period(sim.min_s)}, max {_fmt_period(sim.max_s)}, "
-                     f"std {_fmt_period(sim.std_s)})")
-    parts.append(f"wall {wall.rate_hz:.3f} Hz (period {_fmt_period(wall.mean_s)}, "
-                 f"min {_fmt_period(wall.min_s)}, max {_fmt_period(wall.max_s)}, "
-                 f"std {_fmt_period(wall.std_s)})")
+        parts.append(
+            f"sim {sim.rate_hz:.3f} Hz (period {_fmt_period(sim.mean_s)}, "
+            f"min {_fmt_period(sim.min_s)}, max {_fmt_period(sim.max_s)}, "
+            f"std {_fmt_period(sim.std_s)})"
+        )
+    parts.append(
+        f"wall {wall.rate_hz:.3f} Hz (period {_fmt_period(wall.mean_s)}, "
+        f"min {_fmt_period(wall.min_s)}, max {_fmt_period(wall.max_s)}, "
+        f"std {_fmt_period(wall.std_s)})"
+    )
     return " | ".join(parts) + f"  window {wall.n + 1}, total {total}"
 
 
@@ -117,15 +123,27 @@ def add_arguments(p) -> None:
     p.add_argument("topic")
     p.add_argument("--window", type=int, default=1000, help="messages in the sliding window")
     p.add_argument("--period", type=float, default=1.0, help="seconds between reports")
-    p.add_argument("--duration", type=float, default=0.0,
-                   help="stop after this many seconds (0: until Ctrl-C)")
+    p.add_argument(
+        "--duration", type=float, default=0.0, help="stop after this many seconds (0: until Ctrl-C)"
+    )
     p.add_argument("--type", default=None, help="message type if the topic is not up yet")
-    p.add_argument("--timeout", type=float, default=10.0,
-                   help="seconds to wait for the topic to appear (0: forever)")
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=10.0,
+        help="seconds to wait for the topic to appear (0: forever)",
+    )
 
 
-def measure(sess, topic: str, cls, window: int = 1000, duration: float = 0.0,
-            period: float = 1.0, report=None) -> RateWindow:
+def measure(
+    sess,
+    topic: str,
+    cls,
+    window: int = 1000,
+    duration: float = 0.0,
+    period: float = 1.0,
+    report=None,
+) -> RateWindow:
     """Subscribe (volatile: no replayed history) and collect arrivals until done."""
     from lrmpc_ros.monitor import graph as G
 
@@ -161,14 +179,17 @@ def run(args, out=sys.stdout) -> int:
     with G.session(args.domain_id, args.discovery) as s:
         type_name = args.type
         if type_name is None:
-            G.wait_for_graph(s, timeout_s=args.timeout if args.timeout > 0 else 1e9,
-                             want_topic=topic)
+            G.wait_for_graph(
+                s, timeout_s=args.timeout if args.timeout > 0 else 1e9, want_topic=topic
+            )
             types = G.topic_types(s.node, topic)
             if not types:
                 if s.stop.stop:
                     return 130
-                print(f"lrmpc-monitor hz: no publisher of {topic} on domain {s.domain_id}",
-                      file=sys.stderr)
+                print(
+                    f"lrmpc-monitor hz: no publisher of {topic} on domain {s.domain_id}",
+                    file=sys.stderr,
+                )
                 return 1
             type_name = types[0]
         cls = G.import_message(type_name)

@@ -72,8 +72,23 @@ def _msg_file(msgtype: str) -> Path | None:
     return None
 
 
-_PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16",
-               "uint16", "int32", "uint32", "int64", "uint64", "string", "wstring"}
+_PRIMITIVES = {
+    "bool",
+    "byte",
+    "char",
+    "float32",
+    "float64",
+    "int8",
+    "uint8",
+    "int16",
+    "uint16",
+    "int32",
+    "uint32",
+    "int64",
+    "uint64",
+    "string",
+    "wstring",
+}
 
 
 def ensure_type(typestore, msgtype: str, _depth: int = 0) -> None:
@@ -86,8 +101,9 @@ def ensure_type(typestore, msgtype: str, _depth: int = 0) -> None:
         raise ValueError(f"type {msgtype}: nesting too deep")
     path = _msg_file(msgtype)
     if path is None:
-        raise ValueError(f"type {msgtype} is neither in the ROS 2 Jazzy typestore nor installed "
-                         "as a .msg file")
+        raise ValueError(
+            f"type {msgtype} is neither in the ROS 2 Jazzy typestore nor installed as a .msg file"
+        )
     text = path.read_text()
     pkg = msgtype.split("/")[0]
     for line in text.splitlines():
@@ -165,7 +181,8 @@ class BagWriter:
             return
         ensure_type(self.typestore, msgtype)
         self._conns[key] = self._writer.add_connection(
-            topic, msgtype, typestore=self.typestore, offered_qos_profiles=list(qos_profiles))
+            topic, msgtype, typestore=self.typestore, offered_qos_profiles=list(qos_profiles)
+        )
 
     def has_topic(self, topic: str, msgtype: str) -> bool:
         return (topic, msgtype) in self._conns
@@ -236,12 +253,20 @@ class Recorder:
     Call :meth:`scan` periodically (new topics, new nodes to ask for run metadata).
     """
 
-    def __init__(self, node, writer: BagWriter, topics: Iterable[str] | None = None,
-                 exclude: str | None = None, run_meta: bool = True, log=None):
+    def __init__(
+        self,
+        node,
+        writer: BagWriter,
+        topics: Iterable[str] | None = None,
+        exclude: str | None = None,
+        run_meta: bool = True,
+        log=None,
+    ):
         self.node = node
         self.writer = writer
-        self.topics = None if topics is None else {t if t.startswith("/") else "/" + t
-                                                   for t in topics}
+        self.topics = (
+            None if topics is None else {t if t.startswith("/") else "/" + t for t in topics}
+        )
         self.exclude = re.compile(exclude) if exclude else None
         self.subs: dict[str, Any] = {}
         self.skipped: dict[str, str] = {}
@@ -263,8 +288,11 @@ class Recorder:
         for name, types in self.node.get_topic_names_and_types():
             if name in self.subs or name in self.skipped or not self.wanted(name):
                 continue
-            infos = [i for i in self.node.get_publishers_info_by_topic(name)
-                     if (i.node_name, i.node_namespace) != self._own]
+            infos = [
+                i
+                for i in self.node.get_publishers_info_by_topic(name)
+                if (i.node_name, i.node_namespace) != self._own
+            ]
             if not infos:
                 continue  # no publisher (yet): nothing to record, look again later
             msgtype = types[0]
@@ -277,11 +305,14 @@ class Recorder:
                 continue
             live = {_hash_text(i.topic_type_hash) for i in infos} - {None}
             if live and self.writer.type_hash(msgtype) not in live:
-                self.log(f"warning: {name}: the publishers' type hash {sorted(live)} differs "
-                         f"from the Jazzy definition of {msgtype} stored in the bag")
+                self.log(
+                    f"warning: {name}: the publishers' type hash {sorted(live)} differs "
+                    f"from the Jazzy definition of {msgtype} stored in the bag"
+                )
             qos = G.adapted_qos(self.node, name, depth=1000)
             self.subs[name] = self.node.create_subscription(
-                cls, name, self._writer_cb(name, msgtype), qos, raw=True)
+                cls, name, self._writer_cb(name, msgtype), qos, raw=True
+            )
         if self._meta_enabled:
             self._ask_parameters()
 
@@ -291,6 +322,7 @@ class Recorder:
 
         def cb(data: bytes) -> None:
             write(topic, msgtype, data, now())
+
         return cb
 
     # ---- run metadata from the nodes' parameters ------------------------------------
@@ -332,16 +364,20 @@ class Recorder:
 
     def _plant_meta(self, got: dict[str, Any]) -> None:
         scen = got.get("scenario")
-        meta: dict[str, Any] = {"scenario_param": scen, "seed": got.get("seed"),
-                                "plant_mode": got.get("mode")}
+        meta: dict[str, Any] = {
+            "scenario_param": scen,
+            "seed": got.get("seed"),
+            "plant_mode": got.get("mode"),
+        }
         try:
             from plant_sim_node.scenario import load_scenario
 
             sc = load_scenario(scen)
             meta.update(scenario_meta(sc))
         except Exception as exc:  # noqa: BLE001 - keep what we know
-            self.log(f"scenario {scen!r} not loadable here ({exc}); lrmpc-report will need "
-                     "--scenario")
+            self.log(
+                f"scenario {scen!r} not loadable here ({exc}); lrmpc-report will need --scenario"
+            )
         self.writer.set_run_meta(**meta)
 
     def pending_meta(self) -> bool:
@@ -350,10 +386,16 @@ class Recorder:
 
 def scenario_meta(sc) -> dict[str, Any]:
     """The scenario part of RunRecord.meta (as lrmpc_ros.orchestrator.inprocess.run_meta)."""
-    return {"scenario": sc.name, "T_s": float(sc.T_s), "f0": float(sc.f0),
-            "thd_window_s": [float(v) for v in sc.thd_window],
-            "thd_max_order": int(sc.thd_max_order), "fine_dt": float(sc.fine_dt),
-            "n_steps": int(sc.n_steps), "dgs": list(sc.dg_names)}
+    return {
+        "scenario": sc.name,
+        "T_s": float(sc.T_s),
+        "f0": float(sc.f0),
+        "thd_window_s": [float(v) for v in sc.thd_window],
+        "thd_max_order": int(sc.thd_max_order),
+        "fine_dt": float(sc.fine_dt),
+        "n_steps": int(sc.n_steps),
+        "dgs": list(sc.dg_names),
+    }
 
 
 def _param_value(pv) -> Any:
@@ -361,10 +403,12 @@ def _param_value(pv) -> Any:
     from rcl_interfaces.msg import ParameterType as T
 
     t = pv.type
-    return {T.PARAMETER_BOOL: lambda: pv.bool_value,
-            T.PARAMETER_INTEGER: lambda: pv.integer_value,
-            T.PARAMETER_DOUBLE: lambda: pv.double_value,
-            T.PARAMETER_STRING: lambda: pv.string_value}.get(t, lambda: None)()
+    return {
+        T.PARAMETER_BOOL: lambda: pv.bool_value,
+        T.PARAMETER_INTEGER: lambda: pv.integer_value,
+        T.PARAMETER_DOUBLE: lambda: pv.double_value,
+        T.PARAMETER_STRING: lambda: pv.string_value,
+    }.get(t, lambda: None)()
 
 
 class BagTap:
@@ -384,8 +428,9 @@ class BagTap:
     def for_run(cls, path: str | Path, scenario, controller: str, seed: int) -> BagTap:
         """A tap whose bag carries what lrmpc-report needs (scenario metrics, controller,
         seed); add the timing before closing: ``tap.set_run_meta(timing=result.timing)``."""
-        return cls(path, **scenario_meta(scenario), controller=str(controller), seed=int(seed),
-                   mode="ros")
+        return cls(
+            path, **scenario_meta(scenario), controller=str(controller), seed=int(seed), mode="ros"
+        )
 
     def topics(self) -> list[tuple[str, str]]:
         # /plant/done (REPORT_TOPICS) is handed over by the collector's own reader
@@ -410,13 +455,25 @@ def default_bag_name() -> str:
 
 def add_arguments(p) -> None:
     p.add_argument("topics", nargs="*", help="topics to record (default: every topic)")
-    p.add_argument("--out", "-o", type=Path, default=None,
-                   help="bag directory to create (default rosbag2_<date>-<time>)")
+    p.add_argument(
+        "--out",
+        "-o",
+        type=Path,
+        default=None,
+        help="bag directory to create (default rosbag2_<date>-<time>)",
+    )
     p.add_argument("--exclude", default=None, help="regex of topic names not to record")
-    p.add_argument("--duration", type=float, default=0.0,
-                   help="stop after this many seconds (0: until Ctrl-C / SIGTERM)")
-    p.add_argument("--no-run-meta", action="store_true",
-                   help="do not ask plant_sim / lrmpc nodes for the run's parameters")
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=0.0,
+        help="stop after this many seconds (0: until Ctrl-C / SIGTERM)",
+    )
+    p.add_argument(
+        "--no-run-meta",
+        action="store_true",
+        help="do not ask plant_sim / lrmpc nodes for the run's parameters",
+    )
     p.add_argument("--quiet", action="store_true", help="no status line")
 
 
@@ -430,10 +487,14 @@ def run(args, out=sys.stderr) -> int:
     with G.session(args.domain_id, args.discovery) as s:
         writer = BagWriter(path)
         try:
-            rec = Recorder(s.node, writer, args.topics or None, args.exclude,
-                           run_meta=not args.no_run_meta)
-            print(f"lrmpc-monitor record: recording to {path} (domain {s.domain_id}); "
-                  "Ctrl-C to stop", file=out, flush=True)
+            rec = Recorder(
+                s.node, writer, args.topics or None, args.exclude, run_meta=not args.no_run_meta
+            )
+            print(
+                f"lrmpc-monitor record: recording to {path} (domain {s.domain_id}); Ctrl-C to stop",
+                file=out,
+                flush=True,
+            )
             t0 = time.monotonic()
             next_scan = next_status = t0
             while not s.stop.stop:
@@ -445,8 +506,7 @@ def run(args, out=sys.stderr) -> int:
                     next_scan = now + 0.5
                 if not args.quiet and now >= next_status and out.isatty():
                     n = sum(writer.counts.values())
-                    out.write(f"\r  {len(rec.subs)} topics, {n} messages, "
-                              f"{now - t0:.0f} s\x1b[K")
+                    out.write(f"\r  {len(rec.subs)} topics, {n} messages, {now - t0:.0f} s\x1b[K")
                     out.flush()
                     next_status = now + 1.0
                 s.spin_once(0.05)
@@ -459,8 +519,11 @@ def run(args, out=sys.stderr) -> int:
         n = sum(writer.counts.values())
         if out.isatty() and not args.quiet:
             out.write("\n")
-        print(f"lrmpc-monitor record: {n} messages on {len(writer.counts)} topics written to "
-              f"{path}", file=out, flush=True)
+        print(
+            f"lrmpc-monitor record: {n} messages on {len(writer.counts)} topics written to {path}",
+            file=out,
+            flush=True,
+        )
         for t, c in sorted(writer.counts.items()):
             print(f"  {t}: {c}", file=out)
     return 0

@@ -14,27 +14,65 @@ STATE_UNITS = ("V", "V", "A", "A")
 
 UNITS: dict[str, str] = {
     # measurement, command, reference
-    "t": "s", "v_d": "V", "v_q": "V", "i_fd": "A", "i_fq": "A", "i_od": "A", "i_oq": "A",
-    "theta": "rad", "u_d": "V", "u_q": "V", "omega": "rad/s",
+    "t": "s",
+    "v_d": "V",
+    "v_q": "V",
+    "i_fd": "A",
+    "i_fq": "A",
+    "i_od": "A",
+    "i_oq": "A",
+    "theta": "rad",
+    "u_d": "V",
+    "u_q": "V",
+    "omega": "rad/s",
     # controller_status rows
-    "i_o_meas": "A", "r": "V", "u": "V", "solve_time_us": "us",
-    "gp_mean": "A", "gp_radius": "A", "margin.v_d": "V", "margin.v_q": "V",
-    "margin.i_fd": "A", "margin.i_fq": "A", "margin.u": "V",
+    "i_o_meas": "A",
+    "r": "V",
+    "u": "V",
+    "solve_time_us": "us",
+    "gp_mean": "A",
+    "gp_radius": "A",
+    "margin.v_d": "V",
+    "margin.v_q": "V",
+    "margin.i_fd": "A",
+    "margin.i_fq": "A",
+    "margin.u": "V",
     # plant_truth rows
-    "i_o": "A", "u_cmd": "V", "u_applied": "V", "t_fine": "s", "v_abc": "V", "i_o_abc": "A",
+    "i_o": "A",
+    "u_cmd": "V",
+    "u_applied": "V",
+    "t_fine": "s",
+    "v_abc": "V",
+    "i_o_abc": "A",
     # gp_estimate
-    "mean": "A", "var": "A^2", "radius": "A", "dmu": "A", "sigma_n": "A",
+    "mean": "A",
+    "var": "A^2",
+    "radius": "A",
+    "dmu": "A",
+    "sigma_n": "A",
     # droop
-    "P": "W", "Q": "var", "p_filtered": "W", "q_filtered": "var", "f": "Hz", "f_hz": "Hz",
+    "P": "W",
+    "Q": "var",
+    "p_filtered": "W",
+    "q_filtered": "var",
+    "f": "Hz",
+    "f_hz": "Hz",
     "v_ref": "V",
 }
 
 # vectors whose elements are the DG state [v_d, v_q, i_fd, i_fq]
 STATE_VECTORS = frozenset({"x", "x_meas", "x_true"})
 # two-element dq vectors: element 0 is d, 1 is q
-DQ_VECTORS = {"i_o_meas": ("i_od", "i_oq"), "i_o": ("i_od", "i_oq"), "r": ("v_d*", "v_q*"),
-              "u": ("u_d", "u_q"), "u_cmd": ("u_d", "u_q"), "u_applied": ("u_d", "u_q"),
-              "gp_mean": ("i_od", "i_oq"), "gp_radius": ("i_od", "i_oq")}
+DQ_VECTORS = {
+    "i_o_meas": ("i_od", "i_oq"),
+    "i_o": ("i_od", "i_oq"),
+    "r": ("v_d*", "v_q*"),
+    "u": ("u_d", "u_q"),
+    "u_cmd": ("u_d", "u_q"),
+    "u_applied": ("u_d", "u_q"),
+    "gp_mean": ("i_od", "i_oq"),
+    "gp_radius": ("i_od", "i_oq"),
+}
 
 INTEGER_CHANNELS = frozenset({"step", "k", "status", "qp_iterations", "missed", "saturated"})
 

@@ -83,8 +83,12 @@ def ros_session(args=None, context=None, domain_id=None, signal_handler_options=
     Jazzy's ``rclpy.init`` (7.1) returns None, so this does the same by hand: init, and
     ``try_shutdown`` on the way out.
     """
-    ret = rclpy.init(args=args, context=context, domain_id=domain_id,
-                     signal_handler_options=signal_handler_options)
+    ret = rclpy.init(
+        args=args,
+        context=context,
+        domain_id=domain_id,
+        signal_handler_options=signal_handler_options,
+    )
     if hasattr(ret, "__enter__"):
         with ret:
             yield
@@ -159,8 +163,14 @@ def run_node(factory: Callable[[], object], args=None, name: str = "node") -> in
 class Readiness:
     """Publishes the node's readiness and counters on /diagnostics (steady clock)."""
 
-    def __init__(self, node, hardware_id: str, required: Iterable = (), period_s: float = 0.1,
-                 counters: Callable[[], dict] | None = None):
+    def __init__(
+        self,
+        node,
+        hardware_id: str,
+        required: Iterable = (),
+        period_s: float = 0.1,
+        counters: Callable[[], dict] | None = None,
+    ):
         self.node = node
         self.hardware_id = hardware_id
         self.required = list(required)  # subscriptions that need >= 1 matched publisher

@@ -132,11 +132,17 @@ def rule_for(name: str, rules: Iterable[Rule] = DEFAULT_RULES) -> Rule | None:
     return None
 
 
-def evaluate_health(now: float, inputs: Mapping[str, InputState] | None = None,
-                    events: Mapping[str, EventState] | None = None,
-                    values: Mapping[str, Any] | None = None, *,
-                    hold_s: float = DEFAULT_HOLD_S, rules: Iterable[Rule] = DEFAULT_RULES,
-                    active: bool = True, error: str | None = None) -> HealthReport:
+def evaluate_health(
+    now: float,
+    inputs: Mapping[str, InputState] | None = None,
+    events: Mapping[str, EventState] | None = None,
+    values: Mapping[str, Any] | None = None,
+    *,
+    hold_s: float = DEFAULT_HOLD_S,
+    rules: Iterable[Rule] = DEFAULT_RULES,
+    active: bool = True,
+    error: str | None = None,
+) -> HealthReport:
     """The status of a node from plain data (no ROS): level, message, key values.
 
     ``now`` and every time in ``inputs``/``events`` are on one steady clock [s].
@@ -199,8 +205,9 @@ class CounterTracker:
         self._state: dict[str, EventState] = {}
         self._hist: dict[str, list[tuple[float, float]]] = {}
 
-    def update(self, now: float, counters: Mapping[str, Any],
-               details: Mapping[str, str] | None = None) -> dict[str, EventState]:
+    def update(
+        self, now: float, counters: Mapping[str, Any], details: Mapping[str, str] | None = None
+    ) -> dict[str, EventState]:
         details = details or {}
         for name, raw in counters.items():
             try:
@@ -225,8 +232,9 @@ class CounterTracker:
             while len(hist) > 2 and hist[1][0] <= now - self.hold_s:
                 hist.pop(0)
             recent = c - hist[0][1] if last is not None and now - last <= self.hold_s else 0.0
-            self._state[name] = EventState(c, last, details.get(name, old.detail if old else ""),
-                                           max(0.0, recent))
+            self._state[name] = EventState(
+                c, last, details.get(name, old.detail if old else ""), max(0.0, recent)
+            )
         return dict(self._state)
 
 
@@ -236,13 +244,22 @@ class CounterTracker:
 class NodeHealth:
     """Publishes one node's health on /diagnostics; see the module docstring."""
 
-    def __init__(self, node, hardware_id: str = "", inputs: Mapping[str, Any] | None = None,
-                 counters: Callable[[], Mapping[str, Any]] | None = None,
-                 values: Callable[[], Mapping[str, Any]] | None = None,
-                 active: Callable[[], bool] | None = None, period_s: float = DEFAULT_PERIOD_S,
-                 stale_after_s: float = DEFAULT_STALE_S, error_after_s: float | None = None,
-                 hold_s: float = DEFAULT_HOLD_S, rules: Iterable[Rule] = DEFAULT_RULES,
-                 name: str | None = None, topic: str = "/diagnostics"):
+    def __init__(
+        self,
+        node,
+        hardware_id: str = "",
+        inputs: Mapping[str, Any] | None = None,
+        counters: Callable[[], Mapping[str, Any]] | None = None,
+        values: Callable[[], Mapping[str, Any]] | None = None,
+        active: Callable[[], bool] | None = None,
+        period_s: float = DEFAULT_PERIOD_S,
+        stale_after_s: float = DEFAULT_STALE_S,
+        error_after_s: float | None = None,
+        hold_s: float = DEFAULT_HOLD_S,
+        rules: Iterable[Rule] = DEFAULT_RULES,
+        name: str | None = None,
+        topic: str = "/diagnostics",
+    ):
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.clock import Clock, ClockType
 
@@ -267,8 +284,9 @@ class NodeHealth:
         for key, spec in (inputs or {}).items():
             self.add_input(key, spec)
         self._pub = node.create_publisher(DiagnosticArray, topic, qos.DIAGNOSTICS)
-        self._timer = node.create_timer(float(period_s), self.publish,
-                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._timer = node.create_timer(
+            float(period_s), self.publish, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
 
     # ---- what the node reports --------------------------------------------------------
     def add_input(self, name: str, spec: Any = None) -> None:
@@ -289,13 +307,16 @@ class NodeHealth:
         mark = self.input
 
         if _takes_two(cb):
+
             def timed(msg, info, _cb=cb):
                 mark(name)
                 return _cb(msg, info)
         else:
+
             def timed(msg, _cb=cb):
                 mark(name)
                 return _cb(msg)
+
         sub.callback = timed
 
     def input(self, name: str, now: float | None = None) -> None:
@@ -319,11 +340,13 @@ class NodeHealth:
 
     def watch_parameters(self, callback):
         """Wrap an on-set-parameters callback: rejections become ``parameter_rejected``."""
+
         def watched(params):
             result = callback(params)
             if not getattr(result, "successful", True):
                 self.event("parameter_rejected", getattr(result, "reason", "") or "rejected")
             return result
+
         return watched
 
     def watch_node_parameters(self) -> None:
@@ -362,8 +385,16 @@ class NodeHealth:
             values = dict(self.values())
         except Exception as exc:  # noqa: BLE001 - a broken value must not stop the report
             values = {"values_error": repr(exc)}
-        return evaluate_health(now, inputs, events, values, hold_s=self.hold_s,
-                               rules=self.rules, active=bool(self.active()), error=self._error)
+        return evaluate_health(
+            now,
+            inputs,
+            events,
+            values,
+            hold_s=self.hold_s,
+            rules=self.rules,
+            active=bool(self.active()),
+            error=self._error,
+        )
 
     def publish(self) -> HealthReport:
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -371,8 +402,12 @@ class NodeHealth:
         self._collect_rejected_parameters()
         rep = self.evaluate()
         self.last_report = rep
-        st = DiagnosticStatus(level=bytes([rep.level]), name=self.name, message=rep.message,
-                              hardware_id=self.hardware_id)
+        st = DiagnosticStatus(
+            level=bytes([rep.level]),
+            name=self.name,
+            message=rep.message,
+            hardware_id=self.hardware_id,
+        )
         st.values = [KeyValue(key=k, value=v) for k, v in rep.values.items()]
         msg = DiagnosticArray(status=[st])
         msg.header.stamp = self.node.get_clock().now().to_msg()

@@ -29,9 +29,14 @@ from lrmpc_ros.nodes.params import ParamSpec, declare, declare_core_overrides, o
 
 def estimator_specs() -> list[ParamSpec]:
     return [
-        ParamSpec("T_s", DGParameters().T_s,
-                  "sampling period, only to stamp the estimate with t_k + T_s", "s",
-                  read_only=True, positive=True),
+        ParamSpec(
+            "T_s",
+            DGParameters().T_s,
+            "sampling period, only to stamp the estimate with t_k + T_s",
+            "s",
+            read_only=True,
+            positive=True,
+        ),
     ]
 
 
@@ -46,17 +51,25 @@ class GPEstimatorNode(Node):
         self.estimator = make_estimator(self._core)
         self._param_cb = on_set_callback(self._specs, fixed=self._core)
         self._next_k = 0
-        self.counts = {"steps": 0, "gaps": 0, "stale_measurements": 0, "bad_messages": 0,
-                       "step_us_mean": 0.0, "step_us_max": 0.0}
+        self.counts = {
+            "steps": 0,
+            "gaps": 0,
+            "stale_measurements": 0,
+            "bad_messages": 0,
+            "step_us_mean": 0.0,
+            "step_us_max": 0.0,
+        }
         self._busy = 0.0
         self._writer = M.JointStateWriter(f"{self.dg}/dq")
         self._encoder = M.EstimateEncoder()
         self.pub = self.create_publisher(JointState, M.ESTIMATE, qos.LOCKSTEP)
-        self.sub = self.create_subscription(JointState, M.MEASUREMENT, self._on_measurement,
-                                            qos.LOCKSTEP)
+        self.sub = self.create_subscription(
+            JointState, M.MEASUREMENT, self._on_measurement, qos.LOCKSTEP
+        )
         self.readiness = Readiness(self, self.dg, [self.sub], counters=lambda: self.counts)
-        self.health = attach_health(self, self.dg, inputs={"measurement": self.sub},
-                                    counters=lambda: self.counts)
+        self.health = attach_health(
+            self, self.dg, inputs={"measurement": self.sub}, counters=lambda: self.counts
+        )
         self.add_on_set_parameters_callback(self._param_cb)
         self.health.watch_node_parameters()  # rejected changes show on /diagnostics
         self.get_logger().info(f"GP estimator for {self.dg} ready")

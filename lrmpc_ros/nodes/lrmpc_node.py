@@ -5,9 +5,10 @@
 Subscribes ``measurement`` (step k), ``gp_estimate`` (the estimate FOR step k, published
 during k-1) and ``reference``; publishes ``command`` (u_k, stamped t_k) and
 ``controller_status`` (the recorded row of each step plus ``ros.*`` node flags, in
-blocks of ``status_every_steps`` rows), all in the DG's namespace. Step k is computed as soon as the measurement of k and the estimate
-for k are both there (at k = 0 there is no estimate: None, as in-process). If the
-estimate is ``estimate_timeout_s`` late (steady clock, checked at half that period) the
+blocks of ``status_every_steps`` rows), all in the DG's namespace. Step k is computed as
+soon as the measurement of k and the estimate for k are both there (at k = 0 there is no
+estimate: None, as in-process). If the estimate is ``estimate_timeout_s`` late (steady
+clock, checked at half that period) the
 step is computed without it and flagged ``ros.estimate_timeout``; a measurement of k+1
 arriving while k still waits also releases k. The controller core is the same object the
 in-process runner uses (lrmpc_ros.control.factory.make_controller) with the same
@@ -45,17 +46,32 @@ from lrmpc_ros.nodes.params import (
 )
 from lrmpc_ros.orchestrator.inprocess import controller_row
 
-_UNITS = {"R_f": "ohm", "L_f": "H", "C_f": "F", "f_0": "Hz", "S_base": "VA", "V_base": "V",
-          "V_dc": "V", "T_s": "s", "delay": "s", "transformer_ratio": "-"}
+_UNITS = {
+    "R_f": "ohm",
+    "L_f": "H",
+    "C_f": "F",
+    "f_0": "Hz",
+    "S_base": "VA",
+    "V_base": "V",
+    "V_dc": "V",
+    "T_s": "s",
+    "delay": "s",
+    "transformer_ratio": "-",
+}
 
 
 def model_specs() -> list[ParamSpec]:
     """``model.*``: the DG's nominal parameters (what the controller knows), read-only."""
     d = DGParameters()
     return [
-        ParamSpec(f"model.{f.name}", float(getattr(d, f.name)),
-                  f"nominal DG parameter {f.name} (default: Table I, corrected)",
-                  _UNITS.get(f.name, ""), read_only=True, positive=True)
+        ParamSpec(
+            f"model.{f.name}",
+            float(getattr(d, f.name)),
+            f"nominal DG parameter {f.name} (default: Table I, corrected)",
+            _UNITS.get(f.name, ""),
+            read_only=True,
+            positive=True,
+        )
         for f in fields(DGParameters)
     ]
 
@@ -63,26 +79,52 @@ def model_specs() -> list[ParamSpec]:
 def controller_specs() -> list[ParamSpec]:
     v_peak = DGParameters().v_peak
     return [
-        ParamSpec("controller", "lrmpc", "controller of this DG", read_only=True,
-                  choices=CONTROLLERS),
-        ParamSpec("reference.v_d", v_peak,
-                  "d-axis voltage reference, until /<dg>/reference publishes one", "V",
-                  lo=-5000.0, hi=5000.0),
+        ParamSpec(
+            "controller", "lrmpc", "controller of this DG", read_only=True, choices=CONTROLLERS
+        ),
+        ParamSpec(
+            "reference.v_d",
+            v_peak,
+            "d-axis voltage reference, until /<dg>/reference publishes one",
+            "V",
+            lo=-5000.0,
+            hi=5000.0,
+        ),
         ParamSpec("reference.v_q", 0.0, "q-axis voltage reference", "V", lo=-5000.0, hi=5000.0),
-        ParamSpec("estimate_timeout_s", 1.0,
-                  "wall time to wait for the GP estimate of step k once its measurement is "
-                  "there; then step k is computed without it (flagged). Lockstep: keep it "
-                  "large so results never depend on load", "s", lo=0.0, hi=3600.0),
-        ParamSpec("wait_for_estimate", True,
-                  "wait for the estimate of step k (False: use it only if already there)"),
-        ParamSpec("wait_for_reference", False,
-                  "droop: compute step k only with the reference of step k from the droop "
-                  "node (/<dg>/reference with a step channel) and send its frequency f in the "
-                  "command; the same estimate_timeout_s releases a late one", read_only=True),
-        ParamSpec("status_every_steps", 10,
-                  "controller_status rows per message (per-step rows sent in blocks: each "
-                  "message costs ~65 us of CPU per end); a block older than 50 ms is sent "
-                  "anyway", "steps", lo=1, hi=100_000, read_only=True),
+        ParamSpec(
+            "estimate_timeout_s",
+            1.0,
+            "wall time to wait for the GP estimate of step k once its measurement is "
+            "there; then step k is computed without it (flagged). Lockstep: keep it "
+            "large so results never depend on load",
+            "s",
+            lo=0.0,
+            hi=3600.0,
+        ),
+        ParamSpec(
+            "wait_for_estimate",
+            True,
+            "wait for the estimate of step k (False: use it only if already there)",
+        ),
+        ParamSpec(
+            "wait_for_reference",
+            False,
+            "droop: compute step k only with the reference of step k from the droop "
+            "node (/<dg>/reference with a step channel) and send its frequency f in the "
+            "command; the same estimate_timeout_s releases a late one",
+            read_only=True,
+        ),
+        ParamSpec(
+            "status_every_steps",
+            10,
+            "controller_status rows per message (per-step rows sent in blocks: each "
+            "message costs ~65 us of CPU per end); a block older than 50 ms is sent "
+            "anyway",
+            "steps",
+            lo=1,
+            hi=100_000,
+            read_only=True,
+        ),
     ]
 
 
@@ -97,8 +139,9 @@ class LrmpcNode(Node):
         p = declare(self, self._specs)
         adapter = {s.name for s in self._specs}
         self._core = declare_core_overrides(self, adapter, ADAPTER_PREFIXES, "controller")
-        model = DGParameters.from_dict({k[len("model."):]: v for k, v in p.items()
-                                        if k.startswith("model.")})
+        model = DGParameters.from_dict(
+            {k[len("model.") :]: v for k, v in p.items() if k.startswith("model.")}
+        )
         self.kind = p["controller"]
         self.controller = make_controller(self.kind, model, self._core)
         self.r = np.array([float(p["reference.v_d"]), float(p["reference.v_q"])])
@@ -116,43 +159,68 @@ class LrmpcNode(Node):
         self._next_k = 0
         self._t_meas = 0.0
         self._est_codec = M.DataclassCodec()
-        self.counts = {"steps": 0, "estimate_timeouts": 0, "late_estimates": 0,
-                       "stale_measurements": 0, "fallbacks": 0, "solver_failures": 0,
-                       "bad_messages": 0, "reference_timeouts": 0, "late_references": 0}
+        self.counts = {
+            "steps": 0,
+            "estimate_timeouts": 0,
+            "late_estimates": 0,
+            "stale_measurements": 0,
+            "fallbacks": 0,
+            "solver_failures": 0,
+            "bad_messages": 0,
+            "reference_timeouts": 0,
+            "late_references": 0,
+        }
         self._last = {"status": "none", "solve_time_us": 0.0}
 
         frame = f"{self.dg}/dq"
         self._cmd = M.JointStateWriter(
-            frame, M.COMMAND_CHANNELS_F if self.wait_for_reference else M.COMMAND_CHANNELS)
+            frame, M.COMMAND_CHANNELS_F if self.wait_for_reference else M.COMMAND_CHANNELS
+        )
         self._status = M.JointStateWriter(frame)
         self._status_rows = M.BlockWriter(
             p["status_every_steps"],
-            lambda t0, names, values: self.pub_status.publish(self._status.fill(t0, values, names)))
+            lambda t0, names, values: self.pub_status.publish(self._status.fill(t0, values, names)),
+        )
         self.pub_cmd = self.create_publisher(JointState, M.COMMAND, qos.LOCKSTEP)
         self.pub_status = self.create_publisher(JointState, M.STATUS, qos.RECORD)
-        self.sub_meas = self.create_subscription(JointState, M.MEASUREMENT, self._on_measurement,
-                                                 qos.LOCKSTEP)
-        self.sub_est = self.create_subscription(JointState, M.ESTIMATE, self._on_estimate,
-                                                qos.LOCKSTEP)
-        self.sub_ref = self.create_subscription(JointState, M.REFERENCE, self._on_reference,
-                                                qos.REFERENCE)
+        self.sub_meas = self.create_subscription(
+            JointState, M.MEASUREMENT, self._on_measurement, qos.LOCKSTEP
+        )
+        self.sub_est = self.create_subscription(
+            JointState, M.ESTIMATE, self._on_estimate, qos.LOCKSTEP
+        )
+        self.sub_ref = self.create_subscription(
+            JointState, M.REFERENCE, self._on_reference, qos.REFERENCE
+        )
         self._steady = steady_clock()
-        self._watchdog = self.create_timer(max(self.timeout_s / 2.0, 1e-3), self._check_timeout,
-                                           clock=self._steady)
+        self._watchdog = self.create_timer(
+            max(self.timeout_s / 2.0, 1e-3), self._check_timeout, clock=self._steady
+        )
         self._flusher = self.create_timer(0.05, self._flush_status, clock=self._steady)
-        required = ([self.sub_meas] + ([self.sub_est] if self.wait_for_estimate else [])
-                    + ([self.sub_ref] if self.wait_for_reference else []))
+        required = (
+            [self.sub_meas]
+            + ([self.sub_est] if self.wait_for_estimate else [])
+            + ([self.sub_ref] if self.wait_for_reference else [])
+        )
         self.readiness = Readiness(self, self.dg, required, counters=lambda: self.counts)
         self.health = attach_health(
-            self, self.dg, inputs={"measurement": self.sub_meas, "gp_estimate": self.sub_est},
+            self,
+            self.dg,
+            inputs={"measurement": self.sub_meas, "gp_estimate": self.sub_est},
             counters=lambda: self.counts,
-            values=lambda: {"controller": self.kind, **self._last,
-                            "reference.v_d": float(self.r[0]), "reference.v_q": float(self.r[1])})
+            values=lambda: {
+                "controller": self.kind,
+                **self._last,
+                "reference.v_d": float(self.r[0]),
+                "reference.v_q": float(self.r[1]),
+            },
+        )
         self.add_on_set_parameters_callback(self._param_cb)
         self.health.watch_node_parameters()  # rejected changes show on /diagnostics
         self.get_logger().info(
             f"{self.kind} controller for {self.dg} ready: r = {self.r.tolist()} V, "
-            f"estimate timeout {self.timeout_s} s")
+            f"estimate timeout {self.timeout_s} s"
+        )
 
     # ---- parameters ----------------------------------------------------------------
     def _apply_param(self, name: str, value) -> None:
@@ -164,8 +232,9 @@ class LrmpcNode(Node):
             self.timeout_s = float(value)
             self._watchdog.cancel()
             self.destroy_timer(self._watchdog)
-            self._watchdog = self.create_timer(max(self.timeout_s / 2.0, 1e-3),
-                                               self._check_timeout, clock=self._steady)
+            self._watchdog = self.create_timer(
+                max(self.timeout_s / 2.0, 1e-3), self._check_timeout, clock=self._steady
+            )
         elif name == "wait_for_estimate":
             self.wait_for_estimate = bool(value)
 
@@ -268,8 +337,11 @@ class LrmpcNode(Node):
         self._last = {"status": out.status, "solve_time_us": float(out.solve_time_us)}
         row = controller_row(k, m.t, m, r, out, est)
         if self.wait_for_reference:  # as run_inprocess_network records it
-            row.update(ref.row if ref is not None else
-                       dict.fromkeys(("p", "q", "p_filt", "q_filt", "f_hz"), math.nan))
+            row.update(
+                ref.row
+                if ref is not None
+                else dict.fromkeys(("p", "q", "p_filt", "q_filt", "f_hz"), math.nan)
+            )
         row["ros.estimate_used"] = float(est is not None)
         row["ros.estimate_timeout"] = float(timed_out)
         row["ros.fallback"] = float(fallback)

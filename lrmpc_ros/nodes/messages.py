@@ -141,8 +141,9 @@ def decode_command(msg: JointState) -> tuple[int, np.ndarray, float | None]:
         return int(v[0]), v[1:3].copy(), None
     if len(v) == 4 and msg.name[3:4] == ["f"]:
         return int(v[0]), v[1:3].copy(), float(v[3])
-    raise ValueError(f"command layout {list(msg.name)} != {COMMAND_CHANNELS} "
-                     f"or {COMMAND_CHANNELS_F}")
+    raise ValueError(
+        f"command layout {list(msg.name)} != {COMMAND_CHANNELS} or {COMMAND_CHANNELS_F}"
+    )
 
 
 @dataclass(frozen=True)
@@ -162,8 +163,17 @@ class DroopReference:
 
 def droop_reference_values(k: int, d) -> list[float]:
     """Channel values (DROOP_REFERENCE_CHANNELS) of a droop core output ``d``."""
-    return [float(k), float(d.v_ref[0]), float(d.v_ref[1]), float(d.omega), float(d.f_hz),
-            float(d.p), float(d.q), float(d.p_filtered), float(d.q_filtered)]
+    return [
+        float(k),
+        float(d.v_ref[0]),
+        float(d.v_ref[1]),
+        float(d.omega),
+        float(d.f_hz),
+        float(d.p),
+        float(d.q),
+        float(d.p_filtered),
+        float(d.q_filtered),
+    ]
 
 
 def decode_droop_reference(msg: JointState) -> DroopReference:
@@ -173,9 +183,13 @@ def decode_droop_reference(msg: JointState) -> DroopReference:
     v = v.copy()
     if not np.all(np.isfinite(v)):
         raise ValueError(f"reference must be finite, got {v.tolist()}")
-    return DroopReference(int(v[0]), v[1:3], float(v[3]), float(v[4]),
-                          {"p": float(v[5]), "q": float(v[6]), "p_filt": float(v[7]),
-                           "q_filt": float(v[8])})
+    return DroopReference(
+        int(v[0]),
+        v[1:3],
+        float(v[3]),
+        float(v[4]),
+        {"p": float(v[5]), "q": float(v[6]), "p_filt": float(v[7]), "q_filt": float(v[8])},
+    )
 
 
 def decode_reference(msg: JointState) -> tuple[np.ndarray, float | None]:
@@ -211,7 +225,9 @@ class RowCodec:
         parts = []
         sig = []
         for key, v in row.items():
-            if isinstance(v, (bool, int, float, np.floating, np.integer)) and not isinstance(v, np.ndarray):
+            if isinstance(v, (bool, int, float, np.floating, np.integer)) and not isinstance(
+                v, np.ndarray
+            ):
                 parts.append(np.array([float(v)]))
                 sig.append((key, None))
             else:
@@ -239,7 +255,7 @@ class RowCodec:
                 out[name] = float(values[start])
             else:
                 n = int(np.prod(shape)) if shape else 1
-                out[name] = values[start:start + n].reshape(shape).copy()
+                out[name] = values[start : start + n].reshape(shape).copy()
         return out
 
 
@@ -258,8 +274,9 @@ def unstack_rows(block: dict[str, Any]) -> list[dict[str, Any]]:
     n = len(next(iter(block.values()))) if block else 0
     rows = []
     for j in range(n):
-        rows.append({key: (float(v[j]) if np.ndim(v) == 1 else np.array(v[j]))
-                     for key, v in block.items()})
+        rows.append(
+            {key: (float(v[j]) if np.ndim(v) == 1 else np.array(v[j])) for key, v in block.items()}
+        )
     return rows
 
 
@@ -325,7 +342,7 @@ def _row_plan(names: tuple[str, ...]) -> list[tuple[str, int, tuple | None]]:
         while j < len(names) and names[j].startswith(key + "["):
             last = names[j]
             j += 1
-        inner = last[len(key) + 1: -1]
+        inner = last[len(key) + 1 : -1]
         shape = tuple(int(s) + 1 for s in inner.split(",")) if inner else ()
         plan.append((key, i, shape))
         i = j
@@ -492,7 +509,7 @@ def _build(node: _Node, v: np.ndarray) -> Any:
         return node.payload
     if k == "array":
         n = int(np.prod(node.shape)) if node.shape else 1
-        a = v[node.index:node.index + n].astype(node.dtype).reshape(node.shape)
+        a = v[node.index : node.index + n].astype(node.dtype).reshape(node.shape)
         a.flags.writeable = False
         return a
     if k == "empty":
@@ -524,9 +541,10 @@ def _builder(node: _Node):
         n = int(np.prod(shape)) if shape else 1
 
         def b_array(v):
-            a = v[i:i + n].astype(dtype).reshape(shape)
+            a = v[i : i + n].astype(dtype).reshape(shape)
             a.flags.writeable = False
             return a
+
         return b_array
     if k == "tuple":
         parts = [_builder(node.children[str(j)]) for j in range(len(node.children))]
@@ -587,34 +605,44 @@ def _compile(v: Any):
 
         return size, w_data
     if v is None:
+
         def w_none(o, out, off):
             if o is not None:
                 raise _Mismatch
             out[off] = nan
+
         return 1, w_none
     if isinstance(v, (bool, np.bool_)):
+
         def w_bool(o, out, off):
             if not isinstance(o, (bool, np.bool_)):
                 raise _Mismatch
             out[off] = 1.0 if o else 0.0
+
         return 1, w_bool
     if isinstance(v, (int, np.integer)):
+
         def w_int(o, out, off):
             if isinstance(o, bool) or not isinstance(o, (int, np.integer)):
                 raise _Mismatch
             out[off] = o
+
         return 1, w_int
     if isinstance(v, (float, np.floating)):
+
         def w_float(o, out, off):
             if not isinstance(o, (float, np.floating)):
                 raise _Mismatch
             out[off] = o
+
         return 1, w_float
     if isinstance(v, str):
+
         def w_str(o, out, off):
             if o != v:
                 raise _Mismatch
             out[off] = nan
+
         return 1, w_str
     if isinstance(v, np.ndarray):
         shape, dtype, n = v.shape, v.dtype, max(v.size, 1)
@@ -623,17 +651,20 @@ def _compile(v: Any):
             if not isinstance(o, np.ndarray) or o.shape != shape or o.dtype != dtype:
                 raise _Mismatch
             if o.size:
-                out[off:off + n] = o.reshape(-1)
+                out[off : off + n] = o.reshape(-1)
             else:
                 out[off] = nan
+
         return n, w_array
     if isinstance(v, (tuple, list)):
         typ = type(v)
         if not v:
+
             def w_empty(o, out, off):
                 if type(o) is not typ or o:
                     raise _Mismatch
                 out[off] = nan
+
             return 1, w_empty
         parts = [_compile(e) for e in v]
         size = sum(p[0] for p in parts)
@@ -645,6 +676,7 @@ def _compile(v: Any):
             for e, (n, wr) in zip(o, parts, strict=True):
                 wr(e, out, off)
                 off += n
+
         return size, w_seq
     raise TypeError(f"cannot encode {type(v).__name__}")
 

@@ -59,7 +59,9 @@ class ParamSpec:
             if isinstance(self.default, bool):
                 pass
             elif isinstance(self.default, int):
-                d.integer_range = [IntegerRange(from_value=int(self.lo), to_value=int(self.hi), step=1)]
+                d.integer_range = [
+                    IntegerRange(from_value=int(self.lo), to_value=int(self.hi), step=1)
+                ]
             elif isinstance(self.default, float):
                 d.floating_point_range = [
                     FloatingPointRange(from_value=float(self.lo), to_value=float(self.hi), step=0.0)

@@ -30,18 +30,34 @@ def build_parser() -> argparse.ArgumentParser:
         prog="lrmpc-launch",
         description="Run a microgrid scenario with one controller per DG and report the results.",
     )
-    p.add_argument("--scenario", default="single-dg-harmonic",
-                   help="scenario name in config/scenarios or a path to a YAML file")
+    p.add_argument(
+        "--scenario",
+        default="single-dg-harmonic",
+        help="scenario name in config/scenarios or a path to a YAML file",
+    )
     p.add_argument("--controller", default="lrmpc", choices=CONTROLLERS)
-    p.add_argument("--mode", default=MODES[0], choices=MODES,
-                   help="ros (default): plant, GP estimators and controllers as ROS 2 nodes, "
-                   "one process each, over DDS; inprocess: the same cores in one process, no DDS")
-    p.add_argument("--out", type=Path, default=None,
-                   help="output directory (default results/<scenario>/<controller>/)")
+    p.add_argument(
+        "--mode",
+        default=MODES[0],
+        choices=MODES,
+        help="ros (default): plant, GP estimators and controllers as ROS 2 nodes, "
+        "one process each, over DDS; inprocess: the same cores in one process, no DDS",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="output directory (default results/<scenario>/<controller>/)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the measurement noise")
-    p.add_argument("--params-file", type=Path, action="append", default=None,
-                   help="ROS 2 params file(s) for the controller side "
-                   "(default config/lrmpc.yaml and config/gp_estimator.yaml)")
+    p.add_argument(
+        "--params-file",
+        type=Path,
+        action="append",
+        default=None,
+        help="ROS 2 params file(s) for the controller side "
+        "(default config/lrmpc.yaml and config/gp_estimator.yaml)",
+    )
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     from lrmpc_ros.orchestrator.ros_mode import add_ros_arguments
@@ -51,17 +67,21 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def print_summary(s: dict[str, Any]) -> None:
-    print(f"{s['scenario']} / {s['controller']} / {s['mode']}: status {s['status']}, "
-          f"{s['steps']} steps, {s['sim_time_s']:.3f} s simulated"
-          + (f", {s['wall_per_step_ms']:.3f} ms wall per step" if "wall_per_step_ms" in s else ""))
+    print(
+        f"{s['scenario']} / {s['controller']} / {s['mode']}: status {s['status']}, "
+        f"{s['steps']} steps, {s['sim_time_s']:.3f} s simulated"
+        + (f", {s['wall_per_step_ms']:.3f} ms wall per step" if "wall_per_step_ms" in s else "")
+    )
     for dg, d in s["dgs"].items():
         thd = d["thd_percent"]
         st = d["solve_time_us"]
         print(f"  {dg}: THD {thd:.3f} %" if thd is not None else f"  {dg}: THD n/a", end="")
-        print(f" over {d['thd_window_s']} s, v_d rms err {d['v_d_rms_error']:.3f} V, "
-              f"v_q rms err {d['v_q_rms_error']:.3f} V, fallbacks {d['fallbacks']}, "
-              f"violations {d['constraint_violations']}, step {st['median']:.1f}/"
-              f"{st['p99']:.1f} us (median/p99)")
+        print(
+            f" over {d['thd_window_s']} s, v_d rms err {d['v_d_rms_error']:.3f} V, "
+            f"v_q rms err {d['v_q_rms_error']:.3f} V, fallbacks {d['fallbacks']}, "
+            f"violations {d['constraint_violations']}, step {st['median']:.1f}/"
+            f"{st['p99']:.1f} us (median/p99)"
+        )
 
 
 def write_outputs(rec: RunRecord, summary: dict[str, Any], out: Path, with_figures: bool) -> None:
@@ -76,7 +96,10 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         scenario = load_scenario(args.scenario)
-        files = args.params_file or [config_dir() / "lrmpc.yaml", config_dir() / "gp_estimator.yaml"]
+        files = args.params_file or [
+            config_dir() / "lrmpc.yaml",
+            config_dir() / "gp_estimator.yaml",
+        ]
         settings = {dg: dg_settings(files, dg, args.controller) for dg in scenario.dg_names}
     except (ValueError, FileNotFoundError) as exc:
         print(f"lrmpc-launch: {exc}", file=sys.stderr)
@@ -90,15 +113,19 @@ def main(argv: list[str] | None = None) -> int:
     from lrmpc_ros.orchestrator.inprocess import run_inprocess
 
     try:
-        rec, timing = run_inprocess(scenario, args.controller, args.seed, settings,
-                                    progress=not args.quiet)
+        rec, timing = run_inprocess(
+            scenario, args.controller, args.seed, settings, progress=not args.quiet
+        )
     except ValueError as exc:  # a parameter rejected by a core at construction
         print(f"lrmpc-launch: {exc}", file=sys.stderr)
         return 2
     summary = summarize(rec, status="ok", **timing)
     write_outputs(rec, summary, out, with_figures=not args.no_figures)
     print_summary(summary)
-    print(f"  results in {out}/ (summary.json, report.md, figures); total {time.perf_counter() - t0:.1f} s")
+    print(
+        f"  results in {out}/ (summary.json, report.md, figures); "
+        f"total {time.perf_counter() - t0:.1f} s"
+    )
     return 0
 
 

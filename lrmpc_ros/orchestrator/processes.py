@@ -79,8 +79,11 @@ def _nest(flat: dict[str, Any]) -> dict[str, Any]:
 
 def write_params_file(path: Path, node_fqn: str, params: dict[str, Any]) -> Path:
     """A ROS 2 params file for one node (floats keep their exact repr)."""
-    path.write_text(yaml.safe_dump({node_fqn: {"ros__parameters": _nest(params)}},
-                                   default_flow_style=False, sort_keys=True))
+    path.write_text(
+        yaml.safe_dump(
+            {node_fqn: {"ros__parameters": _nest(params)}}, default_flow_style=False, sort_keys=True
+        )
+    )
     return path
 
 
@@ -136,8 +139,7 @@ class Running:
 class ProcessSet:
     """The node processes of one run (a context manager that always stops them)."""
 
-    def __init__(self, env: dict[str, str], params_dir: Path, log_dir: Path,
-                 grace_s: float = 5.0):
+    def __init__(self, env: dict[str, str], params_dir: Path, log_dir: Path, grace_s: float = 5.0):
         self.env = env
         self.params_dir = Path(params_dir)
         self.log_dir = Path(log_dir)
@@ -154,8 +156,9 @@ class ProcessSet:
     def start(self, launch: NodeLaunch) -> Running:
         self.params_dir.mkdir(parents=True, exist_ok=True)
         self.log_dir.mkdir(parents=True, exist_ok=True)
-        params_path = write_params_file(self.params_dir / f"{launch.label}.yaml", launch.name,
-                                        launch.params)
+        params_path = write_params_file(
+            self.params_dir / f"{launch.label}.yaml", launch.name, launch.params
+        )
         exe = find_executable(launch.executable)
         cmd = [exe] if exe else [sys.executable, "-m", launch.module]
         cmd += ["--ros-args"]
@@ -168,8 +171,14 @@ class ProcessSet:
         parent = os.getpid()
         with open(log_path, "wb") as log:
             proc = subprocess.Popen(
-                cmd, env=self.env, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-                start_new_session=True, preexec_fn=lambda: _child_setup(parent), close_fds=True,
+                cmd,
+                env=self.env,
+                stdin=subprocess.DEVNULL,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
+                preexec_fn=lambda: _child_setup(parent),
+                close_fds=True,
             )
         r = Running(launch, proc, log_path, params_path, time.monotonic())
         self.procs.append(r)

@@ -93,7 +93,7 @@ def figures(rec: RunRecord, out: Path) -> list[str]:
         if margins:
             fig, ax = plt.subplots(figsize=(9, 3.5))
             for k in margins:
-                ax.plot(t, d[k], lw=0.9, label=k[len("margin."):])
+                ax.plot(t, d[k], lw=0.9, label=k[len("margin.") :])
             _mark_events(ax, rec.events)
             ax.set_xlabel("t [ms]")
             ax.set_ylabel("tightening [V or A]")
@@ -138,8 +138,14 @@ def droop_figures(rec: RunRecord, out: Path) -> list[str]:
             axs[0].plot(tb, rec.fine[f"bus.{b}.v_mag"] / v_rated, lw=0.9, label=f"{b} |v|")
             axs[1].plot(tb, rec.fine[f"bus.{b}.f_hz"], lw=1.2, label=f"{b} (PLL)")
         for i, dg in enumerate(dgs):
-            axs[1].plot(rec.dgs[dg]["t"] * ms, rec.dgs[dg]["f_hz"], lw=0.8, ls="--",
-                        color=f"C{i + 1}", label=f"{dg} droop f")
+            axs[1].plot(
+                rec.dgs[dg]["t"] * ms,
+                rec.dgs[dg]["f_hz"],
+                lw=0.8,
+                ls="--",
+                color=f"C{i + 1}",
+                label=f"{dg} droop f",
+            )
         axs[0].set_ylabel("voltage [pu]")
         axs[1].set_ylabel("frequency [Hz]")
         for ax in axs:
@@ -202,13 +208,25 @@ def write_report(rec: RunRecord, summary: dict[str, Any], out: Path, figs: list[
         )
     for dg, s in summary["dgs"].items():
         if s["tube"]:
-            lines += ["", f"### {dg}: tube margins (tightening of each constraint)", "",
-                      "| constraint | mean | min | max |", "|---|---|---|---|"]
+            lines += [
+                "",
+                f"### {dg}: tube margins (tightening of each constraint)",
+                "",
+                "| constraint | mean | min | max |",
+                "|---|---|---|---|",
+            ]
             for k, v in s["tube"].items():
                 lines.append(f"| {k} | {v['mean']:.3f} | {v['min']:.3f} | {v['max']:.3f} |")
     lines += _sharing_lines(summary)
-    lines += ["", f"THD window: {summary['dgs'][next(iter(summary['dgs']))]['thd_window_s']} s"
-              if summary["dgs"] else "", "", "## Figures", ""]
+    lines += [
+        "",
+        f"THD window: {summary['dgs'][next(iter(summary['dgs']))]['thd_window_s']} s"
+        if summary["dgs"]
+        else "",
+        "",
+        "## Figures",
+        "",
+    ]
     lines += [f"![{f}]({f})" for f in figs]
     path = out / "report.md"
     path.write_text("\n".join(lines) + "\n")
@@ -226,10 +244,16 @@ def _sharing_lines(summary: dict[str, Any]) -> list[str]:
             return ", ".join(_fmt(x, nd) for x in v)
         return _fmt(v, nd)
 
-    lines = ["", f"## Power sharing (steady state {sh['window_s']} s)", "",
-             f"- P ratio {fl(sh['p_ratio'])} (expected m2/m1 {fl(sh['p_ratio_expected'])})",
-             f"- Q ratio {fl(sh['q_ratio'])} (expected n2/n1 {fl(sh['q_ratio_expected'])})", "",
-             "| DG | P [kW] | Q [kvar] | f [Hz] | f - droop line [Hz] |", "|---|---|---|---|---|"]
+    lines = [
+        "",
+        f"## Power sharing (steady state {sh['window_s']} s)",
+        "",
+        f"- P ratio {fl(sh['p_ratio'])} (expected m2/m1 {fl(sh['p_ratio_expected'])})",
+        f"- Q ratio {fl(sh['q_ratio'])} (expected n2/n1 {fl(sh['q_ratio_expected'])})",
+        "",
+        "| DG | P [kW] | Q [kvar] | f [Hz] | f - droop line [Hz] |",
+        "|---|---|---|---|---|",
+    ]
     for dg, v in sh["per_dg"].items():
         lines.append(
             f"| {dg} | {_fmt(v['p_w'] / 1e3 if v['p_w'] is not None else None, 1)} | "
@@ -240,7 +264,8 @@ def _sharing_lines(summary: dict[str, Any]) -> list[str]:
         lines.append("")
         lines.append(
             f"Load bus {b}: {_fmt(v['v_pu'], 4)} pu, {_fmt(v['f_hz'], 4)} Hz, voltage THD "
-            f"{_fmt(v['thd_percent'], 2)} % (range {_fmt(v['v_pu_min'], 3)}..{_fmt(v['v_pu_max'], 3)} "
+            f"{_fmt(v['thd_percent'], 2)} % "
+            f"(range {_fmt(v['v_pu_min'], 3)}..{_fmt(v['v_pu_max'], 3)} "
             f"pu, {_fmt(v['f_hz_min'], 3)}..{_fmt(v['f_hz_max'], 3)} Hz)"
         )
     return lines

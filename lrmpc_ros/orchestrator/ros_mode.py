@@ -5,10 +5,11 @@
 
 Sequence: write one params file per node (a temp dir, removed at the end), start
 plant_sim and per DG gp_estimator + lrmpc (network scenarios: + droop; the GP only for
-lrmpc) (processes.py; ``external_dgs`` are left to ``run_dg`` on another machine), create the recorder node, wait
-until every node reports on /diagnostics that its subscriptions have matched publishers
-(and the recorder's have too), publish /plant/start, record /<dg>/controller_status and
-/<dg>/plant_truth until /plant/done and every step has arrived, stop the processes, and
+lrmpc) (processes.py; ``external_dgs`` are left to ``run_dg`` on another machine), create
+the recorder node, wait until every node reports on /diagnostics that its subscriptions
+have matched publishers (and the recorder's have too), publish /plant/start, record
+/<dg>/controller_status and /<dg>/plant_truth until /plant/done and every step has arrived,
+stop the processes, and
 build a RunRecord equal to the in-process one: the rows are the controller nodes' own
 ``controller_row`` output and the plant's truth (true state, abc waveforms, events)
 comes over topics too, nothing through a shared filesystem. If a node dies, the run ends
@@ -106,23 +107,33 @@ def scenario_param(scenario_arg: str | os.PathLike) -> str:
     return str(scenario_arg)
 
 
-def plan_nodes(scenario, scenario_arg: str, controller: str, seed: int,
-               settings: Mapping[str, Mapping[str, Any]], opt: RosOptions) -> list[NodeLaunch]:
-    nodes = [NodeLaunch(
-        name="/plant_sim", executable="plant_sim", module="plant_sim_node.node",
-        node_name="plant_sim",
-        params={
-            "scenario": scenario_param(scenario_arg),
-            "seed": int(seed),
-            "mode": opt.plant_mode,
-            "timeout_s": float(opt.plant_timeout_s),
-            "real_time_factor": float(opt.real_time_factor),
-            "autostart": False,
-            "clock_every_steps": int(opt.clock_every_steps),
-            "truth_every_steps": int(opt.truth_every_steps),
-            "use_sim_time": False,
-        },
-    )]
+def plan_nodes(
+    scenario,
+    scenario_arg: str,
+    controller: str,
+    seed: int,
+    settings: Mapping[str, Mapping[str, Any]],
+    opt: RosOptions,
+) -> list[NodeLaunch]:
+    nodes = [
+        NodeLaunch(
+            name="/plant_sim",
+            executable="plant_sim",
+            module="plant_sim_node.node",
+            node_name="plant_sim",
+            params={
+                "scenario": scenario_param(scenario_arg),
+                "seed": int(seed),
+                "mode": opt.plant_mode,
+                "timeout_s": float(opt.plant_timeout_s),
+                "real_time_factor": float(opt.real_time_factor),
+                "autostart": False,
+                "clock_every_steps": int(opt.clock_every_steps),
+                "truth_every_steps": int(opt.truth_every_steps),
+                "use_sim_time": False,
+            },
+        )
+    ]
     network = is_network(scenario)
     for dg in scenario.dg_names:
         spec = scenario.dgs[dg]
@@ -132,27 +143,47 @@ def plan_nodes(scenario, scenario_arg: str, controller: str, seed: int,
         gp = dict(s.get("gp_estimator", {}))
         gp.update({"T_s": float(spec.parameters.T_s), "use_sim_time": True})
         ctl = dict(s.get("lrmpc", {}))
-        ctl.update({
-            "controller": controller,
-            "reference.v_d": float(spec.reference[0]),
-            "reference.v_q": float(spec.reference[1]),
-            "estimate_timeout_s": float(opt.estimate_timeout_s),
-            "use_sim_time": True,
-        })
+        ctl.update(
+            {
+                "controller": controller,
+                "reference.v_d": float(spec.reference[0]),
+                "reference.v_q": float(spec.reference[1]),
+                "estimate_timeout_s": float(opt.estimate_timeout_s),
+                "use_sim_time": True,
+            }
+        )
         if network:
             ctl.update({"wait_for_reference": True, "wait_for_estimate": use_gp})
         ctl.update({f"model.{k}": float(v) for k, v in spec.parameters.to_dict().items()})
         if network:
-            nodes.append(NodeLaunch(name=f"/{dg}/droop", executable="droop",
-                                    module="droop_node.node", namespace=f"/{dg}",
-                                    params={**droop_params(scenario, dg), "use_sim_time": True}))
+            nodes.append(
+                NodeLaunch(
+                    name=f"/{dg}/droop",
+                    executable="droop",
+                    module="droop_node.node",
+                    namespace=f"/{dg}",
+                    params={**droop_params(scenario, dg), "use_sim_time": True},
+                )
+            )
         if use_gp:
-            nodes.append(NodeLaunch(name=f"/{dg}/gp_estimator", executable="gp_estimator",
-                                    module="lrmpc_ros.nodes.gp_node", namespace=f"/{dg}",
-                                    params=gp))
-        nodes.append(NodeLaunch(name=f"/{dg}/lrmpc", executable="lrmpc",
-                                module="lrmpc_ros.nodes.lrmpc_node", namespace=f"/{dg}",
-                                params=ctl))
+            nodes.append(
+                NodeLaunch(
+                    name=f"/{dg}/gp_estimator",
+                    executable="gp_estimator",
+                    module="lrmpc_ros.nodes.gp_node",
+                    namespace=f"/{dg}",
+                    params=gp,
+                )
+            )
+        nodes.append(
+            NodeLaunch(
+                name=f"/{dg}/lrmpc",
+                executable="lrmpc",
+                module="lrmpc_ros.nodes.lrmpc_node",
+                namespace=f"/{dg}",
+                params=ctl,
+            )
+        )
     return nodes
 
 
@@ -172,8 +203,14 @@ def droop_params(scenario, dg: str) -> dict[str, Any]:
     from dataclasses import fields
 
     cfg = droop_config_of(scenario, dg)
-    return {f.name: (getattr(cfg, f.name) if isinstance(getattr(cfg, f.name), str)
-                     else float(getattr(cfg, f.name))) for f in fields(cfg)}
+    return {
+        f.name: (
+            getattr(cfg, f.name)
+            if isinstance(getattr(cfg, f.name), str)
+            else float(getattr(cfg, f.name))
+        )
+        for f in fields(cfg)
+    }
 
 
 # ------------------------------------------------------------------------------------
@@ -182,9 +219,14 @@ def droop_params(scenario, dg: str) -> dict[str, Any]:
 class RemoteLog:
     """The parts of SimulationLog a RunRecord needs, assembled from plant_truth messages."""
 
-    def __init__(self, dgs, per_step: dict[str, dict[str, np.ndarray]],
-                 t_fine: np.ndarray, fine: dict[str, dict[str, np.ndarray]],
-                 events: list[tuple[float, str]]):
+    def __init__(
+        self,
+        dgs,
+        per_step: dict[str, dict[str, np.ndarray]],
+        t_fine: np.ndarray,
+        fine: dict[str, dict[str, np.ndarray]],
+        events: list[tuple[float, str]],
+    ):
         self.dg_names = tuple(dgs)
         self._per_step = per_step  # name -> dg -> (K, ...)
         self.t_fine = t_fine
@@ -244,27 +286,42 @@ def make_collector(dgs, n_steps: int, context=None, taps=(), bus_truth: bool = F
             self.taps = list(taps)
             self.subs = []
             for dg in self.dgs:
-                self.subs.append(self.create_subscription(
-                    JointState, M.dg_topic(dg, M.STATUS),
-                    lambda msg, dg=dg: self._store_status(dg, msg), qos.RECORD))
-                self.subs.append(self.create_subscription(
-                    JointState, M.dg_topic(dg, M.TRUTH),
-                    lambda msg, dg=dg: self._store_truth(dg, msg), qos.RECORD))
+                self.subs.append(
+                    self.create_subscription(
+                        JointState,
+                        M.dg_topic(dg, M.STATUS),
+                        lambda msg, dg=dg: self._store_status(dg, msg),
+                        qos.RECORD,
+                    )
+                )
+                self.subs.append(
+                    self.create_subscription(
+                        JointState,
+                        M.dg_topic(dg, M.TRUTH),
+                        lambda msg, dg=dg: self._store_truth(dg, msg),
+                        qos.RECORD,
+                    )
+                )
             if bus_truth:
-                self.subs.append(self.create_subscription(
-                    JointState, M.BUS_TRUTH, self._store_bus, qos.RECORD))
-            self.subs.append(self.create_subscription(DiagnosticStatus, M.DONE, self._on_done,
-                                                      qos.LATCHED))
-            self.create_subscription(DiagnosticArray, M.DIAGNOSTICS, self._on_diag,
-                                     qos.DIAGNOSTICS)
+                self.subs.append(
+                    self.create_subscription(JointState, M.BUS_TRUTH, self._store_bus, qos.RECORD)
+                )
+            self.subs.append(
+                self.create_subscription(DiagnosticStatus, M.DONE, self._on_done, qos.LATCHED)
+            )
+            self.create_subscription(DiagnosticArray, M.DIAGNOSTICS, self._on_diag, qos.DIAGNOSTICS)
             self.pub_start = self.create_publisher(Empty, M.START, qos.LATCHED)
             for tap in self.taps:  # extra topics a tap wants, raw (serialized) as they come
                 for topic, msgtype in tap.topics():
                     self.create_subscription(
-                        _msg_class(msgtype), topic,
+                        _msg_class(msgtype),
+                        topic,
                         lambda data, topic=topic, msgtype=msgtype, tap=tap: tap.write(
-                            topic, msgtype, data, time.time_ns()),
-                        qos_for(topic), raw=True)
+                            topic, msgtype, data, time.time_ns()
+                        ),
+                        qos_for(topic),
+                        raw=True,
+                    )
             self._serialize = serialize_message
 
         def _store_truth(self, dg: str, msg) -> None:
@@ -309,8 +366,11 @@ def make_collector(dgs, n_steps: int, context=None, taps=(), bus_truth: bool = F
             return all(s.get_publisher_count() >= 1 for s in self.subs)
 
         def steps_recorded(self) -> int:
-            n = min(min(self.status_steps[dg], self.truth_steps[dg])
-                    for dg in self.dgs) if self.dgs else 0
+            n = (
+                min(min(self.status_steps[dg], self.truth_steps[dg]) for dg in self.dgs)
+                if self.dgs
+                else 0
+            )
             return min(n, self.bus_steps) if self.bus_truth else n
 
         def complete(self) -> bool:
@@ -369,8 +429,11 @@ def build_record(collector, scenario, controller: str, seed: int) -> tuple[RunRe
     n = collector.n_steps
     truth_rows = {}
     for dg in dgs:
-        rows = [r for _, msg in sorted(collector.truth_msgs[dg].items())
-                for r in M.unstack_rows(codec.decode(msg.name, M.values_of(msg)))]
+        rows = [
+            r
+            for _, msg in sorted(collector.truth_msgs[dg].items())
+            for r in M.unstack_rows(codec.decode(msg.name, M.values_of(msg)))
+        ]
         m = 0
         while m < len(rows) and int(rows[m]["step"]) == m:
             m += 1
@@ -442,16 +505,20 @@ def _attach_bus_truth(log: RemoteLog, collector, codec, n: int) -> list[str]:
     attributes attach_network_log reads); returns the bus names in the plant's order."""
     from lrmpc_ros.nodes import messages as M
 
-    rows = [r for _, msg in sorted(collector.bus_msgs.items())
-            for r in M.unstack_rows(codec.decode(msg.name, M.values_of(msg)))][:n]
-    names = [key[:-len(".v_dq")] for key in (rows[0] if rows else {}) if key.endswith(".v_dq")]
+    rows = [
+        r
+        for _, msg in sorted(collector.bus_msgs.items())
+        for r in M.unstack_rows(codec.decode(msg.name, M.values_of(msg)))
+    ][:n]
+    names = [key[: -len(".v_dq")] for key in (rows[0] if rows else {}) if key.endswith(".v_dq")]
     log.t = np.array([r["t"] for r in rows], dtype=float)
     log.bus_v_dq = {b: np.array([r[f"{b}.v_dq"] for r in rows]).reshape(-1, 2) for b in names}
     log.bus_voltage = {b: np.hypot(v[:, 0], v[:, 1]) for b, v in log.bus_v_dq.items()}
-    log.bus_frequency = {b: np.array([r[f"{b}.f_hz"] for r in rows], dtype=float)
-                         for b in names}
-    log.bus_v_abc = {b: (np.concatenate([r[f"{b}.v_abc"] for r in rows], axis=1) if rows
-                         else np.zeros((3, 0))) for b in names}
+    log.bus_frequency = {b: np.array([r[f"{b}.f_hz"] for r in rows], dtype=float) for b in names}
+    log.bus_v_abc = {
+        b: (np.concatenate([r[f"{b}.v_abc"] for r in rows], axis=1) if rows else np.zeros((3, 0)))
+        for b in names
+    }
     return names
 
 
@@ -461,8 +528,15 @@ def _flag_summary(flags: dict[str, np.ndarray]) -> dict[str, Any]:
     for k, v in flags.items():
         a = v[np.isfinite(v)]
         if k.endswith("_us"):
-            out[k] = ({"median": float(np.median(a)), "p99": float(np.percentile(a, 99)),
-                       "mean": float(np.mean(a))} if a.size else None)
+            out[k] = (
+                {
+                    "median": float(np.median(a)),
+                    "p99": float(np.percentile(a, 99)),
+                    "mean": float(np.mean(a)),
+                }
+                if a.size
+                else None
+            )
         else:
             out[k] = int(np.sum(a))
     return out
@@ -484,9 +558,15 @@ def _placeholder(template: dict | None, k: int, truth: dict) -> dict:
 # ------------------------------------------------------------------------------------
 # the run
 # ------------------------------------------------------------------------------------
-def run_ros(scenario, scenario_arg: str, controller: str, seed: int,
-            settings: Mapping[str, Mapping[str, Any]], opt: RosOptions | None = None,
-            on_started=None) -> RosRunResult:
+def run_ros(
+    scenario,
+    scenario_arg: str,
+    controller: str,
+    seed: int,
+    settings: Mapping[str, Mapping[str, Any]],
+    opt: RosOptions | None = None,
+    on_started=None,
+) -> RosRunResult:
     """Run ``scenario`` with one process per node; see the module docstring.
 
     ``on_started(processes)`` is called once the run has started (tests use it to kill a
@@ -502,14 +582,20 @@ def run_ros(scenario, scenario_arg: str, controller: str, seed: int,
     external = set(opt.external_dgs)
     unknown = sorted(external - set(scenario.dg_names))
     if unknown:
-        return RosRunResult(record=None, timing={}, status="failed",
-                            message=f"--external-dgs: unknown DG(s) {unknown}; the scenario "
-                            f"has {list(scenario.dg_names)}")
+        return RosRunResult(
+            record=None,
+            timing={},
+            status="failed",
+            message=f"--external-dgs: unknown DG(s) {unknown}; the scenario "
+            f"has {list(scenario.dg_names)}",
+        )
     nodes = [n for n in planned if n.namespace.strip("/") not in external]
     result = RosRunResult(record=None, timing={}, status="failed", tmp_dir=str(tmp))
     t_launch = time.perf_counter()
-    saved_env = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
-                                                  "ROS_STATIC_PEERS")}
+    saved_env = {
+        k: os.environ.get(k)
+        for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_STATIC_PEERS")
+    }
     collector = ctx = executor = None
     procs = ProcessSet(env, tmp / "params", log_dir)
     try:
@@ -528,8 +614,9 @@ def run_ros(scenario, scenario_arg: str, controller: str, seed: int,
                     os.environ[k] = env[k]
             ctx = Context()
             rclpy.init(context=ctx, domain_id=int(opt.domain_id))
-            collector = make_collector(scenario.dg_names, scenario.n_steps, ctx, opt.taps,
-                                       bus_truth=is_network(scenario))
+            collector = make_collector(
+                scenario.dg_names, scenario.n_steps, ctx, opt.taps, bus_truth=is_network(scenario)
+            )
             executor = make_executor(ctx)
             executor.add_node(collector)
 
@@ -540,7 +627,8 @@ def run_ros(scenario, scenario_arg: str, controller: str, seed: int,
                     result.failed_node = r.launch.name
                     raise RunFailed(
                         f"node {r.launch.name} (pid {r.pid}) exited with code "
-                        f"{r.proc.returncode} {phase}; last output:\n{r.tail()}")
+                        f"{r.proc.returncode} {phase}; last output:\n{r.tail()}"
+                    )
 
             # ---- discovery: every node up, its subscriptions matched, ours too
             deadline = time.monotonic() + opt.startup_timeout_s
@@ -551,10 +639,16 @@ def run_ros(scenario, scenario_arg: str, controller: str, seed: int,
                 if not not_ready and collector.matched():
                     break
                 if time.monotonic() > deadline:
-                    detail = ", ".join(
-                        f"{n}: {collector.diag.get(n, {}).get('_message', 'not seen')}"
-                        for n in not_ready) or "recorder subscriptions not matched"
-                    raise RunFailed(f"start-up timed out after {opt.startup_timeout_s} s ({detail})")
+                    detail = (
+                        ", ".join(
+                            f"{n}: {collector.diag.get(n, {}).get('_message', 'not seen')}"
+                            for n in not_ready
+                        )
+                        or "recorder subscriptions not matched"
+                    )
+                    raise RunFailed(
+                        f"start-up timed out after {opt.startup_timeout_s} s ({detail})"
+                    )
             startup_s = time.perf_counter() - t_launch
             cpu_start = {r.launch.name: cpu_seconds(r.pid) for r in procs.procs}
             cpu_start["orchestrator"] = time.process_time()
@@ -578,14 +672,18 @@ def run_ros(scenario, scenario_arg: str, controller: str, seed: int,
                 if collector.done is not None:
                     done_at = done_at or now
                     if now - done_at > opt.drain_timeout_s:
-                        raise RunFailed(f"plant done but only {n_rec} of "
-                                        f"{collector.done_steps()} steps recorded")
+                        raise RunFailed(
+                            f"plant done but only {n_rec} of "
+                            f"{collector.done_steps()} steps recorded"
+                        )
             bar.close(collector.steps_recorded())
             wall = time.perf_counter() - t0
             cpu_end = {r.launch.name: cpu_seconds(r.pid) for r in procs.procs}
             cpu_end["orchestrator"] = time.process_time()
-            result.cpu_s = {k: (v - cpu_start[k]) if v is not None and cpu_start.get(k) is not None
-                            else None for k, v in cpu_end.items()}
+            result.cpu_s = {
+                k: (v - cpu_start[k]) if v is not None and cpu_start.get(k) is not None else None
+                for k, v in cpu_end.items()
+            }
             result.timing = {"wall_time_s": wall, "startup_s": startup_s}
             result.status = "ok"
     except RunFailed as exc:
@@ -620,20 +718,33 @@ def run_ros(scenario, scenario_arg: str, controller: str, seed: int,
     return result
 
 
-def run_dg(scenario, scenario_arg: str, controller: str, seed: int,
-           settings: Mapping[str, Mapping[str, Any]], dg: str, opt: RosOptions | None = None,
-           linger_s: float = 2.0) -> int:
+def run_dg(
+    scenario,
+    scenario_arg: str,
+    controller: str,
+    seed: int,
+    settings: Mapping[str, Mapping[str, Any]],
+    dg: str,
+    opt: RosOptions | None = None,
+    linger_s: float = 2.0,
+) -> int:
     """``lrmpc-launch --only-dg DG``: start the nodes of one DG only (the same nodes and
     parameters the orchestrator would start for it), for a run whose orchestrator was told
     ``--external-dgs DG``; stop them ``linger_s`` after /plant/done (so their last status
     rows reach the recorder), or when one dies or on Ctrl-C. Returns the exit code."""
     opt = opt or RosOptions()
     if dg not in scenario.dg_names:
-        print(f"lrmpc-launch: --only-dg: unknown DG {dg!r}; the scenario has "
-              f"{list(scenario.dg_names)}", file=sys.stderr)
+        print(
+            f"lrmpc-launch: --only-dg: unknown DG {dg!r}; the scenario has "
+            f"{list(scenario.dg_names)}",
+            file=sys.stderr,
+        )
         return 2
-    nodes = [n for n in plan_nodes(scenario, scenario_arg, controller, seed, settings, opt)
-             if n.namespace.strip("/") == dg]
+    nodes = [
+        n
+        for n in plan_nodes(scenario, scenario_arg, controller, seed, settings, opt)
+        if n.namespace.strip("/") == dg
+    ]
     tmp = Path(tempfile.mkdtemp(prefix=f"lrmpc-ros-{os.getpid()}-"))
     log_dir = Path(opt.log_dir) if opt.log_dir else tmp / "logs"
     env = child_env(opt.domain_id, opt.discovery)
@@ -663,16 +774,22 @@ def run_dg(scenario, scenario_arg: str, controller: str, seed: int,
             executor.add_node(node)
             done = []
             node.create_subscription(DiagnosticStatus, M.DONE, done.append, qos.LATCHED)
-            print(f"lrmpc-launch: nodes of {dg} up; waiting for the run to end (/plant/done)",
-                  file=sys.stderr, flush=True)
+            print(
+                f"lrmpc-launch: nodes of {dg} up; waiting for the run to end (/plant/done)",
+                file=sys.stderr,
+                flush=True,
+            )
             done_at = None
             while True:
                 executor.spin_once(timeout_sec=0.1)
                 dead = procs.dead()
                 if dead:
                     r = dead[0]
-                    print(f"lrmpc-launch: node {r.launch.name} (pid {r.pid}) exited with code "
-                          f"{r.proc.returncode}; last output:\n{r.tail()}", file=sys.stderr)
+                    print(
+                        f"lrmpc-launch: node {r.launch.name} (pid {r.pid}) exited with code "
+                        f"{r.proc.returncode}; last output:\n{r.tail()}",
+                        file=sys.stderr,
+                    )
                     break
                 if done and done_at is None:
                     done_at = time.monotonic()
@@ -726,12 +843,13 @@ def _ros_info(collector, info: dict | None) -> dict[str, Any]:
     done = done_values(collector.done)
     out: dict[str, Any] = {"node_flags": node_flags(collector)}
     if info is not None:
-        out.update(steps_recorded=info["steps_recorded"],
-                   status_rows_missing=info["rows_missing"])
+        out.update(steps_recorded=info["steps_recorded"], status_rows_missing=info["rows_missing"])
     if done:
         out["plant"] = {k: v for k, v in done.items() if not k.startswith("event.")}
-    out["nodes"] = {name: {k: v for k, v in d.items() if not k.startswith("_")}
-                    for name, d in sorted(collector.diag.items())}
+    out["nodes"] = {
+        name: {k: v for k, v in d.items() if not k.startswith("_")}
+        for name, d in sorted(collector.diag.items())
+    }
     return out
 
 
@@ -762,38 +880,83 @@ def default_domain_id() -> int:
 
 def add_ros_arguments(p) -> None:
     g = p.add_argument_group("ROS mode (--mode ros)")
-    g.add_argument("--domain-id", type=int, default=None,
-                   help=f"ROS_DOMAIN_ID of the run (default: $ROS_DOMAIN_ID or {DEFAULT_DOMAIN_ID})")
-    g.add_argument("--discovery", choices=("localhost", "subnet"), default="localhost",
-                   help="DDS discovery range of every node: localhost (default, nothing leaves "
-                   "this host) or subnet (opt-in: nodes on other machines of the subnet can "
-                   "join, e.g. to monitor)")
-    g.add_argument("--plant-mode", choices=("lockstep", "free"), default="lockstep",
-                   help="lockstep (default, deterministic): the plant waits for every command; "
-                   "free: the plant runs on a wall timer at --real-time-factor")
-    g.add_argument("--real-time-factor", type=float, default=0.1,
-                   help="free mode: simulated seconds per wall second")
-    g.add_argument("--command-timeout", type=float, default=5.0,
-                   help="lockstep: seconds the plant waits for a step's commands before "
-                   "holding the previous ones (counted as missed steps)")
-    g.add_argument("--estimate-timeout", type=float, default=1.0,
-                   help="seconds a controller waits for its GP estimate before computing "
-                   "without it (flagged)")
-    g.add_argument("--startup-timeout", type=float, default=120.0,
-                   help="seconds to wait for every node to be up and matched")
-    g.add_argument("--record", nargs="?", const="", default=None, metavar="BAG",
-                   help="also write a rosbag2 (MCAP, rosbags library) of every topic of the "
-                   "run, readable by ros2 bag, Foxglove, PlotJuggler and lrmpc-report "
-                   "(default path: OUT/bag)")
-    g.add_argument("--external-dgs", default="", metavar="DG[,DG...]",
-                   help="DGs whose nodes run elsewhere (another machine, started there with "
-                   "--only-dg): not started here, but waited for; use --discovery subnet")
-    g.add_argument("--only-dg", default=None, metavar="DG",
-                   help="start only the nodes of this DG (droop, gp_estimator, lrmpc) for a run "
-                   "whose orchestrator runs elsewhere with --external-dgs DG; they stop when "
-                   "the run ends")
-    g.add_argument("--clock-every", type=int, default=4,
-                   help="publish /clock every N steps (default 4: 1 kHz of simulated time)")
+    g.add_argument(
+        "--domain-id",
+        type=int,
+        default=None,
+        help=f"ROS_DOMAIN_ID of the run (default: $ROS_DOMAIN_ID or {DEFAULT_DOMAIN_ID})",
+    )
+    g.add_argument(
+        "--discovery",
+        choices=("localhost", "subnet"),
+        default="localhost",
+        help="DDS discovery range of every node: localhost (default, nothing leaves "
+        "this host) or subnet (opt-in: nodes on other machines of the subnet can "
+        "join, e.g. to monitor)",
+    )
+    g.add_argument(
+        "--plant-mode",
+        choices=("lockstep", "free"),
+        default="lockstep",
+        help="lockstep (default, deterministic): the plant waits for every command; "
+        "free: the plant runs on a wall timer at --real-time-factor",
+    )
+    g.add_argument(
+        "--real-time-factor",
+        type=float,
+        default=0.1,
+        help="free mode: simulated seconds per wall second",
+    )
+    g.add_argument(
+        "--command-timeout",
+        type=float,
+        default=5.0,
+        help="lockstep: seconds the plant waits for a step's commands before "
+        "holding the previous ones (counted as missed steps)",
+    )
+    g.add_argument(
+        "--estimate-timeout",
+        type=float,
+        default=1.0,
+        help="seconds a controller waits for its GP estimate before computing without it (flagged)",
+    )
+    g.add_argument(
+        "--startup-timeout",
+        type=float,
+        default=120.0,
+        help="seconds to wait for every node to be up and matched",
+    )
+    g.add_argument(
+        "--record",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="BAG",
+        help="also write a rosbag2 (MCAP, rosbags library) of every topic of the "
+        "run, readable by ros2 bag, Foxglove, PlotJuggler and lrmpc-report "
+        "(default path: OUT/bag)",
+    )
+    g.add_argument(
+        "--external-dgs",
+        default="",
+        metavar="DG[,DG...]",
+        help="DGs whose nodes run elsewhere (another machine, started there with "
+        "--only-dg): not started here, but waited for; use --discovery subnet",
+    )
+    g.add_argument(
+        "--only-dg",
+        default=None,
+        metavar="DG",
+        help="start only the nodes of this DG (droop, gp_estimator, lrmpc) for a run "
+        "whose orchestrator runs elsewhere with --external-dgs DG; they stop when "
+        "the run ends",
+    )
+    g.add_argument(
+        "--clock-every",
+        type=int,
+        default=4,
+        help="publish /clock every N steps (default 4: 1 kHz of simulated time)",
+    )
 
 
 def options_from_args(args) -> RosOptions:
@@ -807,10 +970,14 @@ def options_from_args(args) -> RosOptions:
         raise ValueError(f"--clock-every must be >= 1, got {args.clock_every}")
     return RosOptions(
         domain_id=args.domain_id if args.domain_id is not None else default_domain_id(),
-        discovery=args.discovery, plant_mode=args.plant_mode,
-        real_time_factor=args.real_time_factor, plant_timeout_s=args.command_timeout,
-        estimate_timeout_s=args.estimate_timeout, startup_timeout_s=args.startup_timeout,
-        clock_every_steps=args.clock_every, progress=not args.quiet,
+        discovery=args.discovery,
+        plant_mode=args.plant_mode,
+        real_time_factor=args.real_time_factor,
+        plant_timeout_s=args.command_timeout,
+        estimate_timeout_s=args.estimate_timeout,
+        startup_timeout_s=args.startup_timeout,
+        clock_every_steps=args.clock_every,
+        progress=not args.quiet,
         external_dgs=tuple(d.strip() for d in args.external_dgs.split(",") if d.strip()),
     )
 
@@ -829,9 +996,17 @@ def failed_summary(result: RosRunResult, scenario, controller: str, seed: int) -
             s["failure"] = {"message": result.message, "node": result.failed_node}
             return s
     meta = run_meta(scenario, controller, "ros", seed)
-    return {"scenario": meta["scenario"], "controller": controller, "mode": "ros",
-            "status": result.status, "seed": int(seed), "steps": 0, "sim_time_s": 0.0,
-            "failure": {"message": result.message, "node": result.failed_node}, "dgs": {}}
+    return {
+        "scenario": meta["scenario"],
+        "controller": controller,
+        "mode": "ros",
+        "status": result.status,
+        "seed": int(seed),
+        "steps": 0,
+        "sim_time_s": 0.0,
+        "failure": {"message": result.message, "node": result.failed_node},
+        "dgs": {},
+    }
 
 
 def main_ros(args, scenario, settings, out: Path, write_outputs, print_summary) -> int:
@@ -848,18 +1023,27 @@ def main_ros(args, scenario, settings, out: Path, write_outputs, print_summary) 
     try:
         import rclpy  # noqa: F401
     except ImportError as exc:
-        print(f"lrmpc-launch: --mode ros needs ROS 2 (rclpy): {exc}; "
-              "use --mode inprocess without it", file=sys.stderr)
+        print(
+            f"lrmpc-launch: --mode ros needs ROS 2 (rclpy): {exc}; use --mode inprocess without it",
+            file=sys.stderr,
+        )
         return 2
     opt.log_dir = Path(out) / "logs"
     if args.only_dg:
-        print(f"lrmpc-launch: nodes of {args.only_dg} only, domain {opt.domain_id}, discovery "
-              f"{opt.discovery}; node logs in {opt.log_dir}/", file=sys.stderr)
-        return run_dg(scenario, args.scenario, args.controller, args.seed, settings,
-                      args.only_dg, opt)
+        print(
+            f"lrmpc-launch: nodes of {args.only_dg} only, domain {opt.domain_id}, discovery "
+            f"{opt.discovery}; node logs in {opt.log_dir}/",
+            file=sys.stderr,
+        )
+        return run_dg(
+            scenario, args.scenario, args.controller, args.seed, settings, args.only_dg, opt
+        )
     t0 = time.perf_counter()
-    print(f"lrmpc-launch: ROS mode, domain {opt.domain_id}, discovery {opt.discovery}, "
-          f"plant {opt.plant_mode}; node logs in {opt.log_dir}/", file=sys.stderr)
+    print(
+        f"lrmpc-launch: ROS mode, domain {opt.domain_id}, discovery {opt.discovery}, "
+        f"plant {opt.plant_mode}; node logs in {opt.log_dir}/",
+        file=sys.stderr,
+    )
     tap = None
     if getattr(args, "record", None) is not None:
         from lrmpc_ros.monitor.record import BagTap
@@ -883,8 +1067,10 @@ def main_ros(args, scenario, settings, out: Path, write_outputs, print_summary) 
         summary["ros"] = res.ros
         write_outputs(res.record, summary, out, with_figures=not args.no_figures)
         print_summary(summary)
-        print(f"  results in {out}/ (summary.json, report.md, figures); "
-              f"total {time.perf_counter() - t0:.1f} s")
+        print(
+            f"  results in {out}/ (summary.json, report.md, figures); "
+            f"total {time.perf_counter() - t0:.1f} s"
+        )
         return 0
     print_failure(res)
     summary = failed_summary(res, scenario, args.controller, args.seed)

@@ -50,8 +50,10 @@ def summarize_dg(rec: RunRecord, dg: str) -> dict[str, Any]:
         v_abc = rec.fine[key]
         m = _window_mask(t_f, window)
         dt = float(meta["fine_dt"])
-        per_phase = [metrics.thd_percent(v_abc[ph, m], dt, f0, max_order=int(meta["thd_max_order"]))
-                     for ph in range(3)]
+        per_phase = [
+            metrics.thd_percent(v_abc[ph, m], dt, f0, max_order=int(meta["thd_max_order"]))
+            for ph in range(3)
+        ]
         thd = float(np.mean(per_phase))
         thd_phases = [_finite(x) for x in per_phase]
 
@@ -83,7 +85,7 @@ def summarize_dg(rec: RunRecord, dg: str) -> dict[str, Any]:
         if k.startswith("margin."):
             a = d[k][np.isfinite(d[k])]
             if a.size:
-                tube[k[len("margin."):]] = {
+                tube[k[len("margin.") :]] = {
                     "mean": float(np.mean(a)),
                     "min": float(np.min(a)),
                     "max": float(np.max(a)),

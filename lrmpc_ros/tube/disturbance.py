@@ -43,8 +43,11 @@ class BoxDisturbance:
         h = as_array(self.w1_halfwidths, "w1_halfwidths", (None,))
         if (h < 0).any():
             raise ValueError(f"w1_halfwidths must be >= 0, got {h}")
-        c = np.zeros_like(h) if self.w1_centre is None else as_array(
-            self.w1_centre, "w1_centre", (h.shape[0],))
+        c = (
+            np.zeros_like(h)
+            if self.w1_centre is None
+            else as_array(self.w1_centre, "w1_centre", (h.shape[0],))
+        )
         object.__setattr__(self, "w1_halfwidths", h)
         object.__setattr__(self, "w1_centre", c)
 
@@ -88,8 +91,12 @@ def box_vertices(lo, hi) -> np.ndarray:
     """All 2^d vertices of the box [lo, hi] (rows), e.g. of a parameter box."""
     lo = as_array(lo, "lo", (None,))
     hi = as_array(hi, "hi", (lo.shape[0],))
-    return np.array([np.where(np.array(s, dtype=bool), hi, lo)
-                     for s in itertools.product((0, 1), repeat=lo.shape[0])])
+    return np.array(
+        [
+            np.where(np.array(s, dtype=bool), hi, lo)
+            for s in itertools.product((0, 1), repeat=lo.shape[0])
+        ]
+    )
 
 
 def _model_triplet(mdl, n, m, q, k):

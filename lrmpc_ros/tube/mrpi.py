@@ -99,9 +99,20 @@ class ParametricMRPI:
         below 4 times the first m with alpha_m < 1; else that first m).
     """
 
-    def __init__(self, A_K, G0, hw_ref, centre=None, weights=None, eps_rel: float = 1e-3,
-                 s_max: int = 500, s: int | None = None, state_scale=None,
-                 floor_rel: float = 1e-3, tail_alpha: float = 0.5):
+    def __init__(
+        self,
+        A_K,
+        G0,
+        hw_ref,
+        centre=None,
+        weights=None,
+        eps_rel: float = 1e-3,
+        s_max: int = 500,
+        s: int | None = None,
+        state_scale=None,
+        floor_rel: float = 1e-3,
+        tail_alpha: float = 0.5,
+    ):
         A_K = as_array(A_K, "A_K", (None, None))
         n = A_K.shape[0]
         if A_K.shape != (n, n):
@@ -155,7 +166,7 @@ class ParametricMRPI:
                 raise ValueError(f"||A_K^m||_v >= 1 for all m <= s_max={s_max}")
             m_tail, alpha_m = first
         self.m_tail, self.alpha_m = m_tail, alpha_m
-        self._tail_sum = sum(np.abs(powers[j]) for j in range(m_tail)) @ v   # sum_{j<m} |A^j| v
+        self._tail_sum = sum(np.abs(powers[j]) for j in range(m_tail)) @ v  # sum_{j<m} |A^j| v
 
         # exact order s
         sum_abs_G = np.zeros((n, p))
@@ -179,10 +190,17 @@ class ParametricMRPI:
         self.r_s = r_s
         self.coef = 1.0 / (1.0 - alpha_m)
         self.alpha = _vnorm(powers[k], v)
-        self.powers = np.array(powers[: max(k, m_tail)])        # A_K^j, j < max(s, m)
+        self.powers = np.array(powers[: max(k, m_tail)])  # A_K^j, j < max(s, m)
         self.report = MRPIReport(
-            s=k, alpha=self.alpha, m=m_tail, alpha_m=alpha_m, weights=v.copy(), beta=beta,
-            epsilon=eps.copy(), epsilon_rel=eps_rel_k, n_generators=k * p + m_tail * n,
+            s=k,
+            alpha=self.alpha,
+            m=m_tail,
+            alpha_m=alpha_m,
+            weights=v.copy(),
+            beta=beta,
+            epsilon=eps.copy(),
+            epsilon_rel=eps_rel_k,
+            n_generators=k * p + m_tail * n,
         )
 
     # ------------------------------------------------------------------ queries
@@ -198,9 +216,9 @@ class ParametricMRPI:
         D = np.atleast_2d(np.asarray(D, dtype=float))
         if D.shape[1] != self.n:
             raise ValueError(f"D must have {self.n} columns, got {D.shape}")
-        DA = np.einsum("kn,jnm->jkm", D, self.powers)              # D A^j
-        M = np.abs(DA[: self.s] @ self.G0).sum(axis=0)             # sum_{j<s} |D A^j G0|
-        tail = (np.abs(DA[: self.m_tail]) @ self.v).sum(axis=0)    # sum_{j<m} |D A^j| v
+        DA = np.einsum("kn,jnm->jkm", D, self.powers)  # D A^j
+        M = np.abs(DA[: self.s] @ self.G0).sum(axis=0)  # sum_{j<s} |D A^j G0|
+        tail = (np.abs(DA[: self.m_tail]) @ self.v).sum(axis=0)  # sum_{j<m} |D A^j| v
         return D @ self.c_S, M + self.coef * np.outer(tail, self.r_s)
 
     def generators(self, which):
@@ -217,7 +235,9 @@ class ParametricMRPI:
             Lv = self.coef * np.outer(np.tile(self.v, self.m_tail), self.r_s)
             return np.hstack([Gw, Gv]), np.vstack([Lw, Lv])
         if isinstance(which, str) or int(which) != which or not (0 <= which <= self.s):
-            raise ValueError(f"which must be 'full' or an integer in [0, s={self.s}], got {which!r}")
+            raise ValueError(
+                f"which must be 'full' or an integer in [0, s={self.s}], got {which!r}"
+            )
         k = int(which)
         if k == 0:
             return np.zeros((n, 0)), np.zeros((0, p))

@@ -43,7 +43,9 @@ def as_array(value, name: str, shape=None, *, allow_inf: bool = False) -> np.nda
     except (TypeError, ValueError):
         raise ValueError(f"{name} must be numeric, got {value!r}") from None
     if shape is not None:
-        if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape, strict=True)):
+        if arr.ndim != len(shape) or any(
+            s is not None and s != a for s, a in zip(shape, arr.shape, strict=True)
+        ):
             want = tuple("any" if s is None else s for s in shape)
             raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
     if np.isnan(arr).any():
@@ -174,7 +176,10 @@ class Polytope:
 
     def is_empty(self) -> bool:
         res = linprog(
-            np.zeros(self.dim), A_ub=self.F, b_ub=self.f, bounds=[(None, None)] * self.dim,
+            np.zeros(self.dim),
+            A_ub=self.F,
+            b_ub=self.f,
+            bounds=[(None, None)] * self.dim,
             method="highs",
         )
         return res.status == 2
@@ -281,7 +286,7 @@ class Zonotope:
         score = np.abs(self.G).sum(axis=0) - np.abs(self.G).max(axis=0)
         order = np.argsort(score)[::-1]
         keep = order[: max_generators - n]
-        rest = order[max_generators - n:]
+        rest = order[max_generators - n :]
         box = np.diag(np.abs(self.G[:, rest]).sum(axis=1))
         return Zonotope(self.c, np.hstack([self.G[:, keep], box]))
 
@@ -300,10 +305,12 @@ class Zonotope:
         cost = np.zeros(p + 1)
         cost[-1] = 1.0
         r = x - self.c
-        A_ub = np.vstack([
-            np.hstack([self.G, -np.ones((n, 1))]),
-            np.hstack([-self.G, -np.ones((n, 1))]),
-        ])
+        A_ub = np.vstack(
+            [
+                np.hstack([self.G, -np.ones((n, 1))]),
+                np.hstack([-self.G, -np.ones((n, 1))]),
+            ]
+        )
         b_ub = np.concatenate([r, -r])
         bounds = [(-1.0, 1.0)] * p + [(0.0, None)]
         res = linprog(cost, A_ub=A_ub, b_ub=b_ub, bounds=bounds, method="highs")

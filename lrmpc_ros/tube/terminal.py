@@ -90,7 +90,9 @@ def maximal_invariant_set(A, H, b, k_max: int = 200, tol: float = 1e-9):
     for k in range(k_max):
         Ak = Ak @ A
         rows = H @ Ak
-        new = [i for i in range(rows.shape[0]) if _lp_max(rows[i], F, f) > b[i] + tol * max(1.0, b[i])]
+        new = [
+            i for i in range(rows.shape[0]) if _lp_max(rows[i], F, f) > b[i] + tol * max(1.0, b[i])
+        ]
         if not new:
             return Polytope(F, f).remove_redundant(), k
         F = np.vstack([F, rows[new]])

@@ -49,8 +49,11 @@ __all__ = ["Constraints", "LTIModel", "StepResult", "StepStatus", "TubeMPC", "Tu
 _INF = float(osqp.constant("OSQP_INFTY"))
 _SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)
 _SOLVED_INACCURATE = int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
-_NEAR_SOLVED = (_SOLVED_INACCURATE, int(osqp.SolverStatus.OSQP_MAX_ITER_REACHED),
-                int(osqp.SolverStatus.OSQP_TIME_LIMIT_REACHED))
+_NEAR_SOLVED = (
+    _SOLVED_INACCURATE,
+    int(osqp.SolverStatus.OSQP_MAX_ITER_REACHED),
+    int(osqp.SolverStatus.OSQP_TIME_LIMIT_REACHED),
+)
 _STATUS_NAMES = {int(v): k for k, v in osqp.SolverStatus.__members__.items()}
 _FORCEABLE = ("infeasible", "max_iter", "non_finite", "no_candidate")
 
@@ -188,8 +191,10 @@ def _model_matrices(model):
     if isinstance(model, dict):
         get = model.get
     else:
+
         def get(k, default=None):
             return getattr(model, k, default)
+
     A = as_array(get("A"), "model.A", (None, None))
     n = A.shape[0]
     if A.shape != (n, n):
@@ -252,9 +257,16 @@ class TubeMPC:
     (s, alpha, epsilon), terminal (ScaledTerminalSet or None), status_counts.
     """
 
-    def __init__(self, model, constraints: Constraints | None = None,
-                 disturbance: BoxDisturbance | None = None, N: int = 5, Q=None, R=None,
-                 options: TubeMPCOptions | None = None):
+    def __init__(
+        self,
+        model,
+        constraints: Constraints | None = None,
+        disturbance: BoxDisturbance | None = None,
+        N: int = 5,
+        Q=None,
+        R=None,
+        options: TubeMPCOptions | None = None,
+    ):
         o = options if options is not None else TubeMPCOptions()
         if not isinstance(o, TubeMPCOptions):
             raise ValueError("options must be a TubeMPCOptions")
@@ -273,11 +285,16 @@ class TubeMPC:
         constraints = constraints if constraints is not None else Constraints()
         if not isinstance(constraints, Constraints):
             raise ValueError("constraints must be a Constraints(x=..., u=...)")
-        for name, val in (("initial_constraint", o.initial_constraint),
-                          ("terminal", o.terminal), ("cost", o.cost)):
-            allowed = {"initial_constraint": ("inner", "rpi", "measured"),
-                       "terminal": ("polytope", "equality", "none"),
-                       "cost": ("offset_free", "paper")}[name]
+        for name, val in (
+            ("initial_constraint", o.initial_constraint),
+            ("terminal", o.terminal),
+            ("cost", o.cost),
+        ):
+            allowed = {
+                "initial_constraint": ("inner", "rpi", "measured"),
+                "terminal": ("polytope", "equality", "none"),
+                "cost": ("offset_free", "paper"),
+            }[name]
             if val not in allowed:
                 raise ValueError(f"options.{name} must be one of {allowed}, got {val!r}")
         if disturbance is not None and not isinstance(disturbance, BoxDisturbance):
@@ -292,8 +309,11 @@ class TubeMPC:
                 raise ValueError(f"options.{name} must be finite and >= 0")
 
         # ---- scaling --------------------------------------------------------------
-        su = _hull_scale(constraints.u, m) if o.input_scale is None else as_array(
-            o.input_scale, "options.input_scale", (m,))
+        su = (
+            _hull_scale(constraints.u, m)
+            if o.input_scale is None
+            else as_array(o.input_scale, "options.input_scale", (m,))
+        )
         if o.state_scale is None:
             sx = _hull_scale(constraints.x, n)
             # unbounded state: the size of one step of the largest input, (|B| s_u)_i
@@ -339,12 +359,21 @@ class TubeMPC:
         self.initial_mode = init_mode
         if use_tube:
             G0, hw_ref, c_W = disturbance.directions(E)
-            self.mrpi = ParametricMRPI(A_K, G0, hw_ref, c_W, weights=o.mrpi_weights,
-                                       eps_rel=o.mrpi_eps_rel, s=o.mrpi_s, state_scale=sx)
+            self.mrpi = ParametricMRPI(
+                A_K,
+                G0,
+                hw_ref,
+                c_W,
+                weights=o.mrpi_weights,
+                eps_rel=o.mrpi_eps_rel,
+                s=o.mrpi_s,
+                state_scale=sx,
+            )
             if init_mode == "measured" and np.any(c_W != 0):
                 raise ValueError(
                     "initial_constraint='measured' needs a centred W (w1_centre = 0): "
-                    "put the centre into the feed-forward w_mean_seq")
+                    "put the centre into the feed-forward w_mean_seq"
+                )
             shift_x, Mx = self.mrpi.support_matrix(Fx)
             shift_u, Mu = self.mrpi.support_matrix(Fu @ K)
             self._hull_c, self._hull_M = self.mrpi.interval_hull_matrix()
@@ -415,8 +444,8 @@ class TubeMPC:
                 ntail = mr.m_tail * n
                 off[-ntail:] = self.gamma * np.tile(mr.v, mr.m_tail)
             mask = np.zeros(q + n, dtype=bool)
-            mask[:q] = True                          # w1 half-widths may change every step
-            mask[q:] = hw_ref[q:] > 0                # L2 is fixed
+            mask[:q] = True  # w1 half-widths may change every step
+            mask[q:] = hw_ref[q:] > 0  # L2 is fixed
             keep = (np.abs(Gmu).max(axis=0) > 0) & (((Lmu[:, mask] > 0).any(axis=1)) | (off > 0))
             Gmu, Lmu, off = Gmu[:, keep], Lmu[keep], off[keep]
             smu = Lmu @ hw_ref + off
@@ -457,54 +486,99 @@ class TubeMPC:
         # dynamics: x_{k+1} - Ah x_k - Bh u_k = Eh w_k
         Sx_next = sp.hstack([sp.csr_matrix((nX - n, n)), sp.identity(nX - n)])
         Sx_cur = sp.hstack([sp.identity(nX - n), sp.csr_matrix((nX - n, n))])
-        dyn = sp.hstack([Sx_next - sp.kron(sp.identity(N), Ah) @ Sx_cur,
-                         -sp.kron(sp.identity(N), Bh), sp.csr_matrix((N * n, nmu))])
+        dyn = sp.hstack(
+            [
+                Sx_next - sp.kron(sp.identity(N), Ah) @ Sx_cur,
+                -sp.kron(sp.identity(N), Bh),
+                sp.csr_matrix((N * n, nmu)),
+            ]
+        )
         add("dyn", dyn)
         init = sp.hstack([I_n, sp.csr_matrix((n, nX - n + nU)), sp.csr_matrix(self._Gmuh)])
         add("init", init)
         if nmu:
             add("mu", sp.hstack([sp.csr_matrix((nmu, nX + nU)), sp.identity(nmu)]))
         if self.rx:
-            add("x", sp.hstack([sp.kron(sp.identity(N + 1), self._Fxn), sp.csr_matrix((self.rx * (N + 1), nU + nmu))]))
+            add(
+                "x",
+                sp.hstack(
+                    [
+                        sp.kron(sp.identity(N + 1), self._Fxn),
+                        sp.csr_matrix((self.rx * (N + 1), nU + nmu)),
+                    ]
+                ),
+            )
         if self.ru:
-            add("u", sp.hstack([sp.csr_matrix((self.ru * N, nX)), sp.kron(sp.identity(N), self._Fun), sp.csr_matrix((self.ru * N, nmu))]))
+            add(
+                "u",
+                sp.hstack(
+                    [
+                        sp.csr_matrix((self.ru * N, nX)),
+                        sp.kron(sp.identity(N), self._Fun),
+                        sp.csr_matrix((self.ru * N, nmu)),
+                    ]
+                ),
+            )
         if nf:
             D = self.terminal.D if o.terminal == "polytope" else np.eye(n)
-            add("term", sp.hstack([sp.csr_matrix((nf, n * N)), sp.csr_matrix(D), sp.csr_matrix((nf, nU + nmu))]))
+            add(
+                "term",
+                sp.hstack(
+                    [sp.csr_matrix((nf, n * N)), sp.csr_matrix(D), sp.csr_matrix((nf, nU + nmu))]
+                ),
+            )
             self._Dterm = D
         Aqp = sp.vstack(blocks, format="csc")
-        Pqp = sp.block_diag([sp.kron(sp.identity(N), Qh), Ph, sp.kron(sp.identity(N), Rh),
-                             o.aux_regularisation * sp.identity(nmu) / (2 * cscale)],
-                            format="csc") * (2 * cscale)
+        Pqp = sp.block_diag(
+            [
+                sp.kron(sp.identity(N), Qh),
+                Ph,
+                sp.kron(sp.identity(N), Rh),
+                o.aux_regularisation * sp.identity(nmu) / (2 * cscale),
+            ],
+            format="csc",
+        ) * (2 * cscale)
         Pqp = sp.triu(Pqp, format="csc")
         self._sl = sl
         self._nz, self._nrows = nz, row
-        self._drop_x0_rows = init_mode == "measured"   # x~_0 = x_t: X-bar at k=0 is no decision
+        self._drop_x0_rows = init_mode == "measured"  # x~_0 = x_t: X-bar at k=0 is no decision
         self._build_affine_map()
         y0 = self._y0
         ys = self._ys
         self._solver = osqp.OSQP()
         self._solver.setup(
-            Pqp, y0[ys["q"]].copy(), Aqp, np.minimum(y0[ys["l"]], y0[ys["u"]]),
-            np.maximum(y0[ys["l"]], y0[ys["u"]]), verbose=False,
-            polishing=False, warm_starting=True, eps_abs=o.eps_abs, eps_rel=o.eps_rel,
-            max_iter=o.max_iter, check_termination=o.check_termination,
-            adaptive_rho_interval=o.adaptive_rho_interval, rho=o.rho,
-            eps_prim_inf=o.eps_infeasible, eps_dual_inf=o.eps_infeasible,
+            Pqp,
+            y0[ys["q"]].copy(),
+            Aqp,
+            np.minimum(y0[ys["l"]], y0[ys["u"]]),
+            np.maximum(y0[ys["l"]], y0[ys["u"]]),
+            verbose=False,
+            polishing=False,
+            warm_starting=True,
+            eps_abs=o.eps_abs,
+            eps_rel=o.eps_rel,
+            max_iter=o.max_iter,
+            check_termination=o.check_termination,
+            adaptive_rho_interval=o.adaptive_rho_interval,
+            rho=o.rho,
+            eps_prim_inf=o.eps_infeasible,
+            eps_dual_inf=o.eps_infeasible,
             **({"time_limit": float(o.time_limit)} if o.time_limit > 0 else {}),
         )
         self._fast = None
         if o.fast_api:
             core = getattr(self._solver, "_solver", None)
-            if core is not None and all(hasattr(core, a) for a in ("update_data_vec", "solve", "info", "solution")):
+            if core is not None and all(
+                hasattr(core, a) for a in ("update_data_vec", "solve", "info", "solution")
+            ):
                 self._fast = core
         self._Pqp, self._Aqp = Pqp, Aqp
 
         # ---- run-time state --------------------------------------------------------------------
-        self._plan_z = None          # last scaled QP solution (optimal plan) ...
-        self._plan_y = None          # ... and its data vector (references x_r,N, u_r,N)
-        self._plan_w = None          # w_bar_{N-1} of that plan
-        self._plan_XU = None         # (X, U, x_rN, u_rN, w) unscaled, after candidate shifts
+        self._plan_z = None  # last scaled QP solution (optimal plan) ...
+        self._plan_y = None  # ... and its data vector (references x_r,N, u_r,N)
+        self._plan_w = None  # w_bar_{N-1} of that plan
+        self._plan_XU = None  # (X, U, x_rN, u_rN, w) unscaled, after candidate shifts
         self._plan_h1 = None
         self._forced: list[str] = []
         self._cold = True
@@ -524,8 +598,9 @@ class TubeMPC:
         finite_up_u = self._hiu_base < _INF
         finite_lo_u = self._lou_base > -_INF
         FuK = self._Fun @ Kh
-        H = np.vstack([self._Fxn[finite_up_x], -self._Fxn[finite_lo_x],
-                       FuK[finite_up_u], -FuK[finite_lo_u]])
+        H = np.vstack(
+            [self._Fxn[finite_up_x], -self._Fxn[finite_lo_x], FuK[finite_up_u], -FuK[finite_lo_u]]
+        )
         self._term_sel = np.concatenate([finite_up_x, finite_lo_x, finite_up_u, finite_lo_u])
         if H.shape[0] == 0:
             raise ValueError("terminal='polytope' needs constraints; use terminal='none'")
@@ -543,7 +618,8 @@ class TubeMPC:
         if (b_ref <= 0).any():
             raise ValueError(
                 "terminal set: the design point violates the tightened constraints (tube too "
-                "large for X, U or bad terminal_design_point)")
+                "large for X, U or bad terminal_design_point)"
+            )
         self.terminal = ScaledTerminalSet(A_Kh, H, b_ref, k_max=o.terminal_k_max)
 
     @staticmethod
@@ -555,16 +631,24 @@ class TubeMPC:
         try:
             return Pt.chebyshev_centre()[0]
         except ValueError:
-            raise ValueError("tightened constraint set is empty: the tube S is larger than X or "
-                             "U allows (reduce the disturbance set or relax the constraints)") from None
+            raise ValueError(
+                "tightened constraint set is empty: the tube S is larger than X or "
+                "U allows (reduce the disturbance set or relax the constraints)"
+            ) from None
 
     def _terminal_b(self, xh_r, uh_r, hw):
         mx = self._Mxn @ hw
         mu = self._Mun @ hw
         Fx = self._Fxn @ xh_r
         Fu = self._Fun @ uh_r
-        bb = np.concatenate([self._hix_base - mx - Fx, Fx - self._lox_base - mx,
-                             self._hiu_base - mu - Fu, Fu - self._lou_base - mu])
+        bb = np.concatenate(
+            [
+                self._hix_base - mx - Fx,
+                Fx - self._lox_base - mx,
+                self._hiu_base - mu - Fu,
+                Fu - self._lou_base - mu,
+            ]
+        )
         return bb[self._term_sel]
 
     # ------------------------------------------------------------------ per-step data
@@ -621,28 +705,36 @@ class TubeMPC:
         b = np.zeros(0)
         if self.terminal is not None:
             b = self._terminal_b(Xr[N], Ur[N - 1], hw)
-            up[sl["term"]] = self._Dterm @ Xr[N]          # + theta, added in step()
+            up[sl["term"]] = self._Dterm @ Xr[N]  # + theta, added in step()
             lo[sl["term"]] = -_INF
-        elif "term" in sl:                                 # x~_N = x_r,N
+        elif "term" in sl:  # x~_N = x_r,N
             up[sl["term"]] = Xr[N]
             lo[sl["term"]] = Xr[N]
         # cost: q = -2 c [Q^ x^_r,k ; P^ x^_r,N ; R^ u^_r,k]
         qx = np.vstack([Xr[:N] @ self._Qq, Xr[N] @ self._Pq])
         qu = np.zeros_like(Ur) if self._paper_cost else Ur @ self._Rq
         qv[: self._nX] = qx.ravel()
-        qv[self._nX: self._nX + self._nU] = qu.ravel()
+        qv[self._nX : self._nX + self._nU] = qu.ravel()
         zref = np.concatenate([Xr.ravel(), Ur.ravel()])
         return np.concatenate([lo, up, qv, b, zref, self._Mx @ hw, self._Mu @ hw])
 
     def _build_affine_map(self):
         N, n, p, q = self.N, self.n, self.p, self.q
         nd = n + p + N * q + q
-        self._ds = {"x": slice(0, n), "r": slice(n, n + p), "W": slice(n + p, n + p + N * q),
-                    "h1": slice(n + p + N * q, nd)}
+        self._ds = {
+            "x": slice(0, n),
+            "r": slice(n, n + p),
+            "W": slice(n + p, n + p + N * q),
+            "h1": slice(n + p + N * q, nd),
+        }
 
         def f(dvec):
-            return self._affine_reference(dvec[:n], dvec[n:n + p],
-                                          dvec[n + p:n + p + N * q].reshape(N, q), dvec[n + p + N * q:])
+            return self._affine_reference(
+                dvec[:n],
+                dvec[n : n + p],
+                dvec[n + p : n + p + N * q].reshape(N, q),
+                dvec[n + p + N * q :],
+            )
 
         d0 = np.zeros(nd)
         y0 = f(d0)
@@ -651,7 +743,7 @@ class TubeMPC:
             dj = d0.copy()
             dj[j] = 1.0
             M[:, j] = f(dj) - y0
-        const = np.abs(y0) >= 0.5 * _INF           # +-infinite bounds: constant rows
+        const = np.abs(y0) >= 0.5 * _INF  # +-infinite bounds: constant rows
         M[const] = 0.0
         M[np.abs(M) < 1e-14 * max(1.0, np.abs(M).max())] = 0.0
         self._y0, self._My = y0, M
@@ -659,8 +751,15 @@ class TubeMPC:
         nb = self.terminal.h.shape[0] if self.terminal is not None else 0
         o = 0
         ys = {}
-        for name, size in (("l", nr), ("u", nr), ("q", nz), ("b", nb),
-                           ("zref", self._nX + self._nU), ("mx", self.rx), ("mu", self.ru)):
+        for name, size in (
+            ("l", nr),
+            ("u", nr),
+            ("q", nz),
+            ("b", nb),
+            ("zref", self._nX + self._nU),
+            ("mx", self.rx),
+            ("mu", self.ru),
+        ):
             ys[name] = slice(o, o + size)
             o += size
         if self.terminal is not None:
@@ -752,7 +851,7 @@ class TubeMPC:
             h = np.asarray(w1_halfwidths, dtype=float)
             if h.shape != (q,):
                 raise ValueError(f"w1_halfwidths must have shape ({q},), got {h.shape}")
-            if q and not h.min() >= 0.0:           # also catches NaN
+            if q and not h.min() >= 0.0:  # also catches NaN
                 raise ValueError("w1_halfwidths must be >= 0 and not NaN")
             d[ds["h1"]] = h
         if not math.isfinite(d.sum()):
@@ -789,7 +888,9 @@ class TubeMPC:
         qv = y[self._ys_q]
         cold = self._cold
         if cold:
-            self._solver.update_settings(max_iter=max(self.options.max_iter_cold, self.options.max_iter))
+            self._solver.update_settings(
+                max_iter=max(self.options.max_iter_cold, self.options.max_iter)
+            )
         fast = self._fast
         if fast is not None:
             fast.update_data_vec(q=qv, l=y[self._ys_l], u=y[self._ys_u])
@@ -810,10 +911,16 @@ class TubeMPC:
         if self._forced:
             status_val, z, solver_status = self._apply_forced(status_val, z)
             forced = status_val != _SOLVED
-        ok = not forced and (status_val == _SOLVED or (
-            status_val in _NEAR_SOLVED
-            and (info.prim_res <= self._prim_res_ok
-                 or (self._accept_inaccurate and status_val == _SOLVED_INACCURATE))))
+        ok = not forced and (
+            status_val == _SOLVED
+            or (
+                status_val in _NEAR_SOLVED
+                and (
+                    info.prim_res <= self._prim_res_ok
+                    or (self._accept_inaccurate and status_val == _SOLVED_INACCURATE)
+                )
+            )
+        )
         n = self.n
         if ok:
             x0 = z[:n] * self.sx
@@ -843,10 +950,19 @@ class TubeMPC:
         if solver_status is None:
             solver_status = _STATUS_NAMES.get(int(status_val), str(status_val))
         return StepResult(
-            u=u, x_nom_0=x0, u_nom_0=u0, status=status, solver_status=solver_status,
-            solve_time_us=info.solve_time * 1e6, step_time_us=(time.perf_counter() - t0) * 1e6,
-            iterations=info.iter, margins_x=y[self._ys_mx], margins_u=y[self._ys_mu],
-            objective=objective, theta_f=theta, fallback_count=self.fallback_count,
+            u=u,
+            x_nom_0=x0,
+            u_nom_0=u0,
+            status=status,
+            solver_status=solver_status,
+            solve_time_us=info.solve_time * 1e6,
+            step_time_us=(time.perf_counter() - t0) * 1e6,
+            iterations=info.iter,
+            margins_x=y[self._ys_mx],
+            margins_u=y[self._ys_mu],
+            objective=objective,
+            theta_f=theta,
+            fallback_count=self.fallback_count,
         )
 
     def _apply_forced(self, status_val, z):
@@ -871,10 +987,10 @@ class TubeMPC:
         z = self._plan_z
         N, n, m, nX = self.N, self.n, self.m, self._nX
         X = z[:nX].reshape(N + 1, n) * self.sx
-        U = z[nX:nX + m * N].reshape(N, m) * self.su
+        U = z[nX : nX + m * N].reshape(N, m) * self.su
         zref = self._plan_y[self._ys_zref]
-        xrN = zref[N * n:nX] * self.sx
-        urN = zref[nX + (N - 1) * m:] * self.su
+        xrN = zref[N * n : nX] * self.sx
+        urN = zref[nX + (N - 1) * m :] * self.su
         return X, U, xrN, urN, self._plan_w
 
     def _fallback(self, x, Xr, Ur, W):
@@ -890,7 +1006,7 @@ class TubeMPC:
         if plan is not None:
             X, U, xrN, urN, wl = plan
             N = self.N
-            uN = urN + self.K @ (X[N] - xrN)                       # terminal law (Lemma 1)
+            uN = urN + self.K @ (X[N] - xrN)  # terminal law (Lemma 1)
             xN1 = self.A @ X[N] + self.B @ uN + self.E @ wl
             Xc = np.vstack([X[1:], xN1])
             Uc = np.vstack([U[1:], uN])
@@ -912,7 +1028,7 @@ class TubeMPC:
         xr0 = Xr[0] * self.sx
         ur0 = Ur[0] * self.su
         u = self._saturate(ur0 + self.K @ (x - xr0))
-        if not np.isfinite(u).all():        # cannot happen with finite data; last resort
+        if not np.isfinite(u).all():  # cannot happen with finite data; last resort
             u = np.zeros(self.m) if self._U is None else self._saturate(np.zeros(self.m))
         self.reset()
         self._cold = True
@@ -920,8 +1036,8 @@ class TubeMPC:
 
     def _scaled_plan(self, Xc, Uc):
         z = np.zeros(self._nz)
-        z[:self._nX] = (Xc / self.sx).ravel()
-        z[self._nX:self._nX + self._nU] = (Uc / self.su).ravel()
+        z[: self._nX] = (Xc / self.sx).ravel()
+        z[self._nX : self._nX + self._nU] = (Uc / self.su).ravel()
         return z
 
     def _saturate(self, u):
@@ -950,9 +1066,11 @@ class TubeMPC:
         mx, mu = self._Mxn @ hw, self._Mun @ hw
         ub_x, lb_x = self._hix_base - mx, self._lox_base + mx
         ub_u, lb_u = self._hiu_base - mu, self._lou_base + mu
+
         def poly(F, lb, ub):
             up, dn = ub < _INF, lb > -_INF
             return Polytope(np.vstack([F[up], -F[dn]]), np.concatenate([ub[up], -lb[dn]]))
+
         return poly(Fx, lb_x, ub_x), poly(Fu, lb_u, ub_u)
 
     def steady_state(self, r, w_bar=None):

@@ -29,9 +29,18 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
 CONTROLLERS = ("lrmpc", "rmpc", "mpc", "pi")
 #: summary keys and record arrays that measure wall-clock time (never bit-identical)
-TIMING_KEYS = {"wall_time_s", "startup_s", "wall_per_step_ms", "real_time_factor",
-               "solve_time_us", "step_time_us", "qp_time_us", "deadline_misses",
-               "command_latency_us", "cpu_s"}
+TIMING_KEYS = {
+    "wall_time_s",
+    "startup_s",
+    "wall_per_step_ms",
+    "real_time_factor",
+    "solve_time_us",
+    "step_time_us",
+    "qp_time_us",
+    "deadline_misses",
+    "command_latency_us",
+    "cpu_s",
+}
 TIMING_ARRAYS = {"solve_time_us", "step_time_us", "qp_time_us"}
 
 
@@ -63,8 +72,19 @@ def _array_digests(npz: Path) -> dict[str, str]:
 def run_one(scenario: str, controller: str) -> dict:
     with tempfile.TemporaryDirectory(prefix="golden-") as tmp:
         exe = Path(sys.executable).parent / "lrmpc-launch"
-        cmd = [str(exe), "--mode", "inprocess", "--quiet", "--no-figures", "--out", tmp,
-               "--scenario", scenario, "--controller", controller]
+        cmd = [
+            str(exe),
+            "--mode",
+            "inprocess",
+            "--quiet",
+            "--no-figures",
+            "--out",
+            tmp,
+            "--scenario",
+            scenario,
+            "--controller",
+            controller,
+        ]
         res = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
         summary_path = Path(tmp) / "summary.json"
         if not summary_path.exists():
@@ -102,8 +122,9 @@ def main(argv=None) -> int:
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--only", default="*", help="fnmatch pattern on 'scenario__controller'")
     args = p.parse_args(argv)
-    cases = [(s, c) for s in scenarios() for c in CONTROLLERS
-             if fnmatch.fnmatch(f"{s}__{c}", args.only)]
+    cases = [
+        (s, c) for s in scenarios() for c in CONTROLLERS if fnmatch.fnmatch(f"{s}__{c}", args.only)
+    ]
     with ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
         results = list(pool.map(lambda sc: run_one(*sc), cases))
     bad = 0

@@ -5,7 +5,8 @@ Paper eq. (1) per phase, with the loads written directly in abc from their ratin
     C_f dv/dt = i_f - i_o,   L_f di_f/dt = u - R_f i_f - v,   i_o = sum of load currents
 
 * constant impedance (series R-L): L di/dt = v - R i per phase, R + jX = (V_LL^2 / S)(pf + j sin),
-* harmonic load: i_p = I1 cos(th_p - a) + sum_h I_h cos(h (th_p - a) + psi_h), th_p = w t - 2 pi p / 3,
+* harmonic load: i_p = I1 cos(th_p - a) + sum_h I_h cos(h (th_p - a) + psi_h),
+  th_p = w t - 2 pi p / 3,
 * constant power: tau di/dt = i_ref - i + tau w J i (the lag acts in the synchronous frame;
   J is the 90-degree rotation (J x)_a = (x_c - x_b)/sqrt(3)), i_ref = (P v - Q J v) / sum(v^2)
   (instantaneous-power theory), constant current below v_min.
