@@ -30,9 +30,9 @@ setup(
     tests_require=["pytest"],
     entry_points={
         "console_scripts": [
-            "lrmpc-launch = lrmpc_ros.orchestrator.cli:main",
-            "lrmpc-monitor = lrmpc_ros.monitor.cli:main",
-            "lrmpc-report = lrmpc_ros.report_cli:main",
+            "lrmpc-launch = lrmpc_ros.apps.orchestrator.cli:main",
+            "lrmpc-monitor = lrmpc_ros.apps.monitor.cli:main",
+            "lrmpc-report = lrmpc_ros.apps.report.cli:main",
             "plant_sim = plant_sim_node.node:main",
             "gp_estimator = lrmpc_ros.nodes.gp_node:main",
             "lrmpc = lrmpc_ros.nodes.lrmpc_node:main",

@@ -17,8 +17,8 @@ import time
 
 import numpy as np
 
+from lrmpc_ros.apps.orchestrator.settings import build_dg_stack, default_settings
 from lrmpc_ros.control.base import ControllerInput
-from lrmpc_ros.control.factory import build_dg_stack, default_settings
 from plant_sim_node.scenario import load_scenario
 from plant_sim_node.simulator import MicrogridSimulator
 

@@ -31,7 +31,7 @@ HERE = Path(__file__).resolve().parent
 
 def short_scenario(base: str, steps: int, tmp: Path) -> str:
     """A copy of scenario ``base`` cut to ``steps`` steps (THD window: the whole run)."""
-    from lrmpc_ros.config_paths import scenario_path
+    from lrmpc_ros.common.config_paths import scenario_path
 
     data = yaml.safe_load(Path(scenario_path(base)).read_text())
     T_s = 250e-6
@@ -74,9 +74,9 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
-    from lrmpc_ros.config_paths import config_dir
-    from lrmpc_ros.control.factory import dg_settings
-    from lrmpc_ros.orchestrator.ros_mode import RosOptions, run_ros
+    from lrmpc_ros.apps.orchestrator.ros_mode import RosOptions, run_ros
+    from lrmpc_ros.apps.orchestrator.settings import dg_settings
+    from lrmpc_ros.common.config_paths import config_dir
     from plant_sim_node.scenario import load_scenario
 
     with tempfile.TemporaryDirectory() as tmp:

@@ -17,14 +17,14 @@ from droop_node.droop import DroopConfig
 
 
 def default_droop_file() -> Path:
-    from lrmpc_ros.config_paths import config_dir
+    from lrmpc_ros.common.config_paths import config_dir
 
     return config_dir() / "droop.yaml"
 
 
 def droop_parameters(files: Iterable[str | Path], dg: str) -> dict[str, Any]:
     """Flat parameters of /<dg>/droop from params files (later files win)."""
-    from lrmpc_ros.params_file import node_parameters
+    from lrmpc_ros.common.params_file import node_parameters
 
     out: dict[str, Any] = {}
     for f in files:

@@ -23,11 +23,12 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from droop_node.droop import M_UNITS, N_UNITS, DroopConfig, DroopController
-from lrmpc_ros.nodes import messages as M
-from lrmpc_ros.nodes import qos
-from lrmpc_ros.nodes.common import Readiness, accept_measurement, run_node
-from lrmpc_ros.nodes.diagnostics import attach_health
-from lrmpc_ros.nodes.params import ParameterError, ParamSpec, declare, on_set_callback
+from lrmpc_ros.common import signals, topics
+from lrmpc_ros.ros_common import qos, wire
+from lrmpc_ros.ros_common.diagnostics import attach_health
+from lrmpc_ros.ros_common.node import Readiness, run_node
+from lrmpc_ros.ros_common.params import ParameterError, ParamSpec, declare, on_set_callback
+from lrmpc_ros.ros_common.wire import accept_measurement
 
 
 def droop_specs() -> list[ParamSpec]:
@@ -128,10 +129,10 @@ class DroopNode(Node):
             "bad_messages": 0,
             "step_us_max": 0.0,
         }
-        self._writer = M.JointStateWriter(f"{self.dg}/dq", M.DROOP_REFERENCE_CHANNELS)
-        self.pub = self.create_publisher(JointState, M.REFERENCE, qos.LOCKSTEP)
+        self._writer = wire.JointStateWriter(f"{self.dg}/dq", signals.DROOP_REFERENCE_CHANNELS)
+        self.pub = self.create_publisher(JointState, topics.REFERENCE, qos.LOCKSTEP)
         self.sub = self.create_subscription(
-            JointState, M.MEASUREMENT, self._on_measurement, qos.LOCKSTEP
+            JointState, topics.MEASUREMENT, self._on_measurement, qos.LOCKSTEP
         )
         self.readiness = Readiness(self, self.dg, [self.sub], counters=lambda: self.counts)
         self.health = attach_health(
@@ -151,7 +152,7 @@ class DroopNode(Node):
         t0 = time.perf_counter()
         d = self.core.make_step(m.v_dq, m.i_o_dq)
         self._next_k = m.k + 1
-        self.pub.publish(self._writer.fill(m.t, M.droop_reference_values(m.k, d)))
+        self.pub.publish(self._writer.fill(m.t, signals.droop_reference_values(m.k, d)))
         self.counts["steps"] += 1
         self.counts["step_us_max"] = max(
             self.counts["step_us_max"], round(1e6 * (time.perf_counter() - t0), 1)

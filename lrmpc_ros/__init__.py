@@ -1,13 +1,17 @@
 """lrmpc_ros: learning-based tube RMPC for voltage control of islanded AC microgrids.
 
-Sub-packages (none of them imports rclpy, except ``lrmpc_ros.nodes``):
+The package is layered (docs/architecture.md; ``make lint`` enforces it), bottom to top:
 
-* ``model``        DG parameters (Table I) and the LC-filter model, eq. (4), discretised.
-* ``gp``           Gaussian-process load-current estimator (w_1 prediction).
-* ``tube``         generic tube-based robust MPC (LQR gain K, S_K, tightened sets, QP).
-* ``control``      the microgrid controllers: pi, mpc, rmpc, lrmpc (one ``step`` each).
-* ``orchestrator`` ``lrmpc-launch``: scenario runs in-process or as ROS 2 nodes.
-* ``nodes``        thin rclpy adapters over the cores above.
+* ``common``      ROS-free definitions every part shares: DG parameters (Table I), topic
+                  names, signals and channel layouts, status codes, row codecs, config
+                  paths, params files, THD metrics, the time grid.
+* ``ros_common``  rclpy plumbing of every node: QoS, parameters, diagnostics, node main,
+                  the JointState wire format.
+* cores           ``model``, ``gp``, ``tube``, ``control``: the controller side (plain
+                  Python, never rclpy). The plant core is the top-level ``plant_sim_node``
+                  package, the droop core ``droop_node``; the three never import each other.
+* ``nodes``       the controller side's node adapters (lrmpc, gp_estimator).
+* ``apps``        orchestrator (lrmpc-launch), monitor, report, analysis.
 """
 
 import os as _os

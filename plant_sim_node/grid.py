@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
-from lrmpc_ros.model.params import DGParameters
+from lrmpc_ros.common.dg import DGParameters
 from plant_sim_node.loads import (
     I2,
     J2,

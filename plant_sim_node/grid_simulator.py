@@ -36,11 +36,12 @@ import math
 
 import numpy as np
 
-from lrmpc_ros.model.params import DGParameters
+from lrmpc_ros.common.dg import DGParameters
+from lrmpc_ros.common.signals import Measurement
 from plant_sim_node.grid import GridNetwork, rot
 from plant_sim_node.loads import ConstantPowerLoad, HarmonicLoad, make_load
 from plant_sim_node.network import N_OUT_PER_DG
-from plant_sim_node.simulator import _PS, Measurement, MicrogridSimulator, SimulationLog
+from plant_sim_node.simulator import _PS, MicrogridSimulator, SimulationLog
 from plant_sim_node.transforms import inv_park
 
 TWO_PI = 2.0 * math.pi

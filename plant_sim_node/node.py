@@ -33,11 +33,11 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Empty
 
-from lrmpc_ros.nodes import messages as M
-from lrmpc_ros.nodes import qos
-from lrmpc_ros.nodes.common import Readiness, run_node, steady_clock
-from lrmpc_ros.nodes.diagnostics import attach_health
-from lrmpc_ros.nodes.params import ParameterError, ParamSpec, declare, on_set_callback
+from lrmpc_ros.common import codec, signals, topics
+from lrmpc_ros.ros_common import qos, wire
+from lrmpc_ros.ros_common.diagnostics import attach_health
+from lrmpc_ros.ros_common.node import Readiness, run_node, steady_clock
+from lrmpc_ros.ros_common.params import ParameterError, ParamSpec, declare, on_set_callback
 from plant_sim_node.scenario import load_scenario
 from plant_sim_node.simulator import MicrogridSimulator
 from plant_sim_node.transforms import inv_park
@@ -168,7 +168,7 @@ class PlantSimNode(Node):
         self._wait_since = 0.0
         self._ready_since: float | None = None
         self._t_start = 0.0
-        self._row_codec = M.RowCodec()
+        self._row_codec = codec.RowCodec()
         # wall time [s] summed over steps: commands' round trip (measurement published ->
         # last command in), plant step until the next measurement is out, whole advance
         self._timing = [0.0, 0.0, 0.0]
@@ -177,30 +177,30 @@ class PlantSimNode(Node):
         self._meas_w, self._truth_w = {}, {}
         for dg in self.dgs:
             self.pub_meas[dg] = self.create_publisher(
-                JointState, M.dg_topic(dg, M.MEASUREMENT), qos.LOCKSTEP
+                JointState, topics.dg_topic(dg, topics.MEASUREMENT), qos.LOCKSTEP
             )
             if self.publish_truth:
                 self.pub_truth[dg] = self.create_publisher(
-                    JointState, M.dg_topic(dg, M.TRUTH), qos.RECORD
+                    JointState, topics.dg_topic(dg, topics.TRUTH), qos.RECORD
                 )
-            self._meas_w[dg] = M.JointStateWriter(f"{dg}/dq", M.MEASUREMENT_CHANNELS)
-            self._truth_w[dg] = M.JointStateWriter(f"{dg}/dq")
+            self._meas_w[dg] = wire.JointStateWriter(f"{dg}/dq", signals.MEASUREMENT_CHANNELS)
+            self._truth_w[dg] = wire.JointStateWriter(f"{dg}/dq")
             self.subs_cmd.append(
                 self.create_subscription(
                     JointState,
-                    M.dg_topic(dg, M.COMMAND),
+                    topics.dg_topic(dg, topics.COMMAND),
                     lambda msg, i=self._index[dg]: self._on_command(i, msg),
                     qos.LOCKSTEP,
                 )
             )
         self.pub_bus = None
         if self.publish_truth and self.grid:
-            self.pub_bus = self.create_publisher(JointState, M.BUS_TRUTH, qos.RECORD)
-            self._bus_w = M.JointStateWriter("common/dq")
-        self.pub_clock = self.create_publisher(Clock, M.CLOCK, qos.CLOCK)
+            self.pub_bus = self.create_publisher(JointState, topics.BUS_TRUTH, qos.RECORD)
+            self._bus_w = wire.JointStateWriter("common/dq")
+        self.pub_clock = self.create_publisher(Clock, topics.CLOCK, qos.CLOCK)
         self._clock_msg = Clock()
-        self.pub_done = self.create_publisher(DiagnosticStatus, M.DONE, qos.LATCHED)
-        self.sub_start = self.create_subscription(Empty, M.START, self._on_start, qos.LATCHED)
+        self.pub_done = self.create_publisher(DiagnosticStatus, topics.DONE, qos.LATCHED)
+        self.sub_start = self.create_subscription(Empty, topics.START, self._on_start, qos.LATCHED)
 
         self._steady = steady_clock()
         self._poll = self.create_timer(0.02, self._poll_start, clock=self._steady)
@@ -221,7 +221,7 @@ class PlantSimNode(Node):
         self.get_logger().info(
             f"scenario {self.scenario.name}: {len(self.dgs)} DG(s) {list(self.dgs)}, "
             f"{self.sim.n_steps} steps of {self.sim.T_s * 1e6:.0f} us, mode {self.mode}, "
-            f"{'autostart' if self.autostart else 'waiting for ' + M.START}"
+            f"{'autostart' if self.autostart else 'waiting for ' + topics.START}"
         )
 
     # ---- parameters / status ---------------------------------------------------------
@@ -283,7 +283,7 @@ class PlantSimNode(Node):
     # ---- lockstep ----------------------------------------------------------------------
     def _on_command(self, i: int, msg: JointState) -> None:
         try:
-            step, u, f = M.decode_command(msg)
+            step, u, f = wire.decode_command(msg)
         except ValueError as exc:
             self.get_logger().error(
                 f"bad command from {self.dgs[i]}: {exc}", throttle_duration_sec=1.0
@@ -350,7 +350,7 @@ class PlantSimNode(Node):
         if self.publish_truth:
             self._publish_truth(k)
         if sim.k % self.clock_every == 0 or sim.k >= sim.n_steps:
-            self._clock_msg.clock = M.stamp(sim.t)
+            self._clock_msg.clock = wire.stamp(sim.t)
             self.pub_clock.publish(self._clock_msg)
         self._timing[2] += time.monotonic() - t0
         if sim.k >= sim.n_steps:
@@ -361,7 +361,7 @@ class PlantSimNode(Node):
         self._wait_since = time.monotonic()
         for dg in self.dgs:
             m = meas[dg]
-            self.pub_meas[dg].publish(self._meas_w[dg].fill(m.t, M.measurement_values(m)))
+            self.pub_meas[dg].publish(self._meas_w[dg].fill(m.t, m.values()))
 
     def _publish_truth(self, k: int) -> None:
         """Note step k's missed flags; every truth_every steps (and at the end) publish

@@ -15,15 +15,15 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass, field
-from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import yaml
 
-from lrmpc_ros.config_paths import scenario_path
-from lrmpc_ros.model.params import DGParameters, Uncertainty
+from lrmpc_ros.common.config_paths import scenario_path
+from lrmpc_ros.common.dg import DGParameters, Uncertainty
+from lrmpc_ros.common.timegrid import cycles_per_exact_window, round_to_grid
 
 LOAD_TYPES = ("constant_impedance", "harmonic", "constant_power")
 NOISE_UNITS = ("SI", "pu")
@@ -298,22 +298,6 @@ class Scenario:
         return ((n_total - n) * h, t_end)
 
 
-def grid_index(t: float, h: float) -> int:
-    """Index of the fine-grid point j*h nearest to t (ties rounded up)."""
-    return int(math.floor(t / h + 0.5 + 1e-9))
-
-
-def round_to_grid(t: float, h: float) -> float:
-    """Round an instant to the nearest point of the fine grid j*h (documented rounding)."""
-    return grid_index(t, h) * h
-
-
-def cycles_per_exact_window(f_0: float, fs: float) -> int:
-    """Smallest number of cycles M with an integer number of samples M * fs / f_0."""
-    frac = Fraction(fs / f_0).limit_denominator(10**6)
-    return frac.denominator
-
-
 # --------------------------------------------------------------------------------------
 # validation helpers
 # --------------------------------------------------------------------------------------
@@ -551,12 +535,11 @@ def _parse_dg(ctx: _Ctx, name: str, raw: Any) -> DGSpec:
         limits[k] = (lo, hi)
     droop = None
     if "droop" in d:
-        from droop_node.droop import DROOP_KEYS
-
+        # the droop layer's settings, kept as given: the plant does not interpret them, the
+        # orchestrator checks them against the droop core (names and values) before a run
         dr = ctx.mapping(d["droop"], f"{key}.droop")
-        ctx.check_keys(dr, f"{key}.droop", set(DROOP_KEYS))
         for k, v in dr.items():
-            if k not in ("m_unit", "n_unit"):
+            if not isinstance(v, str):
                 ctx.number(v, f"{key}.droop.{k}")
         droop = dict(dr)
     return DGSpec(

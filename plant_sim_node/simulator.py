@@ -29,41 +29,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lrmpc_ros.model.params import DGParameters
+from lrmpc_ros.common.dg import DGParameters
+from lrmpc_ros.common.signals import Measurement
+from lrmpc_ros.common.timegrid import grid_index
 from plant_sim_node.loads import LoadModel, make_load
 from plant_sim_node.network import N_OUT_PER_DG, Network
-from plant_sim_node.scenario import Scenario, grid_index, load_scenario
+from plant_sim_node.scenario import Scenario, load_scenario
 from plant_sim_node.transforms import inv_park
 
 _PS = 1e12  # time keys in picoseconds (integers) so that grid arithmetic is exact
 _NOISE_CHUNK = 4096
-
-
-@dataclass(frozen=True)
-class Measurement:
-    """Noisy sample of one DG at step k (SI units). Arrays are read-only."""
-
-    k: int
-    t: float
-    v_dq: np.ndarray
-    i_f_dq: np.ndarray
-    i_o_dq: np.ndarray
-    theta: float
-
-    @property
-    def x(self) -> np.ndarray:
-        """[v_d, v_q, i_fd, i_fq]: the controllers' state vector."""
-        return np.concatenate([self.v_dq, self.i_f_dq])
-
-    @property
-    def p(self) -> float:
-        """Instantaneous three-phase active power into the DG's output [W] (from v, i_o)."""
-        return 1.5 * float(self.v_dq[0] * self.i_o_dq[0] + self.v_dq[1] * self.i_o_dq[1])
-
-    @property
-    def q(self) -> float:
-        """Instantaneous reactive power [var]: 1.5 (v_q i_od - v_d i_oq)."""
-        return 1.5 * float(self.v_dq[1] * self.i_o_dq[0] - self.v_dq[0] * self.i_o_dq[1])
 
 
 @dataclass(frozen=True)

@@ -128,14 +128,14 @@ def spin_run(
     ``skip`` leaves nodes out (e.g. the GP, to test the estimate timeout)."""
     from rclpy.parameter import Parameter
 
-    from lrmpc_ros.control.factory import default_settings
-    from lrmpc_ros.nodes.common import make_executor
-    from lrmpc_ros.orchestrator.ros_mode import (
+    from lrmpc_ros.apps.orchestrator.ros_mode import (
         RosOptions,
         build_record,
         make_collector,
         plan_nodes,
     )
+    from lrmpc_ros.apps.orchestrator.settings import default_settings
+    from lrmpc_ros.ros_common.node import make_executor
     from plant_sim_node.scenario import load_scenario
 
     sc = load_scenario(scenario_path)

@@ -1,7 +1,7 @@
 """The four controllers on the microgrid plant, closed loop, in one process.
 
 Numbers asserted here come from the plant simulator (exact sub-step integration of the
-uncertain LC filter with its loads) and the abc-frame THD of plant_sim_node.metrics,
+uncertain LC filter with its loads) and the abc-frame THD of lrmpc_ros.common.metrics,
 both tested against independent references in test_plant_*.py / test_metrics.py.
 """
 
@@ -13,16 +13,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from lrmpc_ros.apps.orchestrator.inprocess import run_inprocess
+from lrmpc_ros.apps.orchestrator.settings import build_dg_stack, default_settings
+from lrmpc_ros.apps.orchestrator.summary import summarize
+from lrmpc_ros.common.dg import DGParameters
 from lrmpc_ros.control.base import ControllerInput
-from lrmpc_ros.control.factory import build_dg_stack, default_settings, make_controller
+from lrmpc_ros.control.factory import make_controller
 from lrmpc_ros.control.tube_controller import (
     MicrogridTubeController,
     TubeControllerConfig,
     parametric_envelope_bound,
 )
-from lrmpc_ros.model import DGParameters
-from lrmpc_ros.orchestrator.inprocess import run_inprocess
-from lrmpc_ros.orchestrator.summary import summarize
 from plant_sim_node.scenario import load_scenario
 
 DATA = Path(__file__).parent / "data"

@@ -12,7 +12,7 @@ from droop_node.droop import (
     FirstOrderLowPass,
     instantaneous_power,
 )
-from lrmpc_ros.model.params import DGParameters
+from lrmpc_ros.common.dg import DGParameters
 
 T_S = 250e-6
 V_PEAK = 600.0 * math.sqrt(2.0 / 3.0)

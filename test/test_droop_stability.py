@@ -18,8 +18,8 @@ import yaml
 
 from droop_node.config import droop_config
 from droop_node.droop import DroopConfig, DroopController
-from lrmpc_ros.config_paths import scenario_path
-from lrmpc_ros.model.params import DGParameters
+from lrmpc_ros.common.config_paths import scenario_path
+from lrmpc_ros.common.dg import DGParameters
 from plant_sim_node.scenario import parse_scenario
 from plant_sim_node.simulator import MicrogridSimulator
 

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from plant_sim_node import metrics
+from lrmpc_ros.common import metrics
 
 FS = 40_000.0
 F0 = 60.0

@@ -5,9 +5,8 @@ import math
 import numpy as np
 import pytest
 
+from lrmpc_ros.common.dg import DGParameters, Uncertainty
 from lrmpc_ros.model import (
-    DGParameters,
-    Uncertainty,
     delay_augmented_model,
     plain_model,
     steady_state,

@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from lrmpc_ros.nodes.diagnostics import (
+from lrmpc_ros.ros_common.diagnostics import (
     ERROR,
     OK,
     WARN,
@@ -134,8 +134,8 @@ def test_live_node_goes_warn_when_input_goes_stale(monitor_domain):
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
 
-    from lrmpc_ros.nodes import qos
-    from lrmpc_ros.nodes.diagnostics import attach_health
+    from lrmpc_ros.ros_common import qos
+    from lrmpc_ros.ros_common.diagnostics import attach_health
 
     ctx = Context()
     rclpy.init(context=ctx, domain_id=monitor_domain)

@@ -8,18 +8,18 @@ import math
 import numpy as np
 import pytest
 
-from lrmpc_ros.monitor import channels as C
-from lrmpc_ros.monitor import dashboard as D
-from lrmpc_ros.monitor import echo as E
-from lrmpc_ros.monitor import hz as HZ
-from lrmpc_ros.monitor import units as U
+from lrmpc_ros.apps.monitor import dashboard as D
+from lrmpc_ros.apps.monitor import echo as E
+from lrmpc_ros.apps.monitor import hz as HZ
+from lrmpc_ros.apps.monitor import units as U
+from lrmpc_ros.common import codec as C
 
 MEAS = ["step", "t", "v_d", "v_q", "i_fd", "i_fq", "i_od", "i_oq", "theta"]
 
 
 @pytest.fixture(scope="module")
 def ts():
-    from lrmpc_ros.monitor.record import jazzy_typestore
+    from lrmpc_ros.apps.monitor.record import jazzy_typestore
 
     return jazzy_typestore()
 
@@ -325,7 +325,7 @@ def test_types_missing_from_the_store_come_from_installed_msg_files():
     hashes exactly as the Jazzy definition (what the live publishers announce)."""
     from rosbags.typesys import Stores, get_typestore
 
-    from lrmpc_ros.monitor.record import ensure_type, jazzy_typestore
+    from lrmpc_ros.apps.monitor.record import ensure_type, jazzy_typestore
 
     ts = get_typestore(Stores.EMPTY)
     try:

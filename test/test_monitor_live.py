@@ -74,7 +74,7 @@ def system():
 
 
 def _session(domain):
-    from lrmpc_ros.monitor import graph as G
+    from lrmpc_ros.apps.monitor import graph as G
 
     return G.session(domain, "localhost", handle_signals=False)
 
@@ -101,7 +101,7 @@ EXPECTED = {
 
 
 def test_list_and_nodes_see_every_node(system):
-    from lrmpc_ros.monitor import graph as G
+    from lrmpc_ros.apps.monitor import graph as G
 
     with _session(system) as s:
         _wait_topics(s, list(EXPECTED))
@@ -132,7 +132,7 @@ def test_list_and_nodes_see_every_node(system):
 def test_cli_list_json_and_echo_csv(system):
     exe = str(VENV_BIN / "lrmpc-monitor")
     if not Path(exe).exists():
-        exe_cmd = [sys.executable, "-m", "lrmpc_ros.monitor.cli"]
+        exe_cmd = [sys.executable, "-m", "lrmpc_ros.apps.monitor.cli"]
     else:
         exe_cmd = [exe]
     out = subprocess.run(
@@ -174,7 +174,7 @@ def test_cli_list_json_and_echo_csv(system):
 
 
 def test_echo_shows_named_fields(system):
-    from lrmpc_ros.monitor import echo
+    from lrmpc_ros.apps.monitor import echo
 
     class Args:
         topic = "/dg1/measurement"
@@ -213,8 +213,8 @@ def test_echo_shows_named_fields(system):
 
 
 def test_hz_within_ten_percent(system):
-    from lrmpc_ros.monitor import graph as G
-    from lrmpc_ros.monitor import hz
+    from lrmpc_ros.apps.monitor import graph as G
+    from lrmpc_ros.apps.monitor import hz
 
     with _session(system) as s:
         _wait_topics(s, ["/dg1/measurement", "/clock"])
@@ -235,7 +235,7 @@ def test_hz_within_ten_percent(system):
 
 
 def test_dashboard_renders_live_values(system):
-    from lrmpc_ros.monitor import dashboard as D
+    from lrmpc_ros.apps.monitor import dashboard as D
 
     with _session(system) as s:
         st = D.DashboardState(f0=F0, thd_cycles=3, domain_id=system)
@@ -276,7 +276,7 @@ def test_dashboard_cli_redraws_and_exits_cleanly_on_ctrl_c(system):
     import signal
 
     exe = VENV_BIN / "lrmpc-monitor"
-    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "lrmpc_ros.monitor.cli"]
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "lrmpc_ros.apps.monitor.cli"]
     proc = subprocess.Popen(
         cmd + ["dashboard", "--rate", "5"],
         env=_env(system),
@@ -288,7 +288,7 @@ def test_dashboard_cli_redraws_and_exits_cleanly_on_ctrl_c(system):
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=15)
     assert proc.returncode == 0, err
-    from lrmpc_ros.monitor.dashboard import FRAME_SEPARATOR
+    from lrmpc_ros.apps.monitor.dashboard import FRAME_SEPARATOR
 
     frames = [f for f in out.split(FRAME_SEPARATOR + "\n") if f.strip()]
     assert len(frames) >= 3, out  # a few frames a second (not a tty: one after another)
@@ -323,9 +323,9 @@ def fake_system() -> None:  # pragma: no cover - runs in the subprocess
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64
 
-    from lrmpc_ros.nodes import messages as M
-    from lrmpc_ros.nodes import qos
-    from lrmpc_ros.nodes.diagnostics import attach_health
+    from lrmpc_ros.common import signals
+    from lrmpc_ros.ros_common import qos, wire
+    from lrmpc_ros.ros_common.diagnostics import attach_health
 
     rclpy.init()
     plant = Node("fake_plant")
@@ -346,8 +346,8 @@ def fake_system() -> None:  # pragma: no cover - runs in the subprocess
     ref = JointState(name=["v_d", "v_q", "omega"], position=[489.9, 0.0, 2 * math.pi * F0])
     ref.header.frame_id = "dg1/dq"
     pub_ref.publish(ref)
-    meas_w = M.JointStateWriter("dg1/dq", M.MEASUREMENT_CHANNELS)
-    block_w = M.JointStateWriter("dg1/dq")
+    meas_w = wire.JointStateWriter("dg1/dq", signals.MEASUREMENT_CHANNELS)
+    block_w = wire.JointStateWriter("dg1/dq")
     k = [0]
     w = 2 * math.pi * F0
     dt = T_S / SUBSTEPS
@@ -357,7 +357,7 @@ def fake_system() -> None:  # pragma: no cover - runs in the subprocess
         t = n * T_S
         theta = (w * t) % (2 * math.pi)
         pub_meas.publish(meas_w.fill(t, [n, t, 489.5, 0.5, 10.0, -2.0, 300.0, 20.0, theta]))
-        pub_clock.publish(Clock(clock=M.stamp(t)))
+        pub_clock.publish(Clock(clock=wire.stamp(t)))
         if (n + 1) % 10 == 0:
             k0 = n - 9
             rows = [

@@ -40,7 +40,7 @@ def _env(domain: int) -> dict[str, str]:
 
 def _monitor_cmd() -> list[str]:
     exe = VENV_BIN / "lrmpc-monitor"
-    return [str(exe)] if exe.exists() else [sys.executable, "-m", "lrmpc_ros.monitor.cli"]
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "lrmpc_ros.apps.monitor.cli"]
 
 
 def _truth_blocks(n_blocks: int, h7: float = 0.03):
@@ -68,7 +68,7 @@ def _truth_blocks(n_blocks: int, h7: float = 0.03):
 
 
 def _abc_of(blocks) -> np.ndarray:
-    from lrmpc_ros.monitor import channels as C
+    from lrmpc_ros.common import codec as C
 
     rows = [r for names, values in blocks for r in C.rows(names, values, "step")]
     return np.concatenate([r["v_abc"] for r in rows], axis=1)
@@ -81,7 +81,7 @@ def _publishers(ctx):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64
 
-    from lrmpc_ros.nodes import qos
+    from lrmpc_ros.ros_common import qos
 
     node = Node("bag_source", context=ctx)
     pubs = {
@@ -110,10 +110,10 @@ def test_bag_roundtrip_of_own_messages(tmp_path):
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import Float64
 
-    from lrmpc_ros.monitor import graph as G
-    from lrmpc_ros.monitor import record as R
-    from lrmpc_ros.nodes import messages as M
-    from plant_sim_node import metrics
+    from lrmpc_ros.apps.monitor import graph as G
+    from lrmpc_ros.apps.monitor import record as R
+    from lrmpc_ros.common import metrics
+    from lrmpc_ros.ros_common import wire
 
     domain = _domain(0)
     blocks = _truth_blocks(21)
@@ -134,7 +134,7 @@ def test_bag_roundtrip_of_own_messages(tmp_path):
                 s.spin_for(0.1)
             assert set(rec.subs) >= set(pubs), (rec.subs, rec.skipped)
             pubs["/plant/done"].publish(done)
-            w = M.JointStateWriter("dg1/dq")
+            w = wire.JointStateWriter("dg1/dq")
             for i, (t0, names, values) in enumerate(blocks):
                 msg = w.fill(t0, values, names)
                 pubs["/dg1/plant_truth"].publish(msg)
@@ -142,7 +142,7 @@ def test_bag_roundtrip_of_own_messages(tmp_path):
                 f = Float64(data=float(i) + 0.5)
                 pubs["/aux/value"].publish(f)
                 sent["/aux/value"].append(f.data)
-                pubs["/clock"].publish(Clock(clock=M.stamp(t0)))
+                pubs["/clock"].publish(Clock(clock=wire.stamp(t0)))
                 s.spin_once(0.01)
             end = time.monotonic() + 10
             while (
@@ -262,7 +262,7 @@ def test_record_subprocess_closes_cleanly_on_signal(tmp_path, sig):
         ctx.try_shutdown()
     assert proc.returncode == 0, out
     assert "messages on 2 topics written" in out, out
-    ts = __import__("lrmpc_ros.monitor.record", fromlist=["x"]).jazzy_typestore()
+    ts = __import__("lrmpc_ros.apps.monitor.record", fromlist=["x"]).jazzy_typestore()
     values = []
     with Reader(bag) as reader:
         assert reader.message_count == n + 100 + 1
@@ -368,15 +368,15 @@ def test_bag_tap_writes_what_lrmpc_report_reads(tmp_path):
     from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
     from rclpy.serialization import serialize_message
 
-    from lrmpc_ros.monitor.record import BagTap, read_run_meta
-    from lrmpc_ros.nodes import messages as M
-    from lrmpc_ros.report_cli import read_bag
+    from lrmpc_ros.apps.monitor.record import BagTap, read_run_meta
+    from lrmpc_ros.apps.report.cli import read_bag
+    from lrmpc_ros.ros_common import wire
     from plant_sim_node.scenario import load_scenario
 
     sc = load_scenario(str(ROOT / "test/data/ros-short.yaml"))
     tap = BagTap.for_run(tmp_path / "tap.bag", sc, "lrmpc", 3)
     assert tap.topics() == []  # /plant/done comes from the collector's own (latched) reader
-    w = M.JointStateWriter("dg1/dq")
+    w = wire.JointStateWriter("dg1/dq")
     for k0 in range(0, 40, 10):
         rows = {"k": np.arange(k0, k0 + 10.0), "status": np.zeros(10)}
         names = [f"{key}[{j}]" for key in rows for j in range(10)]

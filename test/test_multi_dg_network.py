@@ -483,8 +483,6 @@ def test_impedance_reading_and_transformer():
         (lambda d: d["network"].update({"transformer": {"X": 1}}), "network.transformer.X"),
         (lambda d: d["network"].update({"extra": 1}), "network.extra"),
         (lambda d: d["loads"][0].update({"bus": "b9"}), "loads[0].bus"),
-        (lambda d: d["dgs"]["dg1"].update({"droop": {"gain": 1}}), "dgs.dg1.droop.gain"),
-        (lambda d: d["dgs"]["dg1"].update({"droop": {"m": "x"}}), "dgs.dg1.droop.m"),
         (lambda d: d["dgs"]["dg2"].update({"initial_state": "zero"}), "dgs"),
     ],
 )
@@ -494,6 +492,21 @@ def test_network_schema_validation(change, key):
     with pytest.raises(ValueError) as e:
         parse_scenario(d, source="net.yaml")
     assert str(e.value).startswith("net.yaml: ") and key in str(e.value), str(e.value)
+
+
+@pytest.mark.parametrize(("droop", "key"), [({"gain": 1}, "gain"), ({"m": "x"}, "m")])
+def test_bad_droop_settings_are_refused_before_a_run(droop, key):
+    """The plant keeps a DG's droop section as given; the orchestrator checks it against
+    the droop core before anything runs, naming the file, the DG and the key."""
+    from lrmpc_ros.apps.orchestrator.settings import droop_configs
+
+    d = copy.deepcopy(TWO)
+    d["dgs"]["dg1"]["droop"] = droop
+    sc = parse_scenario(d, source="net.yaml")
+    with pytest.raises(ValueError) as e:
+        droop_configs(sc)
+    msg = str(e.value)
+    assert msg.startswith("net.yaml: dgs.dg1.droop: ") and key in msg, msg
 
 
 def test_transformer_needs_a_single_line_per_dg():

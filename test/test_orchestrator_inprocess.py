@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lrmpc_ros.orchestrator import cli
-from lrmpc_ros.orchestrator.record import RunRecord
-from lrmpc_ros.params_file import node_parameters
+from lrmpc_ros.apps.orchestrator import cli
+from lrmpc_ros.apps.orchestrator.record import RunRecord
+from lrmpc_ros.common.params_file import node_parameters
 
 DATA = Path(__file__).parent / "data"
 REQUIRED_TOP = {
@@ -77,7 +77,7 @@ def test_inprocess_run_writes_summary_report_and_figures(tmp_path, capsys):
     assert "THD" in printed and "results in" in printed
     # the saved record reproduces the summary's THD
     rec = RunRecord.load(out / "run.npz")
-    from lrmpc_ros.orchestrator.summary import summarize
+    from lrmpc_ros.apps.orchestrator.summary import summarize
 
     assert summarize(rec)["dgs"]["dg1"]["thd_percent"] == pytest.approx(d["thd_percent"], rel=1e-12)
 
@@ -130,7 +130,7 @@ def test_params_file_matching_and_flattening(tmp_path):
 
 
 def test_inprocess_runs_are_deterministic():
-    from lrmpc_ros.orchestrator.inprocess import run_inprocess
+    from lrmpc_ros.apps.orchestrator.inprocess import run_inprocess
     from plant_sim_node.scenario import load_scenario
 
     sc = load_scenario(DATA / "single-dg-rl-only.yaml")

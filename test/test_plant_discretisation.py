@@ -6,8 +6,8 @@ import pytest
 from reference.helpers import scenario
 from scipy.integrate import solve_ivp
 
+from lrmpc_ros.common.dg import DGParameters
 from lrmpc_ros.model import (
-    DGParameters,
     continuous_matrices,
     delay_augmented_model,
     plain_model,

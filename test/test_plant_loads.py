@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from reference.helpers import CPL, RL, run_closed_loop, scenario
 
-from lrmpc_ros.model import DGParameters
-from plant_sim_node import metrics
+from lrmpc_ros.common import metrics
+from lrmpc_ros.common.dg import DGParameters
 from plant_sim_node.loads import ConstantPowerLoad, HarmonicLoad, dq_rotation_speed, power
 from plant_sim_node.network import Network
 from plant_sim_node.scenario import ConstantPowerSpec, HarmonicSpec, load_scenario

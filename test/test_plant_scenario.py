@@ -5,12 +5,12 @@ import math
 import pytest
 import yaml
 
-from lrmpc_ros.config_paths import config_dir
+from lrmpc_ros.common.config_paths import config_dir
+from lrmpc_ros.common.timegrid import cycles_per_exact_window
 from plant_sim_node.scenario import (
     ConstantImpedanceSpec,
     ConstantPowerSpec,
     HarmonicSpec,
-    cycles_per_exact_window,
     load_scenario,
     parse_scenario,
 )

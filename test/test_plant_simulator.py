@@ -14,9 +14,10 @@ from reference.helpers import (
     scenario,
 )
 
-from plant_sim_node import metrics
+from lrmpc_ros.common import metrics
+from lrmpc_ros.common.signals import Measurement
 from plant_sim_node.scenario import load_scenario
-from plant_sim_node.simulator import Measurement, MicrogridSimulator
+from plant_sim_node.simulator import MicrogridSimulator
 
 
 def test_api_basics():

@@ -15,10 +15,10 @@ def test_nodes_report_health_and_rejected_parameters(ros_context, data_dir):
     from rclpy.node import Node
     from rclpy.parameter import Parameter
 
-    from lrmpc_ros.control.factory import default_settings
-    from lrmpc_ros.nodes import qos
-    from lrmpc_ros.nodes.common import make_executor
-    from lrmpc_ros.orchestrator.ros_mode import RosOptions, plan_nodes
+    from lrmpc_ros.apps.orchestrator.ros_mode import RosOptions, plan_nodes
+    from lrmpc_ros.apps.orchestrator.settings import default_settings
+    from lrmpc_ros.ros_common import qos
+    from lrmpc_ros.ros_common.node import make_executor
     from plant_sim_node.scenario import load_scenario
 
     path = data_dir / "ros-short.yaml"

@@ -12,7 +12,8 @@ pytest.importorskip("rclpy", reason="rclpy (ROS 2) not importable: ROS message t
 
 from sensor_msgs.msg import JointState  # noqa: E402
 
-from lrmpc_ros.nodes import messages as M  # noqa: E402
+from lrmpc_ros.common import codec, dataclass_codec, signals
+from lrmpc_ros.ros_common import wire
 
 pytestmark = pytest.mark.ros
 
@@ -20,7 +21,7 @@ pytestmark = pytest.mark.ros
 def _msg(names, values) -> JointState:
     m = JointState()
     m.name = list(names)
-    m.position = M._as_double_array(values)
+    m.position = wire._as_double_array(values)
     return m
 
 
@@ -45,16 +46,16 @@ def _assert_same(a, b, path="obj"):
 def test_stamp_roundtrip():
     for k in (0, 1, 3999, 123456):
         t = k * 250e-6
-        st = M.stamp(t)
+        st = wire.stamp(t)
         assert st.sec * 10**9 + st.nanosec == round(t * 1e9)
 
 
 def test_measurement_roundtrip():
-    from plant_sim_node.simulator import Measurement
+    from lrmpc_ros.common.signals import Measurement
 
     v = np.array([489.123456789, -0.1]), np.array([1.0 / 3.0, 2e-17]), np.array([-5.5, math.pi])
     m = Measurement(17, 17 * 250e-6, *v, 0.7)
-    back = M.decode_measurement(_msg(M.MEASUREMENT_CHANNELS, M.measurement_values(m)))
+    back = wire.decode_measurement(_msg(signals.MEASUREMENT_CHANNELS, m.values()))
     assert back.k == 17 and back.t == m.t and back.theta == m.theta
     assert back.x.tobytes() == m.x.tobytes() and back.i_o_dq.tobytes() == m.i_o_dq.tobytes()
 
@@ -71,11 +72,11 @@ def test_row_codec_roundtrip_and_blocks():
         }
         for k in range(5)
     ]
-    c = M.RowCodec()
-    names, values = c.encode(M.stack_rows(rows))
-    assert names[:5] == [f"k[{j}]" for j in range(5)] and M.block_length(names) == 5
+    c = codec.RowCodec()
+    names, values = c.encode(codec.stack_rows(rows))
+    assert names[:5] == [f"k[{j}]" for j in range(5)] and codec.block_length(names) == 5
     assert "x_meas[4,3]" in names and "margin.v_d[0]" in names
-    back = M.unstack_rows(c.decode(names, values))
+    back = codec.unstack_rows(c.decode(names, values))
     assert len(back) == 5
     for a, b in zip(rows, back, strict=True):
         assert list(a) == list(b)
@@ -85,12 +86,12 @@ def test_row_codec_roundtrip_and_blocks():
 
 def test_block_writer_splits_on_layout_change():
     sent = []
-    w = M.BlockWriter(3, lambda t0, names, values: sent.append((t0, names, values)))
+    w = codec.BlockWriter(3, lambda t0, names, values: sent.append((t0, names, values)))
     for k in range(4):
         w.add(k * 1.0, {"k": k, "a": np.zeros(2)})
     w.add(4.0, {"k": 4, "a": np.zeros(3)})  # a new layout flushes the pending row first
     w.flush()
-    assert [M.block_length(n) for _, n, _ in sent] == [3, 1, 1]
+    assert [codec.block_length(n) for _, n, _ in sent] == [3, 1, 1]
     assert [t0 for t0, _, _ in sent] == [0.0, 3.0, 4.0]
 
 
@@ -99,14 +100,16 @@ def test_gp_prediction_roundtrip_bit_identical():
 
     est = make_estimator({"refit_interval": 0})
     rng = np.random.default_rng(1)
-    codec, enc = M.DataclassCodec(), M.EstimateEncoder()
+    est_codec, enc = dataclass_codec.DataclassCodec(), dataclass_codec.EstimateEncoder()
     for k in range(80):
         pred = est.step(k, np.array([300.0, -20.0]) + rng.normal(0, 1, 2))
         names, values = enc.encode(k + 1, pred)
-        step, back = M.decode_estimate(_msg(names, values), codec)
+        step, back = wire.decode_estimate(_msg(names, values), est_codec)
         assert step == k + 1
         _assert_same(pred, back)
-        slow_names, slow_values = M.encode_estimate(k + 1, pred)  # uncached path agrees
+        slow_names, slow_values = dataclass_codec.encode_estimate(
+            k + 1, pred
+        )  # uncached path agrees
         assert slow_names == names and slow_values.tobytes() == values.tobytes()
     est.close()
     assert any(n.startswith("mean[") for n in names) and "valid:bool" in names
@@ -122,9 +125,11 @@ def test_generic_flatten_handles_none_strings_tuples_and_dtypes():
         empty=(),
         z=np.zeros((0, 2)),
     )
-    names, values = M.flatten(pred)
+    names, values = dataclass_codec.flatten(pred)
     assert "k:none" in names and "flags[1]:bool" in names and "n.1:int" in names
-    back = M.DataclassCodec(allowed_modules=(__name__ + ".",)).decode(names, np.asarray(values))
+    back = dataclass_codec.DataclassCodec(allowed_modules=(__name__ + ".",)).decode(
+        names, np.asarray(values)
+    )
     assert back.k is None and back.n == (3, 4) and back.empty == () and back.z.shape == (0, 2)
     assert back.flags.dtype == np.bool_ and back.a.tobytes() == pred.a.tobytes()
     assert back.inner[0].name == "se" and back.inner[0].vals == (1.5, 2.5)
@@ -149,33 +154,39 @@ class _Demo:
 
 def test_decoder_refuses_foreign_classes():
     with pytest.raises(ValueError, match="not a class of this project"):
-        M.DataclassCodec().decode(["__class__=os.PathLike", "x"], np.array([math.nan, 1.0]))
+        dataclass_codec.DataclassCodec().decode(
+            ["__class__=os.PathLike", "x"], np.array([math.nan, 1.0])
+        )
 
 
 def test_reference_decoding():
-    r, omega = M.decode_reference(_msg(["v_d", "v_q"], [480.0, 1.0]))
+    r, omega = wire.decode_reference(_msg(["v_d", "v_q"], [480.0, 1.0]))
     assert r.tolist() == [480.0, 1.0] and omega is None
     with pytest.raises(ValueError, match="v_d, v_q"):
-        M.decode_reference(_msg(["v_d"], [480.0]))
+        wire.decode_reference(_msg(["v_d"], [480.0]))
     with pytest.raises(ValueError, match="finite"):
-        M.decode_reference(_msg(["v_d", "v_q"], [math.nan, 0.0]))
+        wire.decode_reference(_msg(["v_d", "v_q"], [math.nan, 0.0]))
 
 
 def test_command_with_frequency_and_droop_reference_round_trip():
     from droop_node.config import droop_config
     from droop_node.droop import DroopController
 
-    step, u, f = M.decode_command(_msg(M.COMMAND_CHANNELS, [3.0, 1.5, -2.5]))
+    step, u, f = wire.decode_command(_msg(signals.COMMAND_CHANNELS, [3.0, 1.5, -2.5]))
     assert (step, u.tolist(), f) == (3, [1.5, -2.5], None)
-    step, u, f = M.decode_command(_msg(M.COMMAND_CHANNELS_F, [4.0, 1.0, 2.0, 59.9123456789]))
+    step, u, f = wire.decode_command(
+        _msg(signals.COMMAND_CHANNELS_F, [4.0, 1.0, 2.0, 59.9123456789])
+    )
     assert (step, u.tolist(), f) == (4, [1.0, 2.0], 59.9123456789)
     with pytest.raises(ValueError, match="command layout"):
-        M.decode_command(_msg(["step", "u_d", "u_q", "x"], [0.0, 0.0, 0.0, 0.0]))
+        wire.decode_command(_msg(["step", "u_d", "u_q", "x"], [0.0, 0.0, 0.0, 0.0]))
     core = DroopController(
         droop_config("dg1", None, None, {"m": 0.6, "n": 0.5, "virtual_resistance_pu": 0.15})
     )
     d = core.make_step([489.9, 1.3], [120.7, -33.1])
-    ref = M.decode_droop_reference(_msg(M.DROOP_REFERENCE_CHANNELS, M.droop_reference_values(7, d)))
+    ref = wire.decode_droop_reference(
+        _msg(signals.DROOP_REFERENCE_CHANNELS, signals.droop_reference_values(7, d))
+    )
     assert ref.k == 7 and np.array_equal(ref.r, d.v_ref)
     assert (ref.omega, ref.f_hz) == (d.omega, d.f_hz)  # bit for bit
     assert ref.row == {
@@ -186,4 +197,4 @@ def test_command_with_frequency_and_droop_reference_round_trip():
         "f_hz": d.f_hz,
     }
     with pytest.raises(ValueError, match="droop reference layout"):
-        M.decode_droop_reference(_msg(["v_d", "v_q"], [1.0, 2.0]))
+        wire.decode_droop_reference(_msg(["v_d", "v_q"], [1.0, 2.0]))

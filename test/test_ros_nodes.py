@@ -14,9 +14,9 @@ pytest.importorskip("rclpy", reason="rclpy (ROS 2) not importable: ROS node test
 
 from rclpy.parameter import Parameter  # noqa: E402
 
-from lrmpc_ros.control.factory import default_settings  # noqa: E402
-from lrmpc_ros.nodes.params import ParameterError  # noqa: E402
-from lrmpc_ros.orchestrator.inprocess import run_inprocess  # noqa: E402
+from lrmpc_ros.apps.orchestrator.inprocess import run_inprocess  # noqa: E402
+from lrmpc_ros.apps.orchestrator.settings import default_settings  # noqa: E402
+from lrmpc_ros.ros_common.params import ParameterError  # noqa: E402
 from plant_sim_node.scenario import load_scenario  # noqa: E402
 
 pytestmark = pytest.mark.ros
@@ -97,7 +97,7 @@ def test_controller_proceeds_without_estimate_after_timeout(ros_spin, data_dir):
         skip=("/dg1/gp_estimator",),
         overrides={"/dg1/lrmpc": {"estimate_timeout_s": 0.002}},
     )
-    from lrmpc_ros.orchestrator.ros_mode import node_flags
+    from lrmpc_ros.apps.orchestrator.ros_mode import node_flags
 
     flags = node_flags(run.collector)["dg1"]
     assert flags["estimate_timeout"] == 199 and flags["estimate_used"] == 0
@@ -235,8 +235,8 @@ def test_reference_topic_sets_the_reference(ros_context):
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
 
-    from lrmpc_ros.nodes.common import make_executor
     from lrmpc_ros.nodes.lrmpc_node import LrmpcNode
+    from lrmpc_ros.ros_common.node import make_executor
 
     node = LrmpcNode(
         context=ros_context, namespace="/dg1", parameter_overrides=_params(controller="pi")

@@ -19,15 +19,15 @@ import pytest
 
 pytest.importorskip("rclpy", reason="rclpy (ROS 2) not importable: ROS orchestrator tests skipped")
 
-from lrmpc_ros.control.factory import default_settings  # noqa: E402
-from lrmpc_ros.orchestrator import cli  # noqa: E402
-from lrmpc_ros.orchestrator.inprocess import run_inprocess  # noqa: E402
-from lrmpc_ros.orchestrator.processes import alive, group_members  # noqa: E402
-from lrmpc_ros.orchestrator.ros_mode import (  # noqa: E402
+from lrmpc_ros.apps.orchestrator import cli  # noqa: E402
+from lrmpc_ros.apps.orchestrator.inprocess import run_inprocess  # noqa: E402
+from lrmpc_ros.apps.orchestrator.processes import alive, group_members  # noqa: E402
+from lrmpc_ros.apps.orchestrator.ros_mode import (  # noqa: E402
     RosOptions,
     remove_stale_tmp_dirs,
     run_ros,
 )
+from lrmpc_ros.apps.orchestrator.settings import default_settings  # noqa: E402
 from plant_sim_node.scenario import load_scenario  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -157,7 +157,7 @@ def test_launcher_killed_or_interrupted_leaves_no_orphans(ros_domain, tmp_path, 
         [
             sys.executable,
             "-m",
-            "lrmpc_ros.orchestrator.cli",
+            "lrmpc_ros.apps.orchestrator.cli",
             "--mode",
             "ros",
             "--controller",
@@ -213,7 +213,7 @@ def test_cli_record_writes_a_bag_that_reproduces_the_summary(data_dir, ros_domai
     recomputes the live run's THD, errors and tube margins exactly."""
     from rosbags.rosbag2 import Reader
 
-    from lrmpc_ros import report_cli
+    from lrmpc_ros.apps.report import cli as report_cli
 
     out = tmp_path / "out"
     rc = cli.main(

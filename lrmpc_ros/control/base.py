@@ -15,13 +15,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-#: controller statuses; everything except OPTIMAL counts as a fallback in the summary.
-OPTIMAL = "optimal"
-CANDIDATE = "candidate"  # Theorem 1's shifted plan plus terminal law (eq. nextsol)
-ANCILLARY = "ancillary"  # saturated u_r + K (x - x_r)
-HOLD = "hold"  # last command held (bad input); PI's only non-optimal state is saturation
-
-FALLBACK_STATUSES = frozenset({CANDIDATE, ANCILLARY, HOLD})
+from lrmpc_ros.common.status import FALLBACK_STATUSES, OPTIMAL
 
 
 @dataclass(frozen=True)

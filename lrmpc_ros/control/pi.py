@@ -34,9 +34,10 @@ from typing import Any
 
 import numpy as np
 
-from lrmpc_ros.control.base import OPTIMAL, ControllerInput, ControllerOutput, check_finite_vector
+from lrmpc_ros.common.dg import DGParameters
+from lrmpc_ros.common.status import OPTIMAL
+from lrmpc_ros.control.base import ControllerInput, ControllerOutput, check_finite_vector
 from lrmpc_ros.model.lc_filter import delay_augmented_model
-from lrmpc_ros.model.params import DGParameters
 
 
 @dataclass(frozen=True)

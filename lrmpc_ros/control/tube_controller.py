@@ -52,16 +52,14 @@ from typing import Any
 
 import numpy as np
 
+from lrmpc_ros.common.dg import DGParameters
+from lrmpc_ros.common.status import ANCILLARY, CANDIDATE, OPTIMAL
 from lrmpc_ros.control.base import (
-    ANCILLARY,
-    CANDIDATE,
-    OPTIMAL,
     ControllerInput,
     ControllerOutput,
     check_finite_vector,
 )
 from lrmpc_ros.model.lc_filter import delay_augmented_model, steady_state_operator
-from lrmpc_ros.model.params import DGParameters
 from lrmpc_ros.tube import (
     Box,
     BoxDisturbance,

@@ -4,7 +4,7 @@ kernel comparison; not used by the estimator itself).
 Phase currents ``i_x = sum_h I_h cos(h (theta - s_x) + phi_h)``, ``s_x = 0, 2pi/3, -2pi/3``,
 give the characteristic sequences automatically: h = 1, 7, 13 positive, h = 5, 11
 negative. In the dq frame rotating at ``theta = 2 pi f t`` (amplitude-invariant Park,
-as in ``lrmpc_ros.model.params``) the fundamental is a DC part ``(I_1 cos phi_1,
+as in ``lrmpc_ros.common.dg``) the fundamental is a DC part ``(I_1 cos phi_1,
 I_1 sin phi_1)`` and the 5th/7th (11th/13th) both appear at 6 f (12 f).
 """
 

@@ -1,24 +1,24 @@
-"""DG parameters and the LC-filter model in the dq frame (paper eq. (1), (4), (ModelDisc))."""
+"""The LC-filter model of one DG in the dq frame (paper eq. (4), (ModelDisc)), discretised.
+
+The DG's parameters (Table I) are :mod:`lrmpc_ros.common.dg`: the plant uses them too.
+"""
 
 from lrmpc_ros.model.lc_filter import (
     DiscreteModel,
     continuous_matrices,
     delay_augmented_model,
     discretise_zoh,
+    plain_model,
     steady_state,
+    steady_state_operator,
 )
-from lrmpc_ros.model.params import DGParameters, Uncertainty
 
 __all__ = [
-    "DGParameters",
     "DiscreteModel",
-    "Uncertainty",
     "continuous_matrices",
     "delay_augmented_model",
     "discretise_zoh",
+    "plain_model",
     "steady_state",
+    "steady_state_operator",
 ]
-
-from lrmpc_ros.model.lc_filter import plain_model, steady_state_operator  # noqa: E402
-
-__all__ += ["plain_model", "steady_state_operator"]

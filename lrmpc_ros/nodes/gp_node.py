@@ -5,7 +5,7 @@
 On every ``measurement`` (step k) it calls ``GPLoadEstimator.step(k, i_o)`` and publishes
 the prediction on ``gp_estimate`` stamped with the step it is FOR (k+1, t_k + T_s): the
 controller uses it at k+1, so the estimator never sits on the control path. The
-prediction dataclass is flattened generically (lrmpc_ros.nodes.messages.flatten): mean
+prediction dataclass is flattened generically (lrmpc_ros.ros_common.wire.flatten): mean
 (H,2) [A], var (H,2) [A^2], radius (H,2) [A], dmu (2,) [A], the validity flags and the
 hyperparameters, rebuilt bit for bit by the controller node.
 """
@@ -18,13 +18,14 @@ import time
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
+from lrmpc_ros.common import dataclass_codec, topics
+from lrmpc_ros.common.dg import DGParameters
 from lrmpc_ros.control.factory import make_estimator
-from lrmpc_ros.model.params import DGParameters
-from lrmpc_ros.nodes import messages as M
-from lrmpc_ros.nodes import qos
-from lrmpc_ros.nodes.common import Readiness, accept_measurement, run_node
-from lrmpc_ros.nodes.diagnostics import attach_health
-from lrmpc_ros.nodes.params import ParamSpec, declare, declare_core_overrides, on_set_callback
+from lrmpc_ros.ros_common import qos, wire
+from lrmpc_ros.ros_common.diagnostics import attach_health
+from lrmpc_ros.ros_common.node import Readiness, run_node
+from lrmpc_ros.ros_common.params import ParamSpec, declare, declare_core_overrides, on_set_callback
+from lrmpc_ros.ros_common.wire import accept_measurement
 
 
 def estimator_specs() -> list[ParamSpec]:
@@ -60,11 +61,11 @@ class GPEstimatorNode(Node):
             "step_us_max": 0.0,
         }
         self._busy = 0.0
-        self._writer = M.JointStateWriter(f"{self.dg}/dq")
-        self._encoder = M.EstimateEncoder()
-        self.pub = self.create_publisher(JointState, M.ESTIMATE, qos.LOCKSTEP)
+        self._writer = wire.JointStateWriter(f"{self.dg}/dq")
+        self._encoder = dataclass_codec.EstimateEncoder()
+        self.pub = self.create_publisher(JointState, topics.ESTIMATE, qos.LOCKSTEP)
         self.sub = self.create_subscription(
-            JointState, M.MEASUREMENT, self._on_measurement, qos.LOCKSTEP
+            JointState, topics.MEASUREMENT, self._on_measurement, qos.LOCKSTEP
         )
         self.readiness = Readiness(self, self.dg, [self.sub], counters=lambda: self.counts)
         self.health = attach_health(

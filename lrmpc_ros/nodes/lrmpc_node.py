@@ -31,20 +31,21 @@ import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
+from lrmpc_ros.common import codec, dataclass_codec, signals, topics
+from lrmpc_ros.common.dg import DGParameters
 from lrmpc_ros.control.base import ControllerInput
 from lrmpc_ros.control.factory import CONTROLLERS, make_controller
-from lrmpc_ros.model.params import DGParameters
-from lrmpc_ros.nodes import messages as M
-from lrmpc_ros.nodes import qos
-from lrmpc_ros.nodes.common import Readiness, accept_measurement, run_node, steady_clock
-from lrmpc_ros.nodes.diagnostics import attach_health
-from lrmpc_ros.nodes.params import (
+from lrmpc_ros.control.record_row import controller_row
+from lrmpc_ros.ros_common import qos, wire
+from lrmpc_ros.ros_common.diagnostics import attach_health
+from lrmpc_ros.ros_common.node import Readiness, run_node, steady_clock
+from lrmpc_ros.ros_common.params import (
     ParamSpec,
     declare,
     declare_core_overrides,
     on_set_callback,
 )
-from lrmpc_ros.orchestrator.inprocess import controller_row
+from lrmpc_ros.ros_common.wire import accept_measurement
 
 _UNITS = {
     "R_f": "ohm",
@@ -149,16 +150,16 @@ class LrmpcNode(Node):
         self.timeout_s = float(p["estimate_timeout_s"])
         self.wait_for_estimate = bool(p["wait_for_estimate"])
         self.wait_for_reference = bool(p["wait_for_reference"])
-        self._refs: dict[int, M.DroopReference] = {}
+        self._refs: dict[int, signals.DroopReference] = {}
         self.f_hz: float | None = None  # the droop frequency last received (sent in commands)
         self._param_cb = on_set_callback(self._specs, self._apply_param, fixed=self._core)
 
         self._estimates: dict[int, object] = {}
-        self._pending: M.MeasurementView | None = None
+        self._pending: signals.Measurement | None = None
         self._pending_since = 0.0
         self._next_k = 0
         self._t_meas = 0.0
-        self._est_codec = M.DataclassCodec()
+        self._est_codec = dataclass_codec.DataclassCodec()
         self.counts = {
             "steps": 0,
             "estimate_timeouts": 0,
@@ -173,24 +174,25 @@ class LrmpcNode(Node):
         self._last = {"status": "none", "solve_time_us": 0.0}
 
         frame = f"{self.dg}/dq"
-        self._cmd = M.JointStateWriter(
-            frame, M.COMMAND_CHANNELS_F if self.wait_for_reference else M.COMMAND_CHANNELS
+        self._cmd = wire.JointStateWriter(
+            frame,
+            signals.COMMAND_CHANNELS_F if self.wait_for_reference else signals.COMMAND_CHANNELS,
         )
-        self._status = M.JointStateWriter(frame)
-        self._status_rows = M.BlockWriter(
+        self._status = wire.JointStateWriter(frame)
+        self._status_rows = codec.BlockWriter(
             p["status_every_steps"],
             lambda t0, names, values: self.pub_status.publish(self._status.fill(t0, values, names)),
         )
-        self.pub_cmd = self.create_publisher(JointState, M.COMMAND, qos.LOCKSTEP)
-        self.pub_status = self.create_publisher(JointState, M.STATUS, qos.RECORD)
+        self.pub_cmd = self.create_publisher(JointState, topics.COMMAND, qos.LOCKSTEP)
+        self.pub_status = self.create_publisher(JointState, topics.STATUS, qos.RECORD)
         self.sub_meas = self.create_subscription(
-            JointState, M.MEASUREMENT, self._on_measurement, qos.LOCKSTEP
+            JointState, topics.MEASUREMENT, self._on_measurement, qos.LOCKSTEP
         )
         self.sub_est = self.create_subscription(
-            JointState, M.ESTIMATE, self._on_estimate, qos.LOCKSTEP
+            JointState, topics.ESTIMATE, self._on_estimate, qos.LOCKSTEP
         )
         self.sub_ref = self.create_subscription(
-            JointState, M.REFERENCE, self._on_reference, qos.REFERENCE
+            JointState, topics.REFERENCE, self._on_reference, qos.REFERENCE
         )
         self._steady = steady_clock()
         self._watchdog = self.create_timer(
@@ -254,7 +256,7 @@ class LrmpcNode(Node):
 
     def _on_estimate(self, msg: JointState) -> None:
         try:
-            step, est = M.decode_estimate(msg, self._est_codec)
+            step, est = wire.decode_estimate(msg, self._est_codec)
         except (ValueError, TypeError) as exc:
             self.counts["bad_messages"] += 1
             self.get_logger().error(f"bad estimate: {exc}", throttle_duration_sec=1.0)
@@ -279,14 +281,14 @@ class LrmpcNode(Node):
     def _on_reference(self, msg: JointState) -> None:
         try:
             if msg.name[:1] == ["step"]:  # the droop node's reference of one step
-                ref = M.decode_droop_reference(msg)
+                ref = wire.decode_droop_reference(msg)
                 if ref.k < self._next_k:
                     self.counts["late_references"] += 1
                     return
                 self._refs[ref.k] = ref
                 self._release(ref.k)
             else:
-                self.r, self.omega = M.decode_reference(msg)
+                self.r, self.omega = wire.decode_reference(msg)
         except ValueError as exc:
             self.counts["bad_messages"] += 1
             self.get_logger().error(f"bad reference ignored: {exc}")
@@ -303,7 +305,7 @@ class LrmpcNode(Node):
             b.flush()
 
     # ---- the step --------------------------------------------------------------------
-    def _compute(self, m: M.MeasurementView, timed_out: bool = False) -> None:
+    def _compute(self, m: signals.Measurement, timed_out: bool = False) -> None:
         t_in = time.perf_counter()
         k = m.k
         est = self._estimates.pop(k, None)

@@ -1,0 +1,1 @@
+"""Power-sharing analysis of multi-DG runs (summary and report sections)."""

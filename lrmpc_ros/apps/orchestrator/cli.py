@@ -1,0 +1,135 @@
+"""``lrmpc-launch``: run a scenario with a controller, write summary.json, report.md, figures.
+
+    lrmpc-launch --scenario single-dg-harmonic --controller lrmpc              # ROS 2 nodes
+    lrmpc-launch --scenario single-dg-harmonic --controller lrmpc --mode inprocess
+
+Outputs go straight into --out (default results/<scenario>/<controller>/).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from lrmpc_ros.apps.orchestrator.record import RunRecord
+from lrmpc_ros.apps.orchestrator.settings import dg_settings, droop_configs
+from lrmpc_ros.apps.orchestrator.summary import summarize
+from lrmpc_ros.apps.report.writer import figures, write_report
+from lrmpc_ros.common.config_paths import config_dir
+from lrmpc_ros.control.factory import CONTROLLERS
+from plant_sim_node.scenario import load_scenario
+
+MODES = ("ros", "inprocess")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="lrmpc-launch",
+        description="Run a microgrid scenario with one controller per DG and report the results.",
+    )
+    p.add_argument(
+        "--scenario",
+        default="single-dg-harmonic",
+        help="scenario name in config/scenarios or a path to a YAML file",
+    )
+    p.add_argument("--controller", default="lrmpc", choices=CONTROLLERS)
+    p.add_argument(
+        "--mode",
+        default=MODES[0],
+        choices=MODES,
+        help="ros (default): plant, GP estimators and controllers as ROS 2 nodes, "
+        "one process each, over DDS; inprocess: the same cores in one process, no DDS",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="output directory (default results/<scenario>/<controller>/)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of the measurement noise")
+    p.add_argument(
+        "--params-file",
+        type=Path,
+        action="append",
+        default=None,
+        help="ROS 2 params file(s) for the controller side "
+        "(default config/lrmpc.yaml and config/gp_estimator.yaml)",
+    )
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    from lrmpc_ros.apps.orchestrator.ros_mode import add_ros_arguments
+
+    add_ros_arguments(p)
+    return p
+
+
+def print_summary(s: dict[str, Any]) -> None:
+    print(
+        f"{s['scenario']} / {s['controller']} / {s['mode']}: status {s['status']}, "
+        f"{s['steps']} steps, {s['sim_time_s']:.3f} s simulated"
+        + (f", {s['wall_per_step_ms']:.3f} ms wall per step" if "wall_per_step_ms" in s else "")
+    )
+    for dg, d in s["dgs"].items():
+        thd = d["thd_percent"]
+        st = d["solve_time_us"]
+        print(f"  {dg}: THD {thd:.3f} %" if thd is not None else f"  {dg}: THD n/a", end="")
+        print(
+            f" over {d['thd_window_s']} s, v_d rms err {d['v_d_rms_error']:.3f} V, "
+            f"v_q rms err {d['v_q_rms_error']:.3f} V, fallbacks {d['fallbacks']}, "
+            f"violations {d['constraint_violations']}, step {st['median']:.1f}/"
+            f"{st['p99']:.1f} us (median/p99)"
+        )
+
+
+def write_outputs(rec: RunRecord, summary: dict[str, Any], out: Path, with_figures: bool) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    rec.save(out / "run.npz")
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=False) + "\n")
+    figs = figures(rec, out) if with_figures else []
+    write_report(rec, summary, out, figs)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        scenario = load_scenario(args.scenario)
+        files = args.params_file or [
+            config_dir() / "lrmpc.yaml",
+            config_dir() / "gp_estimator.yaml",
+        ]
+        settings = {dg: dg_settings(files, dg, args.controller) for dg in scenario.dg_names}
+        droop_configs(scenario)  # a bad droop setting fails here, before any run
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"lrmpc-launch: {exc}", file=sys.stderr)
+        return 2
+    out = args.out or Path("results") / scenario.name / args.controller
+    t0 = time.perf_counter()
+    if args.mode == "ros":
+        from lrmpc_ros.apps.orchestrator.ros_mode import main_ros
+
+        return main_ros(args, scenario, settings, out, write_outputs, print_summary)
+    from lrmpc_ros.apps.orchestrator.inprocess import run_inprocess
+
+    try:
+        rec, timing = run_inprocess(
+            scenario, args.controller, args.seed, settings, progress=not args.quiet
+        )
+    except ValueError as exc:  # a parameter rejected by a core at construction
+        print(f"lrmpc-launch: {exc}", file=sys.stderr)
+        return 2
+    summary = summarize(rec, status="ok", **timing)
+    write_outputs(rec, summary, out, with_figures=not args.no_figures)
+    print_summary(summary)
+    print(
+        f"  results in {out}/ (summary.json, report.md, figures); "
+        f"total {time.perf_counter() - t0:.1f} s"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,38 @@
+"""The recorded row of one control step of a DG (in-process runner and lrmpc node alike).
+
+Both modes record a step by this one function, so their records (and summaries) agree
+field by field: ``ros == inprocess`` bit for bit.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from lrmpc_ros.common.status import status_code
+
+
+def controller_row(k: int, t: float, meas, r, out, est_used) -> dict[str, Any]:
+    """One step of a DG as recorded (shared with the ROS orchestrator's recorder)."""
+    row: dict[str, Any] = {
+        "k": k,
+        "t": t,
+        "x_meas": meas.x,
+        "i_o_meas": meas.i_o_dq,
+        "r": r,
+        "u": out.u,
+        "status": status_code(out.status),
+        "solve_time_us": out.solve_time_us,
+        "qp_iterations": out.qp_iterations,
+        "missed": 0.0,
+    }
+    for name, v in out.margins.items():
+        row[f"margin.{name}"] = v
+    if est_used is not None:
+        row["gp_mean"] = est_used.mean[0]
+        row["gp_radius"] = est_used.radius[0]
+    else:
+        row["gp_mean"] = np.full(2, np.nan)
+        row["gp_radius"] = np.full(2, np.nan)
+    return row

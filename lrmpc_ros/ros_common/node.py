@@ -1,0 +1,183 @@
+"""Shared plumbing of the nodes: main() skeleton, executor, steady timers, readiness report.
+
+Readiness: every node reports on /diagnostics (diagnostic_msgs/DiagnosticArray, one
+DiagnosticStatus named after the node) whether each of its required subscriptions has a
+*matched* publisher, i.e. whether this node's DDS participant has matched the writer. The
+orchestrator starts the plant only when every node says ``ready``: the matching is
+confirmed from both ends of every link, not inferred from the graph seen by a third
+participant. The report is published on a steady (wall) clock, so it also runs while the
+simulated clock stands still.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import sys
+from collections.abc import Callable, Iterable
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+
+from lrmpc_ros.ros_common import qos
+from lrmpc_ros.ros_common.params import ParameterError
+
+EXIT_OK = 0
+EXIT_BAD_PARAMETER = 2
+EXIT_ERROR = 1
+
+STEADY = ClockType.STEADY_TIME
+
+
+def make_executor(context=None):
+    """EventsExecutor where available (measured faster here), else SingleThreadedExecutor."""
+    try:
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor(context=context)
+    except ImportError:  # pragma: no cover - older rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        return SingleThreadedExecutor(context=context)
+
+
+class StopFlag:
+    """SIGINT/SIGTERM set a flag; the spin loop ends between two callbacks.
+
+    rclpy's own handlers shut the context down at once, and a callback that is running
+    then fails on its next publish ("publisher's context is invalid"); this way every
+    callback finishes and the node shuts down cleanly.
+    """
+
+    def __init__(self) -> None:
+        self.stop = False
+        self.signum: int | None = None
+
+    def install(self) -> None:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._handler)
+
+    def _handler(self, signum, _frame) -> None:
+        if self.stop:  # a second signal: stop now
+            raise KeyboardInterrupt
+        self.stop, self.signum = True, signum
+
+
+def spin(executor, context, stop: StopFlag | None = None, period_s: float = 0.1) -> None:
+    """Spin until the context shuts down (or ``stop`` is set).
+
+    A loop of ``spin_once``: with the rclpy 7.1 wheels used here, ``EventsExecutor.spin()``
+    never fires timers and ignores shutdown (measured), while ``spin_once`` works and is
+    what gave the 0.17 ms round trip between two processes.
+    """
+    while context.ok() and not (stop and stop.stop):
+        executor.spin_once(timeout_sec=period_s)
+
+
+@contextlib.contextmanager
+def ros_session(args=None, context=None, domain_id=None, signal_handler_options=None):
+    """``with rclpy.init(args=args):`` on rclpy versions where init is a context manager.
+
+    Jazzy's ``rclpy.init`` (7.1) returns None, so this does the same by hand: init, and
+    ``try_shutdown`` on the way out.
+    """
+    ret = rclpy.init(
+        args=args,
+        context=context,
+        domain_id=domain_id,
+        signal_handler_options=signal_handler_options,
+    )
+    if hasattr(ret, "__enter__"):
+        with ret:
+            yield
+        return
+    try:
+        yield
+    finally:
+        ctx = context or rclpy.get_default_context()
+        ctx.try_shutdown()
+
+
+def steady_clock() -> Clock:
+    return Clock(clock_type=STEADY)
+
+
+def run_node(factory: Callable[[], object], args=None, name: str = "node") -> int:
+    """main() of a node: init, build, spin an EventsExecutor, exit code.
+
+    A bad parameter at start-up (ParameterError, or the core's ValueError naming a
+    setting) logs one clear line and returns 2; Ctrl-C and an external shutdown are a
+    normal end.
+    """
+    from rclpy.signals import SignalHandlerOptions
+
+    node = None
+    stop = StopFlag()
+    stop.install()
+    try:
+        with ros_session(args=args, signal_handler_options=SignalHandlerOptions.NO):
+            try:
+                node = factory()
+            except (ParameterError, ValueError) as exc:
+                print(f"[{name}] invalid parameter: {exc}", file=sys.stderr, flush=True)
+                return EXIT_BAD_PARAMETER
+            executor = make_executor()
+            executor.add_node(node)
+            try:
+                spin(executor, rclpy.get_default_context(), stop)
+            finally:
+                executor.shutdown()
+                node.destroy_node()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    return EXIT_OK
+
+
+class Readiness:
+    """Publishes the node's readiness and counters on /diagnostics (steady clock)."""
+
+    def __init__(
+        self,
+        node,
+        hardware_id: str,
+        required: Iterable = (),
+        period_s: float = 0.1,
+        counters: Callable[[], dict] | None = None,
+    ):
+        self.node = node
+        self.hardware_id = hardware_id
+        self.required = list(required)  # subscriptions that need >= 1 matched publisher
+        self.counters = counters or (lambda: {})
+        self.name = node.get_fully_qualified_name()
+        self.extra_ready: Callable[[], tuple[bool, str]] = lambda: (True, "")
+        self._pub = node.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
+        self._timer = node.create_timer(period_s, self.publish, clock=steady_clock())
+        self._slow = False
+
+    def status(self) -> tuple[bool, str]:
+        waiting = [s.topic_name for s in self.required if s.get_publisher_count() < 1]
+        if waiting:
+            return False, "waiting for publishers on " + ", ".join(waiting)
+        return self.extra_ready()
+
+    def publish(self) -> None:
+        ready, message = self.status()
+        st = DiagnosticStatus(
+            level=DiagnosticStatus.OK if ready else DiagnosticStatus.WARN,
+            name=self.name,
+            message=message or ("ready" if ready else "not ready"),
+            hardware_id=self.hardware_id,
+        )
+        values = {"ready": "true" if ready else "false"}
+        values.update({k: str(v) for k, v in self.counters().items()})
+        st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        msg = DiagnosticArray(status=[st])
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        self._pub.publish(msg)
+        if ready and not self._slow:  # once ready, a 1 Hz heartbeat is enough
+            self._slow = True
+            self._timer.cancel()
+            self.node.destroy_timer(self._timer)
+            self._timer = self.node.create_timer(1.0, self.publish, clock=steady_clock())
