@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -12,7 +11,7 @@ pytest.importorskip("rclpy", reason="rclpy (ROS 2) not importable: ROS message t
 
 from sensor_msgs.msg import JointState  # noqa: E402
 
-from lrmpc_ros.common import codec, dataclass_codec, signals
+from lrmpc_ros.common import codec, signals
 from lrmpc_ros.ros_common import wire
 
 pytestmark = pytest.mark.ros
@@ -23,24 +22,6 @@ def _msg(names, values) -> JointState:
     m.name = list(names)
     m.position = wire._as_double_array(values)
     return m
-
-
-def _assert_same(a, b, path="obj"):
-    if dataclasses.is_dataclass(a):
-        assert type(a) is type(b), path
-        for f in dataclasses.fields(a):
-            _assert_same(getattr(a, f.name), getattr(b, f.name), f"{path}.{f.name}")
-    elif isinstance(a, np.ndarray):
-        assert isinstance(b, np.ndarray) and a.dtype == b.dtype and a.shape == b.shape, path
-        assert a.tobytes() == b.tobytes(), path  # bit for bit (NaN included)
-    elif isinstance(a, float) and math.isnan(a):
-        assert isinstance(b, float) and math.isnan(b), path
-    elif isinstance(a, tuple):
-        assert isinstance(b, tuple) and len(a) == len(b), path
-        for i, (x, y) in enumerate(zip(a, b, strict=True)):
-            _assert_same(x, y, f"{path}[{i}]")
-    else:
-        assert type(a) is type(b) and a == b, (path, a, b)
 
 
 def test_stamp_roundtrip():
@@ -95,68 +76,30 @@ def test_block_writer_splits_on_layout_change():
     assert [t0 for t0, _, _ in sent] == [0.0, 3.0, 4.0]
 
 
-def test_gp_prediction_roundtrip_bit_identical():
+def test_gp_estimate_crosses_the_wire_bit_for_bit():
+    """Encoded, put in a JointState, serialised as DDS would, read back and decoded: the
+    controller's GPPrediction is the estimator's, value for value."""
+    from rclpy.serialization import deserialize_message, serialize_message
+    from test_estimate_codec import assert_same_prediction
+
     from lrmpc_ros.control.factory import make_estimator
+    from lrmpc_ros.nodes.estimate_codec import EstimateDecoder, EstimateEncoder
 
     est = make_estimator({"refit_interval": 0})
     rng = np.random.default_rng(1)
-    est_codec, enc = dataclass_codec.DataclassCodec(), dataclass_codec.EstimateEncoder()
-    for k in range(80):
-        pred = est.step(k, np.array([300.0, -20.0]) + rng.normal(0, 1, 2))
-        names, values = enc.encode(k + 1, pred)
-        step, back = wire.decode_estimate(_msg(names, values), est_codec)
-        assert step == k + 1
-        _assert_same(pred, back)
-        slow_names, slow_values = dataclass_codec.encode_estimate(
-            k + 1, pred
-        )  # uncached path agrees
-        assert slow_names == names and slow_values.tobytes() == values.tobytes()
-    est.close()
-    assert any(n.startswith("mean[") for n in names) and "valid:bool" in names
-
-
-def test_generic_flatten_handles_none_strings_tuples_and_dtypes():
-    pred = _Demo(
-        k=None,
-        a=np.arange(6.0).reshape(3, 2),
-        flags=np.array([True, False]),
-        n=(3, 4),
-        inner=(Inner("se", (1.5, 2.5)),),
-        empty=(),
-        z=np.zeros((0, 2)),
-    )
-    names, values = dataclass_codec.flatten(pred)
-    assert "k:none" in names and "flags[1]:bool" in names and "n.1:int" in names
-    back = dataclass_codec.DataclassCodec(allowed_modules=(__name__ + ".",)).decode(
-        names, np.asarray(values)
-    )
-    assert back.k is None and back.n == (3, 4) and back.empty == () and back.z.shape == (0, 2)
-    assert back.flags.dtype == np.bool_ and back.a.tobytes() == pred.a.tobytes()
-    assert back.inner[0].name == "se" and back.inner[0].vals == (1.5, 2.5)
-
-
-@dataclasses.dataclass(frozen=True)
-class Inner:
-    name: str
-    vals: tuple[float, ...]
-
-
-@dataclasses.dataclass(frozen=True)
-class _Demo:
-    k: int | None
-    a: np.ndarray
-    flags: np.ndarray
-    n: tuple
-    inner: tuple
-    empty: tuple
-    z: np.ndarray
-
-
-def test_decoder_refuses_foreign_classes():
-    with pytest.raises(ValueError, match="not a class of this project"):
-        dataclass_codec.DataclassCodec().decode(
-            ["__class__=os.PathLike", "x"], np.array([math.nan, 1.0])
-        )
+    enc, dec = EstimateEncoder(), EstimateDecoder()
+    writer = wire.JointStateWriter("dg1/dq")
+    try:
+        for k in range(40):
+            pred = est.step(k, np.array([300.0, -20.0]) + rng.normal(0, 1, 2))
+            names, values = enc.encode(k + 1, pred)
+            sent = writer.fill((k + 1) * 250e-6, values, names)
+            got = deserialize_message(serialize_message(sent), JointState)
+            step, back = dec.decode(got.name, wire.values_of(got))
+            assert step == k + 1
+            assert_same_prediction(pred, back)
+    finally:
+        est.close()
 
 
 def test_reference_decoding():

@@ -20,7 +20,8 @@ import numpy as np
 _plans: dict[tuple, list[tuple[str, int, tuple[int, ...] | None]]] = {}
 
 
-def _index_names(key: str, shape: tuple[int, ...]) -> list[str]:
+def index_names(key: str, shape: tuple[int, ...]) -> list[str]:
+    """Channel names of an array ``key`` of ``shape``, C order: ``x[0,0]``, ``x[0,1]``, ..."""
     if not shape:
         return [f"{key}[]"]
     return [f"{key}[{','.join(map(str, idx))}]" for idx in np.ndindex(*shape)]
@@ -51,7 +52,7 @@ class RowCodec:
         if names is None:
             names = []
             for key, shape in sig_t:
-                names.extend([key] if shape is None else _index_names(key, shape))
+                names.extend([key] if shape is None else index_names(key, shape))
             self._names[sig_t] = names
         return names, np.concatenate(parts) if parts else np.zeros(0)
 

@@ -5,9 +5,9 @@
 On every ``measurement`` (step k) it calls ``GPLoadEstimator.step(k, i_o)`` and publishes
 the prediction on ``gp_estimate`` stamped with the step it is FOR (k+1, t_k + T_s): the
 controller uses it at k+1, so the estimator never sits on the control path. The
-prediction dataclass is flattened generically (lrmpc_ros.ros_common.wire.flatten): mean
-(H,2) [A], var (H,2) [A^2], radius (H,2) [A], dmu (2,) [A], the validity flags and the
-hyperparameters, rebuilt bit for bit by the controller node.
+prediction travels in the fixed channel layout of :mod:`lrmpc_ros.nodes.estimate_codec`
+(mean (H,2) [A], var (H,2) [A^2], radius (H,2) [A], dmu (2,) [A], the flags, the
+hyperparameters), which the controller node rebuilds value for value.
 """
 
 from __future__ import annotations
@@ -18,9 +18,10 @@ import time
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from lrmpc_ros.common import dataclass_codec, topics
+from lrmpc_ros.common import topics
 from lrmpc_ros.common.dg import DGParameters
 from lrmpc_ros.control.factory import make_estimator
+from lrmpc_ros.nodes.estimate_codec import EstimateEncoder
 from lrmpc_ros.ros_common import qos, wire
 from lrmpc_ros.ros_common.diagnostics import attach_health
 from lrmpc_ros.ros_common.node import Readiness, run_node
@@ -62,7 +63,7 @@ class GPEstimatorNode(Node):
         }
         self._busy = 0.0
         self._writer = wire.JointStateWriter(f"{self.dg}/dq")
-        self._encoder = dataclass_codec.EstimateEncoder()
+        self._encoder = EstimateEncoder()
         self.pub = self.create_publisher(JointState, topics.ESTIMATE, qos.LOCKSTEP)
         self.sub = self.create_subscription(
             JointState, topics.MEASUREMENT, self._on_measurement, qos.LOCKSTEP

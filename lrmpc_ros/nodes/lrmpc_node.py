@@ -31,11 +31,12 @@ import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from lrmpc_ros.common import codec, dataclass_codec, signals, topics
+from lrmpc_ros.common import codec, signals, topics
 from lrmpc_ros.common.dg import DGParameters
 from lrmpc_ros.control.base import ControllerInput
 from lrmpc_ros.control.factory import CONTROLLERS, make_controller
 from lrmpc_ros.control.record_row import controller_row
+from lrmpc_ros.nodes.estimate_codec import EstimateDecoder
 from lrmpc_ros.ros_common import qos, wire
 from lrmpc_ros.ros_common.diagnostics import attach_health
 from lrmpc_ros.ros_common.node import Readiness, run_node, steady_clock
@@ -159,7 +160,7 @@ class LrmpcNode(Node):
         self._pending_since = 0.0
         self._next_k = 0
         self._t_meas = 0.0
-        self._est_codec = dataclass_codec.DataclassCodec()
+        self._est_decoder = EstimateDecoder()
         self.counts = {
             "steps": 0,
             "estimate_timeouts": 0,
@@ -256,8 +257,8 @@ class LrmpcNode(Node):
 
     def _on_estimate(self, msg: JointState) -> None:
         try:
-            step, est = wire.decode_estimate(msg, self._est_codec)
-        except (ValueError, TypeError) as exc:
+            step, est = self._est_decoder.decode(msg.name, wire.values_of(msg))
+        except ValueError as exc:
             self.counts["bad_messages"] += 1
             self.get_logger().error(f"bad estimate: {exc}", throttle_duration_sec=1.0)
             return

@@ -14,13 +14,11 @@ from __future__ import annotations
 import array
 import math
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 from builtin_interfaces.msg import Time
 from sensor_msgs.msg import JointState
 
-from lrmpc_ros.common.dataclass_codec import DataclassCodec
 from lrmpc_ros.common.signals import (
     COMMAND_CHANNELS,
     COMMAND_CHANNELS_F,
@@ -140,14 +138,3 @@ def decode_reference(msg: JointState) -> tuple[np.ndarray, float | None]:
     if not np.all(np.isfinite(r)) or (omega is not None and not math.isfinite(omega)):
         raise ValueError(f"reference must be finite, got {vals}")
     return r, omega
-
-
-def decode_estimate(msg: JointState, codec: DataclassCodec) -> tuple[int, Any]:
-    v = values_of(msg)
-    names = msg.name
-    if not names or names[0] != "step":
-        raise ValueError("estimate message must start with channel 'step'")
-    step = int(v[0])
-    if len(names) == 2 and names[1] == "none":
-        return step, None
-    return step, codec.decode(names[1:], v[1:])

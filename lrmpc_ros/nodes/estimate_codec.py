@@ -1,0 +1,230 @@
+"""The GP prediction as named channels: a fixed layout, encoded and decoded (ROS-free).
+
+``/<dg>/gp_estimate`` carries one :class:`~lrmpc_ros.gp.GPPrediction` per step, the
+estimate of w_1 = i_o that the controller of step k+1 builds W-hat from (eq.
+(distsethat)). The channels, in order (h = 0..H-1 the offset k+1+h, a = 0 (d), 1 (q)):
+
+====================================  ====================================================
+``step``                              the step the estimate is FOR (k+1)
+``k``                                 the GP's last sample index (NaN: no sample yet)
+``mean[h,a]`` ``var[h,a]``            predictive mean mu* [A], variance sigma*^2 [A^2]
+``radius[h,a]``                       confidence half-width [A]
+``dmu[a]`` ``dmu_revision[a]``        Delta mu [A] and its per-offset variant [A]
+``resid[a]`` ``innovation[a]``        one-step residual [A], innovation [-]
+``valid`` ``stale`` ``fitted``        the flags (0 or 1)
+``fit_failed`` ``bad_sample``
+``fast_path``
+``n_samples[a]`` ``fit_count``        valid samples in the window, fits adopted
+``kernel[a]=<name>``                  the kernel of axis a (one of gp.KERNELS); value:
+                                      the number of its hyperparameters, which follow
+``hyperparameters[a].<name>``         each hyperparameter of axis a (kernel's, sigma_n)
+====================================  ====================================================
+
+H and the hyperparameter names are read from the message; every channel name is then
+checked against the layout they imply, and every integer and flag against its range, so
+a message either rebuilds a GPPrediction equal to the sender's, value for value (float64
+bit for bit, arrays read-only), or raises ValueError naming the channel. Nothing named by
+a message is ever imported.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from lrmpc_ros.common.codec import index_names
+from lrmpc_ros.gp import KERNELS, GPHyperparameters, GPPrediction
+
+AXES = 2
+#: the (H, 2) arrays, then the (2,) arrays, then the flags, in channel order
+HORIZON_ARRAYS = ("mean", "var", "radius")
+AXIS_ARRAYS = ("dmu", "dmu_revision", "resid", "innovation")
+FLAGS = ("valid", "stale", "fitted", "fit_failed", "bad_sample", "fast_path")
+_PARAM_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+
+
+@dataclass(frozen=True)
+class EstimateLayout:
+    """What the channel names of one estimate depend on: H and the hyperparameter names."""
+
+    horizon: int
+    kernels: tuple[str, ...]  # per axis
+    param_names: tuple[tuple[str, ...], ...]  # per axis
+
+    @classmethod
+    def of(cls, pred: GPPrediction) -> EstimateLayout:
+        hyper = pred.hyperparameters
+        return cls(
+            pred.mean.shape[0], tuple(h.kernel for h in hyper), tuple(h.names for h in hyper)
+        )
+
+    def names(self) -> list[str]:
+        H = self.horizon
+        out = ["step", "k"]
+        for key in HORIZON_ARRAYS:
+            out += index_names(key, (H, AXES))
+        for key in AXIS_ARRAYS:
+            out += index_names(key, (AXES,))
+        out += FLAGS
+        out += index_names("n_samples", (AXES,))
+        out.append("fit_count")
+        for a in range(AXES):
+            out.append(f"kernel[{a}]={self.kernels[a]}")
+            out += [f"hyperparameters[{a}].{p}" for p in self.param_names[a]]
+        return out
+
+
+def _float64(a, name: str, shape: tuple[int, ...]) -> np.ndarray:
+    if not isinstance(a, np.ndarray) or a.dtype != np.float64 or a.shape != shape:
+        got = (a.dtype, a.shape) if isinstance(a, np.ndarray) else type(a).__name__
+        raise ValueError(f"prediction field '{name}' must be a float64 array {shape}, got {got}")
+    return a
+
+
+class EstimateEncoder:
+    """GPPrediction -> (names, values) of the estimate message; names kept per layout."""
+
+    def __init__(self) -> None:
+        self._layout = EstimateLayout(0, (), ())
+        self._names: list[str] = []
+        self._hyper: tuple[GPHyperparameters, ...] | None = None
+
+    def encode(self, step_for: int, pred: GPPrediction) -> tuple[list[str], np.ndarray]:
+        if not isinstance(pred, GPPrediction):
+            raise ValueError(f"pred must be a GPPrediction, got {type(pred).__name__}")
+        if len(pred.hyperparameters) != AXES:
+            raise ValueError(f"pred.hyperparameters must have {AXES} axes")
+        if not isinstance(pred.mean, np.ndarray) or pred.mean.ndim != 2:
+            raise ValueError("prediction field 'mean' must be an (H, 2) array")
+        hyper, H = pred.hyperparameters, pred.mean.shape[0]
+        if hyper is not self._hyper or H != self._layout.horizon:  # a refit, or the first
+            layout = EstimateLayout.of(pred)
+            if layout != self._layout:
+                self._layout, self._names = layout, layout.names()
+            self._hyper = hyper
+        parts = [np.array([float(step_for), math.nan if pred.k is None else float(pred.k)])]
+        parts += [_float64(getattr(pred, key), key, (H, AXES)).ravel() for key in HORIZON_ARRAYS]
+        parts += [_float64(getattr(pred, key), key, (AXES,)) for key in AXIS_ARRAYS]
+        if len(pred.n_samples) != AXES:
+            raise ValueError(f"pred.n_samples must have {AXES} entries, got {pred.n_samples}")
+        scalars = [float(getattr(pred, f)) for f in FLAGS]
+        scalars += [float(n) for n in pred.n_samples] + [float(pred.fit_count)]
+        for a, h in enumerate(pred.hyperparameters):
+            if len(h.values) != len(h.names):
+                raise ValueError(f"pred.hyperparameters[{a}]: {h.names} but {h.values}")
+            scalars += [float(len(h.values)), *h.values]
+        parts.append(np.array(scalars))
+        return self._names, np.concatenate(parts)
+
+
+def _mismatch(names: Sequence[str], expected: Sequence[str]) -> ValueError:
+    for i, (got, want) in enumerate(zip(names, expected, strict=False)):
+        if got != want:
+            return ValueError(f"estimate channel {i} is '{got}', expected '{want}'")
+    return ValueError(f"estimate has {len(names)} channels, its layout {len(expected)}")
+
+
+def parse_layout(names: Sequence[str]) -> EstimateLayout:
+    """The layout that ``names`` claim (H, kernels, hyperparameter names), checked whole."""
+    horizon = sum(1 for n in names if n.startswith("mean[")) // AXES
+    if horizon < 1:
+        raise ValueError("estimate has no 'mean[h,a]' channels")
+    kernels, params = [], []
+    for a in range(AXES):
+        tag = f"kernel[{a}]="
+        at = [i for i, n in enumerate(names) if n.startswith(tag)]
+        if len(at) != 1:
+            raise ValueError(f"estimate needs one channel '{tag}<kernel>', found {len(at)}")
+        kernel = names[at[0]][len(tag) :]
+        if kernel not in KERNELS:
+            raise ValueError(f"estimate channel '{names[at[0]]}': kernel not in {KERNELS}")
+        prefix = f"hyperparameters[{a}]."
+        p = tuple(n[len(prefix) :] for n in names[at[0] + 1 :] if n.startswith(prefix))
+        bad = [q for q in p if not _PARAM_NAME.match(q)]
+        if bad or len(set(p)) != len(p):
+            raise ValueError(f"estimate hyperparameter names of axis {a} are bad: {list(p)}")
+        kernels.append(kernel)
+        params.append(p)
+    layout = EstimateLayout(horizon, tuple(kernels), tuple(params))
+    expected = layout.names()
+    if list(names) != expected:
+        raise _mismatch(names, expected)
+    return layout
+
+
+def _integer(x: float, channel: str, lo: int = 0) -> int:
+    if not (math.isfinite(x) and x == int(x) and x >= lo):
+        raise ValueError(f"estimate channel '{channel}' must be an integer >= {lo}, got {x!r}")
+    return int(x)
+
+
+def _flag(x: float, channel: str) -> bool:
+    if x != 0.0 and x != 1.0:
+        raise ValueError(f"estimate channel '{channel}' must be 0 or 1, got {x!r}")
+    return x == 1.0
+
+
+def unpack(layout: EstimateLayout, v: np.ndarray) -> tuple[int, GPPrediction]:
+    """(step, prediction) from the values of a message of ``layout`` (names checked)."""
+    H = layout.horizon
+    n_arrays = (len(HORIZON_ARRAYS) * H + len(AXIS_ARRAYS)) * AXES
+    block = np.array(v[2 : 2 + n_arrays], dtype=np.float64)  # a copy: the buffer is reused
+    block.flags.writeable = False  # and so are the views of it below
+    arrays, o = {}, 0
+    for key in HORIZON_ARRAYS:
+        arrays[key] = block[o : o + H * AXES].reshape(H, AXES)
+        o += H * AXES
+    for key in AXIS_ARRAYS:
+        arrays[key] = block[o : o + AXES]
+        o += AXES
+    step_for, k = v[:2].tolist()
+    rest = v[2 + n_arrays :].tolist()
+    flags = {f: _flag(x, f) for f, x in zip(FLAGS, rest, strict=False)}
+    o = len(FLAGS)
+    n_samples = tuple(_integer(rest[o + a], f"n_samples[{a}]") for a in range(AXES))
+    fit_count = _integer(rest[o + AXES], "fit_count")
+    o += AXES + 1
+    hyper = []
+    for a in range(AXES):
+        names = layout.param_names[a]
+        if rest[o] != len(names):
+            raise ValueError(
+                f"estimate channel 'kernel[{a}]' counts {rest[o]!r} hyperparameters, "
+                f"{len(names)} follow"
+            )
+        values = tuple(rest[o + 1 : o + 1 + len(names)])
+        hyper.append(GPHyperparameters(layout.kernels[a], names, values))
+        o += 1 + len(names)
+    pred = GPPrediction(
+        k=None if math.isnan(k) else _integer(k, "k"),
+        **arrays,
+        **flags,
+        n_samples=n_samples,
+        fit_count=fit_count,
+        hyperparameters=tuple(hyper),
+    )
+    return _integer(step_for, "step"), pred
+
+
+class EstimateDecoder:
+    """(names, values) of an estimate message -> (step, GPPrediction); ValueError if bad.
+
+    The layout of the last message is kept: a message with the same names (every one
+    compared) is unpacked at once, any other is parsed and checked whole first.
+    """
+
+    def __init__(self) -> None:
+        self._names: list[str] = []
+        self._layout: EstimateLayout | None = None
+
+    def decode(self, names: Sequence[str], values) -> tuple[int, GPPrediction]:
+        v = np.asarray(values, dtype=np.float64)
+        if v.shape != (len(names),):
+            raise ValueError(f"estimate has {len(names)} channel names and {v.shape} values")
+        if self._layout is None or list(names) != self._names:
+            self._layout, self._names = parse_layout(names), list(names)
+        return unpack(self._layout, v)
