@@ -153,7 +153,7 @@ def test_parameter_changes_are_validated(ros_context):
         core = node.set_parameters([Parameter("pi.f_current_hz", value=900.0)])[0]
         assert not core.successful and "pi.f_current_hz" in core.reason
         t = node.set_parameters([Parameter("estimate_timeout_s", value=0.25)])[0]
-        assert t.successful and node.timeout_s == 0.25
+        assert t.successful and node.join.timeout_s == 0.25
         neg = node.set_parameters([Parameter("estimate_timeout_s", value=-0.25)])[0]
         assert not neg.successful and "estimate_timeout_s" in neg.reason
     finally:

@@ -37,6 +37,7 @@ from lrmpc_ros.control.base import ControllerInput
 from lrmpc_ros.control.factory import CONTROLLERS, make_controller
 from lrmpc_ros.control.record_row import controller_row
 from lrmpc_ros.nodes.estimate_codec import EstimateDecoder
+from lrmpc_ros.nodes.step_join import ReadyStep, StepJoin
 from lrmpc_ros.ros_common import qos, wire
 from lrmpc_ros.ros_common.diagnostics import attach_health
 from lrmpc_ros.ros_common.node import Readiness, run_node, steady_clock
@@ -46,7 +47,6 @@ from lrmpc_ros.ros_common.params import (
     declare_core_overrides,
     on_set_callback,
 )
-from lrmpc_ros.ros_common.wire import accept_measurement
 
 _UNITS = {
     "R_f": "ohm",
@@ -148,30 +148,15 @@ class LrmpcNode(Node):
         self.controller = make_controller(self.kind, model, self._core)
         self.r = np.array([float(p["reference.v_d"]), float(p["reference.v_q"])])
         self.omega: float | None = None
-        self.timeout_s = float(p["estimate_timeout_s"])
-        self.wait_for_estimate = bool(p["wait_for_estimate"])
         self.wait_for_reference = bool(p["wait_for_reference"])
-        self._refs: dict[int, signals.DroopReference] = {}
+        self.join = StepJoin(
+            float(p["estimate_timeout_s"]), bool(p["wait_for_estimate"]), self.wait_for_reference
+        )
         self.f_hz: float | None = None  # the droop frequency last received (sent in commands)
         self._param_cb = on_set_callback(self._specs, self._apply_param, fixed=self._core)
 
-        self._estimates: dict[int, object] = {}
-        self._pending: signals.Measurement | None = None
-        self._pending_since = 0.0
-        self._next_k = 0
-        self._t_meas = 0.0
         self._est_decoder = EstimateDecoder()
-        self.counts = {
-            "steps": 0,
-            "estimate_timeouts": 0,
-            "late_estimates": 0,
-            "stale_measurements": 0,
-            "fallbacks": 0,
-            "solver_failures": 0,
-            "bad_messages": 0,
-            "reference_timeouts": 0,
-            "late_references": 0,
-        }
+        self.counts = {"steps": 0, "fallbacks": 0, "solver_failures": 0, "bad_messages": 0}
         self._last = {"status": "none", "solve_time_us": 0.0}
 
         frame = f"{self.dg}/dq"
@@ -196,21 +181,20 @@ class LrmpcNode(Node):
             JointState, topics.REFERENCE, self._on_reference, qos.REFERENCE
         )
         self._steady = steady_clock()
-        self._watchdog = self.create_timer(
-            max(self.timeout_s / 2.0, 1e-3), self._check_timeout, clock=self._steady
-        )
+        self._watchdog = None
+        self._start_watchdog()
         self._flusher = self.create_timer(0.05, self._flush_status, clock=self._steady)
         required = (
             [self.sub_meas]
-            + ([self.sub_est] if self.wait_for_estimate else [])
+            + ([self.sub_est] if self.join.wait_for_estimate else [])
             + ([self.sub_ref] if self.wait_for_reference else [])
         )
-        self.readiness = Readiness(self, self.dg, required, counters=lambda: self.counts)
+        self.readiness = Readiness(self, self.dg, required, counters=self._counters)
         self.health = attach_health(
             self,
             self.dg,
             inputs={"measurement": self.sub_meas, "gp_estimate": self.sub_est},
-            counters=lambda: self.counts,
+            counters=self._counters,
             values=lambda: {
                 "controller": self.kind,
                 **self._last,
@@ -222,7 +206,7 @@ class LrmpcNode(Node):
         self.health.watch_node_parameters()  # rejected changes show on /diagnostics
         self.get_logger().info(
             f"{self.kind} controller for {self.dg} ready: r = {self.r.tolist()} V, "
-            f"estimate timeout {self.timeout_s} s"
+            f"estimate timeout {self.join.timeout_s} s"
         )
 
     # ---- parameters ----------------------------------------------------------------
@@ -232,73 +216,55 @@ class LrmpcNode(Node):
         elif name == "reference.v_q":
             self.r = np.array([self.r[0], float(value)])
         elif name == "estimate_timeout_s":
-            self.timeout_s = float(value)
+            self.join.timeout_s = float(value)
+            self._start_watchdog()
+        elif name == "wait_for_estimate":
+            self.join.wait_for_estimate = bool(value)
+
+    def _start_watchdog(self) -> None:
+        """The timeout is checked at half its period, on the steady clock."""
+        if self._watchdog is not None:
             self._watchdog.cancel()
             self.destroy_timer(self._watchdog)
-            self._watchdog = self.create_timer(
-                max(self.timeout_s / 2.0, 1e-3), self._check_timeout, clock=self._steady
-            )
-        elif name == "wait_for_estimate":
-            self.wait_for_estimate = bool(value)
+        self._watchdog = self.create_timer(
+            max(self.join.timeout_s / 2.0, 1e-3), self._check_timeout, clock=self._steady
+        )
 
-    # ---- callbacks -----------------------------------------------------------------
+    def _counters(self) -> dict:
+        return {**self.counts, **self.join.counts}
+
+    # ---- callbacks: messages and timers in, joined steps out -------------------------
     def _on_measurement(self, msg: JointState) -> None:
-        m = accept_measurement(self, msg, self._next_k, report_gaps=False)
-        if m is None:
+        try:
+            m = wire.decode_measurement(msg)
+        except ValueError as exc:
+            self._bad_message("measurement", exc)
             return
-        if self._pending is not None:  # k-1 still waits: the plant moved on, release it
-            self._compute(self._pending, timed_out=True)
-        self._t_meas = time.perf_counter()
-        if self._inputs_ready(m.k):
-            self._compute(m)
-        else:
-            self._pending = m
-            self._pending_since = time.monotonic()
+        self._compute_ready(self.join.on_measurement(m, time.perf_counter()))
 
     def _on_estimate(self, msg: JointState) -> None:
         try:
             step, est = self._est_decoder.decode(msg.name, wire.values_of(msg))
         except ValueError as exc:
-            self.counts["bad_messages"] += 1
-            self.get_logger().error(f"bad estimate: {exc}", throttle_duration_sec=1.0)
+            self._bad_message("estimate", exc)
             return
-        if step < self._next_k:
-            self.counts["late_estimates"] += 1
-            return
-        self._estimates[step] = est
-        self._release(step)
-
-    def _inputs_ready(self, k: int) -> bool:
-        """The inputs of step k besides its measurement are there (or not waited for)."""
-        est_ok = k == 0 or not self.wait_for_estimate or k in self._estimates
-        return est_ok and (not self.wait_for_reference or k in self._refs)
-
-    def _release(self, step: int) -> None:
-        p = self._pending
-        if p is not None and p.k == step and self._inputs_ready(step):
-            self._pending = None
-            self._compute(p)
+        self._compute_ready(self.join.on_estimate(step, est))
 
     def _on_reference(self, msg: JointState) -> None:
         try:
             if msg.name[:1] == ["step"]:  # the droop node's reference of one step
-                ref = wire.decode_droop_reference(msg)
-                if ref.k < self._next_k:
-                    self.counts["late_references"] += 1
-                    return
-                self._refs[ref.k] = ref
-                self._release(ref.k)
+                self._compute_ready(self.join.on_reference(wire.decode_droop_reference(msg)))
             else:
                 self.r, self.omega = wire.decode_reference(msg)
         except ValueError as exc:
-            self.counts["bad_messages"] += 1
-            self.get_logger().error(f"bad reference ignored: {exc}")
+            self._bad_message("reference", exc)
 
     def _check_timeout(self) -> None:
-        p = self._pending
-        if p is not None and time.monotonic() - self._pending_since >= self.timeout_s:
-            self._pending = None
-            self._compute(p, timed_out=True)
+        self._compute_ready(self.join.on_tick(time.perf_counter()))
+
+    def _bad_message(self, what: str, exc: Exception) -> None:
+        self.counts["bad_messages"] += 1
+        self.get_logger().error(f"bad {what} ignored: {exc}", throttle_duration_sec=1.0)
 
     def _flush_status(self) -> None:
         b = self._status_rows
@@ -306,17 +272,14 @@ class LrmpcNode(Node):
             b.flush()
 
     # ---- the step --------------------------------------------------------------------
-    def _compute(self, m: signals.Measurement, timed_out: bool = False) -> None:
+    def _compute_ready(self, ready: list[ReadyStep]) -> None:
+        for step in ready:
+            self._compute_step(step)
+
+    def _compute_step(self, step: ReadyStep) -> None:
         t_in = time.perf_counter()
+        m, est, ref = step.measurement, step.estimate, step.reference
         k = m.k
-        est = self._estimates.pop(k, None)
-        if self._estimates:
-            for s in [s for s in self._estimates if s < k]:
-                del self._estimates[s]
-        ref = self._refs.pop(k, None)
-        if self._refs:
-            for s in [s for s in self._refs if s < k]:
-                del self._refs[s]
         if ref is not None:  # droop: this step's reference and frequency (held if one is late)
             self.r, self.omega, self.f_hz = ref.r, ref.omega, ref.f_hz
         r = self.r
@@ -327,12 +290,7 @@ class LrmpcNode(Node):
         else:
             self.pub_cmd.publish(self._cmd.fill(m.t, (float(k), out.u[0], out.u[1])))
         t_out = time.perf_counter()
-        self._next_k = k + 1
         # off the critical path: the plant is already stepping
-        if timed_out:
-            self.counts["estimate_timeouts"] += 1
-        if self.wait_for_reference and ref is None:
-            self.counts["reference_timeouts"] += 1
         self.counts["steps"] += 1
         fallback = bool(getattr(out, "fallback", False))
         self.counts["fallbacks"] += fallback
@@ -346,10 +304,10 @@ class LrmpcNode(Node):
                 else dict.fromkeys(("p", "q", "p_filt", "q_filt", "f_hz"), math.nan)
             )
         row["ros.estimate_used"] = float(est is not None)
-        row["ros.estimate_timeout"] = float(timed_out)
+        row["ros.estimate_timeout"] = float(step.timed_out)
         row["ros.fallback"] = float(fallback)
-        row["ros.compute_us"] = 1e6 * (t_out - t_in)  # estimate lookup .. command published
-        row["ros.estimate_wait_us"] = 1e6 * (t_in - self._t_meas)  # measurement in .. compute
+        row["ros.compute_us"] = 1e6 * (t_out - t_in)  # step start .. command published
+        row["ros.estimate_wait_us"] = 1e6 * (t_in - step.arrived)  # measurement in .. step start
         self._status_rows.add(m.t, row, t_out)
 
     def destroy_node(self):
