@@ -14,7 +14,9 @@ If a command is ``timeout_s`` late (steady clock) the previous applied command o
 DG is held, the step is counted as missed (``missed`` channel of plant_truth, and the
 done message) and the run goes on: never a deadlock. Free-running: a steady wall timer
 advances one step per T_s / real_time_factor, holding the previous command of any DG
-whose command has not arrived yet.
+whose command has not arrived yet. Which commands apply is decided by the ROS-free
+:class:`plant_sim_node.lockstep.LockstepBarrier`; this node turns messages and timers
+into its events and steps the simulator.
 
 Start: with ``autostart`` the run starts ``start_delay_s`` after every command
 subscription has matched a publisher; otherwise (the orchestrator) on ``/plant/start``.
@@ -38,6 +40,7 @@ from lrmpc_ros.ros_common import qos, wire
 from lrmpc_ros.ros_common.diagnostics import attach_health
 from lrmpc_ros.ros_common.node import Readiness, run_node, steady_clock
 from lrmpc_ros.ros_common.params import ParameterError, ParamSpec, declare, on_set_callback
+from plant_sim_node.lockstep import LockstepBarrier
 from plant_sim_node.scenario import load_scenario
 from plant_sim_node.simulator import MicrogridSimulator
 from plant_sim_node.transforms import inv_park
@@ -138,7 +141,6 @@ class PlantSimNode(Node):
             raise ParameterError(f"parameter 'scenario': {exc}") from None
         self.sim = MicrogridSimulator(self.scenario, seed=int(p["seed"]))
         self.mode = p["mode"]
-        self.timeout_s = float(p["timeout_s"])
         self.rtf = float(p["real_time_factor"])
         self.autostart = bool(p["autostart"])
         self.start_delay_s = float(p["start_delay_s"])
@@ -146,7 +148,7 @@ class PlantSimNode(Node):
         self.publish_truth = bool(p["publish_truth"])
         self.truth_every = int(p["truth_every_steps"])
         self._truth_k0 = 0
-        self._missed_log: list[list[bool]] = []
+        self._missed_log: list[tuple[bool, ...]] = []
         log = self.sim.log
         self.grid = hasattr(log, "bus_names")  # a network scenario: GridSimulator
         self._truth_fields = [f for f in TRUTH_FIELDS if hasattr(type(log), f)]
@@ -156,16 +158,11 @@ class PlantSimNode(Node):
         self._param_cb = on_set_callback(self._specs, self._apply_param)
 
         self.dgs = tuple(self.sim.dg_names)
-        self._index = {dg: i for i, dg in enumerate(self.dgs)}
-        self._cmds: list[np.ndarray | None] = [None] * len(self.dgs)
-        self._freqs: list[float | None] = [None] * len(self.dgs)  # droop: f of step k [Hz]
-        self._n_cmds = 0
-        self._missed_now = [False] * len(self.dgs)
-        self.missed = dict.fromkeys(self.dgs, 0)
-        self.late = dict.fromkeys(self.dgs, 0)
+        self.barrier = LockstepBarrier(
+            self.dgs, float(p["timeout_s"]), free_running=self.mode == "free"
+        )
         self.started = False
         self.finished = False
-        self._wait_since = 0.0
         self._ready_since: float | None = None
         self._t_start = 0.0
         self._row_codec = codec.RowCodec()
@@ -189,7 +186,7 @@ class PlantSimNode(Node):
                 self.create_subscription(
                     JointState,
                     topics.dg_topic(dg, topics.COMMAND),
-                    lambda msg, i=self._index[dg]: self._on_command(i, msg),
+                    lambda msg, dg=dg: self._on_command(dg, msg),
                     qos.LOCKSTEP,
                 )
             )
@@ -227,7 +224,7 @@ class PlantSimNode(Node):
     # ---- parameters / status ---------------------------------------------------------
     def _apply_param(self, name: str, value) -> None:
         if name == "timeout_s":
-            self.timeout_s = float(value)
+            self.barrier.timeout_s = float(value)
         elif name == "real_time_factor":
             self.rtf = float(value)
             if self._free_timer is not None:
@@ -239,9 +236,19 @@ class PlantSimNode(Node):
 
     def _counters(self) -> dict:
         c = {"step": self.sim.k, "n_steps": self.sim.n_steps, "finished": self.finished}
-        c.update({f"missed.{dg}": n for dg, n in self.missed.items()})
-        c.update({f"late_commands.{dg}": n for dg, n in self.late.items()})
-        return c
+        return c | self._command_counts()
+
+    def _command_counts(self) -> dict[str, int]:
+        """The barrier's counts per DG: ``missed.<dg>``, ``late_commands.<dg>``, ..."""
+        b = self.barrier
+        out = {}
+        for key, per_dg in (
+            ("missed", b.missed),
+            ("late_commands", b.late),
+            ("duplicate_commands", b.duplicate),
+        ):
+            out.update({f"{key}.{dg}": n for dg, n in per_dg.items()})
+        return out
 
     # ---- start -----------------------------------------------------------------------
     def _poll_start(self) -> None:
@@ -272,7 +279,9 @@ class PlantSimNode(Node):
             return
         if self.mode == "lockstep":
             self._watchdog = self.create_timer(
-                min(max(self.timeout_s / 4.0, 1e-3), 0.1), self._check_timeout, clock=self._steady
+                min(max(self.barrier.timeout_s / 4.0, 1e-3), 0.1),
+                self._check_timeout,
+                clock=self._steady,
             )
         else:
             self._free_timer = self.create_timer(
@@ -280,38 +289,23 @@ class PlantSimNode(Node):
             )
         self._publish_measurements()
 
-    # ---- lockstep ----------------------------------------------------------------------
-    def _on_command(self, i: int, msg: JointState) -> None:
+    # ---- lockstep: commands and timers in, steps out ---------------------------------
+    def _on_command(self, dg: str, msg: JointState) -> None:
         try:
             step, u, f = wire.decode_command(msg)
         except ValueError as exc:
-            self.get_logger().error(
-                f"bad command from {self.dgs[i]}: {exc}", throttle_duration_sec=1.0
-            )
+            self.get_logger().error(f"bad command from {dg}: {exc}", throttle_duration_sec=1.0)
             return
-        if not self.started or self.finished or step != self.sim.k:
-            if step < self.sim.k:
-                self.late[self.dgs[i]] += 1
-            return
-        if self._cmds[i] is None:
-            self._n_cmds += 1
-        self._cmds[i] = u
-        self._freqs[i] = f if f is not None and np.isfinite(f) else None
-        if self.mode == "lockstep" and self._n_cmds == len(self.dgs):
-            self._timing[0] += time.monotonic() - self._wait_since
+        if self.barrier.command(dg, step, u, f):
+            self._timing[0] += time.monotonic() - self.barrier.opened_at
             self._advance()
 
     def _check_timeout(self) -> None:
-        if (
-            self.started
-            and not self.finished
-            and self._n_cmds < len(self.dgs)
-            and time.monotonic() - self._wait_since >= self.timeout_s
-        ):
-            missing = [dg for dg, c in zip(self.dgs, self._cmds, strict=True) if c is None]
+        missing = self.barrier.overdue(time.monotonic())
+        if missing:
             self.get_logger().warn(
-                f"step {self.sim.k}: no command from {missing} within {self.timeout_s} s; "
-                "holding the previous command",
+                f"step {self.sim.k}: no command from {list(missing)} within "
+                f"{self.barrier.timeout_s} s; holding the previous command",
                 throttle_duration_sec=1.0,
             )
             self._advance()
@@ -321,34 +315,20 @@ class PlantSimNode(Node):
             self._advance()
 
     def _advance(self) -> None:
-        """Apply the commands of step k (holding the previous for missing ones), step."""
+        """Apply the commands of step k (the previous ones held for missing DGs), step."""
         t0 = time.monotonic()
         sim = self.sim
         k = sim.k
-        held = sim.u_prev
-        u = {}
-        for i, dg in enumerate(self.dgs):
-            c = self._cmds[i]
-            if c is None:
-                self.missed[dg] += 1
-                self._missed_now[i] = True
-                u[dg] = held[dg]
-            else:
-                self._missed_now[i] = False
-                u[dg] = c
-        freqs = {dg: f for dg, f in zip(self.dgs, self._freqs, strict=True) if f is not None}
-        self._cmds = [None] * len(self.dgs)
-        self._freqs = [None] * len(self.dgs)
-        self._n_cmds = 0
+        cmds = self.barrier.take(sim.u_prev)
         if self.grid:  # a DG without a frequency this step keeps its last one
-            sim.step(u, frequencies=freqs)
+            sim.step(cmds.u, frequencies=cmds.frequencies)
         else:
-            sim.step(u)
+            sim.step(cmds.u)
         if sim.k < sim.n_steps:
             self._publish_measurements()  # the critical path first
         self._timing[1] += time.monotonic() - t0
         if self.publish_truth:
-            self._publish_truth(k)
+            self._publish_truth(k, cmds.missed)
         if sim.k % self.clock_every == 0 or sim.k >= sim.n_steps:
             self._clock_msg.clock = wire.stamp(sim.t)
             self.pub_clock.publish(self._clock_msg)
@@ -358,15 +338,15 @@ class PlantSimNode(Node):
 
     def _publish_measurements(self) -> None:
         meas = self.sim.measure()
-        self._wait_since = time.monotonic()
+        self.barrier.open(time.monotonic())
         for dg in self.dgs:
             m = meas[dg]
             self.pub_meas[dg].publish(self._meas_w[dg].fill(m.t, m.values()))
 
-    def _publish_truth(self, k: int) -> None:
+    def _publish_truth(self, k: int, missed_now: tuple[bool, ...]) -> None:
         """Note step k's missed flags; every truth_every steps (and at the end) publish
         the block of steps since the last one, gathered from the simulator's log."""
-        self._missed_log.append(list(self._missed_now))
+        self._missed_log.append(missed_now)
         k0 = self._truth_k0
         if k + 1 - k0 < self.truth_every and k + 1 < self.sim.n_steps:
             return
@@ -412,7 +392,7 @@ class PlantSimNode(Node):
                 t.cancel()
         wall = time.monotonic() - self._t_start
         sim = self.sim
-        total_missed = sum(self.missed.values())
+        total_missed = sum(self.barrier.missed.values())
         st = DiagnosticStatus(
             level=DiagnosticStatus.OK if total_missed == 0 else DiagnosticStatus.WARN,
             name=self.get_fully_qualified_name(),
@@ -425,8 +405,7 @@ class PlantSimNode(Node):
             "wall_time_s": repr(wall),
             "mode": self.mode,
         }
-        values.update({f"missed.{dg}": str(n) for dg, n in self.missed.items()})
-        values.update({f"late_commands.{dg}": str(n) for dg, n in self.late.items()})
+        values.update({key: str(n) for key, n in self._command_counts().items()})
         n = max(sim.k, 1)
         for key, v in zip(
             ("round_trip_us", "step_critical_us", "advance_us"), self._timing, strict=True
