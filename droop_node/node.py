@@ -25,10 +25,13 @@ from sensor_msgs.msg import JointState
 from droop_node.droop import M_UNITS, N_UNITS, DroopConfig, DroopController
 from lrmpc_ros.common import signals, topics
 from lrmpc_ros.ros_common import qos, wire
-from lrmpc_ros.ros_common.diagnostics import attach_health
-from lrmpc_ros.ros_common.node import Readiness, run_node
-from lrmpc_ros.ros_common.params import ParameterError, ParamSpec, declare, on_set_callback
-from lrmpc_ros.ros_common.wire import accept_measurement
+from lrmpc_ros.ros_common.node import (
+    accept_measurement,
+    attach_reports,
+    namespace_dg,
+    run_node,
+)
+from lrmpc_ros.ros_common.params import ParameterError, ParamSpec, declare
 
 
 def droop_specs() -> list[ParamSpec]:
@@ -107,7 +110,7 @@ def droop_specs() -> list[ParamSpec]:
 class DroopNode(Node):
     def __init__(self, **kwargs):
         super().__init__("droop", **kwargs)
-        self.dg = self.get_namespace().strip("/") or "dg1"
+        self.dg = namespace_dg(self)
         self._specs = droop_specs()
         p = declare(self, self._specs)
         values = {
@@ -120,7 +123,6 @@ class DroopNode(Node):
         except ValueError as exc:
             raise ParameterError(f"droop settings: {exc}") from None
         self.core = DroopController(self.config)
-        self._param_cb = on_set_callback(self._specs)
         self._next_k = 0
         self.counts = {
             "steps": 0,
@@ -134,12 +136,13 @@ class DroopNode(Node):
         self.sub = self.create_subscription(
             JointState, topics.MEASUREMENT, self._on_measurement, qos.LOCKSTEP
         )
-        self.readiness = Readiness(self, self.dg, [self.sub], counters=lambda: self.counts)
-        self.health = attach_health(
-            self, self.dg, inputs={"measurement": self.sub}, counters=lambda: self.counts
+        self.reports = attach_reports(
+            self,
+            self.dg,
+            self._specs,
+            inputs={"measurement": self.sub},
+            counters=lambda: self.counts,
         )
-        self.add_on_set_parameters_callback(self._param_cb)
-        self.health.watch_node_parameters()
         self.get_logger().info(
             f"droop for {self.dg} ready: m = {self.config.m} {self.config.m_unit}, "
             f"n = {self.config.n} {self.config.n_unit}"

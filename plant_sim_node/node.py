@@ -37,9 +37,8 @@ from std_msgs.msg import Empty
 
 from lrmpc_ros.common import codec, signals, topics
 from lrmpc_ros.ros_common import qos, wire
-from lrmpc_ros.ros_common.diagnostics import attach_health
-from lrmpc_ros.ros_common.node import Readiness, run_node, steady_clock
-from lrmpc_ros.ros_common.params import ParameterError, ParamSpec, declare, on_set_callback
+from lrmpc_ros.ros_common.node import attach_reports, run_node, steady_clock
+from lrmpc_ros.ros_common.params import ParameterError, ParamSpec, declare
 from plant_sim_node.lockstep import LockstepBarrier
 from plant_sim_node.scenario import load_scenario
 from plant_sim_node.simulator import MicrogridSimulator
@@ -155,7 +154,6 @@ class PlantSimNode(Node):
         if self.grid:
             self._truth_fields += list(GRID_TRUTH_FIELDS)
         self.bus_names = tuple(log.bus_names) if self.grid else ()
-        self._param_cb = on_set_callback(self._specs, self._apply_param)
 
         self.dgs = tuple(self.sim.dg_names)
         self.barrier = LockstepBarrier(
@@ -203,18 +201,17 @@ class PlantSimNode(Node):
         self._poll = self.create_timer(0.02, self._poll_start, clock=self._steady)
         self._watchdog = None
         self._free_timer = None
-        self.readiness = Readiness(self, "plant", self.subs_cmd, counters=self._counters)
-        self.readiness.extra_ready = lambda: (True, "running" if self.started else "ready")
-        self.health = attach_health(
+        self.reports = attach_reports(
             self,
             "plant",
+            self._specs,
             inputs={f"command.{dg}": sub for dg, sub in zip(self.dgs, self.subs_cmd, strict=True)},
             counters=self._counters,
+            apply=self._apply_param,
             active=lambda: self.started and not self.finished,
             values=lambda: {"sim_time_s": float(self.sim.t), "mode": self.mode},
+            extra_ready=lambda: (True, "running" if self.started else "ready"),
         )
-        self.add_on_set_parameters_callback(self._param_cb)
-        self.health.watch_node_parameters()  # rejected changes show on /diagnostics
         self.get_logger().info(
             f"scenario {self.scenario.name}: {len(self.dgs)} DG(s) {list(self.dgs)}, "
             f"{self.sim.n_steps} steps of {self.sim.T_s * 1e6:.0f} us, mode {self.mode}, "
@@ -256,7 +253,7 @@ class PlantSimNode(Node):
             return
         if not self.autostart:
             return
-        ready, _ = self.readiness.status()
+        ready, _ = self.reports.readiness.status()
         now = time.monotonic()
         if not ready:
             self._ready_since = None

@@ -68,3 +68,50 @@ def test_nodes_report_health_and_rejected_parameters(ros_context, data_dir):
     st = seen["/dg1/lrmpc: health"]
     text = st.message + " ".join(f"{kv.key}={kv.value}" for kv in st.values)
     assert st.level != DiagnosticStatus.OK and "reject" in text, (st.level, text)
+
+
+def test_attach_reports_readiness_health_and_parameter_checks(ros_context):
+    """The one set-up call of every node: readiness waits for a publisher on each required
+    subscription, then asks the node's own condition; a refused change is in the health."""
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+
+    from lrmpc_ros.ros_common import qos
+    from lrmpc_ros.ros_common.node import attach_reports
+    from lrmpc_ros.ros_common.params import ParamSpec, declare
+
+    applied = []
+    node = Node("reports_probe", namespace="/dg7", context=ros_context)
+    src = Node("reports_source", context=ros_context)
+    try:
+        specs = [ParamSpec("gain", 1.0, "a gain", lo=0.0, hi=10.0)]
+        declare(node, specs)
+        sub = node.create_subscription(JointState, "measurement", lambda m: None, qos.LOCKSTEP)
+        other = node.create_subscription(JointState, "extra", lambda m: None, qos.LOCKSTEP)
+        reports = attach_reports(
+            node,
+            "dg7",
+            specs,
+            inputs={"measurement": sub, "extra": other},
+            required=[sub],  # "extra" is timed in the health report, not waited for
+            counters=lambda: {"steps": 3},
+            apply=lambda name, value: applied.append((name, value)),
+            extra_ready=lambda: (False, "not started"),
+        )
+        assert reports.readiness.status() == (False, "waiting for publishers on /dg7/measurement")
+        src.create_publisher(JointState, "/dg7/measurement", qos.LOCKSTEP)
+        deadline = time.monotonic() + 10.0
+        while reports.readiness.status()[1].startswith("waiting"):
+            assert time.monotonic() < deadline, "the publisher never matched"
+            time.sleep(0.02)
+        assert reports.readiness.status() == (False, "not started")
+        ok = node.set_parameters([Parameter("gain", value=2.5)])[0]
+        bad = node.set_parameters([Parameter("gain", value=-1.0)])[0]
+        assert ok.successful and not bad.successful and applied == [("gain", 2.5)]
+        rep = reports.health.publish()
+        assert "parameter rejected" in rep.message and rep.values["steps"] == "3"
+        assert {"age.measurement", "age.extra"} <= set(rep.values)
+    finally:
+        node.destroy_node()
+        src.destroy_node()

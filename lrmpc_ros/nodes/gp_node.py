@@ -23,10 +23,13 @@ from lrmpc_ros.common.dg import DGParameters
 from lrmpc_ros.control.factory import make_estimator
 from lrmpc_ros.nodes.estimate_codec import EstimateEncoder
 from lrmpc_ros.ros_common import qos, wire
-from lrmpc_ros.ros_common.diagnostics import attach_health
-from lrmpc_ros.ros_common.node import Readiness, run_node
-from lrmpc_ros.ros_common.params import ParamSpec, declare, declare_core_overrides, on_set_callback
-from lrmpc_ros.ros_common.wire import accept_measurement
+from lrmpc_ros.ros_common.node import (
+    accept_measurement,
+    attach_reports,
+    namespace_dg,
+    run_node,
+)
+from lrmpc_ros.ros_common.params import ParamSpec, declare, declare_core_overrides
 
 
 def estimator_specs() -> list[ParamSpec]:
@@ -45,13 +48,12 @@ def estimator_specs() -> list[ParamSpec]:
 class GPEstimatorNode(Node):
     def __init__(self, **kwargs):
         super().__init__("gp_estimator", **kwargs)
-        self.dg = self.get_namespace().strip("/") or "dg1"
+        self.dg = namespace_dg(self)
         self._specs = estimator_specs()
         p = declare(self, self._specs)
         self.T_s = float(p["T_s"])
         self._core = declare_core_overrides(self, {s.name for s in self._specs}, (), "GP")
         self.estimator = make_estimator(self._core)
-        self._param_cb = on_set_callback(self._specs, fixed=self._core)
         self._next_k = 0
         self.counts = {
             "steps": 0,
@@ -68,12 +70,14 @@ class GPEstimatorNode(Node):
         self.sub = self.create_subscription(
             JointState, topics.MEASUREMENT, self._on_measurement, qos.LOCKSTEP
         )
-        self.readiness = Readiness(self, self.dg, [self.sub], counters=lambda: self.counts)
-        self.health = attach_health(
-            self, self.dg, inputs={"measurement": self.sub}, counters=lambda: self.counts
+        self.reports = attach_reports(
+            self,
+            self.dg,
+            self._specs,
+            inputs={"measurement": self.sub},
+            counters=lambda: self.counts,
+            fixed=self._core,
         )
-        self.add_on_set_parameters_callback(self._param_cb)
-        self.health.watch_node_parameters()  # rejected changes show on /diagnostics
         self.get_logger().info(f"GP estimator for {self.dg} ready")
 
     def _on_measurement(self, msg: JointState) -> None:

@@ -39,14 +39,8 @@ from lrmpc_ros.control.record_row import controller_row
 from lrmpc_ros.nodes.estimate_codec import EstimateDecoder
 from lrmpc_ros.nodes.step_join import ReadyStep, StepJoin
 from lrmpc_ros.ros_common import qos, wire
-from lrmpc_ros.ros_common.diagnostics import attach_health
-from lrmpc_ros.ros_common.node import Readiness, run_node, steady_clock
-from lrmpc_ros.ros_common.params import (
-    ParamSpec,
-    declare,
-    declare_core_overrides,
-    on_set_callback,
-)
+from lrmpc_ros.ros_common.node import attach_reports, namespace_dg, run_node, steady_clock
+from lrmpc_ros.ros_common.params import ParamSpec, declare, declare_core_overrides
 
 _UNITS = {
     "R_f": "ohm",
@@ -136,7 +130,7 @@ ADAPTER_PREFIXES = ("reference.", "model.")
 class LrmpcNode(Node):
     def __init__(self, **kwargs):
         super().__init__("lrmpc", **kwargs)
-        self.dg = self.get_namespace().strip("/") or "dg1"
+        self.dg = namespace_dg(self)
         self._specs = controller_specs() + model_specs()
         p = declare(self, self._specs)
         adapter = {s.name for s in self._specs}
@@ -153,7 +147,6 @@ class LrmpcNode(Node):
             float(p["estimate_timeout_s"]), bool(p["wait_for_estimate"]), self.wait_for_reference
         )
         self.f_hz: float | None = None  # the droop frequency last received (sent in commands)
-        self._param_cb = on_set_callback(self._specs, self._apply_param, fixed=self._core)
 
         self._est_decoder = EstimateDecoder()
         self.counts = {"steps": 0, "fallbacks": 0, "solver_failures": 0, "bad_messages": 0}
@@ -189,12 +182,15 @@ class LrmpcNode(Node):
             + ([self.sub_est] if self.join.wait_for_estimate else [])
             + ([self.sub_ref] if self.wait_for_reference else [])
         )
-        self.readiness = Readiness(self, self.dg, required, counters=self._counters)
-        self.health = attach_health(
+        self.reports = attach_reports(
             self,
             self.dg,
+            self._specs,
             inputs={"measurement": self.sub_meas, "gp_estimate": self.sub_est},
+            required=required,
             counters=self._counters,
+            apply=self._apply_param,
+            fixed=self._core,
             values=lambda: {
                 "controller": self.kind,
                 **self._last,
@@ -202,8 +198,6 @@ class LrmpcNode(Node):
                 "reference.v_q": float(self.r[1]),
             },
         )
-        self.add_on_set_parameters_callback(self._param_cb)
-        self.health.watch_node_parameters()  # rejected changes show on /diagnostics
         self.get_logger().info(
             f"{self.kind} controller for {self.dg} ready: r = {self.r.tolist()} V, "
             f"estimate timeout {self.join.timeout_s} s"

@@ -14,15 +14,20 @@ from __future__ import annotations
 import contextlib
 import signal
 import sys
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
+from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 
+from lrmpc_ros.common.signals import Measurement
 from lrmpc_ros.ros_common import qos
-from lrmpc_ros.ros_common.params import ParameterError
+from lrmpc_ros.ros_common.diagnostics import NodeHealth, attach_health
+from lrmpc_ros.ros_common.params import ParameterError, ParamSpec, on_set_callback
+from lrmpc_ros.ros_common.wire import decode_measurement
 
 EXIT_OK = 0
 EXIT_BAD_PARAMETER = 2
@@ -145,13 +150,15 @@ class Readiness:
         required: Iterable = (),
         period_s: float = 0.1,
         counters: Callable[[], dict] | None = None,
+        extra_ready: Callable[[], tuple[bool, str]] | None = None,
     ):
         self.node = node
         self.hardware_id = hardware_id
         self.required = list(required)  # subscriptions that need >= 1 matched publisher
         self.counters = counters or (lambda: {})
         self.name = node.get_fully_qualified_name()
-        self.extra_ready: Callable[[], tuple[bool, str]] = lambda: (True, "")
+        # once every publisher matched: (ready, message) of the node's own condition
+        self.extra_ready = extra_ready or (lambda: (True, ""))
         self._pub = node.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
         self._timer = node.create_timer(period_s, self.publish, clock=steady_clock())
         self._slow = False
@@ -181,3 +188,70 @@ class Readiness:
             self._timer.cancel()
             self.node.destroy_timer(self._timer)
             self._timer = self.node.create_timer(1.0, self.publish, clock=steady_clock())
+
+
+def namespace_dg(node) -> str:
+    """The DG a per-DG node serves: its namespace (``/dg1`` -> ``dg1``; ``dg1`` if none)."""
+    return node.get_namespace().strip("/") or "dg1"
+
+
+@dataclass(frozen=True)
+class NodeReports:
+    readiness: Readiness
+    health: NodeHealth
+
+
+def attach_reports(
+    node,
+    hardware_id: str,
+    specs: Iterable[ParamSpec],
+    *,
+    inputs: Mapping[str, Any],
+    counters: Callable[[], Mapping[str, Any]],
+    required: Iterable | None = None,
+    apply: Callable[[str, Any], None] | None = None,
+    fixed: Iterable[str] = (),
+    values: Callable[[], Mapping[str, Any]] | None = None,
+    active: Callable[[], bool] | None = None,
+    extra_ready: Callable[[], tuple[bool, str]] | None = None,
+) -> NodeReports:
+    """What every node of the project reports and checks, set up in one call once its
+    publishers and subscriptions exist:
+
+    * readiness on /diagnostics: ready when every subscription of ``required`` (default:
+      those of ``inputs``) has a matched publisher and ``extra_ready()`` (if given) says
+      so, with the node's ``counters``;
+    * health on /diagnostics: ``inputs`` (name -> subscription) timed, ``counters`` and
+      ``values`` reported, see :mod:`lrmpc_ros.ros_common.diagnostics`;
+    * parameter changes at run time checked against ``specs``: accepted values passed to
+      ``apply(name, value)``, read-only ones and the core settings ``fixed`` refused, and
+      every rejection (rclpy's own too) shown in the health report.
+    """
+    subs = list(inputs.values()) if required is None else list(required)
+    readiness = Readiness(node, hardware_id, subs, counters=counters, extra_ready=extra_ready)
+    health = attach_health(
+        node, hardware_id, inputs=inputs, counters=counters, values=values, active=active
+    )
+    node.add_on_set_parameters_callback(on_set_callback(specs, apply, fixed))
+    health.watch_node_parameters()
+    return NodeReports(readiness, health)
+
+
+def accept_measurement(node, msg, next_k: int) -> Measurement | None:
+    """A /<dg>/measurement message for a node that answers every step (gp_estimator,
+    droop) and expects step ``next_k``: the Measurement, or None for a malformed message
+    (counted in ``node.counts["bad_messages"]``) or one older than ``next_k``
+    (``stale_measurements``). A later step is accepted, counted in ``gaps`` and logged."""
+    try:
+        m = decode_measurement(msg)
+    except ValueError as exc:
+        node.counts["bad_messages"] += 1
+        node.get_logger().error(f"bad measurement: {exc}", throttle_duration_sec=1.0)
+        return None
+    if m.k < next_k:
+        node.counts["stale_measurements"] += 1
+        return None
+    if m.k != next_k:
+        node.counts["gaps"] += 1
+        node.get_logger().warn(f"measurement gap: expected step {next_k}, got {m.k}")
+    return m

@@ -76,29 +76,6 @@ def decode_measurement(msg: JointState) -> Measurement:
     return Measurement.from_values(v)
 
 
-def accept_measurement(node, msg, next_k: int, report_gaps: bool = True):
-    """Decode a /<dg>/measurement message for ``node`` expecting step ``next_k``.
-
-    Returns the Measurement, or None for a malformed message (counted in
-    ``node.counts["bad_messages"]``) or one older than ``next_k`` (``stale_measurements``).
-    With ``report_gaps`` a step after ``next_k`` is counted in ``gaps`` and logged, but
-    accepted. The one place where the nodes' measurement inputs are checked.
-    """
-    try:
-        m = decode_measurement(msg)
-    except ValueError as exc:
-        node.counts["bad_messages"] += 1
-        node.get_logger().error(f"bad measurement: {exc}", throttle_duration_sec=1.0)
-        return None
-    if m.k < next_k:
-        node.counts["stale_measurements"] += 1
-        return None
-    if report_gaps and m.k != next_k:
-        node.counts["gaps"] += 1
-        node.get_logger().warn(f"measurement gap: expected step {next_k}, got {m.k}")
-    return m
-
-
 def decode_command(msg: JointState) -> tuple[int, np.ndarray, float | None]:
     """(step, u, f): f [Hz] the DG's frame frequency of that step, None without droop."""
     v = values_of(msg)
