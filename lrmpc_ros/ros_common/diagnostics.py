@@ -58,7 +58,8 @@ class Rule:
 
 # First match wins. Names of the counters the project's nodes keep (lrmpc: fallbacks,
 # estimate_timeouts, late_estimates, stale_measurements, bad_messages; gp_estimator: gaps;
-# plant: missed.<dg>, late_commands.<dg>) and the events of NodeHealth.event().
+# plant: missed.<dg>, late_commands.<dg>, duplicate_commands.<dg>) and the events of
+# NodeHealth.event().
 DEFAULT_RULES: tuple[Rule, ...] = (
     Rule("solver_failure*", "solver failure", ERROR),
     Rule("*error*", "error", ERROR),
@@ -67,6 +68,7 @@ DEFAULT_RULES: tuple[Rule, ...] = (
     Rule("*timeout*", "deadline missed"),
     Rule("missed*", "deadline missed"),
     Rule("late*", "late input"),
+    Rule("duplicate*", "duplicate input"),
     Rule("param*reject*", "parameter rejected"),
     Rule("bad_message*", "bad message"),
     Rule("gap*", "input gap"),
