@@ -4,9 +4,9 @@
 
 Per DG it publishes ``/<dg>/measurement`` (noisy sample of step k, stamped t_k) and
 ``/<dg>/plant_truth`` (per step the true state and the fine abc waveform of [t_k, t_k+1),
-for recording and THD; sent in blocks of ``truth_every_steps``), subscribes
-``/<dg>/command``; it publishes
-``/clock`` and, at the end, ``/plant/done`` (diagnostic_msgs/DiagnosticStatus, latched).
+for recording and THD; sent in blocks of ``truth_every_steps``) and subscribes
+``/<dg>/command``; it also publishes ``/clock``, ``/plant/bus_truth`` (network
+scenarios) and, at the end, ``/plant/done`` (diagnostic_msgs/DiagnosticStatus, latched).
 
 Lockstep (default): the plant advances from k to k+1 only when every DG's command for
 step k has arrived, so results are deterministic and independent of wall-clock speed.

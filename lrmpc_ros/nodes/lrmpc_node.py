@@ -5,19 +5,23 @@
 Subscribes ``measurement`` (step k), ``gp_estimate`` (the estimate FOR step k, published
 during k-1) and ``reference``; publishes ``command`` (u_k, stamped t_k) and
 ``controller_status`` (the recorded row of each step plus ``ros.*`` node flags, in
-blocks of ``status_every_steps`` rows), all in the DG's namespace. Step k is computed as
-soon as the measurement of k and the estimate for k are both there (at k = 0 there is no
-estimate: None, as in-process). If the estimate is ``estimate_timeout_s`` late (steady
-clock, checked at half that period) the
-step is computed without it and flagged ``ros.estimate_timeout``; a measurement of k+1
-arriving while k still waits also releases k. The controller core is the same object the
-in-process runner uses (lrmpc_ros.control.factory.make_controller) with the same
-settings, so both modes give the same commands.
+blocks of ``status_every_steps`` rows), all in the DG's namespace.
+
+When step k is computed is decided by :class:`lrmpc_ros.nodes.step_join.StepJoin`, fed
+with every decoded message and a steady-clock timer (at half of ``estimate_timeout_s``):
+as soon as the measurement of k and the estimate for k are both in (at k = 0 there is no
+estimate: None, as in-process); without the estimate once it is ``estimate_timeout_s``
+late, or when the measurement of k+1 arrives first (flagged ``ros.estimate_timeout``).
+The controller core is the same object the in-process runner uses
+(lrmpc_ros.control.factory.make_controller) with the same settings, so both modes give
+the same commands.
 
 With ``wait_for_reference`` (droop, network scenarios) step k also waits for the droop
 node's reference OF step k (``reference`` with a ``step`` channel: v*, omega, f, P, Q),
 released by the same timeout (then the last reference is held), and the command carries
-that step's frequency ``f`` [Hz] for the plant: run_inprocess_network's data flow.
+that step's frequency ``f`` [Hz] for the plant: run_inprocess_network's data flow. A
+``reference`` without a ``step`` channel (v_d, v_q, optional omega) sets the reference
+from the next step on.
 """
 
 from __future__ import annotations

@@ -1,4 +1,13 @@
-"""Shared plumbing of the nodes: main() skeleton, executor, steady timers, readiness report.
+"""What every node of the project shares around its own callbacks (rclpy).
+
+* :func:`run_node`: the ``main()`` of a node: init, build, spin, exit code (2 and one line
+  naming the parameter for a bad one), with :func:`ros_session`, :func:`make_executor`,
+  :func:`spin` and :class:`StopFlag` (SIGINT/SIGTERM end the spin between callbacks);
+* :func:`attach_reports`: the set-up call after a node's publishers and subscriptions:
+  the readiness report (:class:`Readiness`), the health report
+  (:mod:`lrmpc_ros.ros_common.diagnostics`) and the run-time parameter checks;
+* :func:`namespace_dg` (the DG a per-DG node serves), :func:`accept_measurement` (the
+  measurement input of the nodes that answer every step), :func:`steady_clock`.
 
 Readiness: every node reports on /diagnostics (diagnostic_msgs/DiagnosticArray, one
 DiagnosticStatus named after the node) whether each of its required subscriptions has a
@@ -106,6 +115,7 @@ def ros_session(args=None, context=None, domain_id=None, signal_handler_options=
 
 
 def steady_clock() -> Clock:
+    """A steady (wall) clock for timers that must run while simulated time stands still."""
     return Clock(clock_type=STEADY)
 
 
@@ -197,6 +207,8 @@ def namespace_dg(node) -> str:
 
 @dataclass(frozen=True)
 class NodeReports:
+    """What :func:`attach_reports` set up: the readiness and the health report."""
+
     readiness: Readiness
     health: NodeHealth
 

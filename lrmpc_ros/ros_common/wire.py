@@ -1,12 +1,18 @@
-"""JointState <-> the signals of :mod:`lrmpc_ros.common.signals` (the nodes' wire format).
+"""The nodes' wire format: named numeric vectors in ``sensor_msgs/JointState``.
 
-Only standard message types are used. Named, stamped numeric vectors travel as
-``sensor_msgs/JointState``: ``header.stamp`` = simulated time, ``header.frame_id`` = the
-frame of the values (``dg1/dq``: synchronous dq frame of DG 1), ``name[i]`` = channel
-name, ``position[i]`` = its value (float64, so every number crosses the wire bit for bit;
-integers are exact below 2^53). ``velocity`` and ``effort`` are empty. The layouts are
-:mod:`lrmpc_ros.common.signals`, the row codecs :mod:`lrmpc_ros.common.codec`; units are
-tabulated in docs/ros.md.
+Only standard message types are used. A vector of named channels travels as a
+JointState: ``header.stamp`` = simulated time (of the first step, for a block),
+``header.frame_id`` = the frame of the values (``dg1/dq``: synchronous dq frame of DG 1),
+``name[i]`` = channel name, ``position[i]`` = its value (float64, so every number crosses
+the wire bit for bit; integers are exact below 2^53). ``velocity`` and ``effort`` are
+empty.
+
+This module is the JointState part only: :class:`JointStateWriter` puts (names, values)
+into a reused message, :func:`values_of` reads them back, :func:`stamp` converts times.
+It decodes the fixed layouts of :mod:`lrmpc_ros.common.signals` (measurement, command,
+references); the names/values codecs of rows and blocks (:mod:`lrmpc_ros.common.codec`)
+and of the GP estimate (:mod:`lrmpc_ros.nodes.estimate_codec`) know nothing of ROS.
+Units are tabulated in docs/ros.md.
 """
 
 from __future__ import annotations
@@ -32,6 +38,7 @@ _NS = 1_000_000_000
 
 
 def stamp(t: float) -> Time:
+    """Seconds -> builtin_interfaces/Time, rounded to the nanosecond."""
     ns = int(round(t * _NS))
     return Time(sec=ns // _NS, nanosec=ns % _NS)
 
@@ -58,7 +65,6 @@ class JointStateWriter:
         self.msg.header.frame_id = frame_id
         if names is not None:
             self.msg.name = list(names)
-        self._names_key: tuple | None = None
 
     def fill(self, t: float, values, names: Sequence[str] | None = None) -> JointState:
         m = self.msg
@@ -70,6 +76,7 @@ class JointStateWriter:
 
 
 def decode_measurement(msg: JointState) -> Measurement:
+    """A /<dg>/measurement message (MEASUREMENT_CHANNELS); ValueError on another layout."""
     v = values_of(msg)
     if msg.name[:1] != ["step"] or len(v) != len(MEASUREMENT_CHANNELS):
         raise ValueError(f"measurement layout {list(msg.name)} != {MEASUREMENT_CHANNELS}")
