@@ -32,7 +32,6 @@ class RowCodec:
 
     def __init__(self) -> None:
         self._names: dict[tuple, list[str]] = {}
-        self._plans: dict[tuple, list[tuple[str, int, tuple | None]]] = {}
 
     def encode(self, row: dict[str, Any]) -> tuple[list[str], np.ndarray]:
         parts = []
@@ -57,13 +56,8 @@ class RowCodec:
         return names, np.concatenate(parts) if parts else np.zeros(0)
 
     def decode(self, names: Sequence[str], values: np.ndarray) -> dict[str, Any]:
-        key = tuple(names)
-        plan = self._plans.get(key)
-        if plan is None:
-            plan = _plan_of(key)
-            self._plans[key] = plan
         out: dict[str, Any] = {}
-        for name, start, shape in plan:
+        for name, start, shape in plan(names):
             if shape is None:
                 out[name] = float(values[start])
             else:
@@ -141,6 +135,8 @@ class BlockWriter:
 
 
 def plan(names: Sequence[str]) -> list[tuple[str, int, tuple[int, ...] | None]]:
+    """How to read a message with channel ``names``: (key, first index, shape) per key,
+    shape None for a scalar; a malformed indexed name stays a plain key. Cached."""
     key = tuple(names)
     p = _plans.get(key)
     if p is not None:
@@ -216,7 +212,3 @@ def rows(names: Sequence[str], values, first_key: str) -> list[dict[str, np.ndar
                 r[key] = float(a[j]) if a.ndim == 1 else a[j]
         out.append(r)
     return out
-
-
-def _plan_of(key: tuple[str, ...]) -> list[tuple[str, int, tuple[int, ...] | None]]:
-    return plan(key)
