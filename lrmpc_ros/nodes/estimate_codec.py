@@ -156,9 +156,9 @@ def parse_layout(names: Sequence[str]) -> EstimateLayout:
     return layout
 
 
-def _integer(x: float, channel: str, lo: int = 0) -> int:
-    if not (math.isfinite(x) and x == int(x) and x >= lo):
-        raise ValueError(f"estimate channel '{channel}' must be an integer >= {lo}, got {x!r}")
+def _integer(x: float, channel: str) -> int:
+    if not (math.isfinite(x) and x == int(x) and x >= 0):
+        raise ValueError(f"estimate channel '{channel}' must be an integer >= 0, got {x!r}")
     return int(x)
 
 
