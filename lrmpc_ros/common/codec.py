@@ -20,7 +20,8 @@ import numpy as np
 _plans: dict[tuple, list[tuple[str, int, tuple[int, ...] | None]]] = {}
 
 
-def _index_names(key: str, shape: tuple[int, ...]) -> list[str]:
+def index_names(key: str, shape: tuple[int, ...]) -> list[str]:
+    """Channel names of an array ``key`` of ``shape``, C order: ``x[0,0]``, ``x[0,1]``, ..."""
     if not shape:
         return [f"{key}[]"]
     return [f"{key}[{','.join(map(str, idx))}]" for idx in np.ndindex(*shape)]
@@ -31,7 +32,6 @@ class RowCodec:
 
     def __init__(self) -> None:
         self._names: dict[tuple, list[str]] = {}
-        self._plans: dict[tuple, list[tuple[str, int, tuple | None]]] = {}
 
     def encode(self, row: dict[str, Any]) -> tuple[list[str], np.ndarray]:
         parts = []
@@ -51,18 +51,13 @@ class RowCodec:
         if names is None:
             names = []
             for key, shape in sig_t:
-                names.extend([key] if shape is None else _index_names(key, shape))
+                names.extend([key] if shape is None else index_names(key, shape))
             self._names[sig_t] = names
         return names, np.concatenate(parts) if parts else np.zeros(0)
 
     def decode(self, names: Sequence[str], values: np.ndarray) -> dict[str, Any]:
-        key = tuple(names)
-        plan = self._plans.get(key)
-        if plan is None:
-            plan = _plan_of(key)
-            self._plans[key] = plan
         out: dict[str, Any] = {}
-        for name, start, shape in plan:
+        for name, start, shape in plan(names):
             if shape is None:
                 out[name] = float(values[start])
             else:
@@ -140,6 +135,8 @@ class BlockWriter:
 
 
 def plan(names: Sequence[str]) -> list[tuple[str, int, tuple[int, ...] | None]]:
+    """How to read a message with channel ``names``: (key, first index, shape) per key,
+    shape None for a scalar; a malformed indexed name stays a plain key. Cached."""
     key = tuple(names)
     p = _plans.get(key)
     if p is not None:
@@ -215,7 +212,3 @@ def rows(names: Sequence[str], values, first_key: str) -> list[dict[str, np.ndar
                 r[key] = float(a[j]) if a.ndim == 1 else a[j]
         out.append(r)
     return out
-
-
-def _plan_of(key: tuple[str, ...]) -> list[tuple[str, int, tuple[int, ...] | None]]:
-    return plan(key)

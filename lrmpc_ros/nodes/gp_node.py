@@ -5,9 +5,9 @@
 On every ``measurement`` (step k) it calls ``GPLoadEstimator.step(k, i_o)`` and publishes
 the prediction on ``gp_estimate`` stamped with the step it is FOR (k+1, t_k + T_s): the
 controller uses it at k+1, so the estimator never sits on the control path. The
-prediction dataclass is flattened generically (lrmpc_ros.ros_common.wire.flatten): mean
-(H,2) [A], var (H,2) [A^2], radius (H,2) [A], dmu (2,) [A], the validity flags and the
-hyperparameters, rebuilt bit for bit by the controller node.
+prediction travels in the fixed channel layout of :mod:`lrmpc_ros.nodes.estimate_codec`
+(mean (H,2) [A], var (H,2) [A^2], radius (H,2) [A], dmu (2,) [A], the flags, the
+hyperparameters), which the controller node rebuilds value for value.
 """
 
 from __future__ import annotations
@@ -18,14 +18,18 @@ import time
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from lrmpc_ros.common import dataclass_codec, topics
+from lrmpc_ros.common import topics
 from lrmpc_ros.common.dg import DGParameters
 from lrmpc_ros.control.factory import make_estimator
+from lrmpc_ros.nodes.estimate_codec import EstimateEncoder
 from lrmpc_ros.ros_common import qos, wire
-from lrmpc_ros.ros_common.diagnostics import attach_health
-from lrmpc_ros.ros_common.node import Readiness, run_node
-from lrmpc_ros.ros_common.params import ParamSpec, declare, declare_core_overrides, on_set_callback
-from lrmpc_ros.ros_common.wire import accept_measurement
+from lrmpc_ros.ros_common.node import (
+    accept_measurement,
+    attach_reports,
+    namespace_dg,
+    run_node,
+)
+from lrmpc_ros.ros_common.params import ParamSpec, declare, declare_core_overrides
 
 
 def estimator_specs() -> list[ParamSpec]:
@@ -44,13 +48,12 @@ def estimator_specs() -> list[ParamSpec]:
 class GPEstimatorNode(Node):
     def __init__(self, **kwargs):
         super().__init__("gp_estimator", **kwargs)
-        self.dg = self.get_namespace().strip("/") or "dg1"
+        self.dg = namespace_dg(self)
         self._specs = estimator_specs()
         p = declare(self, self._specs)
         self.T_s = float(p["T_s"])
         self._core = declare_core_overrides(self, {s.name for s in self._specs}, (), "GP")
         self.estimator = make_estimator(self._core)
-        self._param_cb = on_set_callback(self._specs, fixed=self._core)
         self._next_k = 0
         self.counts = {
             "steps": 0,
@@ -62,17 +65,19 @@ class GPEstimatorNode(Node):
         }
         self._busy = 0.0
         self._writer = wire.JointStateWriter(f"{self.dg}/dq")
-        self._encoder = dataclass_codec.EstimateEncoder()
+        self._encoder = EstimateEncoder()
         self.pub = self.create_publisher(JointState, topics.ESTIMATE, qos.LOCKSTEP)
         self.sub = self.create_subscription(
             JointState, topics.MEASUREMENT, self._on_measurement, qos.LOCKSTEP
         )
-        self.readiness = Readiness(self, self.dg, [self.sub], counters=lambda: self.counts)
-        self.health = attach_health(
-            self, self.dg, inputs={"measurement": self.sub}, counters=lambda: self.counts
+        self.reports = attach_reports(
+            self,
+            self.dg,
+            self._specs,
+            inputs={"measurement": self.sub},
+            counters=lambda: self.counts,
+            fixed=self._core,
         )
-        self.add_on_set_parameters_callback(self._param_cb)
-        self.health.watch_node_parameters()  # rejected changes show on /diagnostics
         self.get_logger().info(f"GP estimator for {self.dg} ready")
 
     def _on_measurement(self, msg: JointState) -> None:

@@ -1,12 +1,18 @@
-"""JointState <-> the signals of :mod:`lrmpc_ros.common.signals` (the nodes' wire format).
+"""The nodes' wire format: named numeric vectors in ``sensor_msgs/JointState``.
 
-Only standard message types are used. Named, stamped numeric vectors travel as
-``sensor_msgs/JointState``: ``header.stamp`` = simulated time, ``header.frame_id`` = the
-frame of the values (``dg1/dq``: synchronous dq frame of DG 1), ``name[i]`` = channel
-name, ``position[i]`` = its value (float64, so every number crosses the wire bit for bit;
-integers are exact below 2^53). ``velocity`` and ``effort`` are empty. The layouts are
-:mod:`lrmpc_ros.common.signals`, the row codecs :mod:`lrmpc_ros.common.codec`; units are
-tabulated in docs/ros.md.
+Only standard message types are used. A vector of named channels travels as a
+JointState: ``header.stamp`` = simulated time (of the first step, for a block),
+``header.frame_id`` = the frame of the values (``dg1/dq``: synchronous dq frame of DG 1),
+``name[i]`` = channel name, ``position[i]`` = its value (float64, so every number crosses
+the wire bit for bit; integers are exact below 2^53). ``velocity`` and ``effort`` are
+empty.
+
+This module is the JointState part only: :class:`JointStateWriter` puts (names, values)
+into a reused message, :func:`values_of` reads them back, :func:`stamp` converts times.
+It decodes the fixed layouts of :mod:`lrmpc_ros.common.signals` (measurement, command,
+references); the names/values codecs of rows and blocks (:mod:`lrmpc_ros.common.codec`)
+and of the GP estimate (:mod:`lrmpc_ros.nodes.estimate_codec`) know nothing of ROS.
+Units are tabulated in docs/ros.md.
 """
 
 from __future__ import annotations
@@ -14,13 +20,11 @@ from __future__ import annotations
 import array
 import math
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 from builtin_interfaces.msg import Time
 from sensor_msgs.msg import JointState
 
-from lrmpc_ros.common.dataclass_codec import DataclassCodec
 from lrmpc_ros.common.signals import (
     COMMAND_CHANNELS,
     COMMAND_CHANNELS_F,
@@ -34,6 +38,7 @@ _NS = 1_000_000_000
 
 
 def stamp(t: float) -> Time:
+    """Seconds -> builtin_interfaces/Time, rounded to the nanosecond."""
     ns = int(round(t * _NS))
     return Time(sec=ns // _NS, nanosec=ns % _NS)
 
@@ -60,7 +65,6 @@ class JointStateWriter:
         self.msg.header.frame_id = frame_id
         if names is not None:
             self.msg.name = list(names)
-        self._names_key: tuple | None = None
 
     def fill(self, t: float, values, names: Sequence[str] | None = None) -> JointState:
         m = self.msg
@@ -72,33 +76,11 @@ class JointStateWriter:
 
 
 def decode_measurement(msg: JointState) -> Measurement:
+    """A /<dg>/measurement message (MEASUREMENT_CHANNELS); ValueError on another layout."""
     v = values_of(msg)
     if msg.name[:1] != ["step"] or len(v) != len(MEASUREMENT_CHANNELS):
         raise ValueError(f"measurement layout {list(msg.name)} != {MEASUREMENT_CHANNELS}")
     return Measurement.from_values(v)
-
-
-def accept_measurement(node, msg, next_k: int, report_gaps: bool = True):
-    """Decode a /<dg>/measurement message for ``node`` expecting step ``next_k``.
-
-    Returns the Measurement, or None for a malformed message (counted in
-    ``node.counts["bad_messages"]``) or one older than ``next_k`` (``stale_measurements``).
-    With ``report_gaps`` a step after ``next_k`` is counted in ``gaps`` and logged, but
-    accepted. The one place where the nodes' measurement inputs are checked.
-    """
-    try:
-        m = decode_measurement(msg)
-    except ValueError as exc:
-        node.counts["bad_messages"] += 1
-        node.get_logger().error(f"bad measurement: {exc}", throttle_duration_sec=1.0)
-        return None
-    if m.k < next_k:
-        node.counts["stale_measurements"] += 1
-        return None
-    if report_gaps and m.k != next_k:
-        node.counts["gaps"] += 1
-        node.get_logger().warn(f"measurement gap: expected step {next_k}, got {m.k}")
-    return m
 
 
 def decode_command(msg: JointState) -> tuple[int, np.ndarray, float | None]:
@@ -140,14 +122,3 @@ def decode_reference(msg: JointState) -> tuple[np.ndarray, float | None]:
     if not np.all(np.isfinite(r)) or (omega is not None and not math.isfinite(omega)):
         raise ValueError(f"reference must be finite, got {vals}")
     return r, omega
-
-
-def decode_estimate(msg: JointState, codec: DataclassCodec) -> tuple[int, Any]:
-    v = values_of(msg)
-    names = msg.name
-    if not names or names[0] != "step":
-        raise ValueError("estimate message must start with channel 'step'")
-    step = int(v[0])
-    if len(names) == 2 and names[1] == "none":
-        return step, None
-    return step, codec.decode(names[1:], v[1:])
