@@ -5,7 +5,7 @@
 Load current (lrmpc_ros.gp.synthetic.switching_scenario): 460 A peak at pf 0.9 plus 5th,
 7th (both at 6 f in dq), 11th, 13th (12 f) harmonics, THD 37.8 %, measurement noise
 0.1 A rms (0.01 A^2); at half time a switching event (fundamental 460 -> 560 A, pf 0.85,
-harmonic currents +30 %). Scenarios: f = 60 Hz (the kernel's f0) and f = 59.5 Hz (a
+harmonic currents +30 %). Scenarios: f = 60 Hz (the kernel's f_0) and f = 59.5 Hz (a
 droop-shifted frequency: the ripple at 357 Hz, the kernel still assumes 360 Hz).
 
 Metrics, on the steady segments (from step 700, after two refits, to the event, and

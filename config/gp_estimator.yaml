@@ -5,6 +5,9 @@
 # in closed loop (README "GP estimator"), with short, frequent fits on recent data only:
 # a 384-sample fit window that straddles the load switching events gave poor
 # hyperparameters in closed loop (README).
+# T_s (the DG's sampling period, also the estimate's stamp t_k + T_s) is set by lrmpc-launch
+# from the scenario's DG parameters; f_0 (fundamental of the harmonic kernel, Hz) keeps
+# GPConfig's 60.0 unless given here.
 /**/gp_estimator:
   ros__parameters:
     kernel: harmonic

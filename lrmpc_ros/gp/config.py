@@ -2,7 +2,7 @@
 
 Units: currents and current-like hyperparameters (``h``, ``a_j``, ``sigma_n``,
 ``max_abs``, ``prior_mean``) in A; length scales in samples (sampling periods
-``T_s``); ``f0`` in Hz; ``Ts`` in s; intervals and latencies in control steps.
+``T_s``); ``f_0`` in Hz; ``T_s`` in s; intervals and latencies in control steps.
 """
 
 from __future__ import annotations
@@ -79,7 +79,7 @@ class GPConfig:
         360 Hz dq ripple; see docs/gp.md for the sweep behind the choice).
     horizon : number of predicted offsets ``H`` (1..H after the last sample).
     kernel : ``'se'`` (paper) or ``'harmonic'`` (SE + cosines at ``harmonic_orders``
-        times ``f0`` as seen in dq).
+        times ``f_0`` as seen in dq).
     mean : ``'constant'`` (default: constant mean estimated by GLS with a flat prior,
         its uncertainty in the variance; fitted by REML), ``'window'`` (subtract the
         plain window mean, like scikit-learn ``normalize_y`` without scaling; REML),
@@ -98,7 +98,8 @@ class GPConfig:
     number read in A^2, and it is also the lower bound: the fitted noise cannot
     fall below the known sensor noise), harmonic_amplitude [A] (initial a_j for all
     j), envelope_lengthscale [samples]; ``*_bounds`` = (low, high), positive, ordered.
-    harmonic_orders, f0 [Hz], Ts [s]: cosine frequencies order * f0 * Ts cycles/sample.
+    harmonic_orders, f_0 [Hz], T_s [s]: cosine frequencies order * f_0 * T_s cycles per
+    sample (f_0 the fundamental, T_s the sampling period of the DG's controller).
     envelope : multiply the cosines by an SE envelope of length ``envelope_lengthscale``.
 
     Fitting
@@ -154,8 +155,8 @@ class GPConfig:
     sigma_n: float = 0.1
     sigma_n_bounds: tuple[float, float] = (0.1, 100.0)
     harmonic_orders: tuple[int, ...] = (6, 12)
-    f0: float = 60.0
-    Ts: float = 250e-6
+    f_0: float = 60.0
+    T_s: float = 250e-6
     harmonic_amplitude: float = 20.0
     harmonic_amplitude_bounds: tuple[float, float] = (1e-3, 2e3)
     envelope: bool = True
@@ -206,14 +207,14 @@ class GPConfig:
             raise ValueError("harmonic_orders must not be empty")
         orders = tuple(_int("harmonic_orders", o, lo=1) for o in orders)
         s(self, "harmonic_orders", orders)
-        s(self, "f0", _pos("f0", self.f0))
-        s(self, "Ts", _pos("Ts", self.Ts))
+        s(self, "f_0", _pos("f_0", self.f_0))
+        s(self, "T_s", _pos("T_s", self.T_s))
         if self.kernel == "harmonic":
             for o in orders:
-                if not o * self.f0 * self.Ts < 0.5:
+                if not o * self.f_0 * self.T_s < 0.5:
                     raise ValueError(
-                        f"harmonic_orders: {o} * f0 = {o * self.f0} Hz is not below the "
-                        f"Nyquist frequency {0.5 / self.Ts} Hz"
+                        f"harmonic_orders: {o} * f_0 = {o * self.f_0} Hz is not below the "
+                        f"Nyquist frequency {0.5 / self.T_s} Hz"
                     )
         s(self, "envelope", _bool("envelope", self.envelope))
         s(self, "refit_interval", _int("refit_interval", self.refit_interval, lo=0))

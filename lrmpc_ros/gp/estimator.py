@@ -52,7 +52,7 @@ _AXES = 2
 
 def kernel_from_config(cfg: GPConfig):
     return make_kernel(
-        cfg.kernel, orders=cfg.harmonic_orders, f0=cfg.f0, Ts=cfg.Ts, envelope=cfg.envelope
+        cfg.kernel, orders=cfg.harmonic_orders, f_0=cfg.f_0, T_s=cfg.T_s, envelope=cfg.envelope
     )
 
 

@@ -129,14 +129,16 @@ def make_kernel(
     kind: str,
     *,
     orders: tuple[int, ...] = (6, 12),
-    f0: float = 60.0,
-    Ts: float = 250e-6,
+    f_0: float = 60.0,
+    T_s: float = 250e-6,
     envelope: bool = True,
 ) -> SEKernel | HarmonicKernel:
-    """Kernel by name: ``'se'`` or ``'harmonic'`` (orders are multiples of f0 in dq)."""
+    """Kernel by name: ``'se'`` or ``'harmonic'`` (cosines at ``order * f_0 * T_s`` cycles
+    per sample: the orders are multiples of the fundamental ``f_0`` [Hz] as seen in dq,
+    ``T_s`` [s] the sampling period)."""
     if kind == "se":
         return SEKernel()
     if kind == "harmonic":
-        freqs = tuple(float(o) * f0 * Ts for o in orders)
+        freqs = tuple(float(o) * f_0 * T_s for o in orders)
         return HarmonicKernel(freqs=freqs, orders=tuple(int(o) for o in orders), envelope=envelope)
     raise ValueError(f"kernel must be 'se' or 'harmonic', got {kind!r}")

@@ -62,7 +62,7 @@ def dq_current(t: np.ndarray, seg: LoadSegment, f: float = 60.0) -> np.ndarray:
 
 def switching_scenario(
     n_steps: int = 2000,
-    Ts: float = 250e-6,
+    T_s: float = 250e-6,
     f: float = 60.0,
     segments: Sequence[LoadSegment] | None = None,
     noise_std: float = 0.1,
@@ -78,7 +78,7 @@ def switching_scenario(
         segments = (
             LoadSegment(0.0),
             LoadSegment(
-                0.5 * n_steps * Ts,
+                0.5 * n_steps * T_s,
                 i1=560.0,
                 phi1=-math.acos(0.85),
                 harmonics={
@@ -86,7 +86,7 @@ def switching_scenario(
                 },
             ),
         )
-    t = np.arange(n_steps) * Ts
+    t = np.arange(n_steps) * T_s
     clean = np.zeros((n_steps, 2))
     starts = [s.start for s in segments] + [math.inf]
     for j, seg in enumerate(segments):

@@ -33,7 +33,8 @@ def estimator_specs() -> list[ParamSpec]:
         ParamSpec(
             "T_s",
             DGParameters().T_s,
-            "sampling period, only to stamp the estimate with t_k + T_s",
+            "sampling period: GPConfig.T_s (harmonic kernel frequencies in cycles per sample) "
+            "and the stamp t_k + T_s of the estimate",
             "s",
             read_only=True,
             positive=True,
@@ -49,7 +50,7 @@ class GPEstimatorNode(Node):
         p = declare(self, self._specs)
         self.T_s = float(p["T_s"])
         self._core = declare_core_overrides(self, {s.name for s in self._specs}, (), "GP")
-        self.estimator = make_estimator(self._core)
+        self.estimator = make_estimator({**self._core, "T_s": self.T_s})
         self._param_cb = on_set_callback(self._specs, fixed=self._core)
         self._next_k = 0
         self.counts = {

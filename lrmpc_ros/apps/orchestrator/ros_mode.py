@@ -142,6 +142,7 @@ def plan_nodes(
         # a network run uses the GP only with lrmpc, as run_inprocess_network
         use_gp = not network or controller == "lrmpc"
         gp = dict(s.get("gp_estimator", {}))
+        # the DG's sampling period is the GP's (GPConfig.T_s), as in build_dg_stack
         gp.update({"T_s": float(spec.parameters.T_s), "use_sim_time": True})
         ctl = dict(s.get("lrmpc", {}))
         ctl.update(

@@ -56,7 +56,8 @@ def build_dg_stack(
         ctrl_settings.pop(k)
     r = np.array([float(spec.reference[0]), float(spec.reference[1])])
     controller = make_controller(kind, spec.parameters, ctrl_settings)
-    estimator = make_estimator(settings.get("gp_estimator", {}))
+    # the DG's sampling period is the GP's (GPConfig.T_s), as the ROS planning passes it
+    estimator = make_estimator({**settings.get("gp_estimator", {}), "T_s": spec.parameters.T_s})
     return DGStack(controller=controller, estimator=estimator, reference=lambda t, r=r: r)
 
 
