@@ -103,3 +103,13 @@ def test_replace_revalidates():
 
 def test_harmonic_orders_above_nyquist_allowed_for_se():
     assert GPConfig(kernel="se", harmonic_orders=(6, 40)).kernel == "se"
+
+
+def test_harmonic_kernel_frequencies_follow_f_0_and_T_s():
+    """order * f_0 * T_s cycles per sample: 6 * 50 Hz * 100 us = 0.03, 12 * ... = 0.06."""
+    k = GPConfig(kernel="harmonic", f_0=50.0, T_s=100e-6).build_kernel()
+    assert k.freqs == pytest.approx((0.03, 0.06), rel=1e-15)
+    assert k.orders == (6, 12) and k.envelope
+    default = GPConfig(kernel="harmonic").build_kernel()  # 60 Hz, 250 us
+    assert default.freqs == pytest.approx((0.09, 0.18), rel=1e-15)
+    assert GPConfig().build_kernel().name == "se"

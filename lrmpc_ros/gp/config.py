@@ -15,12 +15,14 @@ from typing import Any
 
 import numpy as np
 
+from .fit import MEAN_MODES
+from .kernels import HarmonicKernel, SEKernel, make_kernel
+
 __all__ = ["GPConfig", "KERNELS", "REFIT_MODES", "BAD_SAMPLE_POLICIES"]
 
 KERNELS = ("se", "harmonic")
 REFIT_MODES = ("sync", "thread", "process")
 BAD_SAMPLE_POLICIES = ("skip", "hold")
-_MEAN_MODES = ("constant", "window", "zero")
 
 
 def _int(name: str, v: Any, lo: int | None = None, hi: int | None = None) -> int:
@@ -178,25 +180,40 @@ class GPConfig:
     changepoint_sigma: float | None = None
 
     def __post_init__(self) -> None:
-        s = object.__setattr__
-        s(self, "window", _int("window", self.window, lo=2))
-        s(self, "horizon", _int("horizon", self.horizon, lo=1))
-        s(self, "kernel", _choice("kernel", self.kernel, KERNELS))
-        s(self, "mean", _choice("mean", self.mean, _MEAN_MODES))
-        s(self, "noisy_prediction", _bool("noisy_prediction", self.noisy_prediction))
+        # normalised in place (a frozen dataclass: object.__setattr__), in field order
+        self._check_model()
+        self._check_hyperparameters()
+        self._check_harmonics()
+        self._check_fitting()
+        self._check_data_handling()
+
+    def _set(self, name: str, value: Any) -> None:
+        object.__setattr__(self, name, value)
+
+    def _check_model(self) -> None:
+        self._set("window", _int("window", self.window, lo=2))
+        self._set("horizon", _int("horizon", self.horizon, lo=1))
+        self._set("kernel", _choice("kernel", self.kernel, KERNELS))
+        self._set("mean", _choice("mean", self.mean, MEAN_MODES))
+        self._set("noisy_prediction", _bool("noisy_prediction", self.noisy_prediction))
         conf = _pos("confidence", self.confidence)
         if not conf < 1.0:
             raise ValueError(f"confidence must be in (0, 1), got {self.confidence!r}")
-        s(self, "confidence", conf)
-        s(self, "chi2_dof", _int("chi2_dof", self.chi2_dof, lo=1))
-        s(self, "share_hyperparameters", _bool("share_hyperparameters", self.share_hyperparameters))
+        self._set("confidence", conf)
+        self._set("chi2_dof", _int("chi2_dof", self.chi2_dof, lo=1))
+        share = _bool("share_hyperparameters", self.share_hyperparameters)
+        self._set("share_hyperparameters", share)
+
+    def _check_hyperparameters(self) -> None:
         for name in ("h", "lengthscale", "sigma_n", "harmonic_amplitude", "envelope_lengthscale"):
             v = _pos(name, getattr(self, name))
             b = _bounds(f"{name}_bounds", getattr(self, f"{name}_bounds"))
             if not (b[0] <= v <= b[1]):
                 raise ValueError(f"{name}={v!r} must lie within {name}_bounds={b}")
-            s(self, name, v)
-            s(self, f"{name}_bounds", b)
+            self._set(name, v)
+            self._set(f"{name}_bounds", b)
+
+    def _check_harmonics(self) -> None:
         try:
             orders = tuple(self.harmonic_orders)
         except TypeError:
@@ -206,9 +223,9 @@ class GPConfig:
         if not orders:
             raise ValueError("harmonic_orders must not be empty")
         orders = tuple(_int("harmonic_orders", o, lo=1) for o in orders)
-        s(self, "harmonic_orders", orders)
-        s(self, "f_0", _pos("f_0", self.f_0))
-        s(self, "T_s", _pos("T_s", self.T_s))
+        self._set("harmonic_orders", orders)
+        self._set("f_0", _pos("f_0", self.f_0))
+        self._set("T_s", _pos("T_s", self.T_s))
         if self.kernel == "harmonic":
             for o in orders:
                 if not o * self.f_0 * self.T_s < 0.5:
@@ -216,40 +233,38 @@ class GPConfig:
                         f"harmonic_orders: {o} * f_0 = {o * self.f_0} Hz is not below the "
                         f"Nyquist frequency {0.5 / self.T_s} Hz"
                     )
-        s(self, "envelope", _bool("envelope", self.envelope))
-        s(self, "refit_interval", _int("refit_interval", self.refit_interval, lo=0))
-        s(self, "refit_latency", _int("refit_latency", self.refit_latency, lo=0))
+        self._set("envelope", _bool("envelope", self.envelope))
+
+    def _check_fitting(self) -> None:
+        self._set("refit_interval", _int("refit_interval", self.refit_interval, lo=0))
+        self._set("refit_latency", _int("refit_latency", self.refit_latency, lo=0))
         if self.refit_interval > 0 and self.refit_latency > self.refit_interval:
             raise ValueError(
                 f"refit_latency ({self.refit_latency}) must be <= refit_interval "
                 f"({self.refit_interval})"
             )
-        s(self, "refit_mode", _choice("refit_mode", self.refit_mode, REFIT_MODES))
+        self._set("refit_mode", _choice("refit_mode", self.refit_mode, REFIT_MODES))
         if self.fit_window is not None:
-            s(self, "fit_window", _int("fit_window", self.fit_window, lo=2))
+            self._set("fit_window", _int("fit_window", self.fit_window, lo=2))
         if self.min_fit_samples is not None:
-            s(self, "min_fit_samples", _int("min_fit_samples", self.min_fit_samples, lo=2))
+            self._set("min_fit_samples", _int("min_fit_samples", self.min_fit_samples, lo=2))
             if self.min_fit_samples > self.n_fit:
                 raise ValueError(
                     f"min_fit_samples ({self.min_fit_samples}) must be <= fit_window ({self.n_fit})"
                 )
-        s(self, "n_restarts", _int("n_restarts", self.n_restarts, lo=0))
-        s(self, "max_iter", _int("max_iter", self.max_iter, lo=1))
-        s(self, "seed", _int("seed", self.seed, lo=0))
-        s(
-            self,
-            "bad_sample_policy",
-            _choice("bad_sample_policy", self.bad_sample_policy, BAD_SAMPLE_POLICIES),
-        )
-        s(self, "max_abs", _pos("max_abs", self.max_abs))
+        self._set("n_restarts", _int("n_restarts", self.n_restarts, lo=0))
+        self._set("max_iter", _int("max_iter", self.max_iter, lo=1))
+        self._set("seed", _int("seed", self.seed, lo=0))
+
+    def _check_data_handling(self) -> None:
+        policy = _choice("bad_sample_policy", self.bad_sample_policy, BAD_SAMPLE_POLICIES)
+        self._set("bad_sample_policy", policy)
+        self._set("max_abs", _pos("max_abs", self.max_abs))
         if self.dmu_window is not None:
-            s(self, "dmu_window", _int("dmu_window", self.dmu_window, lo=1))
+            self._set("dmu_window", _int("dmu_window", self.dmu_window, lo=1))
         if self.min_valid_samples is not None:
-            s(
-                self,
-                "min_valid_samples",
-                _int("min_valid_samples", self.min_valid_samples, lo=1, hi=self.window),
-            )
+            n = _int("min_valid_samples", self.min_valid_samples, lo=1, hi=self.window)
+            self._set("min_valid_samples", n)
         try:
             pm = tuple(float(x) for x in self.prior_mean)
         except (TypeError, ValueError):
@@ -260,9 +275,19 @@ class GPConfig:
             raise ValueError(
                 f"prior_mean must be two finite numbers (d, q), got {self.prior_mean!r}"
             )
-        s(self, "prior_mean", pm)
+        self._set("prior_mean", pm)
         if self.changepoint_sigma is not None:
-            s(self, "changepoint_sigma", _pos("changepoint_sigma", self.changepoint_sigma))
+            self._set("changepoint_sigma", _pos("changepoint_sigma", self.changepoint_sigma))
+
+    def build_kernel(self) -> SEKernel | HarmonicKernel:
+        """The covariance function of ``kernel`` with these orders, f_0, T_s, envelope."""
+        return make_kernel(
+            self.kernel,
+            orders=self.harmonic_orders,
+            f_0=self.f_0,
+            T_s=self.T_s,
+            envelope=self.envelope,
+        )
 
     # --- resolved defaults ------------------------------------------------------------
     @property

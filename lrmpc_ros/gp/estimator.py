@@ -43,17 +43,10 @@ from scipy.stats import chi2
 
 from .config import GPConfig
 from .fit import fit_hyperparameters, gp_precision, gp_weights
-from .kernels import make_kernel
 
 __all__ = ["GPHyperparameters", "GPLoadEstimator", "GPPrediction"]
 
 _AXES = 2
-
-
-def kernel_from_config(cfg: GPConfig):
-    return make_kernel(
-        cfg.kernel, orders=cfg.harmonic_orders, f_0=cfg.f_0, T_s=cfg.T_s, envelope=cfg.envelope
-    )
 
 
 @dataclass(frozen=True)
@@ -291,7 +284,7 @@ def run_fit_job(job: _FitJob) -> _FitResult:
     """The refit: a pure function of the job (runs inline, in a thread or a process)."""
     cfg = job.cfg
     try:
-        kernel = kernel_from_config(cfg)
+        kernel = cfg.build_kernel()
         bounds = cfg.theta_bounds()
         restricted = cfg.mean != "zero"  # REML: the constant mean is integrated out
         thetas = [np.array(t, dtype=float) for t in job.thetas]
@@ -425,7 +418,7 @@ class GPLoadEstimator:
         else:
             raise ValueError(f"config must be a GPConfig or a mapping, got {type(config).__name__}")
         self.config = cfg
-        self._kernel = kernel_from_config(cfg)
+        self._kernel = cfg.build_kernel()
         self._q = float(chi2.ppf(cfg.confidence, cfg.chi2_dof))
         self._n = cfg.window
         self._H = cfg.horizon
