@@ -25,7 +25,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from lrmpc_ros.gp import GPConfig, GPLoadEstimator
-from lrmpc_ros.gp.estimator import _FitJob, run_fit_job
+from lrmpc_ros.gp.refit_job import FitJob, run_fit_job
 from lrmpc_ros.gp.synthetic import switching_scenario
 
 TS = 250e-6
@@ -73,7 +73,7 @@ def time_fit(kernel: str, y: np.ndarray, repeats: int) -> np.ndarray:
     out = []
     for r in range(repeats):
         s = 100 + 97 * r
-        job = _FitJob(cfg, q, y[s : s + m].copy(), np.ones((m, 2), bool), (th, th), r)
+        job = FitJob(cfg, q, y[s : s + m].copy(), np.ones((m, 2), bool), (th, th), r)
         t0 = time.perf_counter()
         res = run_fit_job(job)
         out.append(time.perf_counter() - t0)

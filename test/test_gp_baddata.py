@@ -10,7 +10,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import lrmpc_ros.gp.estimator as est_mod
+import lrmpc_ros.gp.refit_job as refit_job
 from lrmpc_ros.gp import GPConfig, GPLoadEstimator, make_kernel, posterior
 from lrmpc_ros.gp.fit import FitOutcome
 from lrmpc_ros.gp.synthetic import switching_scenario
@@ -238,7 +238,7 @@ def test_failed_fit_keeps_last_good_hyperparameters(monkeypatch):
     def failing(*a, **kw):
         return FitOutcome(np.asarray(a[2]), math.inf, False, 0, "forced")
 
-    monkeypatch.setattr(est_mod, "fit_hyperparameters", failing)
+    monkeypatch.setattr(refit_job, "fit_hyperparameters", failing)
     for k in range(100, 200):
         p = est.step(k, Y[k])
     assert p.fit_failed and p.fitted and p.fit_count == 1 and p.hyperparameters == good
@@ -247,7 +247,7 @@ def test_failed_fit_keeps_last_good_hyperparameters(monkeypatch):
     def raising(*a, **kw):
         raise RuntimeError("boom")
 
-    monkeypatch.setattr(est_mod, "fit_hyperparameters", raising)
+    monkeypatch.setattr(refit_job, "fit_hyperparameters", raising)
     for k in range(200, 300):
         p = est.step(k, Y[k])
     assert p.fit_failed and p.hyperparameters == good and _finite(p)
@@ -265,7 +265,7 @@ def test_internal_error_is_caught(monkeypatch):
     def broken(*a, **kw):
         raise ZeroDivisionError("internal")
 
-    monkeypatch.setattr(est, "_compute", broken)
+    monkeypatch.setattr(est, "_predict", broken)
     p = est.step(60, Y[60])
     assert not p.valid and p.bad_sample and _finite(p) and "internal" in est.last_error
 
