@@ -63,6 +63,55 @@ def _vnorm(M, v):
     return float(np.max((np.abs(M) @ v) / v))
 
 
+def _default_weights(A_K, G0, hw_ref, sigma, floor_rel):
+    """v: the interval hull of F_n(W0(hw_ref)), floored at floor_rel of its largest entry
+    (in units of sigma) so that directions without disturbance keep a positive weight."""
+    n = A_K.shape[0]
+    acc, M = np.zeros(n), np.eye(n)
+    for _ in range(n):
+        acc += np.abs(M @ G0) @ hw_ref
+        M = A_K @ M
+    vmax = np.max(acc / sigma) if n else 0.0
+    return np.maximum(acc, floor_rel * (vmax if vmax > 0 else 1.0) * sigma)
+
+
+def _tail_order(powers, A_K, v, s_max, tail_alpha):
+    """(m, alpha_m): the smallest m with ||A_K^m||_v <= tail_alpha, searched up to four
+    times the first m with alpha_m < 1 (else that first m). Appends A_K^k to ``powers``."""
+    first = None
+    for k in range(1, s_max + 1):
+        powers.append(A_K @ powers[-1])
+        am = _vnorm(powers[-1], v)
+        if am < 1.0 and first is None:
+            first = (k, am)
+        if am <= tail_alpha:
+            return k, am
+        if first is not None and k >= 4 * first[0]:
+            break
+    if first is None:
+        raise ValueError(f"||A_K^m||_v >= 1 for all m <= s_max={s_max}")
+    return first
+
+
+def _exact_order(powers, A_K, G0, hw_ref, v, alpha_m, tail_sum, s_max, eps_rel, s):
+    """(s, r_s, beta, epsilon, epsilon_rel) at the given s, or at the smallest s with
+    epsilon_rel <= eps_rel. Extends ``powers`` as far as needed."""
+    n, p = G0.shape
+    sum_abs_G = np.zeros((n, p))
+    for k in range(1, s_max + 1):
+        while len(powers) <= k:
+            powers.append(A_K @ powers[-1])
+        sum_abs_G += np.abs(powers[k - 1] @ G0)
+        r_s = (np.abs(powers[k] @ G0) / v[:, None]).max(axis=0)
+        beta = float(r_s @ hw_ref) / (1.0 - alpha_m)
+        eps = beta * tail_sum
+        size = float(np.max((sum_abs_G @ hw_ref) / v))
+        eps_rel_k = float(np.max(eps / v)) / size if size > 0 else 0.0
+        if (s is not None and k == s) or (s is None and eps_rel_k <= eps_rel):
+            return k, r_s, beta, eps, eps_rel_k
+    raise ValueError(f"no s <= s_max={s_max} reaches epsilon_rel <= {eps_rel}")
+
+
 @dataclass(frozen=True)
 class MRPIReport:
     """Design summary at the design half-widths.
@@ -134,73 +183,34 @@ class ParametricMRPI:
         self.A_K, self.G0, self.n, self.p = A_K, G0, n, p
         self.hw_ref, self.c_W = hw_ref, c_W
         self.c_S = np.linalg.solve(np.eye(n) - A_K, c_W)
-
         if weights is None:
-            acc, M = np.zeros(n), np.eye(n)
-            for _ in range(n):
-                acc += np.abs(M @ G0) @ hw_ref
-                M = A_K @ M
-            vmax = np.max(acc / sigma) if n else 0.0
-            v = np.maximum(acc, floor_rel * (vmax if vmax > 0 else 1.0) * sigma)
+            v = _default_weights(A_K, G0, hw_ref, sigma, floor_rel)
         else:
             v = as_array(weights, "weights", (n,))
             if (v <= 0).any():
                 raise ValueError("weights must be > 0")
         self.v = v
-
-        # tail order m: smallest m with ||A_K^m||_v <= tail_alpha, else smallest with < 1
-        powers = [np.eye(n)]
-        first = m_tail = None
-        for k in range(1, s_max + 1):
-            powers.append(A_K @ powers[-1])
-            am = _vnorm(powers[-1], v)
-            if am < 1.0 and first is None:
-                first = (k, am)
-            if am <= tail_alpha:
-                m_tail, alpha_m = k, am
-                break
-            if first is not None and k >= 4 * first[0]:
-                break
-        if m_tail is None:
-            if first is None:
-                raise ValueError(f"||A_K^m||_v >= 1 for all m <= s_max={s_max}")
-            m_tail, alpha_m = first
-        self.m_tail, self.alpha_m = m_tail, alpha_m
-        self._tail_sum = sum(np.abs(powers[j]) for j in range(m_tail)) @ v  # sum_{j<m} |A^j| v
-
-        # exact order s
-        sum_abs_G = np.zeros((n, p))
-        chosen = None
-        for k in range(1, s_max + 1):
-            while len(powers) <= k:
-                powers.append(A_K @ powers[-1])
-            sum_abs_G += np.abs(powers[k - 1] @ G0)
-            r_s = (np.abs(powers[k] @ G0) / v[:, None]).max(axis=0)
-            beta = float(r_s @ hw_ref) / (1.0 - alpha_m)
-            eps = beta * self._tail_sum
-            size = float(np.max((sum_abs_G @ hw_ref) / v))
-            eps_rel_k = float(np.max(eps / v)) / size if size > 0 else 0.0
-            if (s is not None and k == s) or (s is None and eps_rel_k <= eps_rel):
-                chosen = (k, r_s, beta, eps, eps_rel_k)
-                break
-        if chosen is None:
-            raise ValueError(f"no s <= s_max={s_max} reaches epsilon_rel <= {eps_rel}")
-        k, r_s, beta, eps, eps_rel_k = chosen
+        powers = [np.eye(n)]  # A_K^j, extended by the two order searches
+        self.m_tail, self.alpha_m = _tail_order(powers, A_K, v, s_max, tail_alpha)
+        self._tail_sum = sum(np.abs(powers[j]) for j in range(self.m_tail)) @ v
+        k, r_s, beta, eps, eps_rel_k = _exact_order(
+            powers, A_K, G0, hw_ref, v, self.alpha_m, self._tail_sum, s_max, eps_rel, s
+        )
         self.s = k
         self.r_s = r_s
-        self.coef = 1.0 / (1.0 - alpha_m)
+        self.coef = 1.0 / (1.0 - self.alpha_m)
         self.alpha = _vnorm(powers[k], v)
-        self.powers = np.array(powers[: max(k, m_tail)])  # A_K^j, j < max(s, m)
+        self.powers = np.array(powers[: max(k, self.m_tail)])  # A_K^j, j < max(s, m)
         self.report = MRPIReport(
             s=k,
             alpha=self.alpha,
-            m=m_tail,
-            alpha_m=alpha_m,
+            m=self.m_tail,
+            alpha_m=self.alpha_m,
             weights=v.copy(),
             beta=beta,
             epsilon=eps.copy(),
             epsilon_rel=eps_rel_k,
-            n_generators=k * p + m_tail * n,
+            n_generators=k * p + self.m_tail * n,
         )
 
     # ------------------------------------------------------------------ queries
