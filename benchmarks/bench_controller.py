@@ -50,7 +50,7 @@ def run(kind: str, scenario: str, refit_mode: str):
         t_ctrl.append((t1 - t0) * 1e6)
         t_gp.append((t2 - t1) * 1e6)
         t_plant.append((t3 - t2) * 1e6)
-        t_qp.append(out.extra.get("qp_solve_us", 0.0))
+        t_qp.append(out.extra.get("qp_time_us", 0.0))
     close = getattr(st.estimator, "close", None)
     if close:
         close()

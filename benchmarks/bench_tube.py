@@ -96,9 +96,9 @@ def reference_u(ctrl, x, r, wbar, h1):
     q, lo, up, _ = ctrl.qp_vectors(x, r, wbar, h1)
     s = osqp.OSQP()
     s.setup(
-        ctrl._Pqp,
+        ctrl.qp.P,
         q,
-        ctrl._Aqp,
+        ctrl.qp.A,
         np.minimum(lo, up),
         up,
         verbose=False,
@@ -108,10 +108,8 @@ def reference_u(ctrl, x, r, wbar, h1):
         max_iter=200000,
     )
     res = s.solve(raise_error=False)
-    z = res.x
-    x0 = z[: ctrl.n] * ctrl.sx
-    u0 = z[ctrl._nX : ctrl._nX + ctrl.m] * ctrl.su
-    return u0 + ctrl.K @ (x - x0)
+    X, U = ctrl.qp.layout.unscale(res.x)
+    return U[0] + ctrl.K @ (x - X[0])
 
 
 def run(name, case, opts, steps, seed):
@@ -127,7 +125,7 @@ def run(name, case, opts, steps, seed):
         t = time.perf_counter_ns()
         res = ctrl.step(x, r, wbar, h1)
         wall.append((time.perf_counter_ns() - t) / 1e3)
-        solve.append(res.solve_time_us)
+        solve.append(res.qp_time_us)
         iters.append(res.iterations)
         if k % max(1, steps // 40) == 0 and res.status == "optimal":
             errs.append(np.max(np.abs(res.u - reference_u(ctrl, x, r, wbar, h1))) / uscale)

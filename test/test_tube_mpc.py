@@ -15,6 +15,7 @@ from lrmpc_ros.tube import (
     TubeMPCOptions,
     lqr,
 )
+from lrmpc_ros.tube.step_data import StepData
 
 # Mayne, Seron, Rakovic (2005) / Rawlings-Mayne-Diehl double integrator
 A = np.array([[1.0, 1.0], [0.0, 1.0]])
@@ -39,7 +40,7 @@ def _independent_qp(ctrl: TubeMPC, x, r, wbar):
     Tightening from a fresh zonotope S (support function), inner initial set
     c_S + W, terminal set theta O from the controller's O (design) with theta recomputed.
     """
-    n, m, N = 2, 1, ctrl.N
+    n, m, N = 2, 1, ctrl.design.N
     hw = np.array([0.1, 0.1, 0.0, 0.0])
     S = ctrl.mrpi.zonotope(hw)
     xr, ur = ctrl.steady_state(r, wbar)
@@ -48,7 +49,7 @@ def _independent_qp(ctrl: TubeMPC, x, r, wbar):
     hu = 1.0 - S.support(ctrl.K)[0]
     # terminal set in scaled coordinates: D (x_N - x_r)/sx <= theta
     D = ctrl.terminal.D
-    sx, su = ctrl.sx, ctrl.su
+    sx, su = ctrl.design.sx, ctrl.design.su
     H = ctrl.terminal.H  # rows: x2 (upper), K (upper), -K (lower), scaled
     b = np.array(
         [hx / sx[1] - xr[1] / sx[1], hu / su[0] - ur[0] / su[0], hu / su[0] + ur[0] / su[0]]
@@ -138,21 +139,22 @@ def test_qp_solution_equals_independent_solve(x):
 
 
 def test_fast_path_equals_reference_vectors():
+    """The tabulated y = y0 + M_y d (and theta) equals the readable definition."""
     ctrl = _ctrl()
+    data = StepData(2, 1, 2, 9, ctrl.design.hw_ref[:2])
     rng = np.random.default_rng(0)
     for _ in range(5):
         x, r = rng.normal(size=2), rng.normal(size=1) * 0.1
         wbar = rng.normal(size=(9, 2)) * 0.01
         h1 = rng.uniform(0.0, 0.2, 2)
-        q_ref, l_ref, u_ref, th = ctrl.qp_vectors(x, r, wbar, h1)
-        ctrl._load_data(x, r, wbar, h1)
-        y = ctrl._My @ ctrl._d + ctrl._y0
-        ys = ctrl._ys
-        b = y[ys["b"]] * ctrl.terminal.inv_h
-        y[ys["term_u"]] += max(0.0, b.min())
-        np.testing.assert_allclose(y[ys["q"]], q_ref, rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(y[ys["l"]], l_ref, rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(y[ys["u"]], u_ref, rtol=1e-12, atol=1e-12)
+        q_ref, l_ref, u_ref, th_ref = ctrl.qp_vectors(x, r, wbar, h1)
+        data.load(x, r, wbar, h1)
+        ctrl.qp.update(data.d)
+        q, lo, up, th = ctrl.qp.current_vectors()
+        np.testing.assert_allclose(q, q_ref, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(lo, l_ref, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(up, u_ref, rtol=1e-12, atol=1e-12)
+        assert th == pytest.approx(th_ref, rel=1e-12) and th > 0
 
 
 def test_controller_margins_equal_support_from_scratch_for_learned_halfwidths():
@@ -264,8 +266,7 @@ def test_forced_failures_exercise_each_fallback():
     x = A @ X0 + B @ res.u
     prev = ctrl.step(x, np.zeros(1))  # optimal, plan stored
     assert prev.status == StepStatus.OPTIMAL
-    plan_X = ctrl._plan_unscaled()[0]
-    plan_U = ctrl._plan_unscaled()[1]
+    plan_X, plan_U = ctrl.stored_plan()[:2]
     x = A @ x + B @ prev.u + np.array([0.05, -0.05])
     for kind in ("infeasible", "max_iter", "non_finite"):
         ctrl.force_failure(kind)
@@ -416,7 +417,7 @@ def test_validation_errors_name_the_argument():
 
 def test_public_osqp_api_path_gives_the_same_result():
     fast, slow = _ctrl(), _ctrl(fast_api=False)
-    assert fast._fast is not None and slow._fast is None
+    assert fast.qp.solver.uses_fast_api and not slow.qp.solver.uses_fast_api
     rng = np.random.default_rng(7)
     x = X0.copy()
     for _ in range(15):
@@ -429,7 +430,8 @@ def test_public_osqp_api_path_gives_the_same_result():
 def test_non_centred_W_shifts_the_tube_and_keeps_constraints():
     dist = BoxDisturbance([0.05, 0.05], w1_centre=[0.03, 0.04])
     ctrl = TubeMPC(MODEL, Constraints(X_SET, U_SET), dist, N=9, Q=Q, R=R)
-    np.testing.assert_allclose(ctrl.c_S, np.linalg.solve(np.eye(2) - ctrl.A_K, [0.03, 0.04]))
+    c_S = np.linalg.solve(np.eye(2) - ctrl.A_K, [0.03, 0.04])
+    np.testing.assert_allclose(ctrl.design.c_S, c_S)
     rng = np.random.default_rng(8)
     x, viol = X0.copy(), 0
     for _ in range(80):

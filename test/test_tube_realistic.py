@@ -58,11 +58,11 @@ def test_design_numbers(setup):
     assert 10 <= rep.s <= 40 and 0 < rep.alpha < 1e-2
     assert rep.epsilon_rel <= 1e-3
     # tube cross-section: about +-100 V on the voltages, +-170 A on the currents
-    hull = ctrl.mrpi.zonotope(ctrl._hw_ref).interval_hull().hi
+    hull = ctrl.mrpi.zonotope(ctrl.design.hw_ref).interval_hull().hi
     assert 80 < hull[0] < 120 and 140 < hull[2] < 200
     Xb, Ub = ctrl.tightened_sets()
     assert Xb.contains(steady_state(NOM, VREF, IO)[0])
-    assert ctrl.qp_size[0] == 6 * 6 + 2 * 5 + ctrl.n_aux
+    assert ctrl.qp_size[0] == 6 * 6 + 2 * 5 + ctrl.qp.n_aux
 
 
 def test_closed_loop_with_true_perturbed_plants(setup):

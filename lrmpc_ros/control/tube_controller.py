@@ -307,10 +307,10 @@ class MicrogridTubeController:
                 for i, name in enumerate(STATE_ROWS)
                 if i < len(res.margins_x)
             }
-            if self.mpc.tube
+            if self.mpc.design.tube
             else {}
         )
-        if self.mpc.tube and len(res.margins_u):
+        if self.mpc.design.tube and len(res.margins_u):
             margins["u"] = float(np.max(res.margins_u))
         extra = {
             "gp_used": float(used_gp),
@@ -318,7 +318,7 @@ class MicrogridTubeController:
             "w1_halfwidth_q": float(halfwidths[1]) if halfwidths is not None else math.nan,
             "r_corr_d": float(self._r_corr[0]),
             "r_corr_q": float(self._r_corr[1]),
-            "qp_solve_us": float(res.solve_time_us),
+            "qp_time_us": float(res.qp_time_us),
         }
         del p
         return ControllerOutput(

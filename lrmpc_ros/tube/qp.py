@@ -1,0 +1,447 @@
+"""Eq. (OptimFinal) as a sparse QP on OSQP, re-tightened every step by one mat-vec.
+
+Decision variables (scaled, x = diag(s_x) x^, u = diag(s_u) u^; mu scaled by its design
+bound): z = [x~_0..x~_N, u~_0..u~_{N-1}, mu]. The problem solved every step:
+
+    min  sum_{k<N} ||x~_k - x_r,k||_Q^2 + ||u~_k - u_r,k||_R^2 + ||x~_N - x_r,N||_P^2
+    s.t. x~_{k+1} = A x~_k + B u~_k + E w_bar_k                (nominal model + feed-forward)
+         x_t - x~_0 - c_S = G mu,  |mu| <= L hw + offset       (x_t - x~_0 in Omega_0)
+         x~_k in X (-) S,  u~_k in U (-) K S                   (eq. (constraints))
+         D (x~_N - x_r,N) <= theta                             (X_f = theta O, Lemma 1)
+
+The cost is normalised by its largest diagonal entry, plus ``aux_regularisation``
+||mu^||^2 (a tie-breaker: mu has no cost and a non-unique decomposition). ``cost='paper'``
+drops u_r,k (the literal ||u~_k||_R^2). The steady states (x_r,k, u_r,k) follow from r
+and w_bar_k (k = N: w_bar_{N-1}).
+
+P and A are fixed. Everything that changes (the bounds l, u and the linear cost q) is an
+affine function of the step data d (step_data.py), tabulated once as ``y = y0 + M_y d``
+by probing the readable :meth:`TubeQP.vectors`; y also carries the margins M hw of the
+re-tightening and the references. The terminal scale theta = min_i b_i(t) / h_O(H_i) is
+the only non-linear piece. A step: :meth:`TubeQP.update` (mat-vec, theta), then
+:meth:`TubeQP.solve` (OSQP from the warm start) -> :class:`QPSolution`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from lrmpc_ros.tube.design import TubeDesign
+from lrmpc_ros.tube.options import TubeMPCOptions
+from lrmpc_ros.tube.osqp_solver import INFINITY, OSQPSolver
+from lrmpc_ros.tube.step_data import StepData
+
+__all__ = ["FORCEABLE", "PlanLayout", "QPSolution", "TubeQP"]
+
+#: kinds of forced failure (tests of the fallbacks), see :meth:`TubeQP.force_failure`
+FORCEABLE = ("infeasible", "max_iter", "non_finite", "no_candidate")
+
+
+@dataclass(frozen=True)
+class PlanLayout:
+    """Where x~_k, u~_k sit in z and x_r,k, u_r,k in the references, and their scaling."""
+
+    N: int
+    n: int
+    m: int
+    n_z: int
+    sx: np.ndarray
+    su: np.ndarray
+
+    def unscale(self, z):
+        """(X (N+1, n), U (N, m)) of the solution z in original units."""
+        N, n, m = self.N, self.n, self.m
+        nX = n * (N + 1)
+        X = z[:nX].reshape(N + 1, n) * self.sx
+        U = z[nX : nX + m * N].reshape(N, m) * self.su
+        return X, U
+
+    def terminal_reference(self, zref):
+        """(x_r,N, u_r,N) of the references zref in original units."""
+        N, n, m = self.N, self.n, self.m
+        nX = n * (N + 1)
+        return zref[N * n : nX] * self.sx, zref[nX + (N - 1) * m :] * self.su
+
+    def scale(self, X, U) -> np.ndarray:
+        """z of a plan (X, U) in original units, mu = 0 (a warm start)."""
+        nX, nU = self.n * (self.N + 1), self.m * self.N
+        z = np.zeros(self.n_z)
+        z[:nX] = (X / self.sx).ravel()
+        z[nX : nX + nU] = (U / self.su).ravel()
+        return z
+
+
+@dataclass(slots=True)
+class QPSolution:
+    """One solve of eq. (OptimFinal).
+
+    accepted: the plan may be applied (still check that the input is finite). status:
+    the solver's status name, or ``forced:<kind>``; forced: that kind or None.
+    iterations, qp_time_us: the solver's. x_nom_0, u_nom_0: x~*_0, u~*_0 (None unless
+    accepted); objective: the cost of eq. (OptimFinal) (nan unless accepted).
+    """
+
+    accepted: bool
+    status: str
+    forced: str | None
+    iterations: int
+    qp_time_us: float
+    x_nom_0: np.ndarray | None
+    u_nom_0: np.ndarray | None
+    objective: float
+    z: np.ndarray
+    zref: np.ndarray
+    layout: PlanLayout
+
+    def plan(self):
+        """(X, U, x_r,N, u_r,N) of this solution in original units."""
+        return (*self.layout.unscale(self.z), *self.layout.terminal_reference(self.zref))
+
+
+class TubeQP:
+    """The sparse QP of a :class:`TubeDesign` with its OSQP solver (module docstring).
+
+    ``update(d)`` re-tightens for the step data d, ``solve()`` returns a
+    :class:`QPSolution`; ``warm_start`` / ``cold_start`` prepare the next solve.
+    """
+
+    def __init__(self, design: TubeDesign, data: StepData, options: TubeMPCOptions):
+        self._design = design
+        self._paper_cost = options.cost == "paper"
+        self._scale_cost()
+        self._scale_references()
+        self._scale_initial_set()
+        self._build_constraint_matrix()
+        self._build_cost_matrix(options.aux_regularisation)
+        self.layout = PlanLayout(design.N, design.n, design.m, self._nz, design.sx, design.su)
+        self._tabulate(data)
+        y0, ys = self._y0, self._ys
+        self.solver = OSQPSolver(
+            self.P,
+            y0[ys["q"]].copy(),
+            self.A,
+            np.minimum(y0[ys["l"]], y0[ys["u"]]),
+            np.maximum(y0[ys["l"]], y0[ys["u"]]),
+            options,
+            prim_res_ok=0.25 * design.tightening.backoff,
+        )
+        self._forced: list[str] = []
+        self._y = y0.copy()
+        self.theta = math.nan
+
+    # ------------------------------------------------------------------ set-up
+    def _scale_cost(self) -> None:
+        """Q^, R^, P^ in scaled coordinates, normalised by c = 1 / (largest diagonal)."""
+        ds = self._design
+        sx, su = ds.sx, ds.su
+        self._Qh = ds.Q * np.outer(sx, sx)
+        self._Rh = ds.R * np.outer(su, su)
+        self._Ph = ds.P * np.outer(sx, sx)
+        cscale = 1.0 / max(np.abs(np.diag(self._Qh)).max(), np.abs(np.diag(self._Rh)).max(), 1e-300)
+        self._cscale = cscale
+        # linear cost q = -2 c [Q^ x^_r,k ; P^ x^_r,N ; R^ u^_r,k]
+        self._Qq, self._Rq, self._Pq = (
+            -2 * cscale * self._Qh,
+            -2 * cscale * self._Rh,
+            -2 * cscale * self._Ph,
+        )
+
+    def _scale_references(self) -> None:
+        """The steady-state maps and E^ in scaled coordinates (transposed for W @ ...)."""
+        ds = self._design
+        sx, su = ds.sx, ds.su
+        self._GxrH = ds.Gxr / sx[:, None]
+        self._GxwHT = (ds.Gxw / sx[:, None]).T.copy()
+        self._GurH = ds.Gur / su[:, None]
+        self._GuwHT = (ds.Guw / su[:, None]).T.copy()
+        self._EhT = ds.scaled.E.T.copy()
+
+    def _scale_initial_set(self) -> None:
+        """mu^ = mu / (L hw_ref + offset): the aux variables' bounds are about 1."""
+        ds = self._design
+        init = ds.initial_set
+        smu = init.L @ ds.hw_ref + init.offset
+        smu = np.where(smu > 0, smu, 1.0)
+        self._Gmuh = init.G * smu[None, :] / ds.sx[:, None]
+        self._Lmun = init.L / smu[:, None]
+        self._mu_offn = init.offset / smu
+
+    @property
+    def n_aux(self) -> int:
+        """Number of auxiliary variables mu of the initial constraint."""
+        return self._Gmuh.shape[1]
+
+    def _build_constraint_matrix(self) -> None:
+        """A of the QP and its row blocks (dyn, init, mu, x, u, term)."""
+        ds = self._design
+        N, n, m = ds.N, ds.n, ds.m
+        nmu = self.n_aux
+        nX, nU = n * (N + 1), m * N
+        self._nX, self._nU, self._nz = nX, nU, nX + nU + nmu
+        blocks = []
+        self._rows: dict[str, slice] = {}
+
+        def add(name, mat):
+            start = sum(b.shape[0] for b in blocks)
+            blocks.append(mat)
+            self._rows[name] = slice(start, start + mat.shape[0])
+
+        Ah, Bh = ds.scaled.A, ds.scaled.B
+        Sx_next = sp.hstack([sp.csr_matrix((nX - n, n)), sp.identity(nX - n)])
+        Sx_cur = sp.hstack([sp.identity(nX - n), sp.csr_matrix((nX - n, n))])
+        add(  # x^_{k+1} - A^ x^_k - B^ u^_k = E^ w_bar_k
+            "dyn",
+            sp.hstack(
+                [
+                    Sx_next - sp.kron(sp.identity(N), Ah) @ Sx_cur,
+                    -sp.kron(sp.identity(N), Bh),
+                    sp.csr_matrix((N * n, nmu)),
+                ]
+            ),
+        )
+        I_n = sp.identity(n, format="csr")
+        add("init", sp.hstack([I_n, sp.csr_matrix((n, nX - n + nU)), sp.csr_matrix(self._Gmuh)]))
+        if nmu:
+            add("mu", sp.hstack([sp.csr_matrix((nmu, nX + nU)), sp.identity(nmu)]))
+        tg = ds.tightening
+        rx, ru = tg.n_rows_x, tg.n_rows_u
+        if rx:
+            kron_x = sp.kron(sp.identity(N + 1), tg.F_x)
+            add("x", sp.hstack([kron_x, sp.csr_matrix((rx * (N + 1), nU + nmu))]))
+        if ru:
+            kron_u = sp.kron(sp.identity(N), tg.F_u)
+            add(
+                "u",
+                sp.hstack([sp.csr_matrix((ru * N, nX)), kron_u, sp.csr_matrix((ru * N, nmu))]),
+            )
+        self._D_term = None
+        if ds.terminal_mode != "none":
+            D = ds.terminal.D if ds.terminal_mode == "polytope" else np.eye(n)
+            nf = D.shape[0]
+            add(
+                "term",
+                sp.hstack(
+                    [sp.csr_matrix((nf, n * N)), sp.csr_matrix(D), sp.csr_matrix((nf, nU + nmu))]
+                ),
+            )
+            self._D_term = D
+        self.A = sp.vstack(blocks, format="csc")
+        self._n_rows = self.A.shape[0]
+
+    def _build_cost_matrix(self, aux_regularisation: float) -> None:
+        """P of the QP (upper triangle): 2 c blockdiag(Q^.., P^, R^.., aux I / (2 c))."""
+        N = self._design.N
+        c2 = 2 * self._cscale
+        P = (
+            sp.block_diag(
+                [
+                    sp.kron(sp.identity(N), self._Qh),
+                    self._Ph,
+                    sp.kron(sp.identity(N), self._Rh),
+                    aux_regularisation * sp.identity(self.n_aux) / c2,
+                ],
+                format="csc",
+            )
+            * c2
+        )
+        self.P = sp.triu(P, format="csc")
+
+    def _tabulate(self, data: StepData) -> None:
+        """y0, M_y of y = y0 + M_y d by probing :meth:`_vectors` at d = 0 and d = e_j."""
+        d0 = np.zeros(data.size)
+        y0 = self._vectors(*data.split(d0))
+        M = np.empty((y0.shape[0], data.size))
+        for j in range(data.size):
+            dj = d0.copy()
+            dj[j] = 1.0
+            M[:, j] = self._vectors(*data.split(dj)) - y0
+        M[np.abs(y0) >= 0.5 * INFINITY] = 0.0  # no bound: a constant row
+        M[np.abs(M) < 1e-14 * max(1.0, np.abs(M).max())] = 0.0
+        self._y0, self._My = y0, M
+        ds = self._design
+        nr, nz = self._n_rows, self._nz
+        nb = ds.terminal.h.shape[0] if ds.terminal is not None else 0
+        sizes = (
+            ("l", nr),
+            ("u", nr),
+            ("q", nz),
+            ("b", nb),
+            ("zref", self._nX + self._nU),
+            ("mx", ds.tightening.n_rows_x),
+            ("mu", ds.tightening.n_rows_u),
+        )
+        ys, start = {}, 0
+        for name, size in sizes:
+            ys[name] = slice(start, start + size)
+            start += size
+        if ds.terminal is not None:
+            t = self._rows["term"]
+            ys["term_u"] = slice(ys["u"].start + t.start, ys["u"].start + t.stop)
+        self._ys = ys
+
+    # ------------------------------------------------------------------ per-step data
+    def _vectors(self, x, r, W, h1) -> np.ndarray:
+        """y = [l; u; q; b; z_ref; margins_x; margins_u] for the data, without theta.
+
+        The readable definition of the per-step QP data; :meth:`_tabulate` turns it into
+        y0 + M_y d. b: the terminal slack b(t); z_ref: [x^_r,0..x^_r,N, u^_r,0..u^_r,N-1].
+        """
+        ds = self._design
+        N, n, q = ds.N, ds.n, ds.q
+        tg, rows = ds.tightening, self._rows
+        hw = ds.hw_ref.copy()
+        hw[:q] = h1
+        lo = np.zeros(self._n_rows)
+        up = np.zeros(self._n_rows)
+        qv = np.zeros(self._nz)
+        mx = tg.M_x @ hw
+        mu = tg.M_u @ hw
+        # steady-state references (scaled): x_r,k, u_r,k from r and w_bar_k (k = N: w_bar_{N-1})
+        Xr = np.empty((N + 1, n))
+        Xr[:N] = W @ self._GxwHT + self._GxrH @ r
+        Xr[N] = Xr[N - 1]
+        Ur = W @ self._GuwHT + self._GurH @ r
+        dyn = (W @ self._EhT).ravel()
+        lo[rows["dyn"]] = dyn
+        up[rows["dyn"]] = dyn
+        xh = x / ds.sx
+        if ds.initial_set.mode == "measured":  # x~_0 = x_t
+            lo[rows["init"]] = xh
+            up[rows["init"]] = xh
+        else:
+            rhs = xh - ds.c_S / ds.sx
+            lo[rows["init"]] = rhs
+            up[rows["init"]] = rhs
+            if self.n_aux:
+                bm = self._Lmun @ hw + self._mu_offn
+                lo[rows["mu"]] = -bm
+                up[rows["mu"]] = bm
+        if tg.n_rows_x:
+            ub = np.tile(tg.hi_x - mx, N + 1)
+            lb = np.tile(tg.lo_x + mx, N + 1)
+            if ds.initial_set.mode == "measured":  # X-bar at k = 0 constrains no decision
+                ub[: tg.n_rows_x] = np.inf
+                lb[: tg.n_rows_x] = -np.inf
+            up[rows["x"]] = ub
+            lo[rows["x"]] = lb
+        if tg.n_rows_u:
+            up[rows["u"]] = np.tile(tg.hi_u - mu, N)
+            lo[rows["u"]] = np.tile(tg.lo_u + mu, N)
+        b = np.zeros(0)
+        if ds.terminal is not None:
+            b = ds.terminal_slack(Xr[N], Ur[N - 1], hw)
+            up[rows["term"]] = self._D_term @ Xr[N]  # + theta, added by update()
+            lo[rows["term"]] = -np.inf
+        elif self._D_term is not None:  # x~_N = x_r,N
+            up[rows["term"]] = Xr[N]
+            lo[rows["term"]] = Xr[N]
+        np.clip(lo, -INFINITY, INFINITY, out=lo)
+        np.clip(up, -INFINITY, INFINITY, out=up)
+        qx = np.vstack([Xr[:N] @ self._Qq, Xr[N] @ self._Pq])
+        qu = np.zeros_like(Ur) if self._paper_cost else Ur @ self._Rq
+        qv[: self._nX] = qx.ravel()
+        qv[self._nX : self._nX + self._nU] = qu.ravel()
+        zref = np.concatenate([Xr.ravel(), Ur.ravel()])
+        margins = (tg.margin_map_x @ hw, tg.margin_map_u @ hw)
+        return np.concatenate([lo, up, qv, b, zref, *margins])
+
+    def vectors(self, x, r, W, h1):
+        """(q, l, u, theta) of the QP for validated data, by the readable path."""
+        y, ys = self._vectors(x, r, W, h1), self._ys
+        theta = math.nan
+        if self._design.terminal is not None:
+            theta = self._design.terminal.theta(y[ys["b"]])
+            y[ys["term_u"]] += theta
+        return y[ys["q"]], y[ys["l"]], y[ys["u"]], theta
+
+    def update(self, d: np.ndarray) -> None:
+        """Re-tighten for the step data d: y = y0 + M_y d, then theta (one mat-vec)."""
+        y = self._My @ d
+        y += self._y0
+        ys = self._ys
+        theta = math.nan
+        terminal = self._design.terminal
+        if terminal is not None:
+            b = y[ys["b"]] * terminal.inv_h
+            theta = max(0.0, float(b.min()))
+            y[ys["term_u"]] += theta
+        self._y, self.theta = y, theta
+
+    def current_vectors(self):
+        """(q, l, u, theta) of the last :meth:`update`."""
+        ys = self._ys
+        return self._y[ys["q"]], self._y[ys["l"]], self._y[ys["u"]], self.theta
+
+    def margins(self):
+        """(margins_x, margins_u) of the last update: h_S(F_i), h_S(K^T G_i) (original
+        units; rows are further shifted by F c_S for a non-centred W)."""
+        return self._y[self._ys["mx"]], self._y[self._ys["mu"]]
+
+    def stage_reference(self):
+        """(x_r,0, u_r,0) of the last update in original units."""
+        ds, zref = self._design, self._y[self._ys["zref"]]
+        return zref[: ds.n] * ds.sx, zref[self._nX : self._nX + ds.m] * ds.su
+
+    # ------------------------------------------------------------------ solve
+    def solve(self) -> QPSolution:
+        """Solve with the vectors of the last update (and apply a forced failure)."""
+        y, ys = self._y, self._ys
+        qv = y[ys["q"]]
+        res = self.solver.solve(qv, y[ys["l"]], y[ys["u"]])
+        accepted, status, z, forced = res.accepted, res.status, res.z, None
+        if self._forced:
+            forced = self._forced.pop(0)
+            status = f"forced:{forced}"
+            if forced == "non_finite":
+                z = np.full(self._nz, np.nan)
+            else:
+                accepted = False
+        zref = y[ys["zref"]]
+        x0 = u0 = None
+        objective = math.nan
+        if accepted:
+            ds = self._design
+            x0 = z[: ds.n] * ds.sx
+            u0 = z[self._nX : self._nX + ds.m] * ds.su
+            objective = (res.objective - 0.5 * float(qv[: zref.shape[0]] @ zref)) / self._cscale
+        return QPSolution(
+            accepted=accepted,
+            status=status,
+            forced=forced,
+            iterations=res.iterations,
+            qp_time_us=res.solve_time_us,
+            x_nom_0=x0,
+            u_nom_0=u0,
+            objective=objective,
+            z=z,
+            zref=zref,
+            layout=self.layout,
+        )
+
+    def warm_start(self, X, U) -> None:
+        """Start the next solve from the plan (X, U) (original units)."""
+        self.solver.warm_start(self.layout.scale(X, U))
+
+    def cold_start(self) -> None:
+        """The next solve has no usable warm start (more iterations allowed)."""
+        self.solver.cold_start()
+
+    def force_failure(self, kind: str, times: int = 1) -> None:
+        """Make the next ``times`` solves fail (tests of the fallbacks).
+
+        kind: 'infeasible' (not accepted, as if primal infeasible), 'max_iter' (not
+        accepted, as if stopped at max_iter), 'non_finite' (solution replaced by NaN),
+        'no_candidate' (not accepted; the caller also drops the stored plan).
+        """
+        if kind not in FORCEABLE:
+            raise ValueError(f"kind must be one of {FORCEABLE}, got {kind!r}")
+        self._forced.extend([kind] * int(times))
+
+    @property
+    def size(self):
+        """(variables, constraint rows, nnz(P), nnz(A))."""
+        return self._nz, self._n_rows, self.P.nnz, self.A.nnz
