@@ -4,7 +4,7 @@ A controller sees, at control step k, the (noisy) measured state x_t = [v_d, v_q
 the measured load current i_o, the voltage reference r = [v_d*, v_q*], and optionally the
 GP estimate computed during step k-1 (so the estimator is never on the critical path).
 It returns the inverter-voltage command u_t = [u_d, u_q], which the plant applies after
-the computation delay, plus what it did (status, solve time, tube margins).
+the computation delay, plus what it did (status, step time, tube margins).
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ class ControllerInput:
 class ControllerOutput:
     u: np.ndarray  # command [u_d, u_q] [V], finite, inside the input set
     status: str = OPTIMAL
-    solve_time_us: float = 0.0  # wall time of the whole step
+    step_time_us: float = 0.0  # wall time of the whole step [us]
     qp_iterations: int = 0
     margins: dict[str, float] = field(default_factory=dict)  # tightening per constraint
     extra: dict[str, float] = field(default_factory=dict)

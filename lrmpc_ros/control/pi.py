@@ -130,6 +130,6 @@ class PIController:
         return ControllerOutput(
             u=u,
             status=OPTIMAL,
-            solve_time_us=(time.perf_counter() - t0) * 1e6,
+            step_time_us=(time.perf_counter() - t0) * 1e6,
             extra={"saturated": float(u_sat or i_sat)},
         )

@@ -23,7 +23,7 @@ def controller_row(k: int, t: float, meas, r, out, est_used) -> dict[str, Any]:
         "r": r,
         "u": out.u,
         "status": status_code(out.status),
-        "solve_time_us": out.solve_time_us,
+        "solve_time_us": out.step_time_us,
         "qp_iterations": out.qp_iterations,
         "missed": 0.0,
     }

@@ -324,7 +324,7 @@ class MicrogridTubeController:
         return ControllerOutput(
             u=u,
             status=_STATUS[res.status.value],
-            solve_time_us=(time.perf_counter() - t0) * 1e6,
+            step_time_us=(time.perf_counter() - t0) * 1e6,
             qp_iterations=int(res.iterations),
             margins=margins,
             extra=extra,

@@ -336,7 +336,7 @@ class LrmpcNode(Node):
         fallback = bool(getattr(out, "fallback", False))
         self.counts["fallbacks"] += fallback
         self.counts["solver_failures"] += out.status == "ancillary"  # no QP, no candidate
-        self._last = {"status": out.status, "solve_time_us": float(out.solve_time_us)}
+        self._last = {"status": out.status, "solve_time_us": float(out.step_time_us)}
         row = controller_row(k, m.t, m, r, out, est)
         if self.wait_for_reference:  # as run_inprocess_network records it
             row.update(
