@@ -29,7 +29,7 @@ def make_controller(kind: str, params, settings: Mapping[str, Any]) -> Controlle
         raise ValueError(f"controller must be one of {CONTROLLERS}, got {kind!r}")
     if kind == "pi":
         return PIController(params, PIConfig.from_dict(_sub(settings, "pi")))
-    cfg = TubeControllerConfig.from_settings(kind, settings)
+    cfg = TubeControllerConfig.from_settings(settings)
     return MicrogridTubeController(kind, params, cfg)
 
 

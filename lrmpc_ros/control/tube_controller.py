@@ -53,7 +53,6 @@ from typing import Any
 import numpy as np
 
 from lrmpc_ros.common.dg import DGParameters
-from lrmpc_ros.common.status import ANCILLARY, CANDIDATE, OPTIMAL
 from lrmpc_ros.control.base import (
     ControllerInput,
     ControllerOutput,
@@ -64,14 +63,12 @@ from lrmpc_ros.tube import (
     Box,
     BoxDisturbance,
     Constraints,
-    LTIModel,
     Polytope,
     TubeMPC,
     TubeMPCOptions,
 )
 
 KINDS = ("mpc", "rmpc", "lrmpc")
-_STATUS = {"optimal": OPTIMAL, "candidate": CANDIDATE, "ancillary": ANCILLARY}
 STATE_ROWS = ("v_d", "v_q", "i_fd", "i_fq")
 
 
@@ -139,9 +136,8 @@ class TubeControllerConfig:
             raise ValueError("mpc.reference_integral_gain must be in [0, 1)")
 
     @classmethod
-    def from_settings(cls, kind: str, settings: Mapping[str, Any]) -> TubeControllerConfig:
+    def from_settings(cls, settings: Mapping[str, Any]) -> TubeControllerConfig:
         """From the lrmpc node's flat parameters: keys ``mpc.<field>``."""
-        del kind
         prefix = "mpc."
         known = {f.name: f for f in fields(cls)}
         values: dict[str, Any] = {}
@@ -171,7 +167,17 @@ def input_polygon(u_max: float, sides: int) -> Polytope:
 
 
 def parametric_envelope_bound(p: DGParameters, cfg: TubeControllerConfig) -> np.ndarray:
-    """L_2 per state of w_2 = dA z + dB u + dE w over the operating envelope (module doc)."""
+    """L_2: per state, the largest |w_2| = |dA z + dB u + dE i_o| over the envelope.
+
+    w_2 is the one-step prediction error of the nominal delay-augmented model against a
+    filter with R_f, L_f, C_f off by up to dR_rel, dL_rel, dC_rel (every point of the
+    3 x 3 x 3 grid of the parameter box: the ZOH matrices are not affine in them). z, u
+    range over the operating envelope of the module docstring: the steady states
+    (x_r, u_r) of every reference within ``w2_reference_band_pu`` of (v_peak, 0) and
+    load current within ``w2_load_current_pu`` of i_peak, plus deviations of
+    ``w2_dv_pu``, ``w2_di_pu``, ``w2_du_pu``. The maximum of a linear function over these
+    boxes is exact (centre plus absolute spread).
+    """
     nom = delay_augmented_model(p.R_f, p.L_f, p.C_f, p.omega_0, p.T_s, p.delay)
     Gxy, Gxw, Guy, Guw = steady_state_operator(nom)
     r_c = np.array([p.v_peak, 0.0])
@@ -191,7 +197,7 @@ def parametric_envelope_bound(p: DGParameters, cfg: TubeControllerConfig) -> np.
         C = p.C_f * (1 + sC * cfg.dC_rel)
         m = delay_augmented_model(R, L, C, p.omega_0, p.T_s, p.delay)
         dA, dB, dE = m.A - nom.A, m.B - nom.B, m.E - nom.E
-        # x = Gxy r + Gxw w + dx, u = Guy r + Guw w + du  (steady state plus deviation)
+        # z = Gxy r + Gxw w + dz, u = Guy r + Guw w + du  (steady state plus deviation)
         c_r = dA @ Gxy + dB @ Guy  # coefficient of r
         c_w = dA @ Gxw + dB @ Guw + dE  # coefficient of w
         centre = c_r @ r_c
@@ -200,33 +206,41 @@ def parametric_envelope_bound(p: DGParameters, cfg: TubeControllerConfig) -> np.
     return L2
 
 
+def state_box(p: DGParameters, cfg: TubeControllerConfig) -> Box:
+    """X: |v_d|, |v_q| <= v_max_pu v_peak, |i_fd|, |i_fq| <= i_max_pu i_peak; u(k-1) free."""
+    v_lim = cfg.v_max_pu * p.v_peak
+    i_lim = cfg.i_max_pu * p.i_peak
+    return Box(
+        np.array([-v_lim, -v_lim, -i_lim, -i_lim, -np.inf, -np.inf]),
+        np.array([v_lim, v_lim, i_lim, i_lim, np.inf, np.inf]),
+    )
+
+
 class MicrogridTubeController:
-    """mpc / rmpc / lrmpc for one DG; ``step(ControllerInput) -> ControllerOutput``."""
+    """mpc / rmpc / lrmpc for one DG; ``step(ControllerInput) -> ControllerOutput``.
+
+    ``mpc`` is the :class:`TubeMPC` on the delay-augmented nominal model with the state
+    box X, the input polygon U and, for rmpc / lrmpc, W = E W_1 (+) W_2 (W_1 the
+    worst-case box of ``rmpc_w1_halfwidth_a``, W_2 bounded by :attr:`L2`).
+    """
 
     def __init__(self, kind: str, params: DGParameters, config: TubeControllerConfig | None = None):
         if kind not in KINDS:
             raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
-        self.kind = self.name = kind
-        self.params = p = params
+        self.name = kind
+        self.params = params
         self.config = cfg = config or TubeControllerConfig()
-        self.model = m = delay_augmented_model(p.R_f, p.L_f, p.C_f, p.omega_0, p.T_s, p.delay)
-        self.N = N = int(cfg.horizon)
-        v_lim = cfg.v_max_pu * p.v_peak
-        i_lim = cfg.i_max_pu * p.i_peak
-        x_box = Box(
-            np.array([-v_lim, -v_lim, -i_lim, -i_lim, -np.inf, -np.inf]),
-            np.array([v_lim, v_lim, i_lim, i_lim, np.inf, np.inf]),
+        self.N = int(cfg.horizon)
+        self.model = delay_augmented_model(
+            params.R_f, params.L_f, params.C_f, params.omega_0, params.T_s, params.delay
         )
-        self.u_set = input_polygon(p.u_max, int(cfg.u_polygon_sides))
-        self.L2 = parametric_envelope_bound(p, cfg)
-        if kind == "mpc":
-            disturbance = None
-        else:
-            hw = cfg.rmpc_w1_halfwidth_a
-            disturbance = BoxDisturbance(w1_halfwidths=np.full(2, hw), L2=self.L2)
-        Q = np.diag([cfg.q_v] * 2 + [cfg.q_i] * 2 + [cfg.q_u_prev] * 2)
-        R = np.eye(2) * cfg.r_u
-        opts = TubeMPCOptions(
+        self.u_set = input_polygon(params.u_max, int(cfg.u_polygon_sides))
+        self.L2 = parametric_envelope_bound(params, cfg)
+        disturbance = None
+        if kind != "mpc":
+            w1 = np.full(2, cfg.rmpc_w1_halfwidth_a)
+            disturbance = BoxDisturbance(w1_halfwidths=w1, L2=self.L2)
+        options = TubeMPCOptions(
             tube=kind != "mpc",
             initial_constraint=cfg.initial_constraint,
             terminal=cfg.terminal,
@@ -236,13 +250,13 @@ class MicrogridTubeController:
             eps_rel=cfg.eps,
         )
         self.mpc = TubeMPC(
-            LTIModel(m.A, m.B, m.E, m.C),
-            Constraints(x=x_box, u=self.u_set),
+            self.model,
+            Constraints(x=state_box(params, cfg), u=self.u_set),
             disturbance,
-            N=N,
-            Q=Q,
-            R=R,
-            options=opts,
+            N=self.N,
+            Q=np.diag([cfg.q_v] * 2 + [cfg.q_i] * 2 + [cfg.q_u_prev] * 2),
+            R=np.eye(2) * cfg.r_u,
+            options=options,
         )
         self.reset()
 
@@ -253,12 +267,13 @@ class MicrogridTubeController:
 
     # -- disturbance mean and learned half-widths ---------------------------------------
     def _sample_predictions(self, i_o: np.ndarray, estimate) -> tuple[np.ndarray, bool]:
-        """p_0..p_N: predicted load current at the sample instants k..k+N [A]."""
+        """p_0..p_N: predicted load current at the sample instants k..k+N [A], and
+        whether they are the GP's (lrmpc with a valid estimate) or the held i_o(k)."""
         N = self.N
         p = np.empty((N + 1, 2))
         p[0] = i_o
         use_gp = (
-            self.kind == "lrmpc"
+            self.name == "lrmpc"
             and estimate is not None
             and estimate.valid
             and estimate.mean.shape[0] >= N + 1
@@ -278,9 +293,15 @@ class MicrogridTubeController:
         # subset of the same design envelope), nor smaller than the floor.
         return np.clip(radius + dmu, c.lrmpc_w1_floor_a, c.rmpc_w1_halfwidth_a)
 
+    def _reference(self, r: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """r_eff = r + g sum_j (r - v(j)): the slow integral correction (module docstring)."""
+        gain = self.config.reference_integral_gain
+        if gain > 0:
+            self._r_corr = self._r_corr + gain * (r - v)
+        return r + self._r_corr
+
     def step(self, inp: ControllerInput) -> ControllerOutput:
         t0 = time.perf_counter()
-        p = self.params
         x = check_finite_vector("x", inp.x, 4)
         i_o = check_finite_vector("i_o", inp.i_o, 2)
         r = check_finite_vector("r", inp.r, 2)
@@ -288,30 +309,13 @@ class MicrogridTubeController:
             _, u0 = self.mpc.steady_state(r, i_o)
             self._u_prev = np.asarray(u0, dtype=float)
         z = np.concatenate([x, self._u_prev])
-        gain = self.config.reference_integral_gain
-        if gain > 0:  # slow integral correction of the reference (offset-free under dL, dC)
-            self._r_corr = self._r_corr + gain * (r - x[:2])
-        r_eff = r + self._r_corr
-
+        r_eff = self._reference(r, x[:2])
         p_s, used_gp = self._sample_predictions(i_o, inp.estimate)
-        w_seq = 0.5 * (p_s[:-1] + p_s[1:])
-        halfwidths = None
-        if self.kind == "lrmpc" and used_gp:
-            halfwidths = self._learned_halfwidths(inp.estimate)
+        w_seq = 0.5 * (p_s[:-1] + p_s[1:])  # mean over each interval (trapezoid)
+        halfwidths = self._learned_halfwidths(inp.estimate) if used_gp else None
         res = self.mpc.step(z, r_eff, w_seq, halfwidths)
         u = np.asarray(res.u, dtype=float)
         self._u_prev = u
-        margins = (
-            {
-                name: float(res.margins_x[i])
-                for i, name in enumerate(STATE_ROWS)
-                if i < len(res.margins_x)
-            }
-            if self.mpc.design.tube
-            else {}
-        )
-        if self.mpc.design.tube and len(res.margins_u):
-            margins["u"] = float(np.max(res.margins_u))
         extra = {
             "gp_used": float(used_gp),
             "w1_halfwidth_d": float(halfwidths[0]) if halfwidths is not None else math.nan,
@@ -320,12 +324,21 @@ class MicrogridTubeController:
             "r_corr_q": float(self._r_corr[1]),
             "qp_time_us": float(res.qp_time_us),
         }
-        del p
         return ControllerOutput(
             u=u,
-            status=_STATUS[res.status.value],
+            status=res.status.value,
             step_time_us=(time.perf_counter() - t0) * 1e6,
             qp_iterations=int(res.iterations),
-            margins=margins,
+            margins=self._margins(res),
             extra=extra,
         )
+
+    def _margins(self, res) -> dict[str, float]:
+        """Tightening per state row (v_d, v_q, i_fd, i_fq) and the largest of the input
+        rows, original units; empty without a tube."""
+        if not self.mpc.design.tube:
+            return {}
+        margins = {name: float(v) for name, v in zip(STATE_ROWS, res.margins_x, strict=True)}
+        if len(res.margins_u):
+            margins["u"] = float(np.max(res.margins_u))
+        return margins
