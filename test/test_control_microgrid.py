@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from reference.helpers import scenario
 
 from lrmpc_ros.apps.orchestrator.inprocess import run_inprocess
 from lrmpc_ros.apps.orchestrator.settings import build_dg_stack, default_settings
@@ -24,6 +25,7 @@ from lrmpc_ros.control.tube_controller import (
     TubeControllerConfig,
     parametric_envelope_bound,
 )
+from lrmpc_ros.model import delay_augmented_model, steady_state
 from plant_sim_node.scenario import load_scenario
 
 DATA = Path(__file__).parent / "data"
@@ -93,8 +95,6 @@ def test_offset_free_tracking_under_constant_load(kind):
 def test_parametric_bound_envelope_is_exact_at_a_vertex():
     """L_2 of the operating envelope with zero deviations equals the prediction error of
     the nominal model at the nominal steady state, evaluated on the worst vertex."""
-    from lrmpc_ros.model import delay_augmented_model, steady_state
-
     p = DGParameters()
     cfg = replace(
         TubeControllerConfig(),
@@ -184,6 +184,19 @@ def test_unknown_controller_kind_is_rejected():
 
 
 def test_stack_uses_scenario_reference():
-    sc = load_scenario("single-dg-harmonic")
+    """The stack (and so the run) tracks the scenario's dgs.dg1.reference, which here
+    differs from the default (v_peak, 0)."""
+    ref = [470.0, 12.5]
+    assert ref != [DGParameters().v_peak, 0.0]
+    sc = scenario(
+        [],
+        duration=0.05,
+        dg={"reference": {"v_d": ref[0], "v_q": ref[1]}},
+        metrics={"thd_window": [0.0, 0.05]},
+    )
     st = build_dg_stack("pi", sc, "dg1", {})
-    np.testing.assert_allclose(st.reference(0.0), [DGParameters().v_peak, 0.0])
+    np.testing.assert_array_equal(st.reference(0.0), ref)
+    rec, _ = run_inprocess(sc, "pi", 0, None, progress=False)
+    d = rec.dgs["dg1"]
+    assert (d["r"] == ref).all()
+    assert np.abs(d["x_true"][-40:, :2].mean(axis=0) - ref).max() < 1.0  # and tracks it
