@@ -166,6 +166,9 @@ def test_controller_margins_equal_support_from_scratch_for_learned_halfwidths():
         S = ctrl.mrpi.zonotope(np.concatenate([h1, [0.0, 0.0]]))
         np.testing.assert_allclose(res.margins_x, S.support(np.array([[0.0, 1.0]])), rtol=1e-12)
         np.testing.assert_allclose(res.margins_u, S.support(ctrl.K), rtol=1e-12)
+        mx, mu = ctrl.design.margins(h1)  # the design's map, without the QP
+        np.testing.assert_allclose(mx, res.margins_x, rtol=1e-12)
+        np.testing.assert_allclose(mu, res.margins_u, rtol=1e-12)
 
 
 def _run(ctrl, x0, steps, rng, mode, r=None, h1=None, w_fn=None):

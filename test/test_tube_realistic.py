@@ -54,7 +54,8 @@ def test_design_numbers(setup):
     ctrl, _, L2 = setup
     assert (L2[4:] == 0).all() and (L2[:4] > 10).all() and (L2[:4] < 20).all()
     rep = ctrl.mrpi.report
-    assert np.max(np.abs(np.linalg.eigvals(ctrl.A_K))) < 0.7
+    rho = np.max(np.abs(np.linalg.eigvals(ctrl.A_K)))
+    assert rho < 0.7 and ctrl.design.spectral_radius == pytest.approx(rho, rel=1e-12)
     assert 10 <= rep.s <= 40 and 0 < rep.alpha < 1e-2
     assert rep.epsilon_rel <= 1e-3
     # tube cross-section: about +-100 V on the voltages, +-170 A on the currents
