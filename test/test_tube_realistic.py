@@ -54,15 +54,16 @@ def test_design_numbers(setup):
     ctrl, _, L2 = setup
     assert (L2[4:] == 0).all() and (L2[:4] > 10).all() and (L2[:4] < 20).all()
     rep = ctrl.mrpi.report
-    assert np.max(np.abs(np.linalg.eigvals(ctrl.A_K))) < 0.7
+    rho = np.max(np.abs(np.linalg.eigvals(ctrl.A_K)))
+    assert rho < 0.7 and ctrl.design.spectral_radius == pytest.approx(rho, rel=1e-12)
     assert 10 <= rep.s <= 40 and 0 < rep.alpha < 1e-2
     assert rep.epsilon_rel <= 1e-3
     # tube cross-section: about +-100 V on the voltages, +-170 A on the currents
-    hull = ctrl.mrpi.zonotope(ctrl._hw_ref).interval_hull().hi
+    hull = ctrl.mrpi.zonotope(ctrl.design.hw_ref).interval_hull().hi
     assert 80 < hull[0] < 120 and 140 < hull[2] < 200
     Xb, Ub = ctrl.tightened_sets()
     assert Xb.contains(steady_state(NOM, VREF, IO)[0])
-    assert ctrl.qp_size[0] == 6 * 6 + 2 * 5 + ctrl.n_aux
+    assert ctrl.qp_size[0] == 6 * 6 + 2 * 5 + ctrl.qp.n_aux
 
 
 def test_closed_loop_with_true_perturbed_plants(setup):
