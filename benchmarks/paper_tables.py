@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 from lrmpc_ros.apps.orchestrator.inprocess import run_inprocess
-from lrmpc_ros.apps.orchestrator.summary import summarize
+from lrmpc_ros.apps.results.summary import summarize
 from plant_sim_node.scenario import load_scenario
 
 CONTROLLERS = ("lrmpc", "rmpc", "mpc", "pi")

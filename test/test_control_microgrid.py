@@ -15,7 +15,7 @@ import pytest
 
 from lrmpc_ros.apps.orchestrator.inprocess import run_inprocess
 from lrmpc_ros.apps.orchestrator.settings import build_dg_stack, default_settings
-from lrmpc_ros.apps.orchestrator.summary import summarize
+from lrmpc_ros.apps.results.summary import summarize
 from lrmpc_ros.common.dg import DGParameters
 from lrmpc_ros.control.base import ControllerInput
 from lrmpc_ros.control.factory import make_controller

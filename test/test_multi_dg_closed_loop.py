@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from lrmpc_ros.apps.orchestrator.inprocess import run_inprocess
-from lrmpc_ros.apps.orchestrator.summary import summarize
-from lrmpc_ros.apps.report.writer import droop_figures, write_report
+from lrmpc_ros.apps.results.summary import summarize
+from lrmpc_ros.apps.results.writer import droop_figures, write_report
 from plant_sim_node.scenario import load_scenario
 
 CONTROLLER = "mpc"

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from lrmpc_ros.apps.orchestrator import cli
-from lrmpc_ros.apps.orchestrator.record import RunRecord
+from lrmpc_ros.apps.results.record import RunRecord
 from lrmpc_ros.common.params_file import node_parameters
 
 DATA = Path(__file__).parent / "data"
@@ -77,7 +77,7 @@ def test_inprocess_run_writes_summary_report_and_figures(tmp_path, capsys):
     assert "THD" in printed and "results in" in printed
     # the saved record reproduces the summary's THD
     rec = RunRecord.load(out / "run.npz")
-    from lrmpc_ros.apps.orchestrator.summary import summarize
+    from lrmpc_ros.apps.results.summary import summarize
 
     assert summarize(rec)["dgs"]["dg1"]["thd_percent"] == pytest.approx(d["thd_percent"], rel=1e-12)
 

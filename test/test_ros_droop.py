@@ -13,7 +13,7 @@ pytest.importorskip("rclpy", reason="rclpy (ROS 2) not importable: ROS droop tes
 from lrmpc_ros.apps.orchestrator.inprocess import run_inprocess  # noqa: E402
 from lrmpc_ros.apps.orchestrator.ros_mode import RosOptions, run_ros  # noqa: E402
 from lrmpc_ros.apps.orchestrator.settings import default_settings  # noqa: E402
-from lrmpc_ros.apps.orchestrator.summary import summarize  # noqa: E402
+from lrmpc_ros.apps.results.summary import summarize  # noqa: E402
 from plant_sim_node.scenario import load_scenario  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]

@@ -43,10 +43,9 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-RUN_META_KEY = "lrmpc_ros.run"
+from lrmpc_ros.apps.results.record import scenario_metrics
 
-# what lrmpc-report needs besides /<dg>/controller_status and /<dg>/plant_truth
-REPORT_TOPICS = (("/plant/done", "diagnostic_msgs/msg/DiagnosticStatus"),)
+RUN_META_KEY = "lrmpc_ros.run"
 
 _typestore_cache: dict[str, Any] = {}
 
@@ -385,14 +384,10 @@ class Recorder:
 
 
 def scenario_meta(sc) -> dict[str, Any]:
-    """The scenario part of RunRecord.meta (as lrmpc_ros.apps.orchestrator.inprocess.run_meta)."""
+    """The scenario part of RunRecord.meta, its length and its DGs (lrmpc-report reads it)."""
     return {
         "scenario": sc.name,
-        "T_s": float(sc.T_s),
-        "f0": float(sc.f0),
-        "thd_window_s": [float(v) for v in sc.thd_window],
-        "thd_max_order": int(sc.thd_max_order),
-        "fine_dt": float(sc.fine_dt),
+        **scenario_metrics(sc),
         "n_steps": int(sc.n_steps),
         "dgs": list(sc.dg_names),
     }
@@ -433,7 +428,8 @@ class BagTap:
         )
 
     def topics(self) -> list[tuple[str, str]]:
-        # /plant/done (REPORT_TOPICS) is handed over by the collector's own reader
+        # /plant/done, which lrmpc-report needs too, is handed over by the collector's own
+        # (latched) reader
         return []
 
     def write(self, topic: str, msgtype: str, data: bytes, t_ns: int) -> None:

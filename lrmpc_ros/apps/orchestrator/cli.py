@@ -9,16 +9,13 @@ Outputs go straight into --out (default results/<scenario>/<controller>/).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
-from typing import Any
 
-from lrmpc_ros.apps.orchestrator.record import RunRecord
 from lrmpc_ros.apps.orchestrator.settings import dg_settings, droop_configs
-from lrmpc_ros.apps.orchestrator.summary import summarize
-from lrmpc_ros.apps.report.writer import figures, write_report
+from lrmpc_ros.apps.results.outputs import print_summary, write_outputs
+from lrmpc_ros.apps.results.summary import summarize
 from lrmpc_ros.common.config_paths import config_dir
 from lrmpc_ros.control.factory import CONTROLLERS
 from plant_sim_node.scenario import load_scenario
@@ -65,32 +62,6 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_ros_arguments(p)
     return p
-
-
-def print_summary(s: dict[str, Any]) -> None:
-    print(
-        f"{s['scenario']} / {s['controller']} / {s['mode']}: status {s['status']}, "
-        f"{s['steps']} steps, {s['sim_time_s']:.3f} s simulated"
-        + (f", {s['wall_per_step_ms']:.3f} ms wall per step" if "wall_per_step_ms" in s else "")
-    )
-    for dg, d in s["dgs"].items():
-        thd = d["thd_percent"]
-        st = d["solve_time_us"]
-        print(f"  {dg}: THD {thd:.3f} %" if thd is not None else f"  {dg}: THD n/a", end="")
-        print(
-            f" over {d['thd_window_s']} s, v_d rms err {d['v_d_rms_error']:.3f} V, "
-            f"v_q rms err {d['v_q_rms_error']:.3f} V, fallbacks {d['fallbacks']}, "
-            f"violations {d['constraint_violations']}, step {st['median']:.1f}/"
-            f"{st['p99']:.1f} us (median/p99)"
-        )
-
-
-def write_outputs(rec: RunRecord, summary: dict[str, Any], out: Path, with_figures: bool) -> None:
-    out.mkdir(parents=True, exist_ok=True)
-    rec.save(out / "run.npz")
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=False) + "\n")
-    figs = figures(rec, out) if with_figures else []
-    write_report(rec, summary, out, figs)
 
 
 def main(argv: list[str] | None = None) -> int:

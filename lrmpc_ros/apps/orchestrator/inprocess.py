@@ -21,8 +21,8 @@ from typing import Any
 import numpy as np
 
 from lrmpc_ros.apps.orchestrator.progress import Progress
-from lrmpc_ros.apps.orchestrator.record import DGRecorder, RunRecord
 from lrmpc_ros.apps.orchestrator.settings import DGStack, build_dg_stack, default_settings
+from lrmpc_ros.apps.results.record import DGRecorder, RunRecord, run_meta
 from lrmpc_ros.control.base import ControllerInput
 from lrmpc_ros.control.record_row import controller_row
 from plant_sim_node.scenario import Scenario
@@ -76,20 +76,6 @@ def run_inprocess(
     )
     attach_plant_log(rec, sim)
     return rec, {"wall_time_s": wall, "startup_s": startup_s}
-
-
-def run_meta(scenario: Scenario, controller: str, mode: str, seed: int) -> dict[str, Any]:
-    return {
-        "scenario": scenario.name,
-        "controller": controller,
-        "mode": mode,
-        "seed": int(seed),
-        "T_s": float(scenario.T_s),
-        "f0": float(scenario.f0),
-        "thd_window_s": [float(v) for v in scenario.thd_window],
-        "thd_max_order": int(scenario.thd_max_order),
-        "fine_dt": float(scenario.fine_dt),
-    }
 
 
 def attach_plant_log(rec: RunRecord, sim: MicrogridSimulator) -> None:

@@ -34,10 +34,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from lrmpc_ros.apps.orchestrator.inprocess import attach_network_log, attach_plant_log, run_meta
+from lrmpc_ros.apps.orchestrator.inprocess import attach_network_log, attach_plant_log
 from lrmpc_ros.apps.orchestrator.processes import NodeLaunch, ProcessSet, child_env, cpu_seconds
 from lrmpc_ros.apps.orchestrator.progress import Progress
-from lrmpc_ros.apps.orchestrator.record import DGRecorder, RunRecord
+from lrmpc_ros.apps.results.record import DGRecorder, RunRecord, run_meta
 from lrmpc_ros.common.status import STATUS_CODES
 
 DEFAULT_DOMAIN_ID = 42
@@ -994,7 +994,7 @@ def options_from_args(args) -> RosOptions:
 
 def failed_summary(result: RosRunResult, scenario, controller: str, seed: int) -> dict[str, Any]:
     """summary.json of a run that did not complete (whatever could be computed)."""
-    from lrmpc_ros.apps.orchestrator.summary import summarize
+    from lrmpc_ros.apps.results.summary import summarize
 
     rec = result.record
     if rec is not None and rec.dgs and all(len(d.get("t", ())) for d in rec.dgs.values()):
@@ -1023,7 +1023,7 @@ def main_ros(args, scenario, settings, out: Path, write_outputs, print_summary) 
     """The ``ros`` branch of lrmpc-launch; returns the exit code."""
     import json
 
-    from lrmpc_ros.apps.orchestrator.summary import summarize
+    from lrmpc_ros.apps.results.summary import summarize
 
     try:
         opt = options_from_args(args)

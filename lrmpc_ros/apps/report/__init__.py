@@ -1,1 +1,1 @@
-"""report.md and figures of a run (:mod:`writer`); lrmpc-report (:mod:`cli`) from a bag."""
+"""lrmpc-report (:mod:`cli`): a run's outputs from its rosbag2 (read by :mod:`bag`)."""

@@ -192,7 +192,7 @@ def record_from_bag(
 ):
     """(RunRecord, summary dict) of a recorded run."""
     from lrmpc_ros.apps.orchestrator.ros_mode import build_record
-    from lrmpc_ros.apps.orchestrator.summary import summarize
+    from lrmpc_ros.apps.results.summary import summarize
 
     col, meta, counts = read_bag(path)
     if scenario is not None:
@@ -245,7 +245,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    from lrmpc_ros.apps.orchestrator.cli import print_summary, write_outputs
+    from lrmpc_ros.apps.results.outputs import print_summary, write_outputs
 
     bag = args.bag
     if not bag.exists():

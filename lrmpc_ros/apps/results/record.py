@@ -60,3 +60,25 @@ class RunRecord:
                     fine[key[5:]] = z[key]
         events = [tuple(e) for e in meta.pop("events", [])]
         return cls(meta=meta, dgs=dgs, fine=fine, events=events)
+
+
+def scenario_metrics(scenario) -> dict[str, Any]:
+    """What the summary needs of the scenario: T_s, f_0 and the THD settings."""
+    return {
+        "T_s": float(scenario.T_s),
+        "f0": float(scenario.f0),
+        "thd_window_s": [float(v) for v in scenario.thd_window],
+        "thd_max_order": int(scenario.thd_max_order),
+        "fine_dt": float(scenario.fine_dt),
+    }
+
+
+def run_meta(scenario, controller: str, mode: str, seed: int) -> dict[str, Any]:
+    """RunRecord.meta of a run of ``scenario`` (network runs add ``droop`` and ``network``)."""
+    return {
+        "scenario": scenario.name,
+        "controller": controller,
+        "mode": mode,
+        "seed": int(seed),
+        **scenario_metrics(scenario),
+    }

@@ -11,7 +11,8 @@ from typing import Any
 
 import numpy as np
 
-from lrmpc_ros.apps.orchestrator.record import RunRecord
+from lrmpc_ros.apps.analysis.sharing import network_summary
+from lrmpc_ros.apps.results.record import RunRecord
 from lrmpc_ros.common import metrics
 from lrmpc_ros.common.status import STATUS_CODES, is_fallback_code
 
@@ -113,8 +114,6 @@ def summarize(rec: RunRecord, status: str = "ok", **timing: float) -> dict[str, 
         s["real_time_factor"] = s["sim_time_s"] / s["wall_time_s"] if s["wall_time_s"] > 0 else None
     s["dgs"] = {dg: summarize_dg(rec, dg) for dg in sorted(rec.dgs)}
     if "droop" in meta:  # multi-DG network run: power sharing, per-event powers, load bus
-        from lrmpc_ros.apps.analysis.sharing import network_summary
-
         net = network_summary(rec)
         for dg, extra in net.pop("dg_updates").items():  # THD at the droop frequency
             s["dgs"][dg].update(extra)

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from lrmpc_ros.apps.orchestrator.record import RunRecord
+from lrmpc_ros.apps.results.record import RunRecord
 
 
 def _plt():
