@@ -74,7 +74,8 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
-    from lrmpc_ros.apps.orchestrator.ros_mode import RosOptions, run_ros
+    from lrmpc_ros.apps.orchestrator.planning import RosOptions
+    from lrmpc_ros.apps.orchestrator.ros_mode import run_ros
     from lrmpc_ros.apps.orchestrator.settings import dg_settings
     from lrmpc_ros.common.config_paths import config_dir
     from plant_sim_node.scenario import load_scenario

@@ -1,20 +1,30 @@
-"""Shared fixtures. ROS tests (marker ``ros``) skip cleanly when rclpy cannot be imported.
+"""Shared fixtures and helpers. ROS tests (marker ``ros``) skip cleanly when rclpy cannot be
+imported.
 
 Network rule: every test process keeps DDS on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE =
-LOCALHOST, no static peers) and each ROS test gets its own domain id from 60-99
-(``ros_domain``), so tests never see each other's nodes nor anything outside this host.
+LOCALHOST, no static peers), and every ROS test gets a domain id of its own from one
+allocation, 60-99 or LRMPC_TEST_DOMAINS="lo-hi" (inclusive), so tests never see each
+other's nodes nor anything outside this host:
+
+* ``ros_domain``: the fixture (the id, also set in this process's environment);
+* :func:`next_ros_domain`: the same allocation where a fixture does not fit (a
+  module-scoped system under test);
+* :func:`ros_env`: the environment of a child process on that domain;
+* :func:`script_command`: how to run one of the package's console scripts.
 """
 
 from __future__ import annotations
 
 import itertools
 import os
-import time
-from dataclasses import dataclass, field
+import sys
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import pytest
+
+from lrmpc_ros.apps.orchestrator.processes import child_env, find_executable
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ["ROS_STATIC_PEERS"] = ""
@@ -29,7 +39,6 @@ except ImportError as _exc:  # pragma: no cover - depends on the environment
     ROS_SKIP_REASON = f"rclpy not importable ({_exc}); ROS 2 tests skipped"
 
 DATA = Path(__file__).parent / "data"
-# ROS domains of the tests: 60-99, or LRMPC_TEST_DOMAINS="lo-hi" (inclusive)
 _LO, _HI = (int(x) for x in os.environ.get("LRMPC_TEST_DOMAINS", "60-99").split("-"))
 _N = _HI - _LO + 1
 _OFFSET = os.getpid() % _N  # two pytest runs at once rarely collide
@@ -45,11 +54,28 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(skip)
 
 
+def next_ros_domain() -> int:
+    """The next domain id of this test run's range (see the module docstring)."""
+    return next(_DOMAINS)
+
+
+def ros_env(domain: int, discovery: str = "localhost") -> dict[str, str]:
+    """The environment of a child process on ``domain``: the one the orchestrator gives
+    its nodes (discovery range, no static peers, unbuffered output)."""
+    return child_env(domain, discovery)
+
+
+def script_command(name: str, module: str) -> list[str]:
+    """The console script ``name`` as installed (a venv's bin, ``<prefix>/lib/lrmpc_ros``
+    as for ``ros2 run`` and ``colcon test``), else ``python -m module``: never skipped."""
+    exe = find_executable(name)
+    return [exe] if exe else [sys.executable, "-m", module]
+
+
 @pytest.fixture
 def ros_domain(monkeypatch) -> int:
-    """A ROS domain id of its own (60-99, see LRMPC_TEST_DOMAINS) for this test; also set
-    in the environment."""
-    d = next(_DOMAINS)
+    """A ROS domain id of its own for this test; also set in the environment."""
+    d = next_ros_domain()
     monkeypatch.setenv("ROS_DOMAIN_ID", str(d))
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     return d
@@ -80,8 +106,9 @@ def data_dir() -> Path:
 # the ROS-mode nodes spun in-process in one executor (fast, deterministic)
 # ------------------------------------------------------------------------------------
 # The nodes get exactly the parameters the orchestrator would write into their params files
-# (plan_nodes) and the recorder is the orchestrator's, so a run here exercises the same code
-# as --mode ros minus the processes.
+# (plan_nodes), and the collector node, the run context, the wait for readiness, the
+# collection loop and the record rebuild are the orchestrator's: a run here exercises the
+# same code as --mode ros minus the processes.
 @pytest.fixture
 def ros_spin(ros_context):
     """``ros_spin(scenario_path, controller, ...) -> Run`` on the test's own context."""
@@ -89,6 +116,7 @@ def ros_spin(ros_context):
 
 
 def _node_class(executable: str):
+    """The node class behind each executable of setup.py; ValueError for another name."""
     if executable == "plant_sim":
         from plant_sim_node.node import PlantSimNode
 
@@ -97,9 +125,15 @@ def _node_class(executable: str):
         from lrmpc_ros.nodes.gp_node import GPEstimatorNode
 
         return GPEstimatorNode
-    from lrmpc_ros.nodes.lrmpc_node import LrmpcNode
+    if executable == "lrmpc":
+        from lrmpc_ros.nodes.lrmpc_node import LrmpcNode
 
-    return LrmpcNode
+        return LrmpcNode
+    if executable == "droop":
+        from droop_node.node import DroopNode
+
+        return DroopNode
+    raise ValueError(f"no node class for the executable {executable!r}")
 
 
 @dataclass
@@ -107,7 +141,7 @@ class Run:
     scenario: Any
     record: Any
     info: dict
-    collector: Any
+    collector: Any  # the RunCollection the collector node filled
     nodes: dict[str, Any] = field(default_factory=dict)
     wall_s: float = 0.0
 
@@ -125,75 +159,49 @@ def spin_run(
     taps=(),
 ) -> Run:
     """Run a scenario with the nodes in one executor; ``overrides[node_fqn]`` adds params,
-    ``skip`` leaves nodes out (e.g. the GP, to test the estimate timeout)."""
+    ``skip`` leaves nodes out (e.g. the GP, to test the estimate timeout); ``timeout_s``
+    bounds the start-up and any stretch without a new step."""
     from rclpy.parameter import Parameter
 
-    from lrmpc_ros.apps.orchestrator.ros_mode import (
-        RosOptions,
-        build_record,
-        make_collector,
-        plan_nodes,
-    )
+    from lrmpc_ros.apps.orchestrator.collection import RunCollection
+    from lrmpc_ros.apps.orchestrator.collector_node import CollectorNode
+    from lrmpc_ros.apps.orchestrator.context import RunContext
+    from lrmpc_ros.apps.orchestrator.planning import RosOptions, is_network, plan_nodes
+    from lrmpc_ros.apps.orchestrator.rebuild import build_record
+    from lrmpc_ros.apps.orchestrator.ros_mode import collect_until_complete, wait_until_ready
     from lrmpc_ros.apps.orchestrator.settings import default_settings
-    from lrmpc_ros.ros_common.node import make_executor
     from plant_sim_node.scenario import load_scenario
 
     sc = load_scenario(scenario_path)
     settings = settings or default_settings(sc.dg_names, controller)
-    opt = opt or RosOptions()
+    opt = replace(
+        opt or RosOptions(), startup_timeout_s=timeout_s, stall_timeout_s=timeout_s, progress=False
+    )
+    launches = [
+        n
+        for n in plan_nodes(sc, str(scenario_path), controller, seed, settings, opt)
+        if n.name not in skip
+    ]
+    controllers = any(n.executable == "lrmpc" for n in launches)
+    collection = RunCollection(
+        sc.dg_names, sc.n_steps, bus_truth=is_network(sc), status=controllers
+    )
     nodes = {}
-    ex = make_executor(ctx)
-    try:
-        for launch in plan_nodes(sc, str(scenario_path), controller, seed, settings, opt):
-            if launch.name in skip:
-                continue
+    with RunContext(ctx.get_domain_id(), context=ctx) as run:
+        run.open_ros()
+        for launch in launches:
             params = dict(launch.params, **(overrides or {}).get(launch.name, {}))
-            cls = _node_class(launch.executable)
-            node = cls(
+            nodes[launch.name] = _node_class(launch.executable)(
                 context=ctx,
                 namespace=launch.namespace,
                 parameter_overrides=[Parameter(k, value=v) for k, v in params.items()],
             )
-            nodes[launch.name] = node
-            ex.add_node(node)
-        col = make_collector(sc.dg_names, sc.n_steps, ctx, taps)
-        ex.add_node(col)
-        deadline = time.monotonic() + timeout_s
-        controllers = any(n.endswith("/lrmpc") for n in nodes)
-        if controllers:
-            matched, complete = col.matched, col.complete
-
-            def plant_ok():
-                return col.ready.get("/plant_sim")
-        else:  # no controller: nothing publishes controller_status, the plant is never "ready"
-
-            def matched():
-                return all(
-                    s.get_publisher_count() >= 1
-                    for s in col.subs
-                    if not s.topic_name.endswith("controller_status")
-                )
-
-            def complete():
-                return col.done is not None and min(col.truth_steps.values()) >= col.done_steps()
-
-            def plant_ok():
-                return "/plant_sim" in col.diag
-
-        while not (plant_ok() and matched()):
-            ex.spin_once(timeout_sec=0.05)
-            assert time.monotonic() < deadline, f"not ready: {col.diag}"
-        col.start()
-        t0 = time.perf_counter()
-        while not complete():
-            ex.spin_once(timeout_sec=0.05)
-            assert time.monotonic() < deadline, (
-                f"run did not complete: {col.steps_recorded()} steps, done={col.done}"
-            )
-        wall = time.perf_counter() - t0
-        rec, info = build_record(col, sc, controller, seed)
-        return Run(sc, rec, info, col, nodes, wall)
-    finally:
-        ex.shutdown()
-        for n in nodes.values():
-            n.destroy_node()
+            run.add_node(nodes[launch.name])
+        collector = CollectorNode(collection, ctx, taps)
+        run.add_node(collector)
+        # without controllers the plant is never "ready" (its command subscriptions stay
+        # unmatched): then only the collector's own subscriptions are waited for
+        wait_until_ready(run, collector, ["/plant_sim"] if controllers else [], timeout_s)
+        wall, _ = collect_until_complete(run, collector, sc.T_s, opt)
+        rec, info = build_record(collection, sc, controller, seed)
+    return Run(sc, rec, info, collection, nodes, wall)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import time
 
 import pytest
@@ -126,7 +125,7 @@ def test_counter_tracker_first_look_with_events_counts():
 # live: a node with the helper attached goes to WARN when its input stops
 # ------------------------------------------------------------------------------------
 @pytest.mark.ros
-def test_live_node_goes_warn_when_input_goes_stale(monitor_domain):
+def test_live_node_goes_warn_when_input_goes_stale(ros_domain):
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.context import Context
@@ -138,7 +137,7 @@ def test_live_node_goes_warn_when_input_goes_stale(monitor_domain):
     from lrmpc_ros.ros_common.diagnostics import attach_health
 
     ctx = Context()
-    rclpy.init(context=ctx, domain_id=monitor_domain)
+    rclpy.init(context=ctx, domain_id=ros_domain)
     try:
         dut = Node("lrmpc", namespace="/dg1", context=ctx)
         got = []
@@ -195,12 +194,3 @@ def test_live_node_goes_warn_when_input_goes_stale(monitor_domain):
     assert after[-1].hardware_id == "dg1"
     assert any("fallback used" in s.message for _, s in mine)
     assert health.last_report is not None
-
-
-@pytest.fixture
-def monitor_domain(monkeypatch) -> int:
-    """Domains 100-130 for the monitor's tests (the rest of the suite uses 60-99)."""
-    d = 100 + (os.getpid() + int(time.monotonic() * 1000)) % 31
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(d))
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    return d

@@ -13,18 +13,17 @@ from __future__ import annotations
 import io
 import json
 import math
-import os
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 import pytest
+from conftest import next_ros_domain, ros_env, script_command
 
 pytestmark = pytest.mark.ros
 
 HERE = Path(__file__).resolve()
-VENV_BIN = Path(sys.executable).parent
 RATE_HZ = 50.0
 T_S = 250e-6
 SUBSTEPS = 10
@@ -32,28 +31,13 @@ F0 = 60.0
 H5 = 0.05
 
 
-def _domain(offset: int) -> int:
-    return 105 + (os.getpid() + offset) % 10  # 105-114: this file's share of 100-130
-
-
-def _env(domain: int) -> dict[str, str]:
-    env = dict(os.environ)
-    env.update(
-        ROS_DOMAIN_ID=str(domain),
-        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-        ROS_STATIC_PEERS="",
-        PYTHONUNBUFFERED="1",
-    )
-    env.pop("ROS_LOCALHOST_ONLY", None)
-    return env
-
-
 @pytest.fixture(scope="module")
 def system():
-    domain = _domain(0)
+    """The fake system's domain (also this process's, while this module's tests run)."""
+    domain = next_ros_domain()
     proc = subprocess.Popen(
         [sys.executable, str(HERE), "--fake-system"],
-        env=_env(domain),
+        env=ros_env(domain),
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
@@ -61,9 +45,10 @@ def system():
     try:
         line = proc.stdout.readline()
         assert line.startswith("ready"), line + proc.stdout.read() if proc.poll() else line
-        os.environ["ROS_DOMAIN_ID"] = str(domain)
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-        yield domain
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setenv("ROS_DOMAIN_ID", str(domain))
+            mp.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+            yield domain
     finally:
         proc.terminate()
         try:
@@ -71,6 +56,10 @@ def system():
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
+
+
+def _monitor_cmd() -> list[str]:
+    return script_command("lrmpc-monitor", "lrmpc_ros.apps.monitor.cli")
 
 
 def _session(domain):
@@ -130,14 +119,10 @@ def test_list_and_nodes_see_every_node(system):
 
 
 def test_cli_list_json_and_echo_csv(system):
-    exe = str(VENV_BIN / "lrmpc-monitor")
-    if not Path(exe).exists():
-        exe_cmd = [sys.executable, "-m", "lrmpc_ros.apps.monitor.cli"]
-    else:
-        exe_cmd = [exe]
+    exe_cmd = _monitor_cmd()
     out = subprocess.run(
         exe_cmd + ["list", "--json", "--domain-id", str(system)],
-        env=_env(system),
+        env=ros_env(system),
         capture_output=True,
         text=True,
         timeout=30,
@@ -158,7 +143,7 @@ def test_cli_list_json_and_echo_csv(system):
             "--qos-durability",
             "volatile",
         ],
-        env=_env(system),
+        env=ros_env(system),
         capture_output=True,
         text=True,
         timeout=30,
@@ -275,11 +260,9 @@ def test_dashboard_renders_live_values(system):
 def test_dashboard_cli_redraws_and_exits_cleanly_on_ctrl_c(system):
     import signal
 
-    exe = VENV_BIN / "lrmpc-monitor"
-    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "lrmpc_ros.apps.monitor.cli"]
     proc = subprocess.Popen(
-        cmd + ["dashboard", "--rate", "5"],
-        env=_env(system),
+        _monitor_cmd() + ["dashboard", "--rate", "5"],
+        env=ros_env(system),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

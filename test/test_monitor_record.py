@@ -5,42 +5,23 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import next_ros_domain, ros_env, script_command
 
 pytestmark = pytest.mark.ros
 
 ROOT = Path(__file__).resolve().parents[1]
-VENV_BIN = Path(sys.executable).parent
 F0, T_S, SUBSTEPS = 60.0, 250e-6, 10
 
 
-def _domain(offset: int) -> int:
-    return 115 + (os.getpid() + offset) % 16  # 115-130: this file's share of 100-130
-
-
-def _env(domain: int) -> dict[str, str]:
-    env = dict(os.environ)
-    env.update(
-        ROS_DOMAIN_ID=str(domain),
-        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-        ROS_STATIC_PEERS="",
-        PYTHONUNBUFFERED="1",
-    )
-    env.pop("ROS_LOCALHOST_ONLY", None)
-    return env
-
-
 def _monitor_cmd() -> list[str]:
-    exe = VENV_BIN / "lrmpc-monitor"
-    return [str(exe)] if exe.exists() else [sys.executable, "-m", "lrmpc_ros.apps.monitor.cli"]
+    return script_command("lrmpc-monitor", "lrmpc_ros.apps.monitor.cli")
 
 
 def _truth_blocks(n_blocks: int, h7: float = 0.03):
@@ -115,7 +96,7 @@ def test_bag_roundtrip_of_own_messages(tmp_path):
     from lrmpc_ros.common import metrics
     from lrmpc_ros.ros_common import wire
 
-    domain = _domain(0)
+    domain = next_ros_domain()
     blocks = _truth_blocks(21)
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain)
@@ -222,7 +203,7 @@ def test_record_subprocess_closes_cleanly_on_signal(tmp_path, sig):
     from rosbags.rosbag2 import Reader
     from std_msgs.msg import Float64
 
-    domain = _domain(1 + int(sig))
+    domain = next_ros_domain()
     bag = tmp_path / "sig.bag"
     n = 400
     ctx = Context()
@@ -239,7 +220,7 @@ def test_record_subprocess_closes_cleanly_on_signal(tmp_path, sig):
         proc = subprocess.Popen(
             _monitor_cmd()
             + ["record", "--out", str(bag), "/aux/value", "/plant/done", "--no-run-meta"],
-            env=_env(domain),
+            env=ros_env(domain),
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
@@ -284,13 +265,8 @@ def test_full_system_report_from_bag_equals_live_summary(tmp_path):
     that exists already (the recorder) may take up to Fast DDS's 3 s announcement period
     to discover a new one (measured here), and it must match the plant's writers before
     the plant exits (their transient-local history then delivers every step)."""
-    launch = VENV_BIN / "lrmpc-launch"
-    if not all(
-        (VENV_BIN / x).exists() for x in ("lrmpc-launch", "plant_sim", "lrmpc", "gp_estimator")
-    ):
-        pytest.skip("the node executables are not installed (make venv)")
-    domain = _domain(7)
-    env = _env(domain)
+    domain = next_ros_domain()
+    env = ros_env(domain)
     bag = tmp_path / "run.bag"
     live = tmp_path / "live"
     rec = subprocess.Popen(
@@ -303,8 +279,8 @@ def test_full_system_report_from_bag_equals_live_summary(tmp_path):
     try:
         time.sleep(1.0)
         run = subprocess.run(
-            [
-                str(launch),
+            script_command("lrmpc-launch", "lrmpc_ros.apps.orchestrator.cli")
+            + [
                 "--mode",
                 "ros",
                 "--scenario",
@@ -334,16 +310,12 @@ def test_full_system_report_from_bag_equals_live_summary(tmp_path):
         if rec.poll() is None:
             rec.kill()
     assert rec.returncode == 0, rec_out
-    summary_path = live / "summary.json"
-    if run.returncode != 0 or not summary_path.exists():
-        pytest.skip(
-            f"the live ROS-mode run itself failed (exit {run.returncode}): "
-            f"{(run.stderr or run.stdout).strip().splitlines()[-3:]}"
-        )
-    live_summary = json.loads(summary_path.read_text())
+    assert run.returncode == 0, f"the live ROS-mode run failed: {run.stderr or run.stdout}"
+    live_summary = json.loads((live / "summary.json").read_text())
     out = tmp_path / "from-bag"
     rep = subprocess.run(
-        [str(VENV_BIN / "lrmpc-report"), str(bag), "--out", str(out), "--no-figures"],
+        script_command("lrmpc-report", "lrmpc_ros.apps.report.cli")
+        + [str(bag), "--out", str(out), "--no-figures"],
         env=env,
         capture_output=True,
         text=True,
@@ -357,9 +329,10 @@ def test_full_system_report_from_bag_equals_live_summary(tmp_path):
     for dg, d in live_summary["dgs"].items():
         assert bag_summary["dgs"][dg]["thd_percent"] == d["thd_percent"], dg
         assert bag_summary["dgs"][dg] == d, dg
-    assert (out / "report.md").read_text().split("## Per DG")[1].split("## Figures")[0].replace(
-        "n/a", ""
-    ) != ""
+    per_dg = (out / "report.md").read_text().split("## Per DG")[1].split("##")[0]
+    for dg, d in live_summary["dgs"].items():  # each DG's row carries its THD
+        row = next(ln for ln in per_dg.splitlines() if ln.startswith(f"| {dg} |"))
+        assert row.split("|")[2].strip() == f"{d['thd_percent']:.3f}", row
 
 
 def test_bag_tap_writes_what_lrmpc_report_reads(tmp_path):
@@ -369,7 +342,7 @@ def test_bag_tap_writes_what_lrmpc_report_reads(tmp_path):
     from rclpy.serialization import serialize_message
 
     from lrmpc_ros.apps.monitor.record import BagTap, read_run_meta
-    from lrmpc_ros.apps.report.cli import read_bag
+    from lrmpc_ros.apps.report.bag import read_bag
     from lrmpc_ros.ros_common import wire
     from plant_sim_node.scenario import load_scenario
 

@@ -11,21 +11,13 @@ import pytest
 pytest.importorskip("rclpy", reason="rclpy (ROS 2) not importable: ROS droop tests skipped")
 
 from lrmpc_ros.apps.orchestrator.inprocess import run_inprocess  # noqa: E402
-from lrmpc_ros.apps.orchestrator.ros_mode import RosOptions, run_ros  # noqa: E402
+from lrmpc_ros.apps.orchestrator.planning import RosOptions  # noqa: E402
+from lrmpc_ros.apps.orchestrator.ros_mode import run_ros  # noqa: E402
 from lrmpc_ros.apps.orchestrator.settings import default_settings  # noqa: E402
 from lrmpc_ros.apps.results.summary import summarize  # noqa: E402
 from plant_sim_node.scenario import load_scenario  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
-
-DOMAIN = 151  # of its own (outside conftest's 60-99)
-
-
-@pytest.fixture
-def droop_domain(monkeypatch) -> int:
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(DOMAIN))
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    return DOMAIN
 
 
 def assert_records_equal(rec, ref) -> None:
@@ -46,13 +38,13 @@ def assert_records_equal(rec, ref) -> None:
 
 
 @pytest.mark.parametrize("controller", ["mpc", "lrmpc"])
-def test_ros_two_dg_droop_equals_inprocess(data_dir, droop_domain, controller):
+def test_ros_two_dg_droop_equals_inprocess(data_dir, ros_domain, controller):
     path = data_dir / "ros-two-dg-droop.yaml"
     sc = load_scenario(path)
     settings = default_settings(sc.dg_names, controller)
     ref, _ = run_inprocess(sc, controller, 1, settings, progress=False)
     res = run_ros(
-        sc, str(path), controller, 1, settings, RosOptions(domain_id=droop_domain, progress=False)
+        sc, str(path), controller, 1, settings, RosOptions(domain_id=ros_domain, progress=False)
     )
     assert res.status == "ok", res.message
     assert_records_equal(res.record, ref)

@@ -15,7 +15,7 @@ def test_nodes_report_health_and_rejected_parameters(ros_context, data_dir):
     from rclpy.node import Node
     from rclpy.parameter import Parameter
 
-    from lrmpc_ros.apps.orchestrator.ros_mode import RosOptions, plan_nodes
+    from lrmpc_ros.apps.orchestrator.planning import RosOptions, plan_nodes
     from lrmpc_ros.apps.orchestrator.settings import default_settings
     from lrmpc_ros.ros_common import qos
     from lrmpc_ros.ros_common.node import make_executor

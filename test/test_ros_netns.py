@@ -13,12 +13,12 @@ import json
 import os
 import shutil
 import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 
 pytest.importorskip("rclpy", reason="rclpy (ROS 2) not importable: netns test skipped")
+
+from conftest import ros_env, script_command  # noqa: E402
 
 from lrmpc_ros.apps.orchestrator.inprocess import run_inprocess  # noqa: E402
 from lrmpc_ros.apps.orchestrator.settings import default_settings  # noqa: E402
@@ -27,9 +27,8 @@ from plant_sim_node.scenario import load_scenario  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-DOMAIN = 152
 ADDR_A, ADDR_B = "10.231.0.1/30", "10.231.0.2/30"
-BIN = Path(sys.executable).parent
+LAUNCH = script_command("lrmpc-launch", "lrmpc_ros.apps.orchestrator.cli")
 
 
 def _skip_reason() -> str | None:
@@ -37,8 +36,6 @@ def _skip_reason() -> str | None:
         return "needs root (ip netns)"
     if shutil.which("ip") is None:
         return "needs iproute2 (ip)"
-    if not (BIN / "lrmpc-launch").exists():
-        return "lrmpc-launch console script not installed (make venv)"
     return None
 
 
@@ -76,16 +73,10 @@ def namespaces():
 
 
 def _in_ns(ns: str, *cmd: str) -> list[str]:
-    env = [
-        f"ROS_DOMAIN_ID={DOMAIN}",
-        "ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET",
-        "FASTDDS_BUILTIN_TRANSPORTS=UDPv4",
-        "PYTHONUNBUFFERED=1",
-    ]
-    return ["ip", "netns", "exec", ns, "env", *env, *cmd]
+    return ["ip", "netns", "exec", ns, *cmd]
 
 
-def test_dg2_in_another_namespace_gives_the_same_run(data_dir, namespaces, tmp_path):
+def test_dg2_in_another_namespace_gives_the_same_run(data_dir, namespaces, ros_domain, tmp_path):
     ns_a, ns_b, veth_b = namespaces
     path = data_dir / "ros-two-dg-droop.yaml"
     common = [
@@ -96,20 +87,23 @@ def test_dg2_in_another_namespace_gives_the_same_run(data_dir, namespaces, tmp_p
         "--seed",
         "1",
         "--domain-id",
-        str(DOMAIN),
+        str(ros_domain),
         "--discovery",
         "subnet",
     ]
+    # DDS forced onto UDP: shared memory would bypass the veth
+    env = dict(ros_env(ros_domain, "subnet"), FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
     dg2 = subprocess.Popen(
         _in_ns(
             ns_a,
-            str(BIN / "lrmpc-launch"),
+            *LAUNCH,
             *common,
             "--only-dg",
             "dg2",
             "--out",
             str(tmp_path / "a"),
         ),
+        env=env,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
@@ -118,7 +112,7 @@ def test_dg2_in_another_namespace_gives_the_same_run(data_dir, namespaces, tmp_p
         main = subprocess.run(
             _in_ns(
                 ns_b,
-                str(BIN / "lrmpc-launch"),
+                *LAUNCH,
                 *common,
                 "--external-dgs",
                 "dg2",
@@ -129,6 +123,7 @@ def test_dg2_in_another_namespace_gives_the_same_run(data_dir, namespaces, tmp_p
                 "--startup-timeout",
                 "60",
             ),
+            env=env,
             capture_output=True,
             text=True,
             timeout=240,

@@ -97,7 +97,7 @@ def test_controller_proceeds_without_estimate_after_timeout(ros_spin, data_dir):
         skip=("/dg1/gp_estimator",),
         overrides={"/dg1/lrmpc": {"estimate_timeout_s": 0.002}},
     )
-    from lrmpc_ros.apps.orchestrator.ros_mode import node_flags
+    from lrmpc_ros.apps.orchestrator.rebuild import node_flags
 
     flags = node_flags(run.collector)["dg1"]
     assert flags["estimate_timeout"] == 199 and flags["estimate_used"] == 0

@@ -19,14 +19,14 @@ import pytest
 
 pytest.importorskip("rclpy", reason="rclpy (ROS 2) not importable: ROS orchestrator tests skipped")
 
+from conftest import ros_env  # noqa: E402
+
 from lrmpc_ros.apps.orchestrator import cli  # noqa: E402
+from lrmpc_ros.apps.orchestrator.context import remove_stale_tmp_dirs  # noqa: E402
 from lrmpc_ros.apps.orchestrator.inprocess import run_inprocess  # noqa: E402
+from lrmpc_ros.apps.orchestrator.planning import RosOptions  # noqa: E402
 from lrmpc_ros.apps.orchestrator.processes import alive, group_members  # noqa: E402
-from lrmpc_ros.apps.orchestrator.ros_mode import (  # noqa: E402
-    RosOptions,
-    remove_stale_tmp_dirs,
-    run_ros,
-)
+from lrmpc_ros.apps.orchestrator.ros_mode import run_ros  # noqa: E402
 from lrmpc_ros.apps.orchestrator.settings import default_settings  # noqa: E402
 from plant_sim_node.scenario import load_scenario  # noqa: E402
 
@@ -152,7 +152,6 @@ def test_launcher_killed_or_interrupted_leaves_no_orphans(ros_domain, tmp_path, 
     """SIGKILL: the kernel (PR_SET_PDEATHSIG) stops the nodes. SIGINT (Ctrl-C): the launcher
     stops them itself, writes an 'interrupted' summary and exits 130."""
     out = tmp_path / "out"
-    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     p = subprocess.Popen(
         [
             sys.executable,
@@ -168,7 +167,7 @@ def test_launcher_killed_or_interrupted_leaves_no_orphans(ros_domain, tmp_path, 
             str(out),
             "--no-figures",
         ],
-        env=env,
+        env=ros_env(ros_domain),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
@@ -194,10 +193,11 @@ def test_launcher_killed_or_interrupted_leaves_no_orphans(ros_domain, tmp_path, 
             assert rc == 130
             s = json.loads((out / "summary.json").read_text())
             assert s["status"] == "interrupted"
-        else:  # a SIGKILLed launcher leaves its params dir; the next launch removes it
+        else:  # a SIGKILLed launcher leaves its temp dir; the next launch removes it
             stale = list(Path(tempfile.gettempdir()).glob(f"lrmpc-ros-{p.pid}-*"))
+            assert len(stale) == 1 and (stale[0] / "params" / "dg1_lrmpc.yaml").is_file(), stale
             remove_stale_tmp_dirs()
-            assert all(not d.exists() for d in stale)
+            assert not stale[0].exists()
     finally:
         if p.poll() is None:
             p.kill()

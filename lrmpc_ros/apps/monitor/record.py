@@ -407,7 +407,7 @@ def _param_value(pv) -> Any:
 
 
 class BagTap:
-    """The orchestrator's Tap (lrmpc_ros.apps.orchestrator.ros_mode.Tap) writing a bag.
+    """The orchestrator's Tap (lrmpc_ros.apps.orchestrator.collector_node.Tap) writing a bag.
 
     ``topics()`` names what the orchestrator should tap besides controller_status and
     plant_truth (lrmpc-report needs /plant/done); ``write(topic, msgtype, data, t_ns)``

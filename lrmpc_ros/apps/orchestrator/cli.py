@@ -13,6 +13,8 @@ import sys
 import time
 from pathlib import Path
 
+from lrmpc_ros.apps.orchestrator.inprocess import run_inprocess
+from lrmpc_ros.apps.orchestrator.ros_cli import add_ros_arguments, main_ros
 from lrmpc_ros.apps.orchestrator.settings import dg_settings, droop_configs
 from lrmpc_ros.apps.results.outputs import print_summary, write_outputs
 from lrmpc_ros.apps.results.summary import summarize
@@ -58,8 +60,6 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress line")
-    from lrmpc_ros.apps.orchestrator.ros_mode import add_ros_arguments
-
     add_ros_arguments(p)
     return p
 
@@ -80,11 +80,7 @@ def main(argv: list[str] | None = None) -> int:
     out = args.out or Path("results") / scenario.name / args.controller
     t0 = time.perf_counter()
     if args.mode == "ros":
-        from lrmpc_ros.apps.orchestrator.ros_mode import main_ros
-
-        return main_ros(args, scenario, settings, out, write_outputs, print_summary)
-    from lrmpc_ros.apps.orchestrator.inprocess import run_inprocess
-
+        return main_ros(args, scenario, settings, out)
     try:
         rec, timing = run_inprocess(
             scenario, args.controller, args.seed, settings, progress=not args.quiet

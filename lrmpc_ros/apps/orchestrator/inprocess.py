@@ -18,8 +18,7 @@ import time
 from collections.abc import Mapping
 from typing import Any
 
-import numpy as np
-
+from lrmpc_ros.apps.orchestrator.plant_truth import attach_network_log, attach_plant_log
 from lrmpc_ros.apps.orchestrator.progress import Progress
 from lrmpc_ros.apps.orchestrator.settings import DGStack, build_dg_stack, default_settings
 from lrmpc_ros.apps.results.record import DGRecorder, RunRecord, run_meta
@@ -76,19 +75,6 @@ def run_inprocess(
     )
     attach_plant_log(rec, sim)
     return rec, {"wall_time_s": wall, "startup_s": startup_s}
-
-
-def attach_plant_log(rec: RunRecord, sim: MicrogridSimulator) -> None:
-    """Copy the plant's truth (noise-free states, abc waveforms, events) into the record."""
-    log = sim.log
-    for dg in sim.dg_names:
-        n = len(rec.dgs[dg]["t"])
-        rec.dgs[dg]["x_true"] = np.asarray(log.x_true[dg])[:n]
-        rec.dgs[dg]["violation"] = np.asarray(log.violation[dg])[:n]
-        rec.fine[f"{dg}.v_abc"] = np.asarray(log.v_abc[dg])
-        rec.fine[f"{dg}.i_o_abc"] = np.asarray(log.i_o_abc[dg])
-    rec.fine["t"] = np.asarray(log.t_fine)
-    rec.events = [(float(t), str(s)) for t, s in log.events]
 
 
 def run_inprocess_network(
@@ -165,21 +151,3 @@ def run_inprocess_network(
     attach_plant_log(rec, sim)
     attach_network_log(rec, sim)
     return rec, {"wall_time_s": wall, "startup_s": startup_s}
-
-
-def attach_network_log(rec: RunRecord, sim) -> None:
-    """Multi-DG truth: per DG the true instantaneous P, Q and frame angle; per network bus
-    its voltage (dq, magnitude, abc) and PLL frequency (step-rate series under
-    ``fine['bus.<b>.*']`` with time ``fine['bus.t']``)."""
-    log = sim.log
-    for dg in sim.dg_names:
-        n = len(rec.dgs[dg]["t"])
-        rec.dgs[dg]["p_true"] = np.asarray(log.p[dg])[:n]
-        rec.dgs[dg]["q_true"] = np.asarray(log.q[dg])[:n]
-        rec.dgs[dg]["delta"] = np.asarray(log.delta[dg])[:n]
-    rec.fine["bus.t"] = np.asarray(log.t)
-    for b in sim.bus_names:
-        rec.fine[f"bus.{b}.v_dq"] = np.asarray(log.bus_v_dq[b])
-        rec.fine[f"bus.{b}.v_mag"] = np.asarray(log.bus_voltage[b])
-        rec.fine[f"bus.{b}.f_hz"] = np.asarray(log.bus_frequency[b])
-        rec.fine[f"bus.{b}.v_abc"] = np.asarray(log.bus_v_abc[b])

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import ctypes
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -33,6 +32,7 @@ from typing import Any
 import yaml
 
 PR_SET_PDEATHSIG = 1
+PACKAGE = "lrmpc_ros"
 
 try:  # resolved in the parent: nothing but a plain C call happens after fork
     _prctl = ctypes.CDLL(None, use_errno=True).prctl if sys.platform.startswith("linux") else None
@@ -87,13 +87,29 @@ def write_params_file(path: Path, node_fqn: str, params: dict[str, Any]) -> Path
     return path
 
 
+def executable_dirs() -> list[Path]:
+    """Where this install's console scripts are: next to the interpreter (a venv's bin),
+    ``<prefix>/lib/lrmpc_ros`` of the interpreter's prefix (setup.cfg installs them there)
+    and of the package's ament prefix (a colcon install: where ``ros2 run`` looks)."""
+    dirs = [Path(sys.executable).parent, Path(sys.prefix) / "lib" / PACKAGE]
+    try:
+        from ament_index_python.packages import get_package_prefix
+
+        dirs.append(Path(get_package_prefix(PACKAGE)) / "lib" / PACKAGE)
+    except (ImportError, LookupError, OSError):  # no ament index, or not registered in it
+        pass
+    return dirs
+
+
 def find_executable(name: str) -> str | None:
-    """A console script of this install: next to the interpreter, lib/lrmpc_ros, then PATH."""
-    here = Path(sys.executable).parent
-    for cand in (here / name, Path(sys.prefix) / "lib" / "lrmpc_ros" / name):
+    """The console script ``name`` of this install (see :func:`executable_dirs`), or None:
+    the caller then runs its module (``python -m``), never a same-named script found
+    elsewhere on PATH."""
+    for d in executable_dirs():
+        cand = d / name
         if cand.is_file() and os.access(cand, os.X_OK):
             return str(cand)
-    return shutil.which(name)
+    return None
 
 
 def child_env(domain_id: int, discovery: str = "localhost") -> dict[str, str]:

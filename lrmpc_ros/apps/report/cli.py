@@ -5,10 +5,10 @@
 
 The bag (``lrmpc-monitor record`` or ``lrmpc-launch --record``) must hold
 ``/<dg>/controller_status`` and ``/<dg>/plant_truth`` of every DG and ``/plant/done``.
-The RunRecord is built by the ROS orchestrator's own ``build_record`` from the same
-messages it records live (here read back from the bag, deserialized by rosbags: no ROS
-needed), so summary.json equals the live run's field by field (timing only if the bag
-carries it).
+The RunRecord is rebuilt by the ROS orchestrator's own ``build_record`` from a
+RunCollection of the same messages it records live (here read back from the bag by
+:mod:`bag`), so summary.json equals the live run's field by field (timing only if the
+bag carries it).
 
 The scenario, controller and seed come from the bag's run metadata (custom_data
 ``lrmpc_ros.run``, written by the recorder); ``--scenario/--controller/--seed`` fill in
@@ -18,147 +18,17 @@ or override them (without metadata the scenario name is taken from /plant/done).
 from __future__ import annotations
 
 import argparse
-import re
 import sys
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
-_DG = re.compile(r"^/(?P<dg>[A-Za-z0-9_]+)/(?P<kind>controller_status|plant_truth)$")
-DONE = "/plant/done"
-JOINT_STATE = "sensor_msgs/msg/JointState"
-
-
-class BagCollector:
-    """What ros_mode.build_record reads from its live collector, filled from a bag."""
-
-    def __init__(self, dgs, n_steps: int):
-        self.dgs = tuple(dgs)
-        self.n_steps = int(n_steps)
-        self.status_msgs: dict[str, dict[int, Any]] = {dg: {} for dg in self.dgs}
-        self.truth_msgs: dict[str, dict[int, Any]] = {dg: {} for dg in self.dgs}
-        self.status_steps = dict.fromkeys(self.dgs, 0)
-        self.truth_steps = dict.fromkeys(self.dgs, 0)
-        self.done = None
-        self.diag: dict[str, dict[str, str]] = {}
-
-    def store(self, dg: str, kind: str, msg) -> None:
-        """As the live collector stores a message: keyed by its first step."""
-        n = _block_length(msg.name)
-        if kind == "controller_status":
-            self.status_msgs[dg][int(msg.position[0])] = msg
-            self.status_steps[dg] += n
-        else:
-            self.truth_msgs[dg][int(msg.position[0])] = msg
-            self.truth_steps[dg] += n
-
-    def steps_recorded(self) -> int:
-        return (
-            min(min(self.status_steps[dg], self.truth_steps[dg]) for dg in self.dgs)
-            if self.dgs
-            else 0
-        )
-
-    def done_steps(self) -> int:
-        if self.done is None:
-            return self.n_steps
-        vals = {kv.key: kv.value for kv in self.done.values}
-        return int(vals.get("steps", self.n_steps))
-
-
-def _block_length(names) -> int:
-    """Steps in a row/block message (the leading ``k[i]``/``step[i]`` channels)."""
-    from lrmpc_ros.common.codec import is_block
-
-    if not names:
-        return 0
-    first = names[0]
-    base = first[: first.index("[")] if "[" in first else first
-    if not is_block(names, base):
-        return 1
-    return sum(1 for _ in _leading(names, base + "["))
-
-
-def _leading(names, prefix: str):
-    for n in names:
-        if not n.startswith(prefix):
-            return
-        yield n
-
-
-def _deserialize(ts, raw: bytes, msgtype: str):
-    """rosbags' decoder (no ROS needed); rclpy's for data it finds too long.
-
-    rosbags rejects more than 3 trailing bytes, and rclpy's ``serialize_message`` pads
-    some messages by more (a JointState with empty arrays: 8); what was recorded off the
-    wire is always exact.
-    """
-    from rosbags.serde import SerdeError
-
-    try:
-        return ts.deserialize_cdr(raw, msgtype)
-    except SerdeError:
-        from rclpy.serialization import deserialize_message
-
-        from lrmpc_ros.apps.monitor.graph import import_message
-
-        return deserialize_message(bytes(raw), import_message(msgtype))
-
-
-def read_bag(path: str | Path) -> tuple[BagCollector, dict[str, Any], dict[str, int]]:
-    """(collector, run metadata, message counts per topic) of a recorded run."""
-    from rosbags.rosbag2 import Reader
-
-    from lrmpc_ros.apps.monitor.record import jazzy_typestore, read_run_meta
-
-    path = Path(path)
-    meta = read_run_meta(path)
-    ts = jazzy_typestore()
-    counts: dict[str, int] = {}
-    with Reader(path) as reader:
-        dg_topics: dict[str, set[str]] = {}
-        conns = []
-        for c in reader.connections:
-            counts[c.topic] = counts.get(c.topic, 0) + c.msgcount
-            m = _DG.match(c.topic)
-            if m and c.msgtype == JOINT_STATE:
-                dg_topics.setdefault(m.group("dg"), set()).add(m.group("kind"))
-                conns.append(c)
-            elif c.topic == DONE or c.topic == "/diagnostics":
-                conns.append(c)
-        dgs = meta.get("dgs") or sorted(
-            dg for dg, kinds in dg_topics.items() if kinds == {"controller_status", "plant_truth"}
-        )
-        if not dgs:
-            raise ValueError(
-                f"{path}: no /<dg>/controller_status + /<dg>/plant_truth topics "
-                f"(topics: {sorted(counts)})"
-            )
-        col = BagCollector(dgs, int(meta.get("n_steps", 0)))
-        from_diag: dict[str, str] = {}
-        for conn, _t, raw in reader.messages(connections=conns):
-            msg = _deserialize(ts, raw, conn.msgtype)
-            if conn.topic == DONE:
-                col.done = msg
-                continue
-            if conn.topic == "/diagnostics":  # each lrmpc node's health carries its controller
-                for st in msg.status:
-                    if st.name.endswith("/lrmpc: health"):
-                        vals = {kv.key: kv.value for kv in st.values}
-                        if vals.get("controller"):
-                            from_diag[st.name.split("/")[1]] = vals["controller"]
-                continue
-            m = _DG.match(conn.topic)
-            dg = m.group("dg")
-            if dg in col.status_msgs:
-                col.store(dg, m.group("kind"), msg)
-    if from_diag and not meta.get("controllers"):
-        meta = {**meta, "controllers": from_diag}
-    if not col.n_steps:
-        col.n_steps = (
-            col.done_steps() if col.done is not None else min(col.truth_steps.values(), default=0)
-        )
-    return col, meta, counts
+from lrmpc_ros.apps.monitor.record import scenario_meta
+from lrmpc_ros.apps.orchestrator.rebuild import build_record
+from lrmpc_ros.apps.report.bag import read_bag
+from lrmpc_ros.apps.results.outputs import print_summary, write_outputs
+from lrmpc_ros.apps.results.summary import summarize
+from plant_sim_node.scenario import load_scenario
 
 
 def _scenario_ns(meta: dict[str, Any]):
@@ -191,29 +61,19 @@ def record_from_bag(
     seed: int | None = None,
 ):
     """(RunRecord, summary dict) of a recorded run."""
-    from lrmpc_ros.apps.orchestrator.ros_mode import build_record
-    from lrmpc_ros.apps.results.summary import summarize
-
     col, meta, counts = read_bag(path)
     if scenario is not None:
-        from lrmpc_ros.apps.monitor.record import scenario_meta
-        from plant_sim_node.scenario import load_scenario
-
         sc = load_scenario(scenario)
         meta = {**meta, **scenario_meta(sc)}
     elif "T_s" not in meta:
         name = col.done.hardware_id if col.done is not None else None
         if not name:
             raise ValueError(f"{path}: no run metadata and no /plant/done: give --scenario")
-        from lrmpc_ros.apps.monitor.record import scenario_meta
-        from plant_sim_node.scenario import load_scenario
-
         meta = {**meta, **scenario_meta(load_scenario(name))}
     ctl = controller or _controller_of(meta) or "unknown"
     sd = int(seed if seed is not None else (meta.get("seed") or 0))
     rec, info = build_record(col, _scenario_ns(meta), ctl, sd)
-    complete = col.done is not None and col.steps_recorded() >= col.done_steps()
-    status = "ok" if complete else "incomplete"
+    status = "ok" if col.complete() else "incomplete"
     timing = {k: float(v) for k, v in (meta.get("timing") or {}).items()}
     summary = summarize(rec, status=status, **timing)
     summary["bag"] = {
@@ -245,8 +105,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    from lrmpc_ros.apps.results.outputs import print_summary, write_outputs
-
     bag = args.bag
     if not bag.exists():
         print(f"lrmpc-report: {bag}: no such bag", file=sys.stderr)

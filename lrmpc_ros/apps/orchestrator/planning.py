@@ -1,0 +1,193 @@
+"""Which nodes a ROS-mode run starts, with which parameters (ROS-free).
+
+The plant (``/plant_sim``) and per DG ``/<dg>/lrmpc``, with ``/<dg>/gp_estimator`` where
+the controller uses the GP and ``/<dg>/droop`` in network scenarios: the same cores with
+the same settings as the in-process run (:func:`run_inprocess`), so the two give the same
+numbers. :class:`RosOptions` are the run's options (domain, discovery, plant mode,
+timeouts); nothing here touches DDS.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from droop_node.config import droop_config
+from lrmpc_ros.apps.orchestrator.processes import NodeLaunch
+
+DEFAULT_DOMAIN_ID = 42
+
+
+@dataclass
+class RosOptions:
+    domain_id: int = DEFAULT_DOMAIN_ID
+    discovery: str = "localhost"  # localhost | subnet
+    plant_mode: str = "lockstep"  # lockstep | free
+    real_time_factor: float = 0.1  # free mode
+    plant_timeout_s: float = 5.0  # lockstep: command timeout
+    estimate_timeout_s: float = 1.0  # lrmpc: wait for the GP estimate
+    clock_every_steps: int = 4  # /clock at 1 kHz of simulated time
+    truth_every_steps: int = 10  # steps per plant_truth block
+    startup_timeout_s: float = 120.0  # all nodes up and matched
+    stall_timeout_s: float = 60.0  # no step recorded for this long -> failed
+    drain_timeout_s: float = 10.0  # after /plant/done, wait for the last rows
+    log_dir: Path | None = None  # node logs (default: the temp dir, removed)
+    progress: bool = True
+    #: taps (collector_node.Tap) that get every recorded message, serialized
+    taps: list = field(default_factory=list)
+    #: DGs whose nodes run elsewhere (another machine: ``lrmpc-launch --only-dg``); the
+    #: orchestrator does not start them but waits for them like for its own
+    external_dgs: tuple[str, ...] = ()
+
+
+def default_domain_id() -> int:
+    """$ROS_DOMAIN_ID if it is a number, else DEFAULT_DOMAIN_ID."""
+    try:
+        return int(os.environ.get("ROS_DOMAIN_ID", DEFAULT_DOMAIN_ID))
+    except ValueError:
+        return DEFAULT_DOMAIN_ID
+
+
+def scenario_param(scenario_arg: str | os.PathLike) -> str:
+    """What the plant node gets as ``scenario``: an absolute path for a file, else the name."""
+    p = Path(scenario_arg)
+    if p.suffix in (".yaml", ".yml") and p.is_file():
+        return str(p.resolve())
+    return str(scenario_arg)
+
+
+def is_network(scenario) -> bool:
+    """A scenario with a ``network`` section: DGs sharing loads, with the droop layer."""
+    return getattr(scenario, "network", None) is not None
+
+
+def uses_estimator(scenario, controller: str) -> bool:
+    """Whether the DGs run a GP estimator: always on a single-DG-per-load scenario, only
+    for ``lrmpc`` (the one controller that uses it) in a network scenario."""
+    return not is_network(scenario) or controller == "lrmpc"
+
+
+def droop_config_of(scenario, dg: str):
+    """The DroopConfig of ``dg`` (DG parameters < config/droop.yaml < the scenario's
+    ``dgs.<dg>.droop``), as the in-process run builds it."""
+    spec = scenario.dgs[dg]
+    return droop_config(dg, spec.nominal, None, spec.droop)
+
+
+def droop_params(scenario, dg: str) -> dict[str, Any]:
+    """The droop node's parameters: every field of that DroopConfig (resolved)."""
+    cfg = droop_config_of(scenario, dg)
+    out: dict[str, Any] = {}
+    for f in fields(cfg):
+        v = getattr(cfg, f.name)
+        out[f.name] = v if isinstance(v, str) else float(v)
+    return out
+
+
+def plant_launch(scenario_arg: str, seed: int, opt: RosOptions) -> NodeLaunch:
+    """/plant_sim: the scenario, the seed and the plant options of ``opt``."""
+    return NodeLaunch(
+        name="/plant_sim",
+        executable="plant_sim",
+        module="plant_sim_node.node",
+        node_name="plant_sim",
+        params={
+            "scenario": scenario_param(scenario_arg),
+            "seed": int(seed),
+            "mode": opt.plant_mode,
+            "timeout_s": float(opt.plant_timeout_s),
+            "real_time_factor": float(opt.real_time_factor),
+            "autostart": False,
+            "clock_every_steps": int(opt.clock_every_steps),
+            "truth_every_steps": int(opt.truth_every_steps),
+            "use_sim_time": False,
+        },
+    )
+
+
+def controller_params(
+    scenario, dg: str, controller: str, settings: Mapping[str, Any], opt: RosOptions
+) -> dict[str, Any]:
+    """/<dg>/lrmpc: the DG's controller settings, the scenario's reference and nominal
+    parameters (``model.*``); in a network scenario it waits for the droop reference."""
+    spec = scenario.dgs[dg]
+    params = dict(settings.get("lrmpc", {}))
+    params.update(
+        {
+            "controller": controller,
+            "reference.v_d": float(spec.reference[0]),
+            "reference.v_q": float(spec.reference[1]),
+            "estimate_timeout_s": float(opt.estimate_timeout_s),
+            "use_sim_time": True,
+        }
+    )
+    if is_network(scenario):
+        params.update(
+            {"wait_for_reference": True, "wait_for_estimate": uses_estimator(scenario, controller)}
+        )
+    params.update({f"model.{k}": float(v) for k, v in spec.parameters.to_dict().items()})
+    return params
+
+
+def dg_launches(
+    scenario, dg: str, controller: str, settings: Mapping[str, Any], opt: RosOptions
+) -> list[NodeLaunch]:
+    """The nodes of one DG, in start order: droop (network), gp_estimator (if used), lrmpc."""
+    ns = f"/{dg}"
+    out = []
+    if is_network(scenario):
+        out.append(
+            NodeLaunch(
+                name=f"{ns}/droop",
+                executable="droop",
+                module="droop_node.node",
+                namespace=ns,
+                params={**droop_params(scenario, dg), "use_sim_time": True},
+            )
+        )
+    if uses_estimator(scenario, controller):
+        gp = dict(settings.get("gp_estimator", {}))
+        gp.update({"T_s": float(scenario.dgs[dg].parameters.T_s), "use_sim_time": True})
+        out.append(
+            NodeLaunch(
+                name=f"{ns}/gp_estimator",
+                executable="gp_estimator",
+                module="lrmpc_ros.nodes.gp_node",
+                namespace=ns,
+                params=gp,
+            )
+        )
+    out.append(
+        NodeLaunch(
+            name=f"{ns}/lrmpc",
+            executable="lrmpc",
+            module="lrmpc_ros.nodes.lrmpc_node",
+            namespace=ns,
+            params=controller_params(scenario, dg, controller, settings, opt),
+        )
+    )
+    return out
+
+
+def plan_nodes(
+    scenario,
+    scenario_arg: str,
+    controller: str,
+    seed: int,
+    settings: Mapping[str, Mapping[str, Any]],
+    opt: RosOptions,
+) -> list[NodeLaunch]:
+    """Every node of the run: the plant, then each DG's nodes (``settings[dg]``: that DG's
+    lrmpc and gp_estimator parameters, as for the in-process run)."""
+    nodes = [plant_launch(scenario_arg, seed, opt)]
+    for dg in scenario.dg_names:
+        nodes.extend(dg_launches(scenario, dg, controller, settings.get(dg, {}), opt))
+    return nodes
+
+
+def dg_of(launch: NodeLaunch) -> str:
+    """The DG a node belongs to ('' for the plant)."""
+    return launch.namespace.strip("/")

@@ -1,0 +1,234 @@
+"""The ``--mode ros`` part of lrmpc-launch: its options, and the branch that runs it.
+
+Importing this module needs no ROS; :func:`main_ros` imports the ROS run (ros_mode.py)
+and says so clearly where rclpy is missing.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from lrmpc_ros.apps.orchestrator.planning import DEFAULT_DOMAIN_ID, RosOptions, default_domain_id
+from lrmpc_ros.apps.results.outputs import print_summary, write_outputs
+from lrmpc_ros.apps.results.record import run_meta
+from lrmpc_ros.apps.results.summary import summarize
+
+
+def add_ros_arguments(p) -> None:
+    g = p.add_argument_group("ROS mode (--mode ros)")
+    g.add_argument(
+        "--domain-id",
+        type=int,
+        default=None,
+        help=f"ROS_DOMAIN_ID of the run (default: $ROS_DOMAIN_ID or {DEFAULT_DOMAIN_ID})",
+    )
+    g.add_argument(
+        "--discovery",
+        choices=("localhost", "subnet"),
+        default="localhost",
+        help="DDS discovery range of every node: localhost (default, nothing leaves "
+        "this host) or subnet (opt-in: nodes on other machines of the subnet can "
+        "join, e.g. to monitor)",
+    )
+    g.add_argument(
+        "--plant-mode",
+        choices=("lockstep", "free"),
+        default="lockstep",
+        help="lockstep (default, deterministic): the plant waits for every command; "
+        "free: the plant runs on a wall timer at --real-time-factor",
+    )
+    g.add_argument(
+        "--real-time-factor",
+        type=float,
+        default=0.1,
+        help="free mode: simulated seconds per wall second",
+    )
+    g.add_argument(
+        "--command-timeout",
+        type=float,
+        default=5.0,
+        help="lockstep: seconds the plant waits for a step's commands before "
+        "holding the previous ones (counted as missed steps)",
+    )
+    g.add_argument(
+        "--estimate-timeout",
+        type=float,
+        default=1.0,
+        help="seconds a controller waits for its GP estimate before computing without it (flagged)",
+    )
+    g.add_argument(
+        "--startup-timeout",
+        type=float,
+        default=120.0,
+        help="seconds to wait for every node to be up and matched",
+    )
+    g.add_argument(
+        "--record",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="BAG",
+        help="also write a rosbag2 (MCAP, rosbags library) of every topic of the "
+        "run, readable by ros2 bag, Foxglove, PlotJuggler and lrmpc-report "
+        "(default path: OUT/bag)",
+    )
+    g.add_argument(
+        "--external-dgs",
+        default="",
+        metavar="DG[,DG...]",
+        help="DGs whose nodes run elsewhere (another machine, started there with "
+        "--only-dg): not started here, but waited for; use --discovery subnet",
+    )
+    g.add_argument(
+        "--only-dg",
+        default=None,
+        metavar="DG",
+        help="start only the nodes of this DG (droop, gp_estimator, lrmpc) for a run "
+        "whose orchestrator runs elsewhere with --external-dgs DG; they stop when "
+        "the run ends",
+    )
+    g.add_argument(
+        "--clock-every",
+        type=int,
+        default=4,
+        help="publish /clock every N steps (default 4: 1 kHz of simulated time)",
+    )
+
+
+def options_from_args(args) -> RosOptions:
+    """RosOptions of the command line; ValueError naming a bad option."""
+    if args.domain_id is not None and not 0 <= args.domain_id <= 232:
+        raise ValueError(f"--domain-id must be in 0..232, got {args.domain_id}")
+    for name in ("real_time_factor", "command_timeout", "estimate_timeout", "startup_timeout"):
+        v = getattr(args, name)
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError(f"--{name.replace('_', '-')} must be > 0, got {v}")
+    if args.clock_every < 1:
+        raise ValueError(f"--clock-every must be >= 1, got {args.clock_every}")
+    return RosOptions(
+        domain_id=args.domain_id if args.domain_id is not None else default_domain_id(),
+        discovery=args.discovery,
+        plant_mode=args.plant_mode,
+        real_time_factor=args.real_time_factor,
+        plant_timeout_s=args.command_timeout,
+        estimate_timeout_s=args.estimate_timeout,
+        startup_timeout_s=args.startup_timeout,
+        clock_every_steps=args.clock_every,
+        progress=not args.quiet,
+        external_dgs=tuple(d.strip() for d in args.external_dgs.split(",") if d.strip()),
+    )
+
+
+def main_ros(args, scenario, settings, out: Path) -> int:
+    """The ``ros`` branch of lrmpc-launch; returns the exit code."""
+    try:
+        opt = options_from_args(args)
+    except ValueError as exc:
+        print(f"lrmpc-launch: {exc}", file=sys.stderr)
+        return 2
+    try:
+        from lrmpc_ros.apps.orchestrator import ros_mode
+    except ImportError as exc:
+        print(
+            f"lrmpc-launch: --mode ros needs ROS 2 (rclpy): {exc}; use --mode inprocess without it",
+            file=sys.stderr,
+        )
+        return 2
+    opt.log_dir = Path(out) / "logs"
+    if args.only_dg:
+        print(
+            f"lrmpc-launch: nodes of {args.only_dg} only, domain {opt.domain_id}, discovery "
+            f"{opt.discovery}; node logs in {opt.log_dir}/",
+            file=sys.stderr,
+        )
+        return ros_mode.run_dg(
+            scenario, args.scenario, args.controller, args.seed, settings, args.only_dg, opt
+        )
+    t0 = time.perf_counter()
+    print(
+        f"lrmpc-launch: ROS mode, domain {opt.domain_id}, discovery {opt.discovery}, "
+        f"plant {opt.plant_mode}; node logs in {opt.log_dir}/",
+        file=sys.stderr,
+    )
+    tap = None
+    if args.record is not None:
+        bag = Path(args.record) if args.record else Path(out) / "bag"
+        tap = _bag_tap(bag, scenario, args)
+        if tap is None:
+            return 2
+        opt.taps = [tap]
+    res = None
+    try:
+        res = ros_mode.run_ros(scenario, args.scenario, args.controller, args.seed, settings, opt)
+    finally:
+        if tap is not None:  # close the bag whatever happened: nothing recorded is lost
+            tap.set_run_meta(timing=res.timing if res is not None else {})
+            tap.close()
+            print(f"  recording in {bag}", file=sys.stderr)
+    if res.status == "ok" and res.record is not None:
+        summary = summarize(res.record, status="ok", **res.timing)
+        summary["ros"] = res.ros
+        write_outputs(res.record, summary, out, with_figures=not args.no_figures)
+        print_summary(summary)
+        print(
+            f"  results in {out}/ (summary.json, report.md, figures); "
+            f"total {time.perf_counter() - t0:.1f} s"
+        )
+        return 0
+    _write_failure(res, scenario, args, out)
+    return 130 if res.status == "interrupted" else 1
+
+
+def _bag_tap(bag: Path, scenario, args):
+    """The rosbag2 writer of ``--record`` (None, with a message, if ``bag`` exists)."""
+    from lrmpc_ros.apps.monitor.record import BagTap
+
+    if bag.exists():
+        print(f"lrmpc-launch: --record: {bag} exists; choose another path", file=sys.stderr)
+        return None
+    bag.parent.mkdir(parents=True, exist_ok=True)
+    return BagTap.for_run(bag, scenario, args.controller, args.seed)
+
+
+def _write_failure(res, scenario, args, out: Path) -> None:
+    """The message, and summary.json (with whatever else can be written) of a failed run."""
+    print(f"lrmpc-launch: run {res.status}: {res.message}", file=sys.stderr)
+    summary = failed_summary(res, scenario, args.controller, args.seed)
+    summary["ros"] = res.ros
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        write_outputs(res.record, summary, out, with_figures=False)
+    except Exception:  # noqa: BLE001 - at least summary.json must be there
+        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    print(f"  summary (status {res.status}) in {out}/summary.json", file=sys.stderr)
+
+
+def failed_summary(result, scenario, controller: str, seed: int) -> dict[str, Any]:
+    """summary.json of a run that did not complete (whatever could be computed)."""
+    rec = result.record
+    failure = {"message": result.message, "node": result.failed_node}
+    if rec is not None and rec.dgs and all(len(d.get("t", ())) for d in rec.dgs.values()):
+        try:
+            s = summarize(rec, status=result.status, **result.timing)
+        except Exception:  # noqa: BLE001 - partial data: fall back to the header only
+            s = None
+        if s is not None:
+            s["failure"] = failure
+            return s
+    meta = run_meta(scenario, controller, "ros", seed)
+    return {
+        "scenario": meta["scenario"],
+        "controller": controller,
+        "mode": "ros",
+        "status": result.status,
+        "seed": int(seed),
+        "steps": 0,
+        "sim_time_s": 0.0,
+        "failure": failure,
+        "dgs": {},
+    }
