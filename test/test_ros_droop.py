@@ -1,5 +1,5 @@
 """lrmpc-launch --mode ros on a network scenario: per DG droop -> lrmpc -> plant (frequency
-in the command), the same numbers as run_inprocess_network, bit for bit."""
+in the command), the same numbers as the in-process run with its droop stage, bit for bit."""
 
 from __future__ import annotations
 

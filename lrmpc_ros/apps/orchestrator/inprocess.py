@@ -1,31 +1,80 @@
-"""The in-process run: plant, GP estimators and controllers as plain objects in one loop.
+"""The in-process run: plant, droop, GP estimators and controllers as plain objects in one loop.
 
 The loop is the distributed system's data flow, written out (do-mpc style):
 
     for k in steps:
-        meas = plant.measure()                      # /dgX/measurement at step k
-        u_k  = controller.step(meas_k, r, est_k)    # est_k was computed during step k-1
-        est_{k+1} = estimator.step(k, meas_k.i_o)   # the GP node's work, off the critical path
-        plant.step(u)                               # lockstep: advance once every DG answered
+        meas = plant.measure()                        # /dgX/measurement at step k
+        r_k  = reference.step(meas_k)                 # constant, or droop: P, Q -> LPF -> f_k, v*_k
+        u_k  = controller.step(meas_k, r_k, est_k)    # est_k was computed during step k-1
+        est_{k+1} = estimator.step(k, meas_k.i_o)     # the GP node's work, off the critical path
+        plant.step(u, frequencies=f)                  # lockstep: advance once every DG answered
 
-The ROS nodes run the very same cores in the very same order of data, which is why the two
-modes give identical trajectories.
+The reference stage is the scenario's constant reference at omega_0, or in a scenario with
+a ``network`` section (DGs sharing loads) each DG's droop, whose frequency the plant
+applies to that DG's frame. The ROS nodes run the very same cores in the very same order
+of data, which is why the two modes give identical trajectories.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Mapping
+from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
+from droop_node.droop import DroopController
+from lrmpc_ros.apps.orchestrator.planning import uses_estimator
 from lrmpc_ros.apps.orchestrator.plant_truth import attach_network_log, attach_plant_log
 from lrmpc_ros.apps.orchestrator.progress import Progress
-from lrmpc_ros.apps.orchestrator.settings import DGStack, build_dg_stack, default_settings
+from lrmpc_ros.apps.orchestrator.settings import (
+    DGStack,
+    build_dg_stack,
+    default_settings,
+    droop_configs,
+)
 from lrmpc_ros.apps.results.record import DGRecorder, RunRecord, run_meta
 from lrmpc_ros.control.base import ControllerInput
 from lrmpc_ros.control.record_row import controller_row
 from plant_sim_node.scenario import Scenario
 from plant_sim_node.simulator import MicrogridSimulator
+
+
+@dataclass(frozen=True)
+class DGReference:
+    """What one DG's controller tracks at step k."""
+
+    r: np.ndarray  # [v_d*, v_q*] [V]
+    omega: float | None = None  # frame speed 2 pi f_k [rad/s]; None: omega_0
+    f_hz: float | None = None  # the DG's frequency over [t_k, t_k+1) for the plant; None: f_0
+    recorded: dict[str, float] = field(default_factory=dict)  # extra channels of the row
+
+
+class ScenarioReference:
+    """A DG without droop: the scenario's constant reference, at omega_0."""
+
+    def __init__(self, stack: DGStack):
+        self.reference = stack.reference
+
+    def step(self, m) -> DGReference:
+        return DGReference(self.reference(m.t))
+
+
+class DroopReference:
+    """A DG of a network scenario: its droop turns the measured P, Q into v*_k and f_k."""
+
+    def __init__(self, droop: DroopController):
+        self.droop = droop
+
+    def step(self, m) -> DGReference:
+        d = self.droop.make_step(m.v_dq, m.i_o_dq)
+        return DGReference(
+            d.v_ref,
+            d.omega,
+            d.f_hz,
+            {"p": d.p, "q": d.q, "p_filt": d.p_filtered, "q_filt": d.q_filtered, "f_hz": d.f_hz},
+        )
 
 
 def run_inprocess(
@@ -34,90 +83,30 @@ def run_inprocess(
     seed: int,
     settings: Mapping[str, Mapping[str, Any]] | None = None,
     progress: bool = True,
-) -> tuple[RunRecord, dict[str, float]]:
-    """Run ``scenario`` to its end; ``settings[dg]`` are that DG's node parameters
-    (None: the shipped config/ params files). A scenario with a ``network`` section (DGs
-    sharing loads) runs with the droop layer: :func:`run_inprocess_network`."""
-    if getattr(scenario, "network", None) is not None:
-        return run_inprocess_network(scenario, controller, seed, settings, progress)
-    t_start = time.perf_counter()
-    sim = MicrogridSimulator(scenario, seed=seed)
-    if settings is None:
-        settings = default_settings(sim.dg_names, controller)
-    stacks: dict[str, DGStack] = {
-        dg: build_dg_stack(controller, scenario, dg, settings.get(dg, {})) for dg in sim.dg_names
-    }
-    recorders = {dg: DGRecorder() for dg in sim.dg_names}
-    estimates: dict[str, Any] = {dg: None for dg in sim.dg_names}
-    startup_s = time.perf_counter() - t_start
-
-    bar = Progress(sim.n_steps, scenario.T_s, enabled=progress)
-    t0 = time.perf_counter()
-    for k in range(sim.n_steps):
-        meas = sim.measure()
-        commands = {}
-        for dg in sim.dg_names:
-            m, st = meas[dg], stacks[dg]
-            r = st.reference(m.t)
-            est = estimates[dg]
-            out = st.controller.step(ControllerInput(k, m.t, m.x, m.i_o_dq, r, est))
-            commands[dg] = out.u
-            estimates[dg] = st.estimator.step(k, m.i_o_dq)
-            recorders[dg].add(**controller_row(k, m.t, m, r, out, est))
-        sim.step(commands)
-        bar.update(k + 1)
-    wall = time.perf_counter() - t0
-    bar.close(sim.n_steps)
-
-    rec = RunRecord(
-        meta=run_meta(scenario, controller, "inprocess", seed),
-        dgs={dg: recorders[dg].freeze() for dg in sim.dg_names},
-    )
-    attach_plant_log(rec, sim)
-    return rec, {"wall_time_s": wall, "startup_s": startup_s}
-
-
-def run_inprocess_network(
-    scenario: Scenario,
-    controller: str,
-    seed: int,
-    settings: Mapping[str, Mapping[str, Any]] | None = None,
-    progress: bool = True,
     droop_files=None,
     run_estimator: bool | None = None,
 ) -> tuple[RunRecord, dict[str, float]]:
-    """Multi-DG run: per DG droop -> voltage reference and frequency -> controller; the
-    plant gets every DG's command and frequency.
+    """Run ``scenario`` to its end; ``settings[dg]`` are that DG's node parameters
+    (None: the shipped config/ params files).
 
-        for k in steps:
-            meas = plant.measure()                        # each DG in its own frame
-            d_k  = droop.make_step(meas_k.v, meas_k.i_o)  # P, Q -> LPF -> f_k, v*_k
-            u_k  = controller.step(meas_k, v*_k, est_k, omega = 2 pi f_k)
-            plant.step(u, frequencies=f)
-
-    Droop settings: config/droop.yaml (or ``droop_files``) overridden by the scenario's
-    ``dgs.<dg>.droop``. The GP estimator runs only for ``lrmpc`` (the one controller that
-    uses it) unless ``run_estimator`` says otherwise: it costs ~0.5 ms per DG and step.
+    Network scenarios: droop settings from config/droop.yaml (or ``droop_files``)
+    overridden by the scenario's ``dgs.<dg>.droop``; the GP estimator runs only for
+    ``lrmpc`` (the one controller that uses it) unless ``run_estimator`` says otherwise:
+    it costs ~0.5 ms per DG and step.
     """
-    from droop_node.config import droop_config
-    from droop_node.droop import DroopController
-
     t_start = time.perf_counter()
     sim = MicrogridSimulator(scenario, seed=seed)
+    dgs = sim.dg_names
     if settings is None:
-        settings = default_settings(sim.dg_names, controller)
-    stacks: dict[str, DGStack] = {
-        dg: build_dg_stack(controller, scenario, dg, settings.get(dg, {})) for dg in sim.dg_names
+        settings = default_settings(dgs, controller)
+    stacks = {dg: build_dg_stack(controller, scenario, dg, settings.get(dg, {})) for dg in dgs}
+    droops = {dg: DroopController(c) for dg, c in droop_configs(scenario, droop_files).items()}
+    references = {
+        dg: DroopReference(droops[dg]) if droops else ScenarioReference(stacks[dg]) for dg in dgs
     }
-    droops = {
-        dg: DroopController(
-            droop_config(dg, scenario.dgs[dg].nominal, droop_files, scenario.dgs[dg].droop)
-        )
-        for dg in sim.dg_names
-    }
-    use_gp = controller == "lrmpc" if run_estimator is None else bool(run_estimator)
-    recorders = {dg: DGRecorder() for dg in sim.dg_names}
-    estimates: dict[str, Any] = {dg: None for dg in sim.dg_names}
+    use_gp = uses_estimator(scenario, controller) if run_estimator is None else bool(run_estimator)
+    recorders = {dg: DGRecorder() for dg in dgs}
+    estimates: dict[str, Any] = dict.fromkeys(dgs)
     startup_s = time.perf_counter() - t_start
 
     bar = Progress(sim.n_steps, scenario.T_s, enabled=progress)
@@ -125,29 +114,32 @@ def run_inprocess_network(
     for k in range(sim.n_steps):
         meas = sim.measure()
         commands, freqs = {}, {}
-        for dg in sim.dg_names:
+        for dg in dgs:
             m, st = meas[dg], stacks[dg]
-            d = droops[dg].make_step(m.v_dq, m.i_o_dq)
+            ref = references[dg].step(m)
             est = estimates[dg]
             out = st.controller.step(
-                ControllerInput(k, m.t, m.x, m.i_o_dq, d.v_ref, est, omega=d.omega)
+                ControllerInput(k, m.t, m.x, m.i_o_dq, ref.r, est, omega=ref.omega)
             )
             commands[dg] = out.u
-            freqs[dg] = d.f_hz
+            if ref.f_hz is not None:
+                freqs[dg] = ref.f_hz
             if use_gp:
                 estimates[dg] = st.estimator.step(k, m.i_o_dq)
-            row = controller_row(k, m.t, m, d.v_ref, out, est)
-            row.update(p=d.p, q=d.q, p_filt=d.p_filtered, q_filt=d.q_filtered, f_hz=d.f_hz)
+            row = controller_row(k, m.t, m, ref.r, out, est)
+            row.update(ref.recorded)
             recorders[dg].add(**row)
-        sim.step(commands, frequencies=freqs)
+        sim.step(commands, frequencies=freqs or None)
         bar.update(k + 1)
     wall = time.perf_counter() - t0
     bar.close(sim.n_steps)
 
     meta = run_meta(scenario, controller, "inprocess", seed)
-    meta["droop"] = {dg: droops[dg].config.as_dict() for dg in sim.dg_names}
-    meta["network"] = {"dgs": list(sim.dg_names), "buses": list(sim.bus_names)}
-    rec = RunRecord(meta=meta, dgs={dg: recorders[dg].freeze() for dg in sim.dg_names})
+    if droops:
+        meta["droop"] = {dg: droops[dg].config.as_dict() for dg in dgs}
+        meta["network"] = {"dgs": list(dgs), "buses": list(sim.bus_names)}
+    rec = RunRecord(meta=meta, dgs={dg: recorders[dg].freeze() for dg in dgs})
     attach_plant_log(rec, sim)
-    attach_network_log(rec, sim)
+    if droops:
+        attach_network_log(rec, sim)
     return rec, {"wall_time_s": wall, "startup_s": startup_s}
