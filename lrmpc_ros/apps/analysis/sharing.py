@@ -57,27 +57,44 @@ def _averaging_window(a: float, b: float) -> tuple[float, float]:
 
 
 def network_summary(rec) -> dict[str, Any]:
-    """{"sharing": ..., "power_after_events": {dg: [...]}, "network": {...}} of a run."""
+    """{"sharing": ..., "power_after_events": {dg: [...]}, "network": {...}} of a run, and
+    ``dg_updates``: per DG its THD at the droop frequency (for the DG's summary)."""
     meta = rec.meta
     dgs = list(meta.get("network", {}).get("dgs") or sorted(meta["droop"]))
     window = tuple(meta["thd_window_s"])
-    d0 = rec.dgs[dgs[0]]
-    t = d0["t"]
+    t = rec.dgs[dgs[0]]["t"]
     t_end = float(t[-1] + meta["T_s"]) if t.size else 0.0
-    ss = _mask(t, *window)
+    steady = _mask(t, *window)
+    f_steady = {g: _mean(rec, g, "f_hz", steady) for g in dgs}
+    intervals = event_intervals(rec, t_end)
     droop = meta["droop"]
+    return {
+        "dg_updates": _thd_at_droop_frequency(rec, dgs, f_steady),
+        "sharing": _sharing(rec, dgs, window, steady),
+        "power_after_events": {g: _after_events(rec, g, t, intervals) for g in dgs},
+        "network": {
+            "buses": _buses(rec, float(droop[dgs[0]]["V_base"]), intervals),
+            "droop": {g: _droop_brief(droop[g]) for g in dgs},
+        },
+    }
 
-    def mean(dg, key, m):
-        a = rec.dgs[dg].get(key)
-        return float(np.mean(a[m])) if a is not None and np.any(m) else math.nan
 
-    P = {g: mean(g, "p_true", ss) for g in dgs}
-    Q = {g: mean(g, "q_true", ss) for g in dgs}
-    F = {g: mean(g, "f_hz", ss) for g in dgs}
+def _mean(rec, dg: str, key: str, m: np.ndarray) -> float:
+    """Mean of ``rec.dgs[dg][key]`` over the steps of ``m`` (NaN where none or no data)."""
+    a = rec.dgs[dg].get(key)
+    return float(np.mean(a[m])) if a is not None and np.any(m) else math.nan
+
+
+def _sharing(rec, dgs: list[str], window, steady: np.ndarray) -> dict[str, Any]:
+    """Steady-state P, Q of every DG, the ratios P1/Pj, Q1/Qj against the droop gains'
+    mj/m1, nj/n1 (eq. droop), and each DG's frequency against its droop line."""
+    droop = rec.meta["droop"]
+    P = {g: _mean(rec, g, "p_true", steady) for g in dgs}
+    Q = {g: _mean(rec, g, "q_true", steady) for g in dgs}
+    F = {g: _mean(rec, g, "f_hz", steady) for g in dgs}
     m = {g: float(droop[g]["m_hz_per_w"]) for g in dgs}
     n = {g: float(droop[g]["n_v_per_var"]) for g in dgs}
-    g1 = dgs[0]
-    others = dgs[1:]
+    g1, others = dgs[0], dgs[1:]
     p_r = [_ratio(P[g1], P[g]) for g in others]
     p_e = [_ratio(m[g], m[g1]) for g in others]
     q_r = [_ratio(Q[g1], Q[g]) for g in others]
@@ -89,14 +106,8 @@ def network_summary(rec) -> dict[str, Any]:
         "p_ratio_expected": p_e[0] if single else p_e,
         "q_ratio": q_r[0] if single else q_r,
         "q_ratio_expected": q_e[0] if single else q_e,
-        "p_ratio_error_percent": [
-            _num(100.0 * (r / e - 1.0)) if r is not None and e else None
-            for r, e in zip(p_r, p_e, strict=True)
-        ],
-        "q_ratio_error_percent": [
-            _num(100.0 * (r / e - 1.0)) if r is not None and e else None
-            for r, e in zip(q_r, q_e, strict=True)
-        ],
+        "p_ratio_error_percent": _errors_percent(p_r, p_e),
+        "q_ratio_error_percent": _errors_percent(q_r, q_e),
         "per_dg": {},
     }
     for g in dgs:
@@ -108,37 +119,56 @@ def network_summary(rec) -> dict[str, Any]:
             "f_hz": _num(F[g]),
             "f_droop_line_hz": _num(f_line),
             "f_minus_droop_line_hz": _num(F[g] - f_line),
-            "p_std_w": _num(float(np.std(p_ripple[ss])))
-            if p_ripple is not None and ss.any()
+            "p_std_w": _num(float(np.std(p_ripple[steady])))
+            if p_ripple is not None and steady.any()
             else None,
         }
-    after: dict[str, list[dict[str, Any]]] = {g: [] for g in dgs}
-    intervals = event_intervals(rec, t_end)
+    return sharing
+
+
+def _errors_percent(ratios, expected) -> list[float | None]:
+    return [
+        _num(100.0 * (r / e - 1.0)) if r is not None and e else None
+        for r, e in zip(ratios, expected, strict=True)
+    ]
+
+
+def _after_events(rec, dg: str, t: np.ndarray, intervals) -> list[dict[str, Any]]:
+    """``dg``'s P, Q, f and v_d* settled before each next event (see the module docstring)."""
+    out = []
     for label, a, b in intervals:
         wa, wb = _averaging_window(a, b)
         mm = _mask(t, wa, wb)
-        for g in dgs:
-            after[g].append(
-                {
-                    "after": label,
-                    "t_from_s": float(a),
-                    "averaged_s": [float(wa), float(wb)],
-                    "p_w": _num(mean(g, "p_true", mm)),
-                    "q_var": _num(mean(g, "q_true", mm)),
-                    "f_hz": _num(mean(g, "f_hz", mm)),
-                    "v_d_ref_v": _num(
-                        float(np.mean(rec.dgs[g]["r"][mm, 0])) if mm.any() else math.nan
-                    ),
-                }
-            )
-    buses = {}
+        out.append(
+            {
+                "after": label,
+                "t_from_s": float(a),
+                "averaged_s": [float(wa), float(wb)],
+                "p_w": _num(_mean(rec, dg, "p_true", mm)),
+                "q_var": _num(_mean(rec, dg, "q_true", mm)),
+                "f_hz": _num(_mean(rec, dg, "f_hz", mm)),
+                "v_d_ref_v": _num(
+                    float(np.mean(rec.dgs[dg]["r"][mm, 0])) if mm.any() else math.nan
+                ),
+            }
+        )
+    return out
+
+
+def _buses(rec, v_base: float, intervals) -> dict[str, dict[str, Any]]:
+    """Per network bus: steady-state voltage (peak and pu of the rated peak
+    V_base sqrt(2/3)) and PLL frequency, their extremes, the THD at that frequency, and
+    the settled values after each event."""
+    meta = rec.meta
+    window = tuple(meta["thd_window_s"])
+    v_rated = v_base * math.sqrt(2.0 / 3.0)
     tb = rec.fine.get("bus.t")
+    buses = {}
     for b in meta.get("network", {}).get("buses", []):
         vm = rec.fine.get(f"bus.{b}.v_mag")
         fb = rec.fine.get(f"bus.{b}.f_hz")
         if vm is None or tb is None:
             continue
-        v_rated = float(droop[g1]["V_base"]) * math.sqrt(2.0 / 3.0)
         mss = _mask(tb, *window)
         entry: dict[str, Any] = {
             "v_peak_v": _num(float(np.mean(vm[mss]))) if mss.any() else None,
@@ -153,20 +183,8 @@ def network_summary(rec) -> dict[str, Any]:
         }
         key = f"bus.{b}.v_abc"
         if key in rec.fine and entry["f_hz"] is not None:
-            try:
-                per = [
-                    metrics.thd_at_frequency(
-                        rec.fine[key][ph],
-                        float(meta["fine_dt"]),
-                        entry["f_hz"],
-                        window,
-                        int(meta["thd_max_order"]),
-                    )
-                    for ph in range(3)
-                ]
-                entry["thd_percent"] = _num(float(np.mean(per)))
-            except ValueError:
-                pass
+            per = _thd_phases(rec, key, entry["f_hz"])
+            entry["thd_percent"] = _num(float(np.mean(per))) if per is not None else None
         for label, a, bb in intervals:
             wa, wb = _averaging_window(a, bb)
             mm = _mask(tb, wa, wb)
@@ -178,32 +196,48 @@ def network_summary(rec) -> dict[str, Any]:
                 }
             )
         buses[b] = entry
-    dg_updates = {}
-    if "t" in rec.fine:
-        dt, order = float(meta["fine_dt"]), int(meta["thd_max_order"])
-        for g in dgs:
-            key = f"{g}.v_abc"
-            if key not in rec.fine or not math.isfinite(F[g]):
-                continue
-            try:
-                per = [
-                    metrics.thd_at_frequency(rec.fine[key][ph], dt, F[g], window, order)
-                    for ph in range(3)
-                ]
-            except ValueError:
-                continue
-            dg_updates[g] = {
-                "thd_percent_at_f0": dict(rec_thd_f0(rec, g)),
-                "thd_percent": _num(float(np.mean(per))),
-                "thd_phases_percent": [_num(x) for x in per],
-                "thd_fundamental_hz": _num(F[g]),
-            }
-    return {
-        "dg_updates": dg_updates,
-        "sharing": sharing,
-        "power_after_events": after,
-        "network": {"buses": buses, "droop": {g: _droop_brief(droop[g]) for g in dgs}},
-    }
+    return buses
+
+
+def _thd_phases(rec, key: str, f_hz: float) -> list[float] | None:
+    """THD [%] of each phase of ``rec.fine[key]`` over the THD window at the fundamental
+    ``f_hz`` (metrics.thd_at_frequency); None where the window does not fit."""
+    meta = rec.meta
+    try:
+        return [
+            metrics.thd_at_frequency(
+                rec.fine[key][ph],
+                float(meta["fine_dt"]),
+                f_hz,
+                tuple(meta["thd_window_s"]),
+                int(meta["thd_max_order"]),
+            )
+            for ph in range(3)
+        ]
+    except ValueError:
+        return None
+
+
+def _thd_at_droop_frequency(rec, dgs: list[str], f_steady: dict[str, float]) -> dict[str, Any]:
+    """Per DG the THD of its terminal voltage at its steady droop frequency (replacing the
+    summary's THD at f_0, which is kept as ``thd_percent_at_f0``)."""
+    out = {}
+    if "t" not in rec.fine:
+        return out
+    for g in dgs:
+        key = f"{g}.v_abc"
+        if key not in rec.fine or not math.isfinite(f_steady[g]):
+            continue
+        per = _thd_phases(rec, key, f_steady[g])
+        if per is None:
+            continue
+        out[g] = {
+            "thd_percent_at_f0": dict(rec_thd_f0(rec, g)),
+            "thd_percent": _num(float(np.mean(per))),
+            "thd_phases_percent": [_num(x) for x in per],
+            "thd_fundamental_hz": _num(f_steady[g]),
+        }
+    return out
 
 
 def _droop_brief(c: dict[str, Any]) -> dict[str, Any]:
