@@ -25,7 +25,6 @@ Either way over the most recent window that holds a whole number of cycles and s
 from __future__ import annotations
 
 import math
-import re
 import sys
 import time
 from collections import Counter, deque
@@ -36,10 +35,10 @@ import numpy as np
 
 from lrmpc_ros.apps.monitor import units as U
 from lrmpc_ros.common import codec as C
-from lrmpc_ros.common.status import STATUS_NAMES
+from lrmpc_ros.common import topics
+from lrmpc_ros.common.status import MISSED, STATUS_CODES, STATUS_NAMES, is_fallback_code
 
-FALLBACK_CODES = frozenset({1, 2, 3})  # candidate, ancillary, hold
-MISSED_CODE = 4
+MISSED_CODE = STATUS_CODES[MISSED]
 STATE_ORDER = ("v_d", "v_q", "i_fd", "i_fq", "u")
 
 FRAME_SEPARATOR = "-" * 78  # between frames when the output is not a terminal
@@ -352,8 +351,21 @@ def render(
     state: DashboardState, color: bool = False, title: str = "lrmpc-monitor dashboard"
 ) -> str:
     """One frame of the dashboard as text (``color``: with ANSI colours)."""
-    now = state.now
-    L: list[str] = []
+    lines = [_header(state, color, title)]
+    dgs = [state.dgs[k] for k in sorted(state.dgs)]
+    if dgs:
+        for section in (_voltage, _power, _gp, _control, _margins):
+            lines += section(state, dgs, color)
+    else:
+        lines += [
+            "",
+            "waiting for /<dg>/measurement, /<dg>/controller_status or /<dg>/plant_truth ...",
+        ]
+    lines += _nodes(state, color)
+    return "\n".join(lines)
+
+
+def _header(state: DashboardState, color: bool, title: str) -> str:
     head = [title]
     if state.domain_id is not None:
         head.append(f"domain {state.domain_id}")
@@ -363,133 +375,148 @@ def render(
         sim = max(ts) if ts else None
     head.append(f"sim t {sim:.6f} s" if sim is not None else "sim t -")
     head.append(f"{len(state.dgs)} DG{'s' if len(state.dgs) != 1 else ''}")
-    L.append(_paint("  |  ".join(head), "bold", color))
-    dgs = [state.dgs[k] for k in sorted(state.dgs)]
-    if not dgs:
-        L.append("")
-        L.append("waiting for /<dg>/measurement, /<dg>/controller_status or /<dg>/plant_truth ...")
-    else:
-        L.append("")
-        L.append(
-            _paint(
-                f"{'VOLTAGE':<8}{'v_d [V]':>10}{'v_d* [V]':>10}{'v_q [V]':>10}"
-                f"{'v_q* [V]':>10}{'THD [%]':>9}  {'(window)':<22}{'last msg':>9}",
-                "bold",
-                color,
-            )
+    return _paint("  |  ".join(head), "bold", color)
+
+
+def _voltage(state: DashboardState, dgs: list[DGState], color: bool) -> list[str]:
+    """v_d, v_q against their references, the running THD and the age of the last message."""
+    lines = [
+        "",
+        _paint(
+            f"{'VOLTAGE':<8}{'v_d [V]':>10}{'v_d* [V]':>10}{'v_q [V]':>10}"
+            f"{'v_q* [V]':>10}{'THD [%]':>9}  {'(window)':<22}{'last msg':>9}",
+            "bold",
+            color,
+        ),
+    ]
+    for d in dgs:
+        ref = d.ref_status if d.ref_status is not None else d.ref_topic
+        thd, src = running_thd(d, state.f0, state.thd_cycles, state.max_order)
+        last = max(
+            (t for t in (d.last_meas, d.last_status, d.last_truth) if t is not None),
+            default=None,
         )
-        for d in dgs:
-            ref = d.ref_status if d.ref_status is not None else d.ref_topic
-            thd, src = running_thd(d, state.f0, state.thd_cycles, state.max_order)
-            last = max(
-                (t for t in (d.last_meas, d.last_status, d.last_truth) if t is not None),
-                default=None,
-            )
-            stale = last is None or now - last > state.stale_s
-            age = _paint(f"{_age(now, last):>9}", "STALE" if stale else "OK", color)
-            L.append(
-                f"{d.name:<8}{_f(None if d.v_dq is None else d.v_dq[0], width=10)}"
-                f"{_f(None if ref is None else ref[0], width=10)}"
-                f"{_f(None if d.v_dq is None else d.v_dq[1], width=10)}"
-                f"{_f(None if ref is None else ref[1], width=10)}"
-                f"{_f(thd, width=9)}  {'(' + src + ')':<22}{age}"
-            )
-        L.append("")
-        L.append(
-            _paint(
-                f"{'POWER':<8}{'P [kW]':>10}{'Q [kvar]':>10}{'f [Hz]':>10}"
-                f"{'i_od [A]':>10}{'i_oq [A]':>10}",
-                "bold",
-                color,
-            )
+        stale = last is None or state.now - last > state.stale_s
+        age = _paint(f"{_age(state.now, last):>9}", "STALE" if stale else "OK", color)
+        lines.append(
+            f"{d.name:<8}{_f(None if d.v_dq is None else d.v_dq[0], width=10)}"
+            f"{_f(None if ref is None else ref[0], width=10)}"
+            f"{_f(None if d.v_dq is None else d.v_dq[1], width=10)}"
+            f"{_f(None if ref is None else ref[1], width=10)}"
+            f"{_f(thd, width=9)}  {'(' + src + ')':<22}{age}"
         )
-        for d in dgs:
-            p, q = _pq(d, state.f0)
-            f = d.omega / (2 * math.pi) if d.omega is not None else None
-            L.append(
-                f"{d.name:<8}{_f(None if p is None else p / 1e3, '{:.2f}', 10)}"
-                f"{_f(None if q is None else q / 1e3, '{:.2f}', 10)}"
-                f"{_f(f, '{:.3f}', 10)}"
-                f"{_f(None if d.i_o is None else d.i_o[0], '{:.2f}', 10)}"
-                f"{_f(None if d.i_o is None else d.i_o[1], '{:.2f}', 10)}"
-            )
-        L.append("")
-        L.append(
-            _paint(
-                f"{'GP':<8}{'i_od [A]':>10}{'band [A]':>10}{'i_oq [A]':>10}"
-                f"{'band [A]':>10}   (mean predicted for the step, 95 % band width)",
-                "bold",
-                color,
-            )
+    return lines
+
+
+def _power(state: DashboardState, dgs: list[DGState], color: bool) -> list[str]:
+    """P, Q over the last cycle, the frequency of the reference, the load current."""
+    lines = [
+        "",
+        _paint(
+            f"{'POWER':<8}{'P [kW]':>10}{'Q [kvar]':>10}{'f [Hz]':>10}"
+            f"{'i_od [A]':>10}{'i_oq [A]':>10}",
+            "bold",
+            color,
+        ),
+    ]
+    for d in dgs:
+        p, q = _pq(d, state.f0)
+        f = d.omega / (2 * math.pi) if d.omega is not None else None
+        lines.append(
+            f"{d.name:<8}{_f(None if p is None else p / 1e3, '{:.2f}', 10)}"
+            f"{_f(None if q is None else q / 1e3, '{:.2f}', 10)}"
+            f"{_f(f, '{:.3f}', 10)}"
+            f"{_f(None if d.i_o is None else d.i_o[0], '{:.2f}', 10)}"
+            f"{_f(None if d.i_o is None else d.i_o[1], '{:.2f}', 10)}"
         )
-        for d in dgs:
-            mu, rad = d.gp_mean, d.gp_radius
-            L.append(
-                f"{d.name:<8}{_f(None if mu is None else float(mu[0]), '{:.2f}', 10)}"
-                f"{_f(None if rad is None else 2 * float(rad[0]), '{:.2f}', 10)}"
-                f"{_f(None if mu is None else float(mu[1]), '{:.2f}', 10)}"
-                f"{_f(None if rad is None else 2 * float(rad[1]), '{:.2f}', 10)}"
-            )
-        L.append("")
-        L.append(
-            _paint(
-                f"{'CONTROL':<8}{'status':>10}{'step us':>10}{'p99 us':>10}"
-                f"{'fallbacks':>10}{'missed':>8}{'steps':>9}",
-                "bold",
-                color,
-            )
+    return lines
+
+
+def _gp(state: DashboardState, dgs: list[DGState], color: bool) -> list[str]:
+    """The GP mean predicted for the step and its 95 % band width."""
+    lines = [
+        "",
+        _paint(
+            f"{'GP':<8}{'i_od [A]':>10}{'band [A]':>10}{'i_oq [A]':>10}"
+            f"{'band [A]':>10}   (mean predicted for the step, 95 % band width)",
+            "bold",
+            color,
+        ),
+    ]
+    for d in dgs:
+        mu, rad = d.gp_mean, d.gp_radius
+        lines.append(
+            f"{d.name:<8}{_f(None if mu is None else float(mu[0]), '{:.2f}', 10)}"
+            f"{_f(None if rad is None else 2 * float(rad[0]), '{:.2f}', 10)}"
+            f"{_f(None if mu is None else float(mu[1]), '{:.2f}', 10)}"
+            f"{_f(None if rad is None else 2 * float(rad[1]), '{:.2f}', 10)}"
         )
-        for d in dgs:
-            med, p99 = _median_p99(d.solve_us)
-            fb = sum(n for c, n in d.status_counts.items() if c in FALLBACK_CODES)
-            missed = max(d.status_counts.get(MISSED_CODE, 0), d.missed_plant)
-            name = STATUS_NAMES.get(d.status, "-") if d.status is not None else "-"
-            st = f"{name:>10}"
-            if d.status in FALLBACK_CODES:
-                st = _paint(st, "WARN", color)
-            fbt = _paint(f"{fb:>10}", "WARN", color) if fb else f"{fb:>10}"
-            L.append(
-                f"{d.name:<8}{st}{_f(med, '{:.1f}', 10)}{_f(p99, '{:.1f}', 10)}"
-                f"{fbt}{missed:>8}{d.steps:>9}"
-            )
-        names = sorted(
-            {m for d in dgs for m in d.margins},
-            key=lambda m: (STATE_ORDER.index(m) if m in STATE_ORDER else 99, m),
+    return lines
+
+
+def _control(state: DashboardState, dgs: list[DGState], color: bool) -> list[str]:
+    """The controller's last status, step time, fallbacks, missed steps, steps seen."""
+    lines = [
+        "",
+        _paint(
+            f"{'CONTROL':<8}{'status':>10}{'step us':>10}{'p99 us':>10}"
+            f"{'fallbacks':>10}{'missed':>8}{'steps':>9}",
+            "bold",
+            color,
+        ),
+    ]
+    for d in dgs:
+        med, p99 = _median_p99(d.solve_us)
+        fb = sum(n for c, n in d.status_counts.items() if is_fallback_code(c))
+        missed = max(d.status_counts.get(MISSED_CODE, 0), d.missed_plant)
+        name = STATUS_NAMES.get(d.status, "-") if d.status is not None else "-"
+        st = f"{name:>10}"
+        if d.status is not None and is_fallback_code(d.status):
+            st = _paint(st, "WARN", color)
+        fbt = _paint(f"{fb:>10}", "WARN", color) if fb else f"{fb:>10}"
+        lines.append(
+            f"{d.name:<8}{st}{_f(med, '{:.1f}', 10)}{_f(p99, '{:.1f}', 10)}"
+            f"{fbt}{missed:>8}{d.steps:>9}"
         )
-        if names:
-            L.append("")
-            hdr = "".join(f"{m + ' [' + U.unit_of('margin.' + m) + ']':>11}" for m in names)
-            L.append(_paint(f"{'MARGINS':<8}{hdr}   (tube tightening)", "bold", color))
-            for d in dgs:
-                L.append(
-                    f"{d.name:<8}" + "".join(_f(d.margins.get(m), "{:.3f}", 11) for m in names)
-                )
-    if state.nodes:
-        L.append("")
-        L.append(_paint("NODES (/diagnostics)", "bold", color))
-        w = max(len(n) for n in state.nodes)
-        for name in sorted(state.nodes):
-            ns = state.nodes[name]
-            lvl = LEVELS.get(ns.level, str(ns.level))
-            stale = now - ns.wall > max(3.0, 3 * state.stale_s)
-            if stale:
-                lvl = "STALE"
-            L.append(
-                f"  {_paint(f'{lvl:<5}', lvl, color)} {name:<{w}}  {ns.message[:80]:<40}"
-                f"  {_age(now, ns.wall):>7}"
-            )
-    return "\n".join(L)
+    return lines
+
+
+def _margins(state: DashboardState, dgs: list[DGState], color: bool) -> list[str]:
+    """The tube tightening of each constraint (none without a tube controller)."""
+    names = sorted(
+        {m for d in dgs for m in d.margins},
+        key=lambda m: (STATE_ORDER.index(m) if m in STATE_ORDER else 99, m),
+    )
+    if not names:
+        return []
+    hdr = "".join(f"{m + ' [' + U.unit_of('margin.' + m) + ']':>11}" for m in names)
+    lines = ["", _paint(f"{'MARGINS':<8}{hdr}   (tube tightening)", "bold", color)]
+    for d in dgs:
+        lines.append(f"{d.name:<8}" + "".join(_f(d.margins.get(m), "{:.3f}", 11) for m in names))
+    return lines
+
+
+def _nodes(state: DashboardState, color: bool) -> list[str]:
+    """Every /diagnostics status, STALE when it has not been repeated for a while."""
+    if not state.nodes:
+        return []
+    lines = ["", _paint("NODES (/diagnostics)", "bold", color)]
+    w = max(len(n) for n in state.nodes)
+    for name in sorted(state.nodes):
+        ns = state.nodes[name]
+        lvl = LEVELS.get(ns.level, str(ns.level))
+        if state.now - ns.wall > max(3.0, 3 * state.stale_s):
+            lvl = "STALE"
+        lines.append(
+            f"  {_paint(f'{lvl:<5}', lvl, color)} {name:<{w}}  {ns.message[:80]:<40}"
+            f"  {_age(state.now, ns.wall):>7}"
+        )
+    return lines
 
 
 # ------------------------------------------------------------------------------------
 # the live loop
 # ------------------------------------------------------------------------------------
-_DG_TOPIC = re.compile(
-    r"^/(?P<dg>[A-Za-z0-9_]+)/(?P<kind>measurement|controller_status|"
-    r"plant_truth|reference)$"
-)
-
-
 def add_arguments(p) -> None:
     p.add_argument("--rate", type=float, default=4.0, help="frames per second")
     p.add_argument("--f0", type=float, default=60.0, help="fundamental frequency [Hz]")
@@ -525,12 +552,19 @@ class LiveDashboard:
         from lrmpc_ros.apps.monitor import graph as G
 
         node = self.sess.node
-        topics = node.get_topic_names_and_types()
-        self.state.topics = len(topics)
-        for name, types in topics:
+        graph = node.get_topic_names_and_types()
+        self.state.topics = len(graph)
+        handlers = {
+            topics.MEASUREMENT: self.state.on_measurement,
+            topics.STATUS: self.state.on_status,
+            topics.REFERENCE: self.state.on_reference,
+        }
+        if self.truth:
+            handlers[topics.TRUTH] = self.state.on_truth
+        for name, types in graph:
             if name in self.subs or node.count_publishers(name) == 0:
                 continue  # no publisher yet: its QoS is unknown, look again next scan
-            if name == "/diagnostics" and "diagnostic_msgs/msg/DiagnosticArray" in types:
+            if name == topics.DIAGNOSTICS and "diagnostic_msgs/msg/DiagnosticArray" in types:
                 self.subs[name] = node.create_subscription(
                     DiagnosticArray,
                     name,
@@ -538,29 +572,23 @@ class LiveDashboard:
                     G.adapted_qos(node, name, depth=50, durability="volatile"),
                 )
                 continue
-            if name == "/clock" and "rosgraph_msgs/msg/Clock" in types:
+            if name == topics.CLOCK and "rosgraph_msgs/msg/Clock" in types:
                 self.subs[name] = node.create_subscription(
                     Clock, name, self._on_clock, G.adapted_qos(node, name, 1, "volatile")
                 )
                 continue
-            m = _DG_TOPIC.match(name)
-            if not m or "sensor_msgs/msg/JointState" not in types:
+            split = topics.split_dg_topic(name)
+            if split is None or split[1] not in handlers:
                 continue
-            kind, dg = m.group("kind"), m.group("dg")
-            if kind == "plant_truth" and not self.truth:
+            if "sensor_msgs/msg/JointState" not in types:
                 continue
-            handler = {
-                "measurement": self.state.on_measurement,
-                "controller_status": self.state.on_status,
-                "plant_truth": self.state.on_truth,
-                "reference": self.state.on_reference,
-            }[kind]
+            dg, kind = split
             # transient-local where the publishers are: joining mid-run, the history the
             # project's writers keep fills the THD window and the counters at once
             self.subs[name] = node.create_subscription(
                 JointState,
                 name,
-                self._joint(handler, dg),
+                self._joint(handlers[kind], dg),
                 G.adapted_qos(node, name, depth=200, durability="auto"),
             )
 
