@@ -44,7 +44,7 @@ def short_scenario(base: str, steps: int, tmp: Path) -> str:
     return str(p)
 
 
-def main(argv=None) -> int:
+def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default="single-dg-harmonic")
     ap.add_argument("--controller", default="pi")
@@ -71,7 +71,11 @@ def main(argv=None) -> int:
         help="experiment: plant + controller on CPU 0, GP + recorder on CPU 1",
     )
     ap.add_argument("--json", type=Path, default=None, help="write the figures here")
-    a = ap.parse_args(argv)
+    return ap
+
+
+def main(argv=None) -> int:
+    a = build_parser().parse_args(argv)
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
     from lrmpc_ros.apps.orchestrator.planning import RosOptions

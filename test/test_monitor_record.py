@@ -81,26 +81,22 @@ def _publishers(ctx):
     return node, pubs, done
 
 
-def test_bag_roundtrip_of_own_messages(tmp_path):
-    """Record live topics in-process, reopen with rosbags (and the mcap ROS 2 decoder):
-    types, definitions, hashes, every message, and the THD of the recorded waveform."""
+def _record_own_messages(bag: Path, blocks) -> dict[str, list]:
+    """Publish ``blocks`` as /dg1/plant_truth (with /plant/done, /clock and a Float64
+    topic) and record them with the monitor's Recorder into ``bag``; what was sent."""
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
-    from rosbags.rosbag2 import Reader
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import Float64
 
     from lrmpc_ros.apps.monitor import graph as G
     from lrmpc_ros.apps.monitor import record as R
-    from lrmpc_ros.common import metrics
     from lrmpc_ros.ros_common import wire
 
     domain = next_ros_domain()
-    blocks = _truth_blocks(21)
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain)
-    bag = tmp_path / "own.bag"
     sent: dict[str, list] = {k: [] for k in ("/dg1/plant_truth", "/aux/value")}
     try:
         src, pubs, done = _publishers(ctx)
@@ -137,6 +133,20 @@ def test_bag_roundtrip_of_own_messages(tmp_path):
         src.destroy_node()
     finally:
         ctx.try_shutdown()
+    return sent
+
+
+def test_bag_roundtrip_of_own_messages(tmp_path):
+    """Record live topics in-process, reopen with rosbags (and the mcap ROS 2 decoder):
+    types, definitions, hashes, every message, and the THD of the recorded waveform."""
+    from rosbags.rosbag2 import Reader
+
+    from lrmpc_ros.apps.monitor import record as R
+    from lrmpc_ros.common import metrics
+
+    blocks = _truth_blocks(21)
+    bag = tmp_path / "own.bag"
+    sent = _record_own_messages(bag, blocks)
 
     ts = R.jazzy_typestore()
     got: dict[str, list] = {}
