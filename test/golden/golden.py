@@ -25,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from lrmpc_ros.apps.orchestrator.processes import find_executable
+
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
 CONTROLLERS = ("lrmpc", "rmpc", "mpc", "pi")
@@ -69,11 +71,16 @@ def _array_digests(npz: Path) -> dict[str, str]:
     return out
 
 
+def launch_command() -> list[str]:
+    """lrmpc-launch as installed (a venv, or <prefix>/lib/lrmpc_ros of a colcon install),
+    else its module."""
+    exe = find_executable("lrmpc-launch")
+    return [exe] if exe else [sys.executable, "-m", "lrmpc_ros.apps.orchestrator.cli"]
+
+
 def run_one(scenario: str, controller: str) -> dict:
     with tempfile.TemporaryDirectory(prefix="golden-") as tmp:
-        exe = Path(sys.executable).parent / "lrmpc-launch"
-        cmd = [
-            str(exe),
+        cmd = launch_command() + [
             "--mode",
             "inprocess",
             "--quiet",
