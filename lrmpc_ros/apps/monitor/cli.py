@@ -19,10 +19,11 @@ import argparse
 import json
 import sys
 
+from lrmpc_ros.apps.monitor import dashboard, echo, hz, record
+from lrmpc_ros.apps.monitor import graph as G
+
 
 def _cmd_list(args) -> int:
-    from lrmpc_ros.apps.monitor import graph as G
-
     with G.session(args.domain_id, args.discovery) as s:
         G.wait_for_graph(s, timeout_s=max(5.0, args.wait), min_s=args.wait)
         rows = G.topics(s.node, include_hidden=args.all)
@@ -34,8 +35,6 @@ def _cmd_list(args) -> int:
 
 
 def _cmd_nodes(args) -> int:
-    from lrmpc_ros.apps.monitor import graph as G
-
     with G.session(args.domain_id, args.discovery) as s:
         G.wait_for_graph(s, timeout_s=max(5.0, args.wait), min_s=args.wait)
         rows = G.nodes(s.node, include_hidden=args.all)
@@ -47,9 +46,6 @@ def _cmd_nodes(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from lrmpc_ros.apps.monitor import dashboard, echo, hz, record
-    from lrmpc_ros.apps.monitor.graph import add_connection_arguments
-
     p = argparse.ArgumentParser(
         prog="lrmpc-monitor",
         description=__doc__.split("\n")[0].replace("``", ""),
@@ -60,7 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     def cmd(name: str, help_text: str):
         sp = sub.add_parser(name, help=help_text, description=help_text)
-        add_connection_arguments(sp)
+        G.add_connection_arguments(sp)
         return sp
 
     for name, text in (

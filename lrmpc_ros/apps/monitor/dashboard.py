@@ -33,10 +33,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from lrmpc_ros.apps.monitor import graph as G
 from lrmpc_ros.apps.monitor import units as U
 from lrmpc_ros.common import codec as C
-from lrmpc_ros.common import topics
+from lrmpc_ros.common import metrics, topics
 from lrmpc_ros.common.status import MISSED, STATUS_CODES, STATUS_NAMES, is_fallback_code
+from lrmpc_ros.common.timegrid import cycles_per_exact_window
 
 MISSED_CODE = STATUS_CODES[MISSED]
 STATE_ORDER = ("v_d", "v_q", "i_fd", "i_fq", "u")
@@ -262,8 +264,6 @@ class DashboardState:
 # ------------------------------------------------------------------------------------
 def _exact_window(f0: float, fs: float, min_cycles: int) -> tuple[int, int] | None:
     """(cycles, samples) of the smallest exact window >= min_cycles, or None."""
-    from lrmpc_ros.common.timegrid import cycles_per_exact_window
-
     if not (fs > 0 and f0 > 0):
         return None
     m0 = cycles_per_exact_window(f0, fs)
@@ -278,8 +278,6 @@ def running_thd(
     d: DGState, f0: float, min_cycles: int = 3, max_order: int = 50
 ) -> tuple[float | None, str]:
     """(THD [%] mean of the three phases, where it came from) over the latest window."""
-    from lrmpc_ros.common import metrics
-
     for src, ring, dt in (("abc", d.truth_abc, d.fine_dt), ("meas", d.meas_abc, d.meas_dt)):
         if dt is None or dt <= 0 or len(ring) == 0:
             continue
@@ -549,8 +547,6 @@ class LiveDashboard:
         from rosgraph_msgs.msg import Clock
         from sensor_msgs.msg import JointState
 
-        from lrmpc_ros.apps.monitor import graph as G
-
         node = self.sess.node
         graph = node.get_topic_names_and_types()
         self.state.topics = len(graph)
@@ -622,8 +618,6 @@ def _level_of(level) -> int:
 
 
 def run(args, out=sys.stdout) -> int:
-    from lrmpc_ros.apps.monitor import graph as G
-
     state = DashboardState(f0=args.f0, thd_cycles=args.cycles)
     tty = out.isatty() and not args.once
     color = tty and not args.no_color

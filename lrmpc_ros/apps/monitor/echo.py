@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from lrmpc_ros.apps.monitor import graph as G
 from lrmpc_ros.apps.monitor import units as U
 from lrmpc_ros.common.status import STATUS_NAMES
 
@@ -324,8 +325,6 @@ def add_arguments(p) -> None:
 
 
 def run(args, out=sys.stdout) -> int:
-    from lrmpc_ros.apps.monitor import graph as G
-
     topic = G.resolve_topic(args.topic)
     patterns = parse_fields(args.field)
     limit = 1 if args.once else max(0, args.count)

@@ -21,6 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lrmpc_ros.apps.monitor import graph as G
+
 STAMP_FIELD_TYPES = ("std_msgs/Header", "builtin_interfaces/Time")
 
 
@@ -145,8 +147,6 @@ def measure(
     report=None,
 ) -> RateWindow:
     """Subscribe (volatile: no replayed history) and collect arrivals until done."""
-    from lrmpc_ros.apps.monitor import graph as G
-
     rw = RateWindow(window)
     read = stamp_reader(cls)
     mono = time.monotonic
@@ -173,8 +173,6 @@ def measure(
 
 
 def run(args, out=sys.stdout) -> int:
-    from lrmpc_ros.apps.monitor import graph as G
-
     topic = G.resolve_topic(args.topic)
     with G.session(args.domain_id, args.discovery) as s:
         type_name = args.type

@@ -43,6 +43,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
+from lrmpc_ros.apps.monitor import graph as G
 from lrmpc_ros.apps.results.record import scenario_metrics
 
 RUN_META_KEY = "lrmpc_ros.run"
@@ -282,8 +283,6 @@ class Recorder:
         return True
 
     def scan(self) -> None:
-        from lrmpc_ros.apps.monitor import graph as G
-
         for name, types in self.node.get_topic_names_and_types():
             if name in self.subs or name in self.skipped or not self.wanted(name):
                 continue
@@ -369,6 +368,7 @@ class Recorder:
             "plant_mode": got.get("mode"),
         }
         try:
+            # here only: most monitor commands never load a scenario (YAML, the plant core)
             from plant_sim_node.scenario import load_scenario
 
             sc = load_scenario(scen)
@@ -474,8 +474,6 @@ def add_arguments(p) -> None:
 
 
 def run(args, out=sys.stderr) -> int:
-    from lrmpc_ros.apps.monitor import graph as G
-
     path = args.out or Path(default_bag_name())
     if path.exists():
         print(f"lrmpc-monitor record: {path} exists already, not overwriting", file=sys.stderr)
