@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from lrmpc_ros.apps.monitor.record import BagTap
 from lrmpc_ros.apps.orchestrator.planning import DEFAULT_DOMAIN_ID, RosOptions, default_domain_id
 from lrmpc_ros.apps.results.outputs import print_summary, write_outputs
 from lrmpc_ros.apps.results.record import run_meta
@@ -186,8 +187,6 @@ def main_ros(args, scenario, settings, out: Path) -> int:
 
 def _bag_tap(bag: Path, scenario, args):
     """The rosbag2 writer of ``--record`` (None, with a message, if ``bag`` exists)."""
-    from lrmpc_ros.apps.monitor.record import BagTap
-
     if bag.exists():
         print(f"lrmpc-launch: --record: {bag} exists; choose another path", file=sys.stderr)
         return None
