@@ -8,7 +8,7 @@ publishes ``reference`` for the same step k (stamped t_k, channels
 [rad/s] and frequency [Hz] of that step, and the instantaneous / filtered powers [W, var]
 for the record). The lrmpc node of the DG (with ``wait_for_reference``) computes step k
 only with the reference of step k and echoes ``f`` in its command, from which the plant
-rotates the DG's frame over [t_k, t_k+1): the data flow of ``run_inprocess_network``.
+rotates the DG's frame over [t_k, t_k+1): the data flow of the in-process run (``run_inprocess``).
 
 Parameters: the fields of :class:`droop_node.droop.DroopConfig` (config/droop.yaml), each
 read-only with its unit; the core validates them together (its error names the key).

@@ -19,7 +19,7 @@ the same commands.
 With ``wait_for_reference`` (droop, network scenarios) step k also waits for the droop
 node's reference OF step k (``reference`` with a ``step`` channel: v*, omega, f, P, Q),
 released by the same timeout (then the last reference is held), and the command carries
-that step's frequency ``f`` [Hz] for the plant: run_inprocess_network's data flow. A
+that step's frequency ``f`` [Hz] for the plant: the in-process run's data flow. A
 ``reference`` without a ``step`` channel (v_d, v_q, optional omega) sets the reference
 from the next step on.
 """
@@ -295,7 +295,7 @@ class LrmpcNode(Node):
         self.counts["solver_failures"] += out.status == "ancillary"  # no QP, no candidate
         self._last = {"status": out.status, "solve_time_us": float(out.step_time_us)}
         row = controller_row(k, m.t, m, r, out, est)
-        if self.wait_for_reference:  # as run_inprocess_network records it
+        if self.wait_for_reference:  # as the in-process run records it
             row.update(
                 ref.row
                 if ref is not None

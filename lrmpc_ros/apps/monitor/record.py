@@ -43,10 +43,10 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-RUN_META_KEY = "lrmpc_ros.run"
+from lrmpc_ros.apps.monitor import graph as G
+from lrmpc_ros.apps.results.record import scenario_metrics
 
-# what lrmpc-report needs besides /<dg>/controller_status and /<dg>/plant_truth
-REPORT_TOPICS = (("/plant/done", "diagnostic_msgs/msg/DiagnosticStatus"),)
+RUN_META_KEY = "lrmpc_ros.run"
 
 _typestore_cache: dict[str, Any] = {}
 
@@ -283,8 +283,6 @@ class Recorder:
         return True
 
     def scan(self) -> None:
-        from lrmpc_ros.apps.monitor import graph as G
-
         for name, types in self.node.get_topic_names_and_types():
             if name in self.subs or name in self.skipped or not self.wanted(name):
                 continue
@@ -370,6 +368,7 @@ class Recorder:
             "plant_mode": got.get("mode"),
         }
         try:
+            # here only: most monitor commands never load a scenario (YAML, the plant core)
             from plant_sim_node.scenario import load_scenario
 
             sc = load_scenario(scen)
@@ -385,14 +384,10 @@ class Recorder:
 
 
 def scenario_meta(sc) -> dict[str, Any]:
-    """The scenario part of RunRecord.meta (as lrmpc_ros.apps.orchestrator.inprocess.run_meta)."""
+    """The scenario part of RunRecord.meta, its length and its DGs (lrmpc-report reads it)."""
     return {
         "scenario": sc.name,
-        "T_s": float(sc.T_s),
-        "f0": float(sc.f0),
-        "thd_window_s": [float(v) for v in sc.thd_window],
-        "thd_max_order": int(sc.thd_max_order),
-        "fine_dt": float(sc.fine_dt),
+        **scenario_metrics(sc),
         "n_steps": int(sc.n_steps),
         "dgs": list(sc.dg_names),
     }
@@ -412,7 +407,7 @@ def _param_value(pv) -> Any:
 
 
 class BagTap:
-    """The orchestrator's Tap (lrmpc_ros.apps.orchestrator.ros_mode.Tap) writing a bag.
+    """The orchestrator's Tap (lrmpc_ros.apps.orchestrator.collector_node.Tap) writing a bag.
 
     ``topics()`` names what the orchestrator should tap besides controller_status and
     plant_truth (lrmpc-report needs /plant/done); ``write(topic, msgtype, data, t_ns)``
@@ -433,7 +428,8 @@ class BagTap:
         )
 
     def topics(self) -> list[tuple[str, str]]:
-        # /plant/done (REPORT_TOPICS) is handed over by the collector's own reader
+        # /plant/done, which lrmpc-report needs too, is handed over by the collector's own
+        # (latched) reader
         return []
 
     def write(self, topic: str, msgtype: str, data: bytes, t_ns: int) -> None:
@@ -478,8 +474,6 @@ def add_arguments(p) -> None:
 
 
 def run(args, out=sys.stderr) -> int:
-    from lrmpc_ros.apps.monitor import graph as G
-
     path = args.out or Path(default_bag_name())
     if path.exists():
         print(f"lrmpc-monitor record: {path} exists already, not overwriting", file=sys.stderr)

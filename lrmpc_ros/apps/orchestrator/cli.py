@@ -9,16 +9,15 @@ Outputs go straight into --out (default results/<scenario>/<controller>/).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
-from typing import Any
 
-from lrmpc_ros.apps.orchestrator.record import RunRecord
+from lrmpc_ros.apps.orchestrator.inprocess import run_inprocess
+from lrmpc_ros.apps.orchestrator.ros_cli import add_ros_arguments, main_ros
 from lrmpc_ros.apps.orchestrator.settings import dg_settings, droop_configs
-from lrmpc_ros.apps.orchestrator.summary import summarize
-from lrmpc_ros.apps.report.writer import figures, write_report
+from lrmpc_ros.apps.results.outputs import print_summary, write_outputs
+from lrmpc_ros.apps.results.summary import summarize
 from lrmpc_ros.common.config_paths import config_dir
 from lrmpc_ros.control.factory import CONTROLLERS
 from plant_sim_node.scenario import load_scenario
@@ -61,36 +60,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress line")
-    from lrmpc_ros.apps.orchestrator.ros_mode import add_ros_arguments
-
     add_ros_arguments(p)
     return p
-
-
-def print_summary(s: dict[str, Any]) -> None:
-    print(
-        f"{s['scenario']} / {s['controller']} / {s['mode']}: status {s['status']}, "
-        f"{s['steps']} steps, {s['sim_time_s']:.3f} s simulated"
-        + (f", {s['wall_per_step_ms']:.3f} ms wall per step" if "wall_per_step_ms" in s else "")
-    )
-    for dg, d in s["dgs"].items():
-        thd = d["thd_percent"]
-        st = d["solve_time_us"]
-        print(f"  {dg}: THD {thd:.3f} %" if thd is not None else f"  {dg}: THD n/a", end="")
-        print(
-            f" over {d['thd_window_s']} s, v_d rms err {d['v_d_rms_error']:.3f} V, "
-            f"v_q rms err {d['v_q_rms_error']:.3f} V, fallbacks {d['fallbacks']}, "
-            f"violations {d['constraint_violations']}, step {st['median']:.1f}/"
-            f"{st['p99']:.1f} us (median/p99)"
-        )
-
-
-def write_outputs(rec: RunRecord, summary: dict[str, Any], out: Path, with_figures: bool) -> None:
-    out.mkdir(parents=True, exist_ok=True)
-    rec.save(out / "run.npz")
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=False) + "\n")
-    figs = figures(rec, out) if with_figures else []
-    write_report(rec, summary, out, figs)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -109,11 +80,7 @@ def main(argv: list[str] | None = None) -> int:
     out = args.out or Path("results") / scenario.name / args.controller
     t0 = time.perf_counter()
     if args.mode == "ros":
-        from lrmpc_ros.apps.orchestrator.ros_mode import main_ros
-
-        return main_ros(args, scenario, settings, out, write_outputs, print_summary)
-    from lrmpc_ros.apps.orchestrator.inprocess import run_inprocess
-
+        return main_ros(args, scenario, settings, out)
     try:
         rec, timing = run_inprocess(
             scenario, args.controller, args.seed, settings, progress=not args.quiet
