@@ -20,7 +20,7 @@ import numpy as np
 from lrmpc_ros.apps.orchestrator.settings import build_dg_stack, default_settings
 from lrmpc_ros.control.base import ControllerInput
 from plant_sim_node.scenario import load_scenario
-from plant_sim_node.simulator import MicrogridSimulator
+from plant_sim_node.simulator import make_simulator
 
 
 def stats(a) -> str:
@@ -30,7 +30,7 @@ def stats(a) -> str:
 
 def run(kind: str, scenario: str, refit_mode: str):
     sc = load_scenario(scenario)
-    sim = MicrogridSimulator(sc, seed=0)
+    sim = make_simulator(sc, seed=0)
     dg = sim.dg_names[0]
     settings = default_settings([dg], kind)[dg]
     settings["gp_estimator"]["refit_mode"] = refit_mode

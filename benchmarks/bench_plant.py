@@ -20,7 +20,7 @@ from scipy.linalg import solve_discrete_are
 
 from lrmpc_ros.model import delay_augmented_model, steady_state
 from plant_sim_node.scenario import load_scenario
-from plant_sim_node.simulator import MicrogridSimulator
+from plant_sim_node.simulator import make_simulator
 
 
 def lqr_loop(p, u_init):
@@ -44,7 +44,7 @@ def bench(name: str, t_start: float, steps: int) -> dict:
     sc = load_scenario(name)
     sc = dataclasses.replace(sc, duration=t_start + (steps + 1) * sc.T_s)
     t0 = time.perf_counter()
-    sim = MicrogridSimulator(sc, seed=0)
+    sim = make_simulator(sc, seed=0)
     t_init = time.perf_counter() - t0
     ctl = lqr_loop(sim.nominal_params["dg1"], sim.u_prev["dg1"])
     while sim.t < t_start - 1e-12:

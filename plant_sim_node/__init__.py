@@ -1,10 +1,18 @@
-"""Microgrid plant simulator core: scenarios, loads, the dq network, the simulator, metrics.
+"""Microgrid plant simulator core (plain numpy/scipy; never imports rclpy). Module map:
 
-Plain Python (numpy/scipy); never imports rclpy. Entry points::
+* ``scenario``   the scenario files (config/scenarios/*.yaml): dataclasses, strict parsing
+* ``loads``      load models (constant impedance, harmonic, constant power) in dq
+* ``network``    the one linear model: DGs, buses, lines, loads; matrices, exact
+                 discretisation, phasor steady state and initial state
+* ``frames``     each DG's own (droop) frame and the bus PLLs against the common frame
+* ``log``        the record of a run (per-step samples, fine grid, abc waveforms)
+* ``simulator``  ``make_simulator(scenario, seed)`` -> ``MicrogridSimulator``
+                 (``measure()`` / ``step()``)
+* ``transforms`` Clarke / Park transforms
+* ``node``       the ``plant_sim`` ROS adapter (the only module that imports rclpy)
 
-    from plant_sim_node.scenario import load_scenario, Scenario
-    from plant_sim_node.simulator import MicrogridSimulator, Measurement
-    from lrmpc_ros.common import metrics
+    from plant_sim_node.simulator import make_simulator
+    sim = make_simulator("single-dg-harmonic", seed=0)
 
-See docs/plant.md.
+See docs/plant.md (single DG) and docs/multi_dg.md (networks).
 """

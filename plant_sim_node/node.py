@@ -39,13 +39,13 @@ from lrmpc_ros.ros_common.diagnostics import attach_health
 from lrmpc_ros.ros_common.node import Readiness, run_node, steady_clock
 from lrmpc_ros.ros_common.params import ParameterError, ParamSpec, declare, on_set_callback
 from plant_sim_node.scenario import load_scenario
-from plant_sim_node.simulator import MicrogridSimulator
+from plant_sim_node.simulator import make_simulator
 from plant_sim_node.transforms import inv_park
 
 MODES = ("lockstep", "free")
 #: per-step fields of the simulator's log sent on plant_truth (those the log has)
 TRUTH_FIELDS = ("x", "i_o", "u_cmd", "u_applied", "saturated", "violation")
-#: network scenarios (GridSimulator) add the true P, Q and the frame angle of each DG
+#: network scenarios (rotating DG frames) add the true P, Q and the frame angle of each DG
 GRID_TRUTH_FIELDS = ("p", "q", "delta")
 
 
@@ -136,7 +136,7 @@ class PlantSimNode(Node):
             self.scenario = load_scenario(p["scenario"])
         except (ValueError, FileNotFoundError) as exc:
             raise ParameterError(f"parameter 'scenario': {exc}") from None
-        self.sim = MicrogridSimulator(self.scenario, seed=int(p["seed"]))
+        self.sim = make_simulator(self.scenario, seed=int(p["seed"]))
         self.mode = p["mode"]
         self.timeout_s = float(p["timeout_s"])
         self.rtf = float(p["real_time_factor"])
@@ -148,7 +148,7 @@ class PlantSimNode(Node):
         self._truth_k0 = 0
         self._missed_log: list[list[bool]] = []
         log = self.sim.log
-        self.grid = hasattr(log, "bus_names")  # a network scenario: GridSimulator
+        self.grid = self.sim.frames.rotating  # a network scenario: DG frames turn
         self._truth_fields = [f for f in TRUTH_FIELDS if hasattr(type(log), f)]
         if self.grid:
             self._truth_fields += list(GRID_TRUTH_FIELDS)

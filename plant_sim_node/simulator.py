@@ -1,20 +1,25 @@
 """Microgrid plant simulator: the true plant the controllers act on (do-mpc-like step API).
 
-    sim = MicrogridSimulator(load_scenario("single-dg-harmonic"), seed=0)
+    sim = make_simulator("single-dg-harmonic", seed=0)
     while not sim.done:
         m = sim.measure()["dg1"]          # noisy sample at t_k (repeatable for the same k)
         sim.step({"dg1": u})              # u computed from m; applied after the delay
 
-Integration (see docs/plant.md): the LC filters and all load states form one LTI system
-(network.py); each sampling period T_s is split into ``substeps`` uniform fine steps
-(T_s/10 = 25 us by default) plus the delay instant of each DG (202 us), and every sub-step is
-integrated exactly by a precomputed matrix exponential with the inverter voltage held in
-dq (the modulator rotates it with the frame: an average inverter model, no PWM). Harmonic
-currents are exosystem states, so they are exact too; only the constant-power load's
-current reference is approximated: evaluated at each sub-step start and extrapolated over
-the sub-step by the quadratic through its last three values (third order in the 25 us
-sub-step). When no constant-power load is connected and no load switches inside the
-period, the whole period, including the fine samples, is one precomputed matrix product.
+    sim = make_simulator("two-dg-droop")  # a network: each DG in its own (droop) frame
+    sim.step({"dg1": u1, "dg2": u2}, frequencies={"dg1": 59.8, "dg2": 59.8})
+
+Integration (see docs/plant.md): the LC filters, the network and all load states form one
+LTI system in the common frame (network.py); each sampling period T_s is split into
+``substeps`` uniform fine steps (T_s/10 = 25 us by default) plus the delay instant of each DG
+(202 us), and every sub-step is integrated exactly by a precomputed matrix exponential with
+the inverter voltage held in the DG's dq frame (the modulator rotates it with the frame: an
+average inverter model, no PWM); how a DG frame turning against the common one enters is
+frames.py. Harmonic currents are exosystem states, so they are exact too; only the
+constant-power load's current reference is approximated: evaluated at each sub-step start
+and extrapolated over the sub-step by the quadratic through its last three values (third
+order in the 25 us sub-step). When no constant-power load is connected and no load switches
+inside the period, the whole period, including the fine samples, is one precomputed matrix
+product.
 
 Timing convention: the command u_k passed to step() at sample k takes effect at
 t_k + delay; on [t_k, t_k + delay) the previous applied command still acts. The state at a
@@ -25,6 +30,7 @@ t_k is seen in the sample at k.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,10 +38,11 @@ import numpy as np
 from lrmpc_ros.common.dg import DGParameters
 from lrmpc_ros.common.signals import Measurement
 from lrmpc_ros.common.timegrid import grid_index
+from plant_sim_node.frames import DGFrames
 from plant_sim_node.loads import LoadModel, make_load
+from plant_sim_node.log import SimulationLog
 from plant_sim_node.network import N_OUT_PER_DG, Network
-from plant_sim_node.scenario import Scenario, load_scenario
-from plant_sim_node.transforms import inv_park
+from plant_sim_node.scenario import PLLSpec, Scenario, load_scenario
 
 _PS = 1e12  # time keys in picoseconds (integers) so that grid arithmetic is exact
 _NOISE_CHUNK = 4096
@@ -49,232 +56,109 @@ class _Sub:
     grid_j: int | None  # index on the uniform fine grid, or None (delay instant)
 
 
-class SimulationLog:
-    """Arrays of a run, trimmed to the steps done (views; copy before modifying).
-
-    Per step k (length K): ``t``, ``x[dg]`` (K, 4) true state at t_k, ``i_o[dg]`` (K, 2) true
-    load current, ``measured[dg]`` (K, 6) noisy [v_d, v_q, i_fd, i_fq, i_od, i_oq],
-    ``u_cmd[dg]`` / ``u_applied[dg]`` (K, 2) commanded and (after saturation) applied
-    command, ``saturated[dg]`` (K,) bool.
-    Fine grid (K * substeps samples, uniform at fs_fine): ``t_fine``, ``v_dq_fine[dg]``,
-    ``i_f_dq_fine[dg]``, ``i_o_dq_fine[dg]`` (n, 2), and abc waveforms ``v_abc[dg]``,
-    ``i_f_abc[dg]``, ``i_o_abc[dg]`` (3, n).
-    ``events``: [(t, description)], ``saturation_count[dg]``.
-    """
-
-    def __init__(self, sim: MicrogridSimulator):
-        self._sim = sim
-        self.events: list[tuple[float, str]] = []
-        self.T_s = sim.T_s
-        self.h_fine = sim.h_fine
-        self.fs_fine = 1.0 / sim.h_fine
-        self.f_0 = sim.f_0
-        self.omega = sim.network.omega
-        self.dg_names = sim.dg_names
-        self.saturation_count = dict.fromkeys(sim.dg_names, 0)
-        self._abc_cache: dict = {}
-
-    # ---- per step -------------------------------------------------------------
-    @property
-    def n(self) -> int:
-        return self._sim.k
-
-    @property
-    def k(self) -> np.ndarray:
-        return np.arange(self.n)
-
-    @property
-    def t(self) -> np.ndarray:
-        return self._sim._t_buf[: self.n]
-
-    def _per_dg(self, buf, lo, hi, width=N_OUT_PER_DG):
-        K = self.n
-        return {g: buf[:K, width * j + lo : width * j + hi] for j, g in enumerate(self.dg_names)}
-
-    @property
-    def x(self):
-        return self._per_dg(self._sim._y_buf, 0, 4)
-
-    @property
-    def x_true(self):
-        """Alias of x."""
-        return self.x
-
-    @property
-    def i_o(self):
-        return self._per_dg(self._sim._y_buf, 4, 6)
-
-    @property
-    def p(self):
-        """True instantaneous active power [W] at t_k per DG: 1.5 (v_d i_od + v_q i_oq)."""
-        return {g: 1.5 * np.sum(x[:, :2] * self.i_o[g], axis=1) for g, x in self.x.items()}
-
-    @property
-    def q(self):
-        """True instantaneous reactive power [var] at t_k per DG: 1.5 (v_q i_od - v_d i_oq)."""
-        out = {}
-        for g, x in self.x.items():
-            io = self.i_o[g]
-            out[g] = 1.5 * (x[:, 1] * io[:, 0] - x[:, 0] * io[:, 1])
-        return out
-
-    @property
-    def violation(self):
-        """Per step: the true state [v_d, v_q, i_fd, i_fq] is outside the DG's limits."""
-        out = {}
-        for g, x in self.x.items():
-            lo, hi = self._sim._limits[g]
-            out[g] = np.any((x < lo) | (x > hi), axis=1)
-        return out
-
-    @property
-    def violation_count(self) -> dict[str, int]:
-        return {g: int(np.sum(v)) for g, v in self.violation.items()}
-
-    @property
-    def measured(self):
-        return self._per_dg(self._sim._m_buf, 0, 6)
-
-    @property
-    def u_cmd(self):
-        return self._per_dg(self._sim._ucmd_buf, 0, 2, width=2)
-
-    @property
-    def u_applied(self):
-        return self._per_dg(self._sim._uapp_buf, 0, 2, width=2)
-
-    @property
-    def saturated(self):
-        K = self.n
-        return {g: self._sim._sat_buf[:K, j] for j, g in enumerate(self.dg_names)}
-
-    # ---- fine grid --------------------------------------------------------------
-    @property
-    def n_fine(self) -> int:
-        return self.n * self._sim.substeps
-
-    @property
-    def t_fine(self) -> np.ndarray:
-        return np.arange(self.n_fine) * self.h_fine
-
-    def _fine(self, lo, hi):
-        nf = self.n_fine
-        buf = self._sim._fine_buf
-        return {
-            g: buf[:nf, N_OUT_PER_DG * j + lo : N_OUT_PER_DG * j + hi]
-            for j, g in enumerate(self.dg_names)
-        }
-
-    def abc_source_fine(self, lo: int) -> dict:
-        """The fine dq data (channels lo, lo+1: 0 = v, 2 = i_f, 4 = i_o) from which the abc
-        waveforms are computed with theta = omega_0 t (the common frame)."""
-        return self._fine(lo, lo + 2)
-
-    @property
-    def v_dq_fine(self):
-        return self._fine(0, 2)
-
-    @property
-    def i_f_dq_fine(self):
-        return self._fine(2, 4)
-
-    @property
-    def i_o_dq_fine(self):
-        return self._fine(4, 6)
-
-    def _abc(self, lo):
-        nf = self.n_fine
-        key = (lo, nf)
-        hit = self._abc_cache.get(key)
-        if hit is None:
-            theta = self.omega * self.t_fine
-            hit = {g: inv_park(d[:, 0], d[:, 1], theta) for g, d in self._fine(lo, lo + 2).items()}
-            self._abc_cache = {k: v for k, v in self._abc_cache.items() if k[1] == nf}
-            self._abc_cache[key] = hit
-        return hit
-
-    @property
-    def v_abc(self):
-        return self._abc(0)
-
-    @property
-    def i_f_abc(self):
-        return self._abc(2)
-
-    @property
-    def i_o_abc(self):
-        return self._abc(4)
-
-    def as_arrays(self) -> dict[str, np.ndarray]:
-        """Flat dict of copies (e.g. for np.savez): keys like 'dg1/x', 'dg1/v_abc'."""
-        out = {"t": self.t.copy(), "t_fine": self.t_fine}
-        for name in (
-            "x",
-            "i_o",
-            "measured",
-            "u_cmd",
-            "u_applied",
-            "saturated",
-            "v_dq_fine",
-            "i_f_dq_fine",
-            "i_o_dq_fine",
-            "v_abc",
-            "i_o_abc",
-        ):
-            for g, arr in getattr(self, name).items():
-                out[f"{g}/{name}"] = np.array(arr)
-        out["events_t"] = np.array([e[0] for e in self.events])
-        out["events"] = np.array([e[1] for e in self.events])
-        return out
+def make_simulator(
+    scenario: Scenario | str | os.PathLike, seed: int = 0, *, force_substep_loop: bool = False
+) -> MicrogridSimulator:
+    """The plant of a scenario (a Scenario, a name in config/scenarios or a YAML path):
+    its loads, the network (true filter parameters) and the DG frames, which turn with the
+    DGs' droop frequencies when the scenario has a ``network`` section."""
+    if isinstance(scenario, (str, os.PathLike)):
+        scenario = load_scenario(scenario)
+    nominal = {g: d.nominal for g, d in scenario.dgs.items()}
+    first = next(iter(nominal.values()))
+    loads = []
+    for spec in scenario.loads:
+        # rated at its DG's terminal; a network bus: every DG of a network shares V_base, f_0
+        rated = nominal.get(spec.bus, first)
+        loads.append(make_load(spec, rated.v_peak, rated.omega_0))
+    true_params = {g: d.true_params for g, d in scenario.dgs.items()}
+    network = Network(true_params, loads, scenario.network)
+    has_network = scenario.network is not None
+    frames = DGFrames(
+        network,
+        scenario.f_0,
+        scenario.T_s,
+        scenario.network.pll if has_network else PLLSpec(),
+        rotating=has_network,
+    )
+    return MicrogridSimulator(
+        scenario, network, frames, seed, force_substep_loop=force_substep_loop
+    )
 
 
 class MicrogridSimulator:
     """The true plant of a scenario, advanced one sampling period per step().
 
-    A scenario with a ``network`` section (lines, buses, per-DG frequencies) gives a
-    :class:`plant_sim_node.grid_simulator.GridSimulator`, the same API plus frequencies.
+    ``measure()`` gives each DG's sample in its own frame (``theta`` = its Park angle
+    omega_0 t_k + delta_i); ``step(u, frequencies={dg: Hz})`` sets the DG frames' frequencies
+    (only f_0 without a network section). Build it with :func:`make_simulator`.
     """
 
-    _log_class = None  # SimulationLog (set below the class); GridLog for networks
-
-    def __new__(cls, scenario=None, *args, **kwargs):
-        if cls is MicrogridSimulator:
-            sc = load_scenario(scenario) if isinstance(scenario, str) else scenario
-            if getattr(sc, "network", None) is not None:
-                from plant_sim_node.grid_simulator import GridSimulator
-
-                return super().__new__(GridSimulator)
-        return super().__new__(cls)
-
-    def __init__(self, scenario: Scenario | str, seed: int = 0, *, force_substep_loop=False):
-        if isinstance(scenario, str):
-            scenario = load_scenario(scenario)
+    def __init__(
+        self,
+        scenario: Scenario,
+        network: Network,
+        frames: DGFrames,
+        seed: int = 0,
+        *,
+        force_substep_loop: bool = False,
+    ):
+        if network.dg_names != tuple(scenario.dgs):
+            raise ValueError(
+                f"network: DGs {list(network.dg_names)} are not the scenario's {list(scenario.dgs)}"
+            )
+        if frames.network is not network:
+            raise ValueError("frames: built for another network")
         self.scenario = scenario
         self.seed = seed
-        self.dg_names = tuple(scenario.dgs)
+        self.network = network
+        self.frames = frames
+        self.loads: list[LoadModel] = network.loads
+        self.dg_names = network.dg_names
+        self.bus_names = network.bus_names
         self.nominal_params: dict[str, DGParameters] = {
             g: d.nominal for g, d in scenario.dgs.items()
         }
-        self.true_params: dict[str, DGParameters] = {
-            g: d.true_params for g, d in scenario.dgs.items()
-        }
+        self.true_params: dict[str, DGParameters] = dict(network.dg_params)
         self.reference = {g: np.array(d.v_ref, dtype=float) for g, d in scenario.dgs.items()}
         self.T_s = scenario.T_s
         self.f_0 = scenario.f_0
         self.substeps = scenario.substeps
         self.h_fine = self.T_s / self.substeps
         self.n_steps = scenario.n_steps
+        self.n_u = network.n_u
         self.u_max = {g: p.u_max for g, p in self.true_params.items()}
-        self._limits = {g: d.limit_arrays() for g, d in scenario.dgs.items()}
         self._force_loop = force_substep_loop
+        self._plan_period()
+        self._schedule_events()
+        self._noise_scale = self._noise_scales()
+        self._rng = np.random.default_rng(seed)
+        self._noise_chunks: list[np.ndarray] = []
+        limits = {g: d.limit_arrays() for g, d in scenario.dgs.items()}
+        self.log = SimulationLog(network, frames, self.T_s, self.substeps, limits, self.n_steps)
 
-        self._build_network()
-        net = self.network
-        self.n_u = net.n_u
-        self._n_w = self._input_width()  # columns of the per-period input vector
-        self._nu_dg = len(self.dg_names)
+        self.k = 0
+        self._cfg: frozenset = frozenset()
+        # last two CPL references per CPL (r_{i-2}, r_{i-1}) for the polynomial hold
+        self._r_hist: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        self._apply_events(0, initial=True)
+        z0, U0, harmonic_angles = network.initial_state(
+            self._cfg,
+            {g: complex(*self.reference[g]) for g in self.dg_names},
+            {g: scenario.dgs[g].initial_state for g in self.dg_names},
+        )
+        self._z = z0
+        self._U_prev = U0  # the command acting at t = 0 (steady-state input, or zero)
+        self._meas_cache: tuple[int, dict] | None = None
+        self._cfg_mats: dict[frozenset, tuple] = {}
+        self._set_cfg_mats()
+        self._precompute_configurations()
+        frames.start(self._z, self._C_out, harmonic_angles)
 
-        # --- sub-step plan of one sampling period -------------------------------------
+    # ------------------------------------------------------------------------------
+    def _plan_period(self) -> None:
+        """Sub-steps of one sampling period: the fine grid plus each DG's delay instant,
+        and per pattern of old / new commands the matrix selecting them."""
         Ts_ps = int(round(self.T_s * _PS))
         h_ps = int(round(self.h_fine * _PS))
         if h_ps * self.substeps != Ts_ps:
@@ -296,7 +180,8 @@ class MicrogridSimulator:
                     S[2 * j : 2 * j + 2, c : c + 2] = np.eye(2)
                 self._sel_mats[sub.sel] = S
 
-        # --- events on the fine grid --------------------------------------------------
+    def _schedule_events(self) -> None:
+        """Load switchings on the fine grid, and the steps with one inside the period."""
         self._events: dict[int, list[tuple[LoadModel, bool]]] = {}
         for ld in self.loads:
             for t_ev, on in ((ld.t_on, True), (ld.t_off, False)):
@@ -308,8 +193,9 @@ class MicrogridSimulator:
             gi // self.substeps for gi in self._events if gi % self.substeps != 0
         }
 
-        # --- noise --------------------------------------------------------------------
-        noise = scenario.measurement_noise
+    def _noise_scales(self) -> np.ndarray:
+        """Standard deviation of the measurement noise per measured channel."""
+        noise = self.scenario.measurement_noise
         std = math.sqrt(noise.variance)
         scale = []
         for g in self.dg_names:
@@ -318,73 +204,7 @@ class MicrogridSimulator:
                 scale += [p.v_peak] * 2 + [p.i_peak] * 4
             else:
                 scale += [1.0] * 6
-        self._noise_scale = std * np.array(scale)
-        self._rng = np.random.default_rng(seed)
-        self._noise_chunks: list[np.ndarray] = []
-
-        # --- buffers --------------------------------------------------------------------
-        self._cap = 0
-        self._alloc(max(self.n_steps, 1))
-        self.log = self._log_class(self)
-
-        # --- initial state --------------------------------------------------------------
-        self.k = 0
-        self._cfg: frozenset = frozenset()
-        # last two CPL references per CPL (r_{i-2}, r_{i-1}) for the polynomial hold
-        self._r_hist: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-        self._apply_events(0, initial=True)
-        z0, U0 = self._initial_state()
-        self._z = z0
-        self._U_prev = U0  # the command acting at t = 0 (steady-state input, or zero)
-        self._meas_cache: tuple[int, dict] | None = None
-        self._cfg_mats: dict[frozenset, tuple] = {}
-        self._set_cfg_mats()
-        self._precompute_configurations()
-
-    # ------------------------------------------------------------------------------
-    def _build_network(self) -> None:
-        """Load models and the linear network (hook: GridSimulator builds a GridNetwork)."""
-        self.loads: list[LoadModel] = [
-            make_load(ld, self.nominal_params[ld.bus].v_peak, self.nominal_params[ld.bus].omega_0)
-            for ld in self.scenario.loads
-        ]
-        self._load_by_name = {ld.name: ld for ld in self.loads}
-        self.network = Network(self.true_params, self.loads)
-
-    def _initial_state(self):
-        sc = self.scenario
-        return self.network.initial_state(
-            self._cfg,
-            {g: complex(*self.reference[g]) for g in self.dg_names},
-            {g: sc.dgs[g].initial_state for g in self.dg_names},
-        )
-
-    def _input_width(self) -> int:
-        """Size of the per-period input vector: [u_{k-1}; u_k]."""
-        return 2 * self.n_u
-
-    def _sub_input_map(self, blk, sub: _Sub) -> np.ndarray:
-        """Map of the period's input vector onto one sub-step's state increment."""
-        return blk.Gamma_U @ self._sel_mats[sub.sel]
-
-    def _alloc(self, cap: int) -> None:
-        net = self.network
-        no, nu, ns = net.n_out, self.n_u, self.substeps
-        new = {
-            "_t_buf": np.zeros(cap),
-            "_y_buf": np.zeros((cap, no)),
-            "_m_buf": np.zeros((cap, no)),
-            "_ucmd_buf": np.zeros((cap, nu)),
-            "_uapp_buf": np.zeros((cap, nu)),
-            "_sat_buf": np.zeros((cap, self._nu_dg), dtype=bool),
-            "_fine_buf": np.zeros((cap * ns, no)),
-        }
-        for name, arr in new.items():
-            if self._cap:
-                old = getattr(self, name)
-                arr[: old.shape[0]] = old
-            setattr(self, name, arr)
-        self._cap = cap
+        return std * np.array(scale)
 
     def _noise_row(self, k: int) -> np.ndarray:
         c = k // _NOISE_CHUNK
@@ -437,26 +257,12 @@ class MicrogridSimulator:
             if key not in self._cfg_mats:
                 self._cfg_mats[key] = self._build_cfg_mats(key)
 
-    def _build_cfg_mats(self, cfg: frozenset):
-        """Sub-step maps and the composed one-period maps for configuration cfg.
-
-        fast:    [z_next; fine outputs (substeps x n_out)] = fast @ [z; U_prev; U_new]
-                 (no constant-power load connected).
-        cplfast: the same linear map plus, per sub-step i, the CPL bus voltages at its start;
-                 and the maps of the CPL references R = [r_prev, r_0, ..., r_last] onto those
-                 voltages (strictly causal), z_next and the fine outputs. The references are
-                 then found by a short recursion over the sub-steps (_step_cpl).
-        """
-        net = self.network
-        _, _, _, C_out = net.continuous(cfg)
-        plan = self._plan
-        nsub = len(plan)
-        cpl = [ld for ld in net.nonlinear_loads if ld.name in cfg]
-        cpl_idx = [(ld, net.slices[f"{ld.bus}.v"].start, net.r_slices[ld.name]) for ld in cpl]
-        Gr_cols = [rs.start + q for (_ld, _iv, rs) in cpl_idx for q in (0, 1)]
+    def _sub_step_maps(self, cfg: frozenset, Gr_cols: list[int]) -> list[tuple]:
+        """Per sub-step: (Phi, input map, coefficients of r_i, r_{i-1}, r_{i-2})."""
+        net, plan = self.network, self._plan
         subs = []
         for i, sub in enumerate(plan):
-            blk = net.discrete(cfg, sub.length)
+            blk = net.discrete(cfg, sub.length, input_moments=self.frames.rotating)
             # quadratic through r_{i-2}, r_{i-1}, r_i at -(a+b), -a, 0 (Newton form):
             # r(s) = r_i + s (f1 + a f2) + s^2 f2, f1 = (r_i - r_{i-1})/a,
             # f2 = (f1 - (r_{i-1} - r_{i-2})/b)/(a + b); sub-step 0 uses the previous period's
@@ -471,11 +277,32 @@ class MicrogridSimulator:
             c_i = G0 + G1 / a + Hf2 / (a * (a + b))
             c_im1 = -G1 / a - Hf2 / (a * (a + b)) - Hf2 / (b * (a + b))
             c_im2 = Hf2 / (b * (a + b))
-            subs.append((blk.Phi, self._sub_input_map(blk, sub), c_i, c_im1, c_im2))
-        GU_all = np.vstack([s[1] for s in subs])  # (n_subs*n, 2 n_u)
-        n, nu2, ns = net.n, self._n_w, self.substeps
+            U_map = self.frames.sub_input_map(blk, sub.start_ps / _PS, self._sel_mats[sub.sel])
+            subs.append((blk.Phi, U_map, c_i, c_im1, c_im2))
+        return subs
+
+    def _build_cfg_mats(self, cfg: frozenset):
+        """Sub-step maps and the composed one-period maps for configuration cfg.
+
+        fast:    [z_next; fine outputs (substeps x n_out)] = fast @ [z; W] (W: the period's
+                 input vector, frames.period_inputs) when no constant-power load is connected.
+        cplfast: the same linear map plus, per sub-step i, the CPL bus voltages at its start;
+                 and the maps of the CPL references R = [r_prev, r_0, ..., r_last] onto those
+                 voltages (strictly causal), z_next and the fine outputs. The references are
+                 then found by a short recursion over the sub-steps (_step_cpl).
+        """
+        net = self.network
+        _, _, _, C_out = net.continuous(cfg)
+        plan = self._plan
+        nsub = len(plan)
+        cpl = [ld for ld in net.nonlinear_loads if ld.name in cfg]
+        cpl_idx = [(ld, net.slices[f"{ld.bus}.v"].start, net.r_slices[ld.name]) for ld in cpl]
+        Gr_cols = [rs.start + q for (_ld, _iv, rs) in cpl_idx for q in (0, 1)]
+        subs = self._sub_step_maps(cfg, Gr_cols)
+        GU_all = np.vstack([s[1] for s in subs])  # (n_subs*n, width of W)
+        n, nw, ns = net.n, self.frames.input_width(), self.substeps
         nrc = 2 * len(cpl)
-        S = np.hstack([np.eye(n), np.zeros((n, nu2))])
+        S = np.hstack([np.eye(n), np.zeros((n, nw))])
         Sr = np.zeros((n, (nsub + 2) * nrc))  # R = [r_{-2}, r_{-1}, r_0, ..., r_{nsub-1}]
         fine_rows = [None] * ns
         fine_r = [None] * ns
@@ -515,14 +342,32 @@ class MicrogridSimulator:
     def done(self) -> bool:
         return self.k >= self.n_steps
 
+    @property
+    def frequencies(self) -> dict[str, float]:
+        """Frequency [Hz] of each DG's frame (the last one set; f_0 initially)."""
+        return {g: float(self.frames.freq[j]) for j, g in enumerate(self.dg_names)}
+
+    @property
+    def delta(self) -> dict[str, float]:
+        """Angle [rad] of each DG's frame against omega_0 t at t_k."""
+        return {g: float(self.frames.delta[j]) for j, g in enumerate(self.dg_names)}
+
     def outputs(self) -> np.ndarray:
-        """True outputs now: per DG [v_d, v_q, i_fd, i_fq, i_od, i_oq] (copy)."""
-        return self._C_out @ self._z
+        """True outputs now: per DG [v_d, v_q, i_fd, i_fq, i_od, i_oq] in its own frame,
+        then per network bus [v_d, v_q] in the common frame (copy)."""
+        y = self._C_out @ self._z
+        y[: self.network.n_out_dg] = self.frames.to_own(y)
+        return y
 
     def state(self, dg: str) -> np.ndarray:
-        """True [v_d, v_q, i_fd, i_fq] of a DG at t_k."""
+        """True [v_d, v_q, i_fd, i_fq] of a DG at t_k (its own frame)."""
         j = self.dg_names.index(dg)
         return self.outputs()[N_OUT_PER_DG * j : N_OUT_PER_DG * j + 4]
+
+    def bus_voltage(self, bus: str) -> np.ndarray:
+        """True dq voltage of a network bus at t_k (common frame)."""
+        o = self.network.bus_out_index(bus)
+        return (self._C_out @ self._z)[o : o + 2]
 
     @property
     def u_prev(self) -> dict[str, np.ndarray]:
@@ -534,24 +379,25 @@ class MicrogridSimulator:
         c = self._meas_cache
         if c is not None and c[0] == self.k:
             return c[1]
-        y = self._C_out @ self._z + self._noise_row(self.k)
+        y = self.frames.to_own(self._C_out @ self._z) + self._noise_row(self.k)
         t = self.t
-        theta = math.fmod(self.network.omega * t, 2.0 * math.pi)
         out = {}
         for j, g in enumerate(self.dg_names):
             o = N_OUT_PER_DG * j
             parts = [y[o : o + 2].copy(), y[o + 2 : o + 4].copy(), y[o + 4 : o + 6].copy()]
             for p in parts:
                 p.flags.writeable = False
+            theta = self.frames.park_angle(j, t)
             out[g] = Measurement(self.k, t, parts[0], parts[1], parts[2], theta)
         self._meas_cache = (self.k, out)
         return out
 
-    def _take_commands(self, u: dict, k: int) -> np.ndarray:
-        """Validate step k's commands, record them, saturate each to |u| <= u_max (counted);
-        returns the stacked applied inputs [u_d, u_q] per DG."""
+    def _take_commands(self, u: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Validate the commands; saturate each to |u| <= u_max. Returns the stacked
+        commanded and applied inputs [u_d, u_q] per DG and the saturated flags."""
+        U_cmd = np.empty(self.n_u)
         U_new = np.empty(self.n_u)
-        sat = self._sat_buf[k]
+        sat = np.zeros(len(self.dg_names), dtype=bool)
         for j, g in enumerate(self.dg_names):
             try:
                 ug = u[g]
@@ -562,8 +408,7 @@ class MicrogridSimulator:
             ud, uq = float(ug[0]), float(ug[1])
             if not (math.isfinite(ud) and math.isfinite(uq)) or len(ug) != 2:
                 raise ValueError(f"step(): command for {g!r} must be 2 finite numbers, got {ug!r}")
-            self._ucmd_buf[k, 2 * j] = ud
-            self._ucmd_buf[k, 2 * j + 1] = uq
+            U_cmd[2 * j : 2 * j + 2] = (ud, uq)
             mag = math.hypot(ud, uq)
             umax = self.u_max[g]
             if mag > umax:
@@ -571,61 +416,49 @@ class MicrogridSimulator:
                 ud *= f
                 uq *= f
                 sat[j] = True
-                self.log.saturation_count[g] += 1
-            U_new[2 * j] = ud
-            U_new[2 * j + 1] = uq
-        return U_new
+            U_new[2 * j : 2 * j + 2] = (ud, uq)
+        return U_cmd, U_new, sat
 
     def step(self, u: dict, frequencies: dict | None = None) -> None:
-        """Apply the commands u[dg] (dq inverter voltage, V) computed at k; advance to k+1.
-
-        ``frequencies`` ({dg: Hz}) needs a scenario with a ``network`` section (GridSimulator);
-        here only f_0 itself is accepted (the frames rotate at omega_0)."""
-        if frequencies:
-            for g, f in frequencies.items():
-                if f != self.f_0:
-                    raise ValueError(
-                        f"step(): frequency {f!r} for {g!r}: DG frequencies other than f_0 "
-                        "need a scenario with a 'network' section"
-                    )
+        """Apply the commands u[dg] (own-frame dq inverter voltage, V) computed at k, with
+        each DG's frame at ``frequencies[dg]`` Hz over [t_k, t_k+1) (missing DGs keep their
+        last frequency; only f_0 without a network section); advance to k+1."""
         k = self.k
-        if k >= self._cap:
-            self._alloc(2 * self._cap)
-        U_new = self._take_commands(u, k)
-        self._uapp_buf[k] = U_new
-
-        # record the sample at t_k (true and as measured)
+        U_cmd, U_new, saturated = self._take_commands(u)
+        frames = self.frames
+        frames.begin_period(frequencies)
         y = self._C_out @ self._z
-        self._t_buf[k] = k * self.T_s
-        self._y_buf[k] = y
-        self._m_buf[k] = y + self._noise_row(k)
+        own = frames.to_own(y)
+        measured = own + self._noise_row(k)
+        self.log.record_sample(k, y, own, measured, U_cmd, U_new, saturated, frames)
 
-        U2 = np.concatenate([self._U_prev, U_new])
-        ns = self.substeps
-        row = k * ns
+        W = frames.period_inputs(self._U_prev, U_new)
+        fine = self.log.fine_block(k)
         fast_ok = k not in self._inner_event_steps and not self._force_loop
         if fast_ok and self._fast is not None:
-            zu = np.concatenate([self._z, U2])
-            out = self._fast @ zu
+            out = self._fast @ np.concatenate([self._z, W])
             n = self.network.n
             self._z = out[:n]
-            self._fine_buf[row : row + ns] = out[n:].reshape(ns, -1)
+            fine[:] = out[n:].reshape(self.substeps, -1)
         elif fast_ok:
-            self._step_cpl(U2, row)
+            self._step_cpl(W, fine)
         else:
-            self._step_loop(k, U2, row)
+            self._step_loop(k, W, fine)
         self._U_prev = U_new
+        frames.end_period()
         self.k = k + 1
-        self._apply_events((k + 1) * ns)
+        self.log.n = self.k
+        self._apply_events((k + 1) * self.substeps)
+        frames.update_references(self._z, self._C_out)
 
-    def _step_cpl(self, U2: np.ndarray, row: int) -> None:
+    def _step_cpl(self, W: np.ndarray, fine: np.ndarray) -> None:
         """One period with constant-power loads: linear part in one product, then the
         recursion for the CPL references (2 numbers per CPL and sub-step)."""
         lin_m, rmap, v_r, nrc = self._cplfast
         n = self.network.n
         ns = self.substeps
         no = self.network.n_out
-        lin = lin_m @ np.concatenate([self._z, U2])
+        lin = lin_m @ np.concatenate([self._z, W])
         nfine = n + ns * no
         vlin = lin[nfine:]
         nsub = len(v_r)
@@ -662,14 +495,13 @@ class MicrogridSimulator:
         out = rmap @ R
         out += lin[:nfine]
         self._z = out[:n]
-        self._fine_buf[row : row + ns] = out[n:].reshape(ns, -1)
+        fine[:] = out[n:].reshape(ns, -1)
 
-    def _step_loop(self, k: int, U2: np.ndarray, row: int) -> None:
+    def _step_loop(self, k: int, W: np.ndarray, fine: np.ndarray) -> None:
         """Generic sub-step loop (load switching inside the period, or forced for tests)."""
         z = self._z
         n = self.network.n
-        bu = (self._GU_all @ U2).reshape(-1, n)
-        fine = self._fine_buf
+        bu = (self._GU_all @ W).reshape(-1, n)
         base = k * self.substeps
         hist = self._r_hist
         for idx, sub in enumerate(self._plan):
@@ -679,8 +511,8 @@ class MicrogridSimulator:
                     self._z = z
                     self._apply_events(base + j)
                     z = self._z
-                    bu = (self._GU_all @ U2).reshape(-1, n)
-                fine[row + j] = self._C_out @ z
+                    bu = (self._GU_all @ W).reshape(-1, n)
+                fine[j] = self._C_out @ z
             Phi, _, c_i, c_im1, c_im2 = self._subs[idx]
             znew = Phi @ z
             znew += bu[idx]
@@ -692,6 +524,3 @@ class MicrogridSimulator:
                 hist[ld.name] = (h[1], r)
             z = znew
         self._z = z
-
-
-MicrogridSimulator._log_class = SimulationLog

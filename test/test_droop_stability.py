@@ -21,7 +21,7 @@ from droop_node.droop import DroopConfig, DroopController
 from lrmpc_ros.common.config_paths import scenario_path
 from lrmpc_ros.common.dg import DGParameters
 from plant_sim_node.scenario import parse_scenario
-from plant_sim_node.simulator import MicrogridSimulator
+from plant_sim_node.simulator import make_simulator
 
 W0 = 2 * math.pi * 60.0
 V = 600.0 * math.sqrt(2 / 3)
@@ -89,7 +89,7 @@ def test_simulator_reproduces_the_unstable_mode():
     d["measurement_noise"] = {"variance": 0.0}
     for g in ("dg1", "dg2"):  # (almost) ideal voltage sources: a tiny LC filter
         d["dgs"][g] = {"parameters": {"L_f": 1e-7, "C_f": 1e-7, "R_f": 1e-5}, "uncertainty": None}
-    sim = MicrogridSimulator(parse_scenario(d))
+    sim = make_simulator(parse_scenario(d))
     c1, c2 = _table1()
     droops = {
         g: DroopController(DroopConfig(m=c.m, n=0.0))

@@ -1,4 +1,4 @@
-"""Multi-DG plant (GridSimulator) against independent references.
+"""Multi-DG plant (a network scenario: rotating DG frames) against independent references.
 
 * 1 DG on the network path equals the single-DG simulator (at f_0, and at another frequency
   against a single-DG simulator whose f_0 is that frequency);
@@ -18,7 +18,7 @@ from reference.helpers import CPL, HARM, RL, LQRLoop
 from scipy.integrate import solve_ivp
 
 from plant_sim_node.scenario import parse_scenario
-from plant_sim_node.simulator import MicrogridSimulator
+from plant_sim_node.simulator import make_simulator
 from plant_sim_node.transforms import inv_park
 
 F0 = 60.0
@@ -108,9 +108,9 @@ def run_lqr(sim, freqs=None):
 # ---------------------------------------------------------------------------------------
 @pytest.mark.parametrize("loads", [[RL], [RL, HARM], [RL, HARM, CPL]], ids=["rl", "harm", "cpl"])
 def test_one_dg_network_equals_single_dg_simulator(loads):
-    a = MicrogridSimulator(one_dg(loads, False))
-    b = MicrogridSimulator(one_dg(loads, True))
-    assert type(a).__name__ == "MicrogridSimulator" and type(b).__name__ == "GridSimulator"
+    a = make_simulator(one_dg(loads, False))
+    b = make_simulator(one_dg(loads, True))
+    assert not a.frames.rotating and b.frames.rotating
     assert np.allclose(a.u_prev["dg1"], b.u_prev["dg1"], rtol=1e-13)
     run_lqr(a)
     run_lqr(b)
@@ -135,10 +135,10 @@ def _refit_for_frequency(ld, f):
 
 def test_one_dg_at_another_frequency_equals_single_dg_simulator_at_that_f0():
     f1 = 59.7
-    ref = MicrogridSimulator(
+    ref = make_simulator(
         one_dg([_refit_for_frequency(RL, f1)], False, f0=f1, duration=0.06, initial="zero")
     )
-    sim = MicrogridSimulator(one_dg([RL], True, duration=0.06, initial="zero"))
+    sim = make_simulator(one_dg([RL], True, duration=0.06, initial="zero"))
     p = ref.nominal_params["dg1"]  # the same controller (model at 59.7 Hz) in both
     ca, cb = LQRLoop(p, ref.u_prev["dg1"]), LQRLoop(p, sim.u_prev["dg1"])
     while not ref.done:
@@ -159,7 +159,7 @@ def test_one_dg_at_another_frequency_equals_single_dg_simulator_at_that_f0():
 def test_other_frequency_cpl_steady_state_and_harmonic_staircase():
     f1 = 59.7
     for loads, tol_end in (([RL, CPL], 1e-6), ([RL, HARM], None)):
-        ref = MicrogridSimulator(
+        ref = make_simulator(
             one_dg(
                 [_refit_for_frequency(ld, f1) if ld is RL else ld for ld in loads],
                 False,
@@ -168,7 +168,7 @@ def test_other_frequency_cpl_steady_state_and_harmonic_staircase():
                 initial="zero",
             )
         )
-        sim = MicrogridSimulator(one_dg(loads, True, duration=0.1, initial="zero"))
+        sim = make_simulator(one_dg(loads, True, duration=0.1, initial="zero"))
         p = ref.nominal_params["dg1"]
         ca, cb = LQRLoop(p, ref.u_prev["dg1"]), LQRLoop(p, sim.u_prev["dg1"])
         while not ref.done:
@@ -228,7 +228,7 @@ def phasor_solution(sc, sim, w, emf):
 
 def test_two_dg_initial_state_is_the_phasor_steady_state():
     sc = two_dg(loads=[ld for ld in TWO["loads"] if ld["t_on"] == 0.0])
-    sim = MicrogridSimulator(sc)
+    sim = make_simulator(sc)
     emf = {g: complex(*sim.u_prev[g]) for g in sim.dg_names}
     V, lines = phasor_solution(sc, sim, W0, emf)
     for g in sim.dg_names:  # the terminal voltages come out at the references
@@ -253,7 +253,7 @@ def test_two_dg_at_a_common_off_nominal_frequency_matches_the_phasor_solution():
     f = 59.8
     w = 2 * math.pi * f
     sc = two_dg(loads=[ld for ld in TWO["loads"] if ld["t_on"] == 0.0])
-    sim = MicrogridSimulator(sc)
+    sim = make_simulator(sc)
     emf = {"dg1": 520.0 + 30.0j, "dg2": 515.0 + 25.0j}
     V, lines = phasor_solution(sc, sim, w, emf)
     # the steady state at f, written in the simulator's layout (all frames aligned at t = 0)
@@ -355,7 +355,7 @@ class AbcNetwork:
 
 def test_two_dg_different_frequencies_against_abc_reference():
     sc = two_dg()
-    sim = MicrogridSimulator(sc)
+    sim = make_simulator(sc)
     ref = AbcNetwork(sc, sim)
     # initial abc state: the simulator's t = 0 state (common frame = abc at theta = 0)
     y = np.zeros(ref.n)
@@ -416,7 +416,7 @@ def test_two_dg_different_frequencies_against_abc_reference():
 
 # ---------------------------------------------------------------------------------------
 def test_api_frequencies_measurement_and_log():
-    sim = MicrogridSimulator(two_dg())
+    sim = make_simulator(two_dg())
     assert sim.dg_names == ("dg1", "dg2") and sim.bus_names == ("pcc",)
     assert sim.frequencies == {"dg1": 60.0, "dg2": 60.0}
     m = sim.measure()
@@ -447,14 +447,14 @@ def test_api_frequencies_measurement_and_log():
     arrs = lg.as_arrays()
     assert {"dg1/frequency", "dg2/p", "pcc/bus_voltage", "pcc/bus_v_abc"} <= set(arrs)
     # the single-DG simulator accepts f_0 only
-    single = MicrogridSimulator(one_dg([RL], False))
+    single = make_simulator(one_dg([RL], False))
     single.step(single.u_prev, frequencies={"dg1": 60.0})
     with pytest.raises(ValueError, match="network"):
         single.step(single.u_prev, frequencies={"dg1": 59.0})
 
 
 def test_impedance_reading_and_transformer():
-    sim = MicrogridSimulator(two_dg())
+    sim = make_simulator(two_dg())
     l1 = sim.network.lines[0]
     assert l1.R == pytest.approx(0.35 * RATIO2) and l1.R * 1e3 == pytest.approx(0.6616, rel=1e-3)
     assert W0 * l1.L * 1e3 == pytest.approx(2.193, rel=1e-3)  # 0.018 pu of 0.12 ohm
@@ -462,7 +462,7 @@ def test_impedance_reading_and_transformer():
     d = copy.deepcopy(TWO)
     d["network"]["transformer"] = {"R_pu": 0.01, "X_pu": 0.06}
     d["network"]["lines"][0]["side"] = "lv"
-    sim = MicrogridSimulator(parse_scenario(d))
+    sim = make_simulator(parse_scenario(d))
     l1, l2 = sim.network.lines
     assert l1.R == pytest.approx(0.35 + 0.01 * 0.12)
     assert W0 * l2.L == pytest.approx(1.6 * RATIO2 + 0.06 * 0.12)

@@ -12,7 +12,7 @@ from lrmpc_ros.model import (
     delay_augmented_model,
     plain_model,
 )
-from plant_sim_node.simulator import MicrogridSimulator
+from plant_sim_node.simulator import make_simulator
 
 P = DGParameters()
 RTOL = 1e-11
@@ -74,7 +74,7 @@ def test_delay_augmented_model_matches_integration(seed):
 def test_simulator_period_map_equals_delay_augmented_model_on_true_plant():
     """No load: the plant's step must be the exact delay-augmented map of the true filter."""
     sc = scenario([], duration=0.005)
-    sim = MicrogridSimulator(sc, seed=0)
+    sim = make_simulator(sc, seed=0)
     pt = sim.true_params["dg1"]
     m = delay_augmented_model(pt.R_f, pt.L_f, pt.C_f, pt.omega_0, pt.T_s, pt.delay)
     rng = np.random.default_rng(3)

@@ -12,7 +12,7 @@ from lrmpc_ros.common.dg import DGParameters
 from plant_sim_node.loads import ConstantPowerLoad, HarmonicLoad, dq_rotation_speed, power
 from plant_sim_node.network import Network
 from plant_sim_node.scenario import ConstantPowerSpec, HarmonicSpec, load_scenario
-from plant_sim_node.simulator import MicrogridSimulator
+from plant_sim_node.simulator import make_simulator
 
 P0 = DGParameters()
 V = P0.v_peak
@@ -51,7 +51,7 @@ def stamped_steady_power(sim, name, v=complex(V, 0.0)):
 @pytest.mark.parametrize("pf", [0.9, 0.8, 1.0])
 def test_constant_impedance_draws_rating_at_nominal_voltage(topology, pf):
     ld = dict(RL, pf=pf, topology=topology, t_on=0.0)
-    sim = MicrogridSimulator(scenario([ld], duration=0.001), seed=0)
+    sim = make_simulator(scenario([ld], duration=0.001), seed=0)
     Pw, Q = stamped_steady_power(sim, "z1")
     S = 340e3
     assert Pw == pytest.approx(S * pf, rel=1e-9)
@@ -67,7 +67,7 @@ def test_constant_impedance_and_cpl_in_closed_loop_steady_state():
         (dict(RL, t_on=0.005), "z"),
         (dict(CPL, t_on=0.005), "p"),
     ):
-        sim = MicrogridSimulator(scenario([ld], duration=0.06), seed=0)
+        sim = make_simulator(scenario([ld], duration=0.06), seed=0)
         run_closed_loop(sim)
         x, i_o = sim.log.x["dg1"][-1], sim.log.i_o["dg1"][-1]
         v = complex(x[0], x[1])
@@ -124,7 +124,7 @@ def test_harmonic_load_current_thd_equals_target(name):
         ],
         duration=0.1,
     )
-    sim = MicrogridSimulator(only, seed=0)
+    sim = make_simulator(only, seed=0)
     u = sim.u_prev["dg1"]
     while not sim.done:
         sim.step({"dg1": u})
@@ -146,7 +146,7 @@ def test_harmonic_sequences_and_dq_frequencies():
         [dict(name="h", type="harmonic", bus="dg1", t_on=0.0, orders=[5, 7, 11, 13], thd=40.0)],
         duration=0.05,
     )
-    sim = MicrogridSimulator(sc, seed=0)
+    sim = make_simulator(sc, seed=0)
     u = sim.u_prev["dg1"]
     while not sim.done:
         sim.step({"dg1": u})

@@ -18,7 +18,7 @@ from reference.abc_reference import AbcPlant
 from reference.helpers import CPL, HARM, RL, LQRLoop, abc_no_load_state, scenario
 
 from lrmpc_ros.model import plain_model, steady_state
-from plant_sim_node.simulator import MicrogridSimulator
+from plant_sim_node.simulator import make_simulator
 from plant_sim_node.transforms import park
 
 
@@ -51,7 +51,7 @@ def test_open_loop_rl_and_harmonic_exact(signs):
         )
     )
     sc = scenario([RL, HARM], duration=0.03, dg={"uncertainty": unc})
-    sim = MicrogridSimulator(sc, seed=0)
+    sim = make_simulator(sc, seed=0)
     p = sim.nominal_params["dg1"]
     R, L, C = true_filter(sc)
     assert np.allclose(
@@ -84,7 +84,7 @@ def test_open_loop_rl_and_harmonic_exact(signs):
 
 def test_closed_loop_with_constant_power_load():
     sc = scenario([RL, HARM, CPL], duration=0.045)
-    sim = MicrogridSimulator(sc, seed=0)
+    sim = make_simulator(sc, seed=0)
     p = sim.nominal_params["dg1"]
     R, L, C = true_filter(sc)
     u_init = sim.u_prev["dg1"]

@@ -17,11 +17,11 @@ from reference.helpers import (
 from lrmpc_ros.common import metrics
 from lrmpc_ros.common.signals import Measurement
 from plant_sim_node.scenario import load_scenario
-from plant_sim_node.simulator import MicrogridSimulator
+from plant_sim_node.simulator import make_simulator
 
 
 def test_api_basics():
-    sim = MicrogridSimulator("single-dg-harmonic", seed=0)
+    sim = make_simulator("single-dg-harmonic", seed=0)
     assert sim.dg_names == ("dg1",)
     assert sim.k == 0 and sim.t == 0.0 and sim.n_steps == 800 and not sim.done
     m = sim.measure()
@@ -47,7 +47,7 @@ def test_api_basics():
 
 def test_initial_steady_state_is_exact_on_the_true_plant():
     sc = scenario([], duration=0.02)
-    sim = MicrogridSimulator(sc, seed=0)
+    sim = make_simulator(sc, seed=0)
     pt = sim.true_params["dg1"]
     u = no_load_inverter_voltage(pt.R_f, pt.L_f, pt.C_f, pt.omega_0, pt.v_peak)
     assert np.allclose(sim.u_prev["dg1"], u, rtol=1e-12)
@@ -55,13 +55,13 @@ def test_initial_steady_state_is_exact_on_the_true_plant():
         sim.step({"dg1": u})
     x = sim.log.x["dg1"]
     assert np.max(np.abs(x[:, 0] - pt.v_peak)) < 1e-9 * pt.v_peak and np.max(np.abs(x[:, 1])) < 1e-9
-    zero = MicrogridSimulator(scenario([], duration=0.001, dg={"initial_state": "zero"}))
+    zero = make_simulator(scenario([], duration=0.001, dg={"initial_state": "zero"}))
     assert np.all(zero.state("dg1") == 0) and np.all(zero.u_prev["dg1"] == 0)
 
 
 def test_measurement_noise_repeatable_and_deterministic():
     sc = scenario([RL], duration=0.2, noise=0.01)
-    a, b, c = (MicrogridSimulator(sc, seed=s) for s in (7, 7, 8))
+    a, b, c = (make_simulator(sc, seed=s) for s in (7, 7, 8))
     m1 = a.measure()["dg1"]
     m2 = a.measure()["dg1"]
     assert m1 is m2 or np.array_equal(m1.x, m2.x)  # same k -> same sample
@@ -79,7 +79,7 @@ def test_measurement_noise_repeatable_and_deterministic():
 def test_noise_in_per_unit():
     sc = scenario([], duration=0.25, noise=0.01)
     sc_pu = scenario([], duration=0.25, measurement_noise={"variance": 0.01, "unit": "pu"})
-    sim = MicrogridSimulator(sc_pu, seed=1)
+    sim = make_simulator(sc_pu, seed=1)
     p = sim.nominal_params["dg1"]
     u = sim.u_prev["dg1"]
     while not sim.done:
@@ -95,7 +95,7 @@ def test_command_takes_effect_after_the_delay():
     sc = scenario([RL], duration=0.01)
     runs = []
     for du in (0.0, 30.0):
-        sim = MicrogridSimulator(sc, seed=0)
+        sim = make_simulator(sc, seed=0)
         u0 = sim.u_prev["dg1"]
         for _ in range(10):
             sim.step({"dg1": u0})
@@ -110,7 +110,7 @@ def test_command_takes_effect_after_the_delay():
 
 
 def test_saturation_to_the_circle():
-    sim = MicrogridSimulator(scenario([], duration=0.002), seed=0)
+    sim = make_simulator(scenario([], duration=0.002), seed=0)
     umax = sim.true_params["dg1"].u_max
     assert umax == pytest.approx(2000 / math.sqrt(3))
     sim.step({"dg1": [3000.0, 4000.0]})
@@ -132,8 +132,8 @@ def test_fast_paths_equal_the_substep_loop():
         dict(CPL, t_on=0.01, t_off=0.0225),
     ]
     sc = scenario(loads, duration=0.03)
-    a = MicrogridSimulator(sc, seed=0)
-    b = MicrogridSimulator(sc, seed=0, force_substep_loop=True)
+    a = make_simulator(sc, seed=0)
+    b = make_simulator(sc, seed=0, force_substep_loop=True)
     run_closed_loop(a)
     run_closed_loop(b)
     va, vb = a.log.v_abc["dg1"], b.log.v_abc["dg1"]
@@ -156,7 +156,7 @@ def test_fast_paths_equal_the_substep_loop():
 
 
 def test_log_shapes_and_thd_on_a_scenario():
-    sim = MicrogridSimulator(load_scenario("single-dg-harmonic"), seed=0)
+    sim = make_simulator(load_scenario("single-dg-harmonic"), seed=0)
     run_closed_loop(sim)
     log = sim.log
     K = sim.n_steps
@@ -167,7 +167,6 @@ def test_log_shapes_and_thd_on_a_scenario():
     assert log.v_abc["dg1"].shape == (3, 10 * K) and log.i_o_abc["dg1"].shape == (3, 10 * K)
     assert np.allclose(np.diff(log.t_fine), 25e-6) and log.fs_fine == pytest.approx(40_000.0)
     assert [e[0] for e in log.events] == pytest.approx([0.05, 0.07])
-    assert np.array_equal(log.x_true["dg1"], log.x["dg1"])
     assert log.violation["dg1"].shape == (K,) and log.violation["dg1"].dtype == bool
     s = metrics.summary(sim)
     d = s["dgs"]["dg1"]
@@ -184,7 +183,7 @@ def test_log_shapes_and_thd_on_a_scenario():
 
 def test_violation_flags_against_limits():
     sc = scenario([], duration=0.002, dg={"limits": {"v_d": [0.0, 480.0]}})
-    sim = MicrogridSimulator(sc, seed=0)
+    sim = make_simulator(sc, seed=0)
     ctl = LQRLoop(sim.nominal_params["dg1"], sim.u_prev["dg1"])
     while not sim.done:
         m = sim.measure()["dg1"]

@@ -26,7 +26,7 @@ from lrmpc_ros.apps.orchestrator.settings import DGStack, build_dg_stack, defaul
 from lrmpc_ros.control.base import ControllerInput
 from lrmpc_ros.control.record_row import controller_row
 from plant_sim_node.scenario import Scenario
-from plant_sim_node.simulator import MicrogridSimulator
+from plant_sim_node.simulator import MicrogridSimulator, make_simulator
 
 
 def run_inprocess(
@@ -42,7 +42,7 @@ def run_inprocess(
     if getattr(scenario, "network", None) is not None:
         return run_inprocess_network(scenario, controller, seed, settings, progress)
     t_start = time.perf_counter()
-    sim = MicrogridSimulator(scenario, seed=seed)
+    sim = make_simulator(scenario, seed=seed)
     if settings is None:
         settings = default_settings(sim.dg_names, controller)
     stacks: dict[str, DGStack] = {
@@ -97,7 +97,7 @@ def attach_plant_log(rec: RunRecord, sim: MicrogridSimulator) -> None:
     log = sim.log
     for dg in sim.dg_names:
         n = len(rec.dgs[dg]["t"])
-        rec.dgs[dg]["x_true"] = np.asarray(log.x_true[dg])[:n]
+        rec.dgs[dg]["x_true"] = np.asarray(log.x[dg])[:n]
         rec.dgs[dg]["violation"] = np.asarray(log.violation[dg])[:n]
         rec.fine[f"{dg}.v_abc"] = np.asarray(log.v_abc[dg])
         rec.fine[f"{dg}.i_o_abc"] = np.asarray(log.i_o_abc[dg])
@@ -131,7 +131,7 @@ def run_inprocess_network(
     from droop_node.droop import DroopController
 
     t_start = time.perf_counter()
-    sim = MicrogridSimulator(scenario, seed=seed)
+    sim = make_simulator(scenario, seed=seed)
     if settings is None:
         settings = default_settings(sim.dg_names, controller)
     stacks: dict[str, DGStack] = {
