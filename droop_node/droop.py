@@ -259,7 +259,7 @@ class DroopOutput:
 
 class DroopController:
     """One DG's droop: instantaneous P, Q -> LPF -> (f_i, v*_d, v*_q = 0); do-mpc-like
-    ``make_step`` (alias ``step``) per sample."""
+    ``make_step`` per sample."""
 
     def __init__(self, config: DroopConfig):
         if not isinstance(config, DroopConfig):
@@ -302,8 +302,6 @@ class DroopController:
         out = DroopOutput(self.k, c.f_n - self._m * pf, ref, p, q, pf, qf)
         self.k += 1
         return out
-
-    step = make_step
 
 
 def _vector2(name: str, value: Any) -> np.ndarray:

@@ -50,16 +50,6 @@ class DGSpec:
         """Parameters of the simulated (true) filter: nominal with the uncertainty applied."""
         return self.uncertainty.apply(self.nominal)
 
-    @property
-    def parameters(self) -> DGParameters:
-        """Alias of ``nominal``: what the controllers are designed with."""
-        return self.nominal
-
-    @property
-    def reference(self) -> tuple[float, float]:
-        """Alias of ``v_ref``: (v_d*, v_q*) [V]."""
-        return self.v_ref
-
     def limit_arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """(lower, upper) bounds on [v_d, v_q, i_fd, i_fq] of the true state (violation flags)."""
         lo = np.array([self.limits[k][0] for k in STATE_LIMIT_KEYS])
@@ -237,11 +227,6 @@ class Scenario:
         return next(iter(self.dgs.values())).nominal.f_0
 
     @property
-    def f0(self) -> float:
-        """Alias of f_0."""
-        return self.f_0
-
-    @property
     def n_steps(self) -> int:
         return int(round(self.duration / self.T_s))
 
@@ -249,11 +234,6 @@ class Scenario:
     def h_fine(self) -> float:
         """Fine (recording) step T_s / substeps [s]."""
         return self.T_s / self.substeps
-
-    @property
-    def fine_dt(self) -> float:
-        """Alias of h_fine."""
-        return self.h_fine
 
     @property
     def thd_max_order(self) -> int:

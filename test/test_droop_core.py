@@ -153,7 +153,7 @@ def test_step_and_dict_validation():
     with pytest.raises(ValueError, match="i_o_dq"):
         ctl.make_step([1.0, 0.0], [0.0, 0.0, 1.0])
     with pytest.raises(ValueError, match="i_o_dq"):
-        ctl.step([1.0, 0.0], "abc")
+        ctl.make_step([1.0, 0.0], "abc")
     with pytest.raises(ValueError, match="gain"):
         DroopConfig.from_dict({"m": 0.6, "n": 0.5, "gain": 1})
     with pytest.raises(ValueError, match="n"):

@@ -49,7 +49,7 @@ def test_shipped_scenario_loads(name):
     assert abs(cycles - round(cycles)) < 1e-9 and round(cycles) >= 3
     assert t0 >= max(sc.event_times()) + 0.02  # measured after the last transient settled
     d = sc.dgs["dg1"]
-    assert d.nominal.L_f == 100e-6 and d.reference == pytest.approx((d.nominal.v_peak, 0.0))
+    assert d.nominal.L_f == 100e-6 and d.v_ref == pytest.approx((d.nominal.v_peak, 0.0))
     assert (d.uncertainty.dR_rel, d.uncertainty.dL_rel, d.uncertainty.dC_rel) == (0.1, 0.2, 0.1)
 
 

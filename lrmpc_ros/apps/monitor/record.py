@@ -389,10 +389,10 @@ def scenario_meta(sc) -> dict[str, Any]:
     return {
         "scenario": sc.name,
         "T_s": float(sc.T_s),
-        "f0": float(sc.f0),
+        "f0": float(sc.f_0),
         "thd_window_s": [float(v) for v in sc.thd_window],
         "thd_max_order": int(sc.thd_max_order),
-        "fine_dt": float(sc.fine_dt),
+        "fine_dt": float(sc.h_fine),
         "n_steps": int(sc.n_steps),
         "dgs": list(sc.dg_names),
     }

@@ -85,10 +85,10 @@ def run_meta(scenario: Scenario, controller: str, mode: str, seed: int) -> dict[
         "mode": mode,
         "seed": int(seed),
         "T_s": float(scenario.T_s),
-        "f0": float(scenario.f0),
+        "f0": float(scenario.f_0),
         "thd_window_s": [float(v) for v in scenario.thd_window],
         "thd_max_order": int(scenario.thd_max_order),
-        "fine_dt": float(scenario.fine_dt),
+        "fine_dt": float(scenario.h_fine),
     }
 
 

@@ -142,20 +142,20 @@ def plan_nodes(
         # a network run uses the GP only with lrmpc, as run_inprocess_network
         use_gp = not network or controller == "lrmpc"
         gp = dict(s.get("gp_estimator", {}))
-        gp.update({"T_s": float(spec.parameters.T_s), "use_sim_time": True})
+        gp.update({"T_s": float(spec.nominal.T_s), "use_sim_time": True})
         ctl = dict(s.get("lrmpc", {}))
         ctl.update(
             {
                 "controller": controller,
-                "reference.v_d": float(spec.reference[0]),
-                "reference.v_q": float(spec.reference[1]),
+                "reference.v_d": float(spec.v_ref[0]),
+                "reference.v_q": float(spec.v_ref[1]),
                 "estimate_timeout_s": float(opt.estimate_timeout_s),
                 "use_sim_time": True,
             }
         )
         if network:
             ctl.update({"wait_for_reference": True, "wait_for_estimate": use_gp})
-        ctl.update({f"model.{k}": float(v) for k, v in spec.parameters.to_dict().items()})
+        ctl.update({f"model.{k}": float(v) for k, v in spec.nominal.to_dict().items()})
         if network:
             nodes.append(
                 NodeLaunch(

@@ -54,8 +54,8 @@ def build_dg_stack(
     ctrl_settings.pop("controller", None)
     for k in [k for k in ctrl_settings if k.startswith("reference.")]:
         ctrl_settings.pop(k)
-    r = np.array([float(spec.reference[0]), float(spec.reference[1])])
-    controller = make_controller(kind, spec.parameters, ctrl_settings)
+    r = np.array([float(spec.v_ref[0]), float(spec.v_ref[1])])
+    controller = make_controller(kind, spec.nominal, ctrl_settings)
     estimator = make_estimator(settings.get("gp_estimator", {}))
     return DGStack(controller=controller, estimator=estimator, reference=lambda t, r=r: r)
 
