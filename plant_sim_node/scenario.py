@@ -336,6 +336,7 @@ class _Ctx:
         return value
 
 
+# --- loads: the fields every load has, then one parser per type --------------------------
 _COMMON_LOAD_KEYS = {"name", "type", "bus", "t_on", "t_off"}
 _TYPE_KEYS = {
     "constant_impedance": {"S", "pf", "topology"},
@@ -352,16 +353,7 @@ def _parse_load(ctx: _Ctx, raw: Any, i: int, dg_names, duration: float, bus_name
     typ = ctx.choice(d["type"], f"{key}.type", LOAD_TYPES)
     ctx.check_keys(d, key, _COMMON_LOAD_KEYS | _TYPE_KEYS[typ], {"name", "bus", "t_on"})
     name = ctx.string(d["name"], f"{key}.name")
-    bus = ctx.string(d["bus"], f"{key}.bus")
-    if bus not in dg_names and bus not in bus_names:
-        if bus_names:
-            msg = f"unknown bus {bus!r}; buses are {list(dg_names) + list(bus_names)}"
-        else:
-            msg = (
-                f"unknown bus {bus!r}; buses are the DG terminals {list(dg_names)} "
-                "(other buses need a 'network' section)"
-            )
-        raise ctx.err(f"{key}.bus", msg)
+    bus = _load_bus(ctx, d, key, dg_names, bus_names)
     t_on = ctx.number(d["t_on"], f"{key}.t_on", nonneg=True)
     if t_on >= duration:
         raise ctx.err(f"{key}.t_on", f"must be < duration ({duration}), got {t_on}")
@@ -371,76 +363,93 @@ def _parse_load(ctx: _Ctx, raw: Any, i: int, dg_names, duration: float, bus_name
         if t_off <= t_on:
             raise ctx.err(f"{key}.t_off", f"must be > t_on ({t_on}), got {t_off}")
     common = dict(name=name, bus=bus, t_on=t_on, t_off=t_off)
+    return _LOAD_PARSERS[typ](ctx, d, key, common)
 
-    def pf_of(k="pf", default=1.0):
-        return ctx.number(d.get(k, default), f"{key}.{k}", positive=True, hi=1.0)
 
-    if typ == "constant_impedance":
-        if "S" not in d:
-            raise ctx.err(f"{key}.S", "required key missing")
-        topo = ctx.choice(d.get("topology", "series"), f"{key}.topology", ("series", "parallel"))
-        return ConstantImpedanceSpec(
-            **common, S=ctx.number(d["S"], f"{key}.S", positive=True), pf=pf_of(), topology=topo
+def _load_bus(ctx: _Ctx, d: dict, key: str, dg_names, bus_names) -> str:
+    bus = ctx.string(d["bus"], f"{key}.bus")
+    if bus in dg_names or bus in bus_names:
+        return bus
+    if bus_names:
+        msg = f"unknown bus {bus!r}; buses are {list(dg_names) + list(bus_names)}"
+    else:
+        msg = (
+            f"unknown bus {bus!r}; buses are the DG terminals {list(dg_names)} "
+            "(other buses need a 'network' section)"
         )
-    if typ == "harmonic":
-        orders_raw = d.get("orders", [5, 7])
-        if not isinstance(orders_raw, (list, tuple)) or not orders_raw:
-            raise ctx.err(f"{key}.orders", f"must be a non-empty list, got {orders_raw!r}")
-        orders = []
-        for j, h in enumerate(orders_raw):
-            if isinstance(h, bool) or not isinstance(h, int):
-                raise ctx.err(f"{key}.orders[{j}]", f"must be an integer, got {h!r}")
-            if h < 5 or h % 2 == 0 or h % 3 == 0:
-                raise ctx.err(
-                    f"{key}.orders[{j}]",
-                    f"must be an odd, non-triplen order >= 5 (5, 7, 11, 13, ...), got {h}; "
-                    "triplen harmonics are zero sequence and cannot flow in a three-wire system",
-                )
-            orders.append(h)
-        if len(set(orders)) != len(orders):
-            raise ctx.err(f"{key}.orders", f"repeated order in {orders}")
-        orders = tuple(sorted(orders))
-        dist = d.get("distribution", "inverse")
-        if isinstance(dist, str):
-            ctx.choice(dist, f"{key}.distribution", ("inverse", "equal"))
-        elif isinstance(dist, (list, tuple)):
-            if len(dist) != len(orders):
-                raise ctx.err(f"{key}.distribution", f"needs one weight per order {list(orders)}")
-            dist = tuple(
-                ctx.number(w, f"{key}.distribution[{j}]", positive=True) for j, w in enumerate(dist)
-            )
-            # keep weights aligned with the sorted orders
-            order_raw_idx = sorted(range(len(orders_raw)), key=lambda j: orders_raw[j])
-            dist = tuple(dist[j] for j in order_raw_idx)
-        else:
+    raise ctx.err(f"{key}.bus", msg)
+
+
+def _power_factor(ctx: _Ctx, d: dict, key: str) -> float:
+    return ctx.number(d.get("pf", 1.0), f"{key}.pf", positive=True, hi=1.0)
+
+
+def _parse_constant_impedance(ctx: _Ctx, d: dict, key: str, common: dict) -> LoadSpec:
+    if "S" not in d:
+        raise ctx.err(f"{key}.S", "required key missing")
+    topo = ctx.choice(d.get("topology", "series"), f"{key}.topology", ("series", "parallel"))
+    S = ctx.number(d["S"], f"{key}.S", positive=True)
+    return ConstantImpedanceSpec(**common, S=S, pf=_power_factor(ctx, d, key), topology=topo)
+
+
+def _harmonic_orders(ctx: _Ctx, d: dict, key: str) -> list[int]:
+    """The orders as written (validated); the spec holds them sorted."""
+    orders = d.get("orders", [5, 7])
+    if not isinstance(orders, (list, tuple)) or not orders:
+        raise ctx.err(f"{key}.orders", f"must be a non-empty list, got {orders!r}")
+    for j, h in enumerate(orders):
+        if isinstance(h, bool) or not isinstance(h, int):
+            raise ctx.err(f"{key}.orders[{j}]", f"must be an integer, got {h!r}")
+        if h < 5 or h % 2 == 0 or h % 3 == 0:
             raise ctx.err(
-                f"{key}.distribution", f"must be 'inverse', 'equal' or a list, got {dist!r}"
+                f"{key}.orders[{j}]",
+                f"must be an odd, non-triplen order >= 5 (5, 7, 11, 13, ...), got {h}; "
+                "triplen harmonics are zero sequence and cannot flow in a three-wire system",
             )
-        phases = d.get("phases", "rectifier")
-        if isinstance(phases, str):
-            ctx.choice(phases, f"{key}.phases", ("rectifier", "zero"))
-        elif isinstance(phases, (list, tuple)):
-            if len(phases) != len(orders):
-                raise ctx.err(f"{key}.phases", f"needs one angle [deg] per order {list(orders)}")
-            phases = tuple(ctx.number(p, f"{key}.phases[{j}]") for j, p in enumerate(phases))
-            order_raw_idx = sorted(range(len(orders_raw)), key=lambda j: orders_raw[j])
-            phases = tuple(phases[j] for j in order_raw_idx)
-        else:
-            raise ctx.err(f"{key}.phases", f"must be 'rectifier', 'zero' or a list, got {phases!r}")
-        fund = ctx.choice(
-            d.get("fundamental", "current"), f"{key}.fundamental", ("current", "impedance")
-        )
-        return HarmonicSpec(
-            **common,
-            S1=ctx.number(d.get("S1", 100e3), f"{key}.S1", positive=True),
-            pf=pf_of(),
-            orders=orders,
-            thd=ctx.number(d.get("thd", 38.0), f"{key}.thd", positive=True),
-            distribution=dist,
-            phases=phases,
-            fundamental=fund,
-        )
-    # constant_power
+    if len(set(orders)) != len(orders):
+        raise ctx.err(f"{key}.orders", f"repeated order in {list(orders)}")
+    return list(orders)
+
+
+def _per_order(ctx: _Ctx, d: dict, key: str, field: str, names: tuple, what: str, orders, **check):
+    """A harmonic setting given by name (one of ``names``, the first is the default) or as
+    one value (``what``) per order, written in the order of ``orders`` and returned aligned
+    with the sorted orders."""
+    v = d.get(field, names[0])
+    k = f"{key}.{field}"
+    if isinstance(v, str):
+        return ctx.choice(v, k, names)
+    if not isinstance(v, (list, tuple)):
+        allowed = ", ".join(repr(n) for n in names)
+        raise ctx.err(k, f"must be {allowed} or a list, got {v!r}")
+    if len(v) != len(orders):
+        raise ctx.err(k, f"needs one {what} per order {sorted(orders)}")
+    values = [ctx.number(x, f"{k}[{j}]", **check) for j, x in enumerate(v)]
+    return tuple(values[j] for j in sorted(range(len(orders)), key=lambda j: orders[j]))
+
+
+def _parse_harmonic(ctx: _Ctx, d: dict, key: str, common: dict) -> LoadSpec:
+    orders = _harmonic_orders(ctx, d, key)
+    dist = _per_order(
+        ctx, d, key, "distribution", ("inverse", "equal"), "weight", orders, positive=True
+    )
+    phases = _per_order(ctx, d, key, "phases", ("rectifier", "zero"), "angle [deg]", orders)
+    fund = ctx.choice(
+        d.get("fundamental", "current"), f"{key}.fundamental", ("current", "impedance")
+    )
+    return HarmonicSpec(
+        **common,
+        S1=ctx.number(d.get("S1", 100e3), f"{key}.S1", positive=True),
+        pf=_power_factor(ctx, d, key),
+        orders=tuple(sorted(orders)),
+        thd=ctx.number(d.get("thd", 38.0), f"{key}.thd", positive=True),
+        distribution=dist,
+        phases=phases,
+        fundamental=fund,
+    )
+
+
+def _parse_constant_power(ctx: _Ctx, d: dict, key: str, common: dict) -> LoadSpec:
     has_pq = "P" in d or "Q" in d
     has_spf = "S" in d or "pf" in d
     if has_pq and has_spf:
@@ -451,7 +460,7 @@ def _parse_load(ctx: _Ctx, raw: Any, i: int, dg_names, duration: float, bus_name
         if "S" not in d:
             raise ctx.err(f"{key}.S", "required with pf")
         S = ctx.number(d["S"], f"{key}.S", positive=True)
-        pf = pf_of()
+        pf = _power_factor(ctx, d, key)
         P, Q = S * pf, S * math.sqrt(max(0.0, 1.0 - pf * pf))
     else:
         if "P" not in d:
@@ -467,6 +476,14 @@ def _parse_load(ctx: _Ctx, raw: Any, i: int, dg_names, duration: float, bus_name
     )
 
 
+_LOAD_PARSERS = {
+    "constant_impedance": _parse_constant_impedance,
+    "harmonic": _parse_harmonic,
+    "constant_power": _parse_constant_power,
+}
+
+
+# --- DGs ---------------------------------------------------------------------------------
 def _parse_dg(ctx: _Ctx, name: str, raw: Any) -> DGSpec:
     key = f"dgs.{name}"
     d = ctx.mapping(raw, key)
@@ -482,19 +499,7 @@ def _parse_dg(ctx: _Ctx, name: str, raw: Any) -> DGSpec:
         nominal = DGParameters.from_dict({k: float(v) for k, v in params_raw.items()})
     except ValueError as e:
         raise ctx.err(f"{key}.parameters", str(e)) from None
-    unc_raw = d.get("uncertainty", "default")
-    if unc_raw == "default":
-        unc = Uncertainty()
-    elif unc_raw is None or unc_raw == "none":
-        unc = Uncertainty(0.0, 0.0, 0.0)
-    else:
-        u = ctx.mapping(unc_raw, f"{key}.uncertainty")
-        ctx.check_keys(u, f"{key}.uncertainty", set(Uncertainty.__dataclass_fields__))
-        vals = {
-            k: ctx.number(v, f"{key}.uncertainty.{k}", lo=-0.999999, hi=0.999999)
-            for k, v in u.items()
-        }
-        unc = Uncertainty(**{**Uncertainty().__dict__, **vals})
+    unc = _parse_uncertainty(ctx, d.get("uncertainty", "default"), f"{key}.uncertainty")
     ref = ctx.mapping(d.get("reference"), f"{key}.reference")
     ctx.check_keys(ref, f"{key}.reference", {"v_d", "v_q"})
     v_d = ctx.number(ref.get("v_d", nominal.v_peak), f"{key}.reference.v_d")
@@ -502,17 +507,6 @@ def _parse_dg(ctx: _Ctx, name: str, raw: Any) -> DGSpec:
     init = ctx.choice(
         d.get("initial_state", "steady_state"), f"{key}.initial_state", INITIAL_STATES
     )
-    lim_raw = ctx.mapping(d.get("limits"), f"{key}.limits")
-    ctx.check_keys(lim_raw, f"{key}.limits", set(STATE_LIMIT_KEYS))
-    limits = default_limits(nominal)
-    for k, v in lim_raw.items():
-        kk = f"{key}.limits.{k}"
-        if not isinstance(v, (list, tuple)) or len(v) != 2:
-            raise ctx.err(kk, f"must be [lower, upper] in SI units, got {v!r}")
-        lo, hi = ctx.number(v[0], f"{kk}[0]"), ctx.number(v[1], f"{kk}[1]")
-        if not lo < hi:
-            raise ctx.err(kk, f"needs lower < upper, got {v!r}")
-        limits[k] = (lo, hi)
     droop = None
     if "droop" in d:
         # the droop layer's settings, kept as given: the plant does not interpret them, the
@@ -528,24 +522,91 @@ def _parse_dg(ctx: _Ctx, name: str, raw: Any) -> DGSpec:
         uncertainty=unc,
         v_ref=(v_d, v_q),
         initial_state=init,
-        limits=limits,
+        limits=_parse_limits(ctx, d.get("limits"), f"{key}.limits", nominal),
         droop=droop,
     )
 
 
+def _parse_uncertainty(ctx: _Ctx, raw: Any, key: str) -> Uncertainty:
+    """'default' (the paper's upper bound), 'none' / null, or relative deviations."""
+    if raw == "default":
+        return Uncertainty()
+    if raw is None or raw == "none":
+        return Uncertainty(0.0, 0.0, 0.0)
+    u = ctx.mapping(raw, key)
+    ctx.check_keys(u, key, set(Uncertainty.__dataclass_fields__))
+    vals = {k: ctx.number(v, f"{key}.{k}", lo=-0.999999, hi=0.999999) for k, v in u.items()}
+    return Uncertainty(**{**Uncertainty().__dict__, **vals})
+
+
+def _parse_limits(ctx: _Ctx, raw: Any, key: str, nominal: DGParameters) -> dict:
+    """Bounds on the true state: default_limits, overridden per key by [lower, upper]."""
+    lim_raw = ctx.mapping(raw, key)
+    ctx.check_keys(lim_raw, key, set(STATE_LIMIT_KEYS))
+    limits = default_limits(nominal)
+    for k, v in lim_raw.items():
+        kk = f"{key}.{k}"
+        if not isinstance(v, (list, tuple)) or len(v) != 2:
+            raise ctx.err(kk, f"must be [lower, upper] in SI units, got {v!r}")
+        lo, hi = ctx.number(v[0], f"{kk}[0]"), ctx.number(v[1], f"{kk}[1]")
+        if not lo < hi:
+            raise ctx.err(kk, f"needs lower < upper, got {v!r}")
+        limits[k] = (lo, hi)
+    return limits
+
+
+def _parse_dgs(ctx: _Ctx, raw: Any) -> dict[str, DGSpec]:
+    dgs_raw = ctx.mapping(raw, "dgs")
+    if not dgs_raw:
+        raise ctx.err("dgs", "at least one DG is required")
+    dgs = {}
+    for dg_name, dg_raw in dgs_raw.items():
+        if not isinstance(dg_name, str) or not dg_name:
+            raise ctx.err(f"dgs.{dg_name}", "DG names must be non-empty strings (dg1, dg2, ...)")
+        dgs[dg_name] = _parse_dg(ctx, dg_name, dg_raw)
+    _check_shared(ctx, dgs, ("T_s", "f_0"), "must be the same for all DGs")
+    return dgs
+
+
+def _check_shared(ctx: _Ctx, dgs: dict[str, DGSpec], names, msg: str) -> None:
+    first = next(iter(dgs.values())).nominal
+    for dg in dgs.values():
+        for k in names:
+            if getattr(dg.nominal, k) != getattr(first, k):
+                raise ctx.err(f"dgs.{dg.name}.parameters.{k}", msg)
+
+
+# --- the network -------------------------------------------------------------------------
 def _parse_network(ctx: _Ctx, raw: Any, dgs: dict[str, DGSpec]) -> NetworkSpec:
     d = ctx.mapping(raw, "network")
     ctx.check_keys(d, "network", {"buses", "lines", "pll", "transformer"})
-    first = next(iter(dgs.values())).nominal
-    for dg in dgs.values():
-        for k in ("V_base", "transformer_ratio"):
-            if getattr(dg.nominal, k) != getattr(first, k):
-                raise ctx.err(
-                    f"dgs.{dg.name}.parameters.{k}", "must be the same for all DGs of a network"
-                )
-    buses_raw = ctx.mapping(d.get("buses"), "network.buses")
+    _check_shared(
+        ctx, dgs, ("V_base", "transformer_ratio"), "must be the same for all DGs of a network"
+    )
+    buses = _parse_buses(ctx, d.get("buses"), dgs)
+    lines = _parse_lines(ctx, d.get("lines"), set(dgs) | set(buses))
+    connected = {ln.from_bus for ln in lines} | {ln.to_bus for ln in lines}
+    for b in buses:
+        if b not in connected:
+            raise ctx.err(f"network.buses.{b}", "bus is not connected to any line")
+    pll_raw = ctx.mapping(d.get("pll"), "network.pll")
+    ctx.check_keys(pll_raw, "network.pll", {"bandwidth_hz", "zeta"})
+    pll = PLLSpec(
+        bandwidth_hz=ctx.number(
+            pll_raw.get("bandwidth_hz", 10.0), "network.pll.bandwidth_hz", positive=True
+        ),
+        zeta=ctx.number(pll_raw.get("zeta", 0.7071), "network.pll.zeta", positive=True),
+    )
+    tr = _parse_transformer(ctx, d.get("transformer"), dgs, lines)
+    modes = {dg.initial_state for dg in dgs.values()}
+    if len(modes) > 1:
+        raise ctx.err("dgs", "all DGs of a network need the same initial_state")
+    return NetworkSpec(buses=buses, lines=tuple(lines), pll=pll, transformer=tr)
+
+
+def _parse_buses(ctx: _Ctx, raw: Any, dgs) -> dict[str, BusSpec]:
     buses: dict[str, BusSpec] = {}
-    for name, b in buses_raw.items():
+    for name, b in ctx.mapping(raw, "network.buses").items():
         key = f"network.buses.{name}"
         if not isinstance(name, str) or not name:
             raise ctx.err(key, "bus names must be non-empty strings")
@@ -558,12 +619,14 @@ def _parse_network(ctx: _Ctx, raw: Any, dgs: dict[str, DGSpec]) -> NetworkSpec:
             shunt_Q=ctx.number(b.get("shunt_Q", 10e3), f"{key}.shunt_Q", positive=True),
             shunt_P=ctx.number(b.get("shunt_P", 0.0), f"{key}.shunt_P", nonneg=True),
         )
-    lines_raw = d.get("lines") or []
+    return buses
+
+
+def _parse_lines(ctx: _Ctx, raw: Any, nodes: set[str]) -> list[LineSpec]:
+    lines_raw = raw or []
     if not isinstance(lines_raw, list):
         raise ctx.err("network.lines", "must be a list")
-    nodes = set(dgs) | set(buses)
-    lines = []
-    names: set[str] = set()
+    lines: list[LineSpec] = []
     for i, ln in enumerate(lines_raw):
         key = f"network.lines[{i}]"
         ln = ctx.mapping(ln, key)
@@ -571,9 +634,8 @@ def _parse_network(ctx: _Ctx, raw: Any, dgs: dict[str, DGSpec]) -> NetworkSpec:
             ln, key, {"name", "from", "to", "R", "X", "side"}, {"name", "from", "to", "X"}
         )
         nm = ctx.string(ln["name"], f"{key}.name")
-        if nm in names or nm in nodes:
+        if nm in nodes or any(nm == other.name for other in lines):
             raise ctx.err(f"{key}.name", f"duplicate name {nm!r}")
-        names.add(nm)
         a, b = ctx.string(ln["from"], f"{key}.from"), ctx.string(ln["to"], f"{key}.to")
         for k, v in (("from", a), ("to", b)):
             if v not in nodes:
@@ -590,43 +652,31 @@ def _parse_network(ctx: _Ctx, raw: Any, dgs: dict[str, DGSpec]) -> NetworkSpec:
                 side=ctx.choice(ln.get("side", "hv"), f"{key}.side", IMPEDANCE_SIDES),
             )
         )
-    connected = {ln.from_bus for ln in lines} | {ln.to_bus for ln in lines}
-    for b in buses:
-        if b not in connected:
-            raise ctx.err(f"network.buses.{b}", "bus is not connected to any line")
-    pll_raw = ctx.mapping(d.get("pll"), "network.pll")
-    ctx.check_keys(pll_raw, "network.pll", {"bandwidth_hz", "zeta"})
-    pll = PLLSpec(
-        bandwidth_hz=ctx.number(
-            pll_raw.get("bandwidth_hz", 10.0), "network.pll.bandwidth_hz", positive=True
-        ),
-        zeta=ctx.number(pll_raw.get("zeta", 0.7071), "network.pll.zeta", positive=True),
+    return lines
+
+
+def _parse_transformer(ctx: _Ctx, raw: Any, dgs, lines: list[LineSpec]) -> TransformerSpec:
+    if raw is None or raw == "none":
+        return TransformerSpec()
+    tr_raw = ctx.mapping(raw, "network.transformer")
+    ctx.check_keys(tr_raw, "network.transformer", {"R_pu", "X_pu"})
+    tr = TransformerSpec(
+        R_pu=ctx.number(tr_raw.get("R_pu", 0.0), "network.transformer.R_pu", nonneg=True),
+        X_pu=ctx.number(tr_raw.get("X_pu", 0.0), "network.transformer.X_pu", nonneg=True),
     )
-    tr_raw = d.get("transformer")
-    if tr_raw is None or tr_raw == "none":
-        tr = TransformerSpec()
-    else:
-        tr_raw = ctx.mapping(tr_raw, "network.transformer")
-        ctx.check_keys(tr_raw, "network.transformer", {"R_pu", "X_pu"})
-        tr = TransformerSpec(
-            R_pu=ctx.number(tr_raw.get("R_pu", 0.0), "network.transformer.R_pu", nonneg=True),
-            X_pu=ctx.number(tr_raw.get("X_pu", 0.0), "network.transformer.X_pu", nonneg=True),
-        )
-        if tr.R_pu or tr.X_pu:
-            for g in dgs:
-                n_lines = sum(g in (ln.from_bus, ln.to_bus) for ln in lines)
-                if n_lines > 1:
-                    raise ctx.err(
-                        "network.transformer",
-                        f"{g} has {n_lines} lines; the transformer impedance is folded into "
-                        "the DG's line, so each DG may have one line only",
-                    )
-    modes = {dg.initial_state for dg in dgs.values()}
-    if len(modes) > 1:
-        raise ctx.err("dgs", "all DGs of a network need the same initial_state")
-    return NetworkSpec(buses=buses, lines=tuple(lines), pll=pll, transformer=tr)
+    if tr.R_pu or tr.X_pu:
+        for g in dgs:
+            n_lines = sum(g in (ln.from_bus, ln.to_bus) for ln in lines)
+            if n_lines > 1:
+                raise ctx.err(
+                    "network.transformer",
+                    f"{g} has {n_lines} lines; the transformer impedance is folded into "
+                    "the DG's line, so each DG may have one line only",
+                )
+    return tr
 
 
+# --- the whole file ----------------------------------------------------------------------
 _TOP_KEYS = {
     "name",
     "description",
@@ -650,29 +700,11 @@ def parse_scenario(data: Any, source: str = "<dict>") -> Scenario:
     if not isinstance(description, str):
         raise ctx.err("description", "must be a string")
     duration = ctx.number(d["duration"], "duration", positive=True)
-
-    dgs_raw = ctx.mapping(d["dgs"], "dgs")
-    if not dgs_raw:
-        raise ctx.err("dgs", "at least one DG is required")
-    dgs = {}
-    for dg_name, dg_raw in dgs_raw.items():
-        if not isinstance(dg_name, str) or not dg_name:
-            raise ctx.err(f"dgs.{dg_name}", "DG names must be non-empty strings (dg1, dg2, ...)")
-        dgs[dg_name] = _parse_dg(ctx, dg_name, dg_raw)
-    first = next(iter(dgs.values())).nominal
-    for dg in dgs.values():
-        for k in ("T_s", "f_0"):
-            if getattr(dg.nominal, k) != getattr(first, k):
-                raise ctx.err(f"dgs.{dg.name}.parameters.{k}", "must be the same for all DGs")
-
-    sim = ctx.mapping(d.get("simulation"), "simulation")
-    ctx.check_keys(sim, "simulation", {"substeps"})
-    substeps = sim.get("substeps", 10)
-    if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
-        raise ctx.err("simulation.substeps", f"must be an integer >= 1, got {substeps!r}")
-    if abs(duration / first.T_s - round(duration / first.T_s)) > 1e-6:
-        raise ctx.err("duration", f"must be a whole number of T_s = {first.T_s} s, got {duration}")
-
+    dgs = _parse_dgs(ctx, d["dgs"])
+    substeps = _parse_substeps(ctx, d.get("simulation"))
+    T_s = next(iter(dgs.values())).nominal.T_s
+    if abs(duration / T_s - round(duration / T_s)) > 1e-6:
+        raise ctx.err("duration", f"must be a whole number of T_s = {T_s} s, got {duration}")
     loads_raw = d.get("loads") or []
     if not isinstance(loads_raw, list):
         raise ctx.err("loads", "must be a list")
@@ -685,15 +717,41 @@ def parse_scenario(data: Any, source: str = "<dict>") -> Scenario:
     for i, n in enumerate(names):
         if n in names[:i] or n in dgs or n in bus_names:
             raise ctx.err(f"loads[{i}].name", f"duplicate name {n!r}")
-
     nz = ctx.mapping(d.get("measurement_noise"), "measurement_noise")
     ctx.check_keys(nz, "measurement_noise", {"variance", "unit"})
     noise = NoiseSpec(
         variance=ctx.number(nz.get("variance", 0.01), "measurement_noise.variance", nonneg=True),
         unit=ctx.choice(nz.get("unit", "SI"), "measurement_noise.unit", NOISE_UNITS),
     )
+    metrics = _parse_metrics(ctx, d.get("metrics"), duration)
+    sc = Scenario(
+        name=name,
+        description=description,
+        duration=duration,
+        dgs=dgs,
+        loads=loads,
+        measurement_noise=noise,
+        metrics=metrics,
+        substeps=substeps,
+        source=source,
+        network=network,
+    )
+    if metrics.thd_window != "auto":
+        _check_window(ctx, sc, metrics.thd_window)
+    return sc
 
-    mt = ctx.mapping(d.get("metrics"), "metrics")
+
+def _parse_substeps(ctx: _Ctx, raw: Any) -> int:
+    sim = ctx.mapping(raw, "simulation")
+    ctx.check_keys(sim, "simulation", {"substeps"})
+    substeps = sim.get("substeps", 10)
+    if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
+        raise ctx.err("simulation.substeps", f"must be an integer >= 1, got {substeps!r}")
+    return substeps
+
+
+def _parse_metrics(ctx: _Ctx, raw: Any, duration: float) -> MetricsSpec:
+    mt = ctx.mapping(raw, "metrics")
     ctx.check_keys(mt, "metrics", {"thd_window", "thd_max_order", "settle_time"})
     win = mt.get("thd_window", "auto")
     if win != "auto":
@@ -709,26 +767,11 @@ def parse_scenario(data: Any, source: str = "<dict>") -> Scenario:
     max_order = mt.get("thd_max_order", 50)
     if isinstance(max_order, bool) or not isinstance(max_order, int) or max_order < 2:
         raise ctx.err("metrics.thd_max_order", f"must be an integer >= 2, got {max_order!r}")
-    metrics = MetricsSpec(
+    return MetricsSpec(
         thd_window=win,
         thd_max_order=max_order,
         settle_time=ctx.number(mt.get("settle_time", 0.03), "metrics.settle_time", nonneg=True),
     )
-    sc = Scenario(
-        name=name,
-        description=description,
-        duration=duration,
-        dgs=dgs,
-        loads=loads,
-        measurement_noise=noise,
-        metrics=metrics,
-        substeps=substeps,
-        source=source,
-        network=network,
-    )
-    if win != "auto":
-        _check_window(ctx, sc, win)
-    return sc
 
 
 def _check_window(ctx: _Ctx, sc: Scenario, win) -> None:
