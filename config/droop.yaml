@@ -7,16 +7,16 @@
     cutoff_hz: 10.0              # first-order LPF on P and Q (paper)
     m_unit: Hz/MW                # literal Table I unit
     n_unit: kV/MVAr_hv           # kV (LL rms, 13.8 kV side) per MVAr; V/MVAr = literal reading
+    # Departure: a virtual resistance R_v,i = 0.25 pu per Hz/MW * m_i for every DG (0.15 pu at
+    # Table I's m_1 = 0.6, 18 mOhm); without it the droop of eq. (droop) is unstable on Table
+    # I's network (docs/multi_dg.md). A DG's own section gives only its gains m and n.
+    virtual_resistance_pu_per_m: 0.25
     virtual_impedance_cutoff_hz: 0.0   # 0: the virtual impedance acts on the sampled i_o
-# Departure: a virtual resistance R_v,i = 0.15 pu * m_i / m_1 (18 and 27 mOhm); without it the
-# droop of eq. (droop) is unstable on Table I's network (docs/multi_dg.md).
 /dg1/droop:
   ros__parameters:
     m: 0.6
     n: 0.5
-    virtual_resistance_pu: 0.15
 /dg2/droop:
   ros__parameters:
     m: 0.9
     n: 0.87
-    virtual_resistance_pu: 0.225

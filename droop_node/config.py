@@ -1,10 +1,11 @@
 """Droop settings of a DG from params files (config/droop.yaml) and the scenario.
 
-The ``droop`` node of DG ``dgX`` reads ``/dgX/droop`` from config/droop.yaml (``/**/droop``
-for what all DGs share, ``/dgX/droop`` for the gains of Table I); a scenario may override
-any of them per DG (``dgs.dgX.droop: {m: ..., n: ...}``), which is how four-dg-droop gives
-its four DGs unequal gains. T_s, S_base, V_base and the transformer ratio come from the
-DG's parameters unless set explicitly.
+The ``droop`` node of DG ``dgX`` reads config/droop.yaml: ``/**/droop`` holds what every DG
+shares, including the one rule for the virtual resistance (``virtual_resistance_pu_per_m``:
+R_v = that * m), and ``/dgX/droop`` only the gains m and n of Table I. A scenario may
+override any of them per DG (``dgs.dgX.droop: {m: ..., n: ...}``), which is how
+four-dg-droop gives its four DGs unequal gains. T_s, S_base, V_base and the transformer
+ratio come from the DG's parameters unless set explicitly.
 """
 
 from __future__ import annotations
@@ -14,18 +15,16 @@ from pathlib import Path
 from typing import Any
 
 from droop_node.droop import DroopConfig
+from lrmpc_ros.common.config_paths import config_dir
+from lrmpc_ros.common.params_file import node_parameters
 
 
 def default_droop_file() -> Path:
-    from lrmpc_ros.common.config_paths import config_dir
-
     return config_dir() / "droop.yaml"
 
 
 def droop_parameters(files: Iterable[str | Path], dg: str) -> dict[str, Any]:
     """Flat parameters of /<dg>/droop from params files (later files win)."""
-    from lrmpc_ros.common.params_file import node_parameters
-
     out: dict[str, Any] = {}
     for f in files:
         out.update(node_parameters(f, "droop", f"/{dg}"))

@@ -19,14 +19,16 @@ continuous response at t = (k + 1) T_s, i.e. the sample x_k is treated as held o
 uses during it). The state starts at ``p_init`` / ``q_init`` (default 0: the DG starts at
 no load).
 
-Virtual impedance (a departure from eq. (droop), off by default): with
-``virtual_resistance_pu`` R_v and ``virtual_reactance_pu`` X_v (per unit of
-V_base^2 / S_base) the reference becomes v* = [V_n - n Q_f, 0] - (R_v + j X_v) i_o, i_o
-optionally low-pass filtered (``virtual_impedance_cutoff_hz``, 0 = the sample itself). With
-Table I's lines (0.018 pu on the 13.8 kV side) the droop of eq. (droop) is small-signal
-unstable even with ideal voltage sources (docs/multi_dg.md); the shipped config/droop.yaml
-sets R_v = 0.1 pu * m_i / m_1, which damps it and keeps the virtual voltage drops of the
-DGs equal at the intended power sharing (no circulating reactive power from R_v).
+Virtual impedance (a departure from eq. (droop), off by default): with a virtual
+resistance R_v and reactance X_v (per unit of V_base^2 / S_base) the reference becomes
+v* = [V_n - n Q_f, 0] - (R_v + j X_v) i_o, i_o optionally low-pass filtered
+(``virtual_impedance_cutoff_hz``, 0 = the sample itself). X_v is ``virtual_reactance_pu``;
+R_v follows the frequency droop, R_v = ``virtual_resistance_pu_per_m`` * m: at the
+intended sharing (P_i ~ 1/m_i) the virtual drops R_v,i i_o,i of all DGs are then equal and
+R_v drives no circulating current. With Table I's lines (0.018 pu on the 13.8 kV side) the
+droop of eq. (droop) is small-signal unstable even with ideal voltage sources
+(docs/multi_dg.md); config/droop.yaml sets the rule once for every DG, 0.25 pu per Hz/MW
+(R_v = 0.15 pu at DG 1's m = 0.6 Hz/MW), which damps it.
 
 Units of the gains (paper README item 8). Table I gives m = 0.6, 0.9 Hz/MW and
 n = 0.5, 0.87 V/MVAr. Taken literally in volts at 600 V the voltage droop is negligible
@@ -52,7 +54,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -129,6 +131,8 @@ class DroopConfig:
     cutoff_hz: LPF cut-off (10 Hz, paper). T_s: sampling period [s].
     S_base [VA], V_base [V LL rms], transformer_ratio (LV/HV): for the unit conversions.
     p_init, q_init: initial filter state [W, var].
+    virtual_resistance_pu_per_m: R_v per unit of m (pu per m_unit); virtual_reactance_pu:
+    X_v [pu]; virtual_impedance_cutoff_hz: LPF on i_o for both (0: none).
     """
 
     m: float
@@ -144,7 +148,7 @@ class DroopConfig:
     transformer_ratio: float = 600.0 / 13800.0
     p_init: float = 0.0
     q_init: float = 0.0
-    virtual_resistance_pu: float = 0.0
+    virtual_resistance_pu_per_m: float = 0.0
     virtual_reactance_pu: float = 0.0
     virtual_impedance_cutoff_hz: float = 0.0
 
@@ -158,7 +162,7 @@ class DroopConfig:
             "m",
             "n",
             "V_n",
-            "virtual_resistance_pu",
+            "virtual_resistance_pu_per_m",
             "virtual_reactance_pu",
             "virtual_impedance_cutoff_hz",
         ):
@@ -206,6 +210,11 @@ class DroopConfig:
         return self.n * self.V_n / self.S_base  # pu
 
     @property
+    def virtual_resistance_pu(self) -> float:
+        """R_v [pu] = virtual_resistance_pu_per_m * m (the same rule for every DG)."""
+        return self.virtual_resistance_pu_per_m * self.m
+
+    @property
     def z_base(self) -> float:
         """Base impedance V_base^2 / S_base [ohm] of the virtual-impedance per-unit values."""
         return self.V_base**2 / self.S_base
@@ -215,7 +224,15 @@ class DroopConfig:
         return self.f_n - self.m_hz_per_w * P, self.V_n - self.n_v_per_var * Q
 
     def as_dict(self) -> dict[str, Any]:
-        d = asdict(self)
+        """The settings as they act on this DG (a run's record): the virtual resistance as
+        its value R_v (``virtual_resistance_pu``, ``virtual_resistance_ohm``) in place of the
+        rule it comes from; the gains also in SI."""
+        d: dict[str, Any] = {}
+        for f in fields(self):
+            if f.name == "virtual_resistance_pu_per_m":
+                d["virtual_resistance_pu"] = self.virtual_resistance_pu
+            else:
+                d[f.name] = getattr(self, f.name)
         d["m_hz_per_w"] = self.m_hz_per_w
         d["n_v_per_var"] = self.n_v_per_var
         d["virtual_resistance_ohm"] = self.virtual_resistance_pu * self.z_base

@@ -75,10 +75,10 @@ def droop_specs() -> list[ParamSpec]:
             "q_init", d.q_init, "initial state of the Q filter", "var", lo=-1e12, hi=1e12, **ro
         ),
         ParamSpec(
-            "virtual_resistance_pu",
-            d.virtual_resistance_pu,
-            "virtual resistance (per unit of V_base^2 / S_base)",
-            "pu",
+            "virtual_resistance_pu_per_m",
+            d.virtual_resistance_pu_per_m,
+            "virtual resistance per unit of m: R_v = this * m (per unit of V_base^2 / S_base)",
+            "pu/m_unit",
             lo=0.0,
             hi=1e3,
             **ro,

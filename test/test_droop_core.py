@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from droop_node.config import droop_config
+from droop_node.config import default_droop_file, droop_config, droop_parameters
 from droop_node.droop import (
     DroopConfig,
     DroopController,
@@ -108,17 +108,19 @@ def test_gain_units():
 def test_virtual_impedance():
     zb = 600.0**2 / 3e6
     ctl = DroopController(
-        DroopConfig(m=0.6, n=0.0, virtual_resistance_pu=0.15, virtual_reactance_pu=0.05)
+        DroopConfig(m=0.6, n=0.0, virtual_resistance_pu_per_m=0.25, virtual_reactance_pu=0.05)
     )
     v = np.array([V_PEAK, 0.0])
     i = np.array([300.0, -100.0])
     out = ctl.make_step(v, i)
-    rv, xv = 0.15 * zb, 0.05 * zb
+    rv, xv = 0.25 * 0.6 * zb, 0.05 * zb  # R_v = 0.25 pu per Hz/MW at m = 0.6 Hz/MW
     assert out.v_ref[0] == pytest.approx(V_PEAK - rv * i[0] + xv * i[1])
     assert out.v_ref[1] == pytest.approx(-rv * i[1] - xv * i[0])
     # with a filter on i_o: first-order response of the virtual drop
     ctl = DroopController(
-        DroopConfig(m=0.6, n=0.0, virtual_resistance_pu=0.15, virtual_impedance_cutoff_hz=50.0)
+        DroopConfig(
+            m=0.6, n=0.0, virtual_resistance_pu_per_m=0.25, virtual_impedance_cutoff_hz=50.0
+        )
     )
     ctl.make_step(v, np.zeros(2))
     out = ctl.make_step(v, i)
@@ -137,7 +139,7 @@ def test_virtual_impedance():
         ({"cutoff_hz": 3000.0}, "cutoff_hz"),
         ({"T_s": -1.0}, "T_s"),
         ({"f_n": "sixty"}, "f_n"),
-        ({"virtual_resistance_pu": -1.0}, "virtual_resistance_pu"),
+        ({"virtual_resistance_pu_per_m": -1.0}, "virtual_resistance_pu_per_m"),
     ],
 )
 def test_config_validation_names_the_argument(kwargs, name):
@@ -170,7 +172,7 @@ def test_config_from_params_file_and_scenario_overrides(tmp_path):
     assert (c1.m, c1.n, c2.m, c2.n) == (0.6, 0.5, 0.9, 0.87)  # Table I
     assert c1.m_unit == "Hz/MW" and c1.n_unit == "kV/MVAr_hv" and c1.cutoff_hz == 10.0
     assert c1.V_n == pytest.approx(V_PEAK) and c1.T_s == p.T_s
-    assert c2.virtual_resistance_pu / c1.virtual_resistance_pu == pytest.approx(c2.m / c1.m)
+    assert (c1.virtual_resistance_pu, c2.virtual_resistance_pu) == pytest.approx((0.15, 0.225))
     c = droop_config("dg2", p, overrides={"m": 1.2, "n_unit": "V/MVAr"})
     assert c.m == 1.2 and c.n == 0.87 and c.n_unit == "V/MVAr"
     f = tmp_path / "d.yaml"
@@ -178,3 +180,26 @@ def test_config_from_params_file_and_scenario_overrides(tmp_path):
     assert droop_config("dg7", p, files=[f]).cutoff_hz == 5.0
     with pytest.raises(ValueError, match="dg7"):
         droop_config("dg7", p)  # no gains for dg7 in config/droop.yaml
+
+
+def test_virtual_resistance_comes_from_one_rule_for_every_dg():
+    """config/droop.yaml states R_v = 0.25 pu per Hz/MW * m once for all DGs: a DG it does not
+    list (a dg3 node started by hand) gets the rule, not R_v = 0 (unstable on Table I's
+    network), and a DG's own section gives only m and n."""
+    p = DGParameters()
+    for dg in ("dg1", "dg2"):
+        assert set(droop_parameters([default_droop_file()], dg)) >= {"m", "n"}
+    shared = droop_parameters([default_droop_file()], "dg3")  # what /dg3/droop reads
+    assert "m" not in shared and shared["virtual_resistance_pu_per_m"] == 0.25
+    c3 = droop_config("dg3", p, overrides={"m": 0.75, "n": 0.65})
+    zb = 600.0**2 / 3e6
+    assert c3.virtual_resistance_pu == pytest.approx(0.1875)
+    assert c3.as_dict()["virtual_resistance_ohm"] == pytest.approx(0.1875 * zb)
+    # the rule keeps the virtual drops R_v,i i_i equal at the intended sharing P_i ~ 1/m_i
+    c1 = droop_config("dg1", p)
+    share = np.array([1 / c1.m, 1 / c3.m]) / (1 / c1.m + 1 / c3.m)
+    i_d = 600e3 * share / (1.5 * V_PEAK)  # 600 kW shared, at rated voltage
+    drop = np.array([c1.virtual_resistance_pu, c3.virtual_resistance_pu]) * zb * i_d
+    assert drop[0] == pytest.approx(drop[1]) and drop[0] > 0.5  # V, dq peak phase
+    with pytest.raises(ValueError, match="virtual_resistance_pu"):
+        DroopConfig.from_dict({"m": 0.6, "n": 0.5, "virtual_resistance_pu": 0.15})

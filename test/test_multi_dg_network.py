@@ -529,10 +529,15 @@ def test_shipped_network_scenarios(name, n_dg):
     t0, t1 = sc.thd_window
     assert t1 == pytest.approx(sc.duration) and t0 >= max(sc.event_times()) + 0.2 - 1e-9
     assert (t1 - t0) * 60 == pytest.approx(round((t1 - t0) * 60)) and round((t1 - t0) * 60) % 3 == 0
+    from lrmpc_ros.apps.orchestrator.settings import droop_configs
+
+    configs = droop_configs(sc)
     for g in sc.dg_names:
         assert sc.dgs[g].droop["m"] > 0 and sc.dgs[g].droop["n"] > 0
-        # virtual resistance proportional to the frequency droop gain (docs/multi_dg.md)
-        assert sc.dgs[g].droop["virtual_resistance_pu"] == pytest.approx(
+        # the scenario gives the gains only; the virtual resistance follows config/droop.yaml's
+        # rule, proportional to the frequency droop gain (docs/multi_dg.md)
+        assert set(sc.dgs[g].droop) == {"m", "n"}
+        assert configs[g].virtual_resistance_pu == pytest.approx(
             0.15 * sc.dgs[g].droop["m"] / sc.dgs["dg1"].droop["m"]
         )
     if name == "two-dg-droop":  # the paper's case

@@ -181,7 +181,7 @@ def test_command_with_frequency_and_droop_reference_round_trip():
     with pytest.raises(ValueError, match="command layout"):
         wire.decode_command(_msg(["step", "u_d", "u_q", "x"], [0.0, 0.0, 0.0, 0.0]))
     core = DroopController(
-        droop_config("dg1", None, None, {"m": 0.6, "n": 0.5, "virtual_resistance_pu": 0.15})
+        droop_config("dg1", None, None, {"m": 0.6, "n": 0.5, "virtual_resistance_pu_per_m": 0.25})
     )
     d = core.make_step([489.9, 1.3], [120.7, -33.1])
     ref = wire.decode_droop_reference(

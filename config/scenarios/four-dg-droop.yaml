@@ -3,26 +3,26 @@ description: >-
   Four DGs (Table I filters) with unequal droop gains and unequal lines (13.8 kV side) to a
   common load bus: 340 kVA / 0.9 constant impedance at 100 ms, a 100 kVA 5th+7th harmonic
   load (38 % current THD) at 250 ms, a 500 kW constant-power load at 400 ms and a
-  200 kVA / 0.8 constant impedance at 550 ms. Virtual resistance R_v,i = 0.15 pu m_i / m_1
-  as in two-dg-droop (docs/multi_dg.md).
+  200 kVA / 0.8 constant impedance at 550 ms. Virtual resistance by config/droop.yaml's rule
+  R_v,i = 0.25 pu per Hz/MW * m_i, as in two-dg-droop (docs/multi_dg.md).
 duration: 0.9
 dgs:
   dg1:
     parameters: {}
     uncertainty: {dR_rel: 0.1, dL_rel: 0.2, dC_rel: 0.1}
-    droop: {m: 0.6, n: 0.5, virtual_resistance_pu: 0.15}
+    droop: {m: 0.6, n: 0.5}
   dg2:
     parameters: {}
     uncertainty: {dR_rel: 0.1, dL_rel: 0.2, dC_rel: 0.1}
-    droop: {m: 0.9, n: 0.87, virtual_resistance_pu: 0.225}
+    droop: {m: 0.9, n: 0.87}
   dg3:
     parameters: {}
     uncertainty: {dR_rel: 0.1, dL_rel: 0.2, dC_rel: 0.1}
-    droop: {m: 0.75, n: 0.65, virtual_resistance_pu: 0.1875}
+    droop: {m: 0.75, n: 0.65}
   dg4:
     parameters: {}
     uncertainty: {dR_rel: 0.1, dL_rel: 0.2, dC_rel: 0.1}
-    droop: {m: 1.2, n: 1.0, virtual_resistance_pu: 0.3}
+    droop: {m: 1.2, n: 1.0}
 network:
   buses:
     pcc: {shunt_Q: 10.0e+3}

@@ -7,11 +7,11 @@ dgs:
   dg1:
     parameters: {}
     uncertainty: {dR_rel: 0.1, dL_rel: 0.2, dC_rel: 0.1}
-    droop: {m: 0.6, n: 0.5, virtual_resistance_pu: 0.15}
+    droop: {m: 0.6, n: 0.5}
   dg2:
     parameters: {}
     uncertainty: {dR_rel: 0.1, dL_rel: 0.2, dC_rel: 0.1}
-    droop: {m: 0.9, n: 0.87, virtual_resistance_pu: 0.225}
+    droop: {m: 0.9, n: 0.87}
 network:
   buses:
     pcc: {shunt_Q: 10.0e+3}
