@@ -1,4 +1,9 @@
-"""Droop power-sharing layer: the ROS-free core (droop.py, config.py) and its node.
+"""Droop power-sharing layer of one DG (plain numpy; only ``node`` imports rclpy). Module map:
+
+* ``droop``  the core: DroopConfig (gains, units, virtual impedance rule), DroopController
+             (P, Q -> LPF -> f_i, v*; ``make_step`` per sample), FirstOrderLowPass
+* ``config`` a DG's DroopConfig from the params files (config/droop.yaml) and the scenario
+* ``node``   the ``droop`` ROS adapter
 
     from droop_node.droop import DroopConfig, DroopController
     ctl = DroopController(DroopConfig(m=0.6, n=0.5))      # Table I, DG 1
