@@ -60,32 +60,35 @@ class SimulationLog:
 
     # ---- writing (the simulator) -----------------------------------------------------
     def _grow(self, cap: int) -> None:
-        N, nb, nu, ns = (
-            len(self.dg_names),
-            len(self.bus_names),
-            2 * len(self.dg_names),
-            self._substeps,
-        )
+        N, nb, ns = len(self.dg_names), len(self.bus_names), self._substeps
         new = {
             "_t": np.zeros(cap),
             "_y": np.zeros((cap, self._n_out)),
-            "_y_own": np.zeros((cap, self._n_out_dg)),
             "_measured": np.zeros((cap, self._n_out_dg)),
-            "_u_cmd": np.zeros((cap, nu)),
-            "_u_applied": np.zeros((cap, nu)),
+            "_u_cmd": np.zeros((cap, 2 * N)),
+            "_u_applied": np.zeros((cap, 2 * N)),
             "_saturated": np.zeros((cap, N), dtype=bool),
             "_fine": np.zeros((cap * ns, self._n_out)),
-            "_delta": np.zeros((cap, N)),
-            "_dw": np.zeros((cap, N)),
-            "_frequency": np.zeros((cap, N)),
             "_bus_frequency": np.zeros((cap, nb)),
             "_bus_angle": np.zeros((cap, nb)),
         }
+        if self._rotating:
+            new |= {
+                "_y_own": np.zeros((cap, self._n_out_dg)),
+                "_delta": np.zeros((cap, N)),
+                "_dw": np.zeros((cap, N)),
+                "_frequency": np.zeros((cap, N)),
+            }
         for name, arr in new.items():
             if self._cap:
                 old = getattr(self, name)
                 arr[: old.shape[0]] = old
             setattr(self, name, arr)
+        if not self._rotating:  # every DG frame is the common frame, at f_0, forever
+            self._y_own = self._y[:, : self._n_out_dg]
+            self._delta = np.zeros((cap, N))
+            self._dw = np.zeros((cap, N))
+            self._frequency = np.full((cap, N), self.f_0)
         self._cap = cap
 
     def record_sample(
@@ -94,9 +97,9 @@ class SimulationLog:
         y: np.ndarray,
         y_own: np.ndarray,
         measured: np.ndarray,
-        u_cmd: np.ndarray,
+        u_cmd,
         u_applied: np.ndarray,
-        saturated: np.ndarray,
+        saturated: list[bool],
         frames: DGFrames,
     ) -> None:
         """Step k's sample at t_k (outputs in the common and the own frames, as measured),
@@ -105,13 +108,16 @@ class SimulationLog:
             self._grow(2 * self._cap)
         self._t[k] = k * self.T_s
         self._y[k] = y
-        self._y_own[k] = y_own
         self._measured[k] = measured
         self._u_cmd[k] = u_cmd
         self._u_applied[k] = u_applied
         self._saturated[k] = saturated
-        for j in np.flatnonzero(saturated):
-            self.saturation_count[self.dg_names[j]] += 1
+        if any(saturated):
+            for g, s in zip(self.dg_names, saturated, strict=True):
+                self.saturation_count[g] += s
+        if not self._rotating:
+            return
+        self._y_own[k] = y_own
         self._delta[k] = frames.delta
         self._dw[k] = frames.dw
         self._frequency[k] = frames.freq

@@ -392,13 +392,13 @@ class MicrogridSimulator:
         self._meas_cache = (self.k, out)
         return out
 
-    def _take_commands(self, u: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _take_commands(self, u: dict) -> tuple[list[float], np.ndarray, list[bool]]:
         """Validate the commands; saturate each to |u| <= u_max. Returns the stacked
         commanded and applied inputs [u_d, u_q] per DG and the saturated flags."""
-        U_cmd = np.empty(self.n_u)
-        U_new = np.empty(self.n_u)
-        sat = np.zeros(len(self.dg_names), dtype=bool)
-        for j, g in enumerate(self.dg_names):
+        cmd: list[float] = []
+        applied: list[float] = []
+        sat: list[bool] = []
+        for g in self.dg_names:
             try:
                 ug = u[g]
             except KeyError:
@@ -408,16 +408,16 @@ class MicrogridSimulator:
             ud, uq = float(ug[0]), float(ug[1])
             if not (math.isfinite(ud) and math.isfinite(uq)) or len(ug) != 2:
                 raise ValueError(f"step(): command for {g!r} must be 2 finite numbers, got {ug!r}")
-            U_cmd[2 * j : 2 * j + 2] = (ud, uq)
+            cmd += (ud, uq)
             mag = math.hypot(ud, uq)
             umax = self.u_max[g]
+            sat.append(mag > umax)
             if mag > umax:
                 f = umax / mag
                 ud *= f
                 uq *= f
-                sat[j] = True
-            U_new[2 * j : 2 * j + 2] = (ud, uq)
-        return U_cmd, U_new, sat
+            applied += (ud, uq)
+        return cmd, np.array(applied), sat
 
     def step(self, u: dict, frequencies: dict | None = None) -> None:
         """Apply the commands u[dg] (own-frame dq inverter voltage, V) computed at k, with
