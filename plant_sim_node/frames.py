@@ -67,7 +67,8 @@ class DGFrames:
         f_0: float,
         T_s: float,
         pll: PLLSpec | None = None,
-        rotating: bool = True,
+        *,
+        rotating: bool,
     ):
         if not (math.isfinite(f_0) and f_0 > 0):
             raise ValueError(f"f_0 must be finite and > 0, got {f_0!r}")

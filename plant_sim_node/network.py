@@ -252,6 +252,8 @@ class Network:
         constant-power references), U too with ``input_moments`` (a DG frame turning against
         the common one makes the inverter voltage a polynomial in the common frame).
         """
+        if not (math.isfinite(h) and h > 0):
+            raise ValueError(f"h must be finite and > 0, got {h!r}")
         key = (frozenset(cfg), round(h * 1e12), input_moments)
         hit = self._disc_cache.get(key)
         if hit is not None:

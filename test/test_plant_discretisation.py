@@ -87,3 +87,41 @@ def test_simulator_period_map_equals_delay_augmented_model_on_true_plant():
     # and the nominal model differs from the true plant (the uncertainty is applied)
     pn = sim.nominal_params["dg1"]
     assert pn.L_f * 1.2 == pytest.approx(pt.L_f) and pn.C_f * 1.1 == pytest.approx(pt.C_f)
+
+
+@pytest.mark.parametrize("input_moments", [False, True])
+def test_network_sub_step_moments_match_quadrature(input_moments):
+    """Network.discrete against the defining integrals int_0^h e^{A(h-s)} X s^m ds (X = B_c,
+    G_c; m = 0, 1, 2), evaluated by Gauss-Legendre quadrature of e^{A(h-s)} from an
+    eigendecomposition: two DGs, the bus, two lines and a connected constant-power load."""
+    from plant_sim_node.scenario import load_scenario
+
+    sim = make_simulator(load_scenario("two-dg-droop"))
+    net = sim.network
+    cfg = frozenset({"z1", "cpl1"})
+    h = 23e-6  # the sub-step after the delay instant
+    blk = net.discrete(cfg, h, input_moments=input_moments)
+    A, B, G, _ = net.continuous(cfg)
+    lam, V = np.linalg.eig(A)
+    Vi = np.linalg.inv(V)
+    nodes, weights = np.polynomial.legendre.leggauss(40)
+    s = 0.5 * h * (nodes + 1.0)
+    moments = {m: np.zeros((net.n, net.n_u + net.n_r), dtype=complex) for m in (0, 1, 2)}
+    X = np.hstack([B, G])
+    for sj, wj in zip(s, 0.5 * h * weights, strict=True):
+        E = (V * np.exp(lam * (h - sj))) @ Vi @ X
+        for m in moments:
+            moments[m] += wj * sj**m * E
+    ref = {m: M.real for m, M in moments.items()}
+    nu = net.n_u
+    pairs = [(blk.Gamma_U, ref[0][:, :nu]), (blk.Gamma_r, ref[0][:, nu:])]
+    pairs += [(blk.Gamma_r1, ref[1][:, nu:]), (blk.Gamma_r2, ref[2][:, nu:])]
+    if input_moments:
+        pairs += [(blk.Gamma_U1, ref[1][:, :nu]), (blk.Gamma_U2, ref[2][:, :nu])]
+    else:
+        assert blk.Gamma_U1 is None and blk.Gamma_U2 is None
+    for got, want in pairs:
+        assert np.max(np.abs(got - want)) < 1e-9 * np.max(np.abs(want))
+    # the same exponential with or without the input chain
+    other = net.discrete(cfg, h, input_moments=not input_moments)
+    assert np.allclose(other.Phi, blk.Phi, rtol=1e-12, atol=1e-14)
