@@ -166,10 +166,10 @@ def _scenario_ns(meta: dict[str, Any]):
     return SimpleNamespace(
         name=meta["scenario"],
         T_s=meta["T_s"],
-        f0=meta["f0"],
+        f_0=meta["f0"],
         thd_window=tuple(meta["thd_window_s"]),
         thd_max_order=meta["thd_max_order"],
-        fine_dt=meta["fine_dt"],
+        h_fine=meta["fine_dt"],
     )
 
 
