@@ -41,13 +41,13 @@ from lrmpc_ros.ros_common.node import attach_reports, run_node, steady_clock
 from lrmpc_ros.ros_common.params import ParameterError, ParamSpec, declare
 from plant_sim_node.lockstep import LockstepBarrier
 from plant_sim_node.scenario import load_scenario
-from plant_sim_node.simulator import MicrogridSimulator
+from plant_sim_node.simulator import make_simulator
 from plant_sim_node.transforms import inv_park
 
 MODES = ("lockstep", "free")
 #: per-step fields of the simulator's log sent on plant_truth (those the log has)
 TRUTH_FIELDS = ("x", "i_o", "u_cmd", "u_applied", "saturated", "violation")
-#: network scenarios (GridSimulator) add the true P, Q and the frame angle of each DG
+#: network scenarios (rotating DG frames) add the true P, Q and the frame angle of each DG
 GRID_TRUTH_FIELDS = ("p", "q", "delta")
 
 
@@ -138,7 +138,7 @@ class PlantSimNode(Node):
             self.scenario = load_scenario(p["scenario"])
         except (ValueError, FileNotFoundError) as exc:
             raise ParameterError(f"parameter 'scenario': {exc}") from None
-        self.sim = MicrogridSimulator(self.scenario, seed=int(p["seed"]))
+        self.sim = make_simulator(self.scenario, seed=int(p["seed"]))
         self.mode = p["mode"]
         self.rtf = float(p["real_time_factor"])
         self.autostart = bool(p["autostart"])
@@ -149,7 +149,7 @@ class PlantSimNode(Node):
         self._truth_k0 = 0
         self._missed_log: list[tuple[bool, ...]] = []
         log = self.sim.log
-        self.grid = hasattr(log, "bus_names")  # a network scenario: GridSimulator
+        self.grid = self.sim.frames.rotating  # a network scenario: DG frames turn
         self._truth_fields = [f for f in TRUTH_FIELDS if hasattr(type(log), f)]
         if self.grid:
             self._truth_fields += list(GRID_TRUTH_FIELDS)

@@ -38,7 +38,7 @@ from lrmpc_ros.apps.results.record import DGRecorder, RunRecord, run_meta
 from lrmpc_ros.control.base import ControllerInput
 from lrmpc_ros.control.record_row import controller_row
 from plant_sim_node.scenario import Scenario
-from plant_sim_node.simulator import MicrogridSimulator
+from plant_sim_node.simulator import make_simulator
 
 
 @dataclass(frozen=True)
@@ -95,7 +95,7 @@ def run_inprocess(
     it costs ~0.5 ms per DG and step.
     """
     t_start = time.perf_counter()
-    sim = MicrogridSimulator(scenario, seed=seed)
+    sim = make_simulator(scenario, seed=seed)
     dgs = sim.dg_names
     if settings is None:
         settings = default_settings(dgs, controller)

@@ -118,8 +118,8 @@ def controller_params(
     params.update(
         {
             "controller": controller,
-            "reference.v_d": float(spec.reference[0]),
-            "reference.v_q": float(spec.reference[1]),
+            "reference.v_d": float(spec.v_ref[0]),
+            "reference.v_q": float(spec.v_ref[1]),
             "estimate_timeout_s": float(opt.estimate_timeout_s),
             "use_sim_time": True,
         }
@@ -128,7 +128,7 @@ def controller_params(
         params.update(
             {"wait_for_reference": True, "wait_for_estimate": uses_estimator(scenario, controller)}
         )
-    params.update({f"model.{k}": float(v) for k, v in spec.parameters.to_dict().items()})
+    params.update({f"model.{k}": float(v) for k, v in spec.nominal.to_dict().items()})
     return params
 
 
@@ -150,7 +150,7 @@ def dg_launches(
         )
     if uses_estimator(scenario, controller):
         gp = dict(settings.get("gp_estimator", {}))
-        gp.update({"T_s": float(scenario.dgs[dg].parameters.T_s), "use_sim_time": True})
+        gp.update({"T_s": float(scenario.dgs[dg].nominal.T_s), "use_sim_time": True})
         out.append(
             NodeLaunch(
                 name=f"{ns}/gp_estimator",

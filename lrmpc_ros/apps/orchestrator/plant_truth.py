@@ -18,7 +18,7 @@ def attach_plant_log(rec: RunRecord, sim) -> None:
     log = sim.log
     for dg in sim.dg_names:
         n = len(rec.dgs[dg]["t"])
-        rec.dgs[dg]["x_true"] = np.asarray(log.x_true[dg])[:n]
+        rec.dgs[dg]["x_true"] = np.asarray(log.x[dg])[:n]
         rec.dgs[dg]["violation"] = np.asarray(log.violation[dg])[:n]
         rec.fine[f"{dg}.v_abc"] = np.asarray(log.v_abc[dg])
         rec.fine[f"{dg}.i_o_abc"] = np.asarray(log.i_o_abc[dg])

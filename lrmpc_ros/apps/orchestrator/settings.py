@@ -54,10 +54,10 @@ def build_dg_stack(
     ctrl_settings.pop("controller", None)
     for k in [k for k in ctrl_settings if k.startswith("reference.")]:
         ctrl_settings.pop(k)
-    r = np.array([float(spec.reference[0]), float(spec.reference[1])])
-    controller = make_controller(kind, spec.parameters, ctrl_settings)
+    r = np.array([float(spec.v_ref[0]), float(spec.v_ref[1])])
+    controller = make_controller(kind, spec.nominal, ctrl_settings)
     # the DG's sampling period is the GP's (GPConfig.T_s), as the ROS planning passes it
-    estimator = make_estimator({**settings.get("gp_estimator", {}), "T_s": spec.parameters.T_s})
+    estimator = make_estimator({**settings.get("gp_estimator", {}), "T_s": spec.nominal.T_s})
     return DGStack(controller=controller, estimator=estimator, reference=lambda t, r=r: r)
 
 

@@ -66,10 +66,10 @@ def scenario_metrics(scenario) -> dict[str, Any]:
     """What the summary needs of the scenario: T_s, f_0 and the THD settings."""
     return {
         "T_s": float(scenario.T_s),
-        "f0": float(scenario.f0),
+        "f0": float(scenario.f_0),
         "thd_window_s": [float(v) for v in scenario.thd_window],
         "thd_max_order": int(scenario.thd_max_order),
-        "fine_dt": float(scenario.fine_dt),
+        "fine_dt": float(scenario.h_fine),
     }
 
 
