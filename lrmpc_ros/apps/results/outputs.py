@@ -1,0 +1,38 @@
+"""A run's outputs on disk (run.npz, summary.json, report.md, figures) and on the console."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from lrmpc_ros.apps.results.record import RunRecord
+from lrmpc_ros.apps.results.writer import figures, write_report
+
+
+def print_summary(s: dict[str, Any]) -> None:
+    """The summary in a few lines: per DG THD, tracking errors, fallbacks, step time."""
+    print(
+        f"{s['scenario']} / {s['controller']} / {s['mode']}: status {s['status']}, "
+        f"{s['steps']} steps, {s['sim_time_s']:.3f} s simulated"
+        + (f", {s['wall_per_step_ms']:.3f} ms wall per step" if "wall_per_step_ms" in s else "")
+    )
+    for dg, d in s["dgs"].items():
+        thd = d["thd_percent"]
+        st = d["solve_time_us"]
+        print(f"  {dg}: THD {thd:.3f} %" if thd is not None else f"  {dg}: THD n/a", end="")
+        print(
+            f" over {d['thd_window_s']} s, v_d rms err {d['v_d_rms_error']:.3f} V, "
+            f"v_q rms err {d['v_q_rms_error']:.3f} V, fallbacks {d['fallbacks']}, "
+            f"violations {d['constraint_violations']}, step {st['median']:.1f}/"
+            f"{st['p99']:.1f} us (median/p99)"
+        )
+
+
+def write_outputs(rec: RunRecord, summary: dict[str, Any], out: Path, with_figures: bool) -> None:
+    """run.npz, summary.json, report.md and (``with_figures``) the PNG figures in ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    rec.save(out / "run.npz")
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=False) + "\n")
+    figs = figures(rec, out) if with_figures else []
+    write_report(rec, summary, out, figs)
