@@ -41,11 +41,13 @@ def run(kind: str, scenario: str, refit_mode: str):
     for k in range(sim.n_steps):
         m = sim.measure()[dg]
         t0 = pc()
-        out = st.controller.step(ControllerInput(k, m.t, m.x, m.i_o_dq, st.reference(m.t), est))
+        out = st.controller.make_step(
+            ControllerInput(k, m.t, m.x, m.i_o_dq, st.reference(m.t), est)
+        )
         t1 = pc()
-        est = st.estimator.step(k, m.i_o_dq)
+        est = st.estimator.make_step(k, m.i_o_dq)
         t2 = pc()
-        sim.step({dg: out.u})
+        sim.make_step({dg: out.u})
         t3 = pc()
         t_ctrl.append((t1 - t0) * 1e6)
         t_gp.append((t2 - t1) * 1e6)

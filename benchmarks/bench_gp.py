@@ -40,11 +40,11 @@ def time_steps(cfg: GPConfig, y: np.ndarray, warm: int, bad_every: int = 0) -> n
     out = np.empty(len(rows) - warm)
     with GPLoadEstimator(cfg) as est:
         for k in range(warm):
-            est.step(k, rows[k])
+            est.make_step(k, rows[k])
         for k in range(warm, len(rows)):
             s = (float("nan"), rows[k][1]) if bad_every and k % bad_every == 0 else rows[k]
             t0 = time.perf_counter()
-            est.step(k, s)
+            est.make_step(k, s)
             out[k - warm] = time.perf_counter() - t0
     return out * 1e6
 
@@ -56,7 +56,7 @@ def time_paced(cfg: GPConfig, y: np.ndarray) -> tuple[np.ndarray, int, int]:
         t_start = time.perf_counter()
         for k, r in enumerate(rows):
             t0 = time.perf_counter()
-            p = est.step(k, r)
+            p = est.make_step(k, r)
             out[k] = time.perf_counter() - t0
             wait = t_start + (k + 1) * TS - time.perf_counter()
             if wait > 0:

@@ -49,7 +49,7 @@ def bench(name: str, t_start: float, steps: int) -> dict:
     ctl = lqr_loop(sim.nominal_params["dg1"], sim.u_prev["dg1"])
     while sim.t < t_start - 1e-12:
         m = sim.measure()["dg1"]
-        sim.step({"dg1": ctl(m.x, m.i_o_dq)})
+        sim.make_step({"dg1": ctl(m.x, m.i_o_dq)})
     ts, tm = np.empty(steps), np.empty(steps)
     for i in range(steps):
         a = time.perf_counter()
@@ -57,7 +57,7 @@ def bench(name: str, t_start: float, steps: int) -> dict:
         b = time.perf_counter()
         u = ctl(m.x, m.i_o_dq)
         c = time.perf_counter()
-        sim.step({"dg1": u})
+        sim.make_step({"dg1": u})
         d = time.perf_counter()
         tm[i], ts[i] = b - a, d - c
     return {

@@ -123,7 +123,7 @@ def run(name, case, opts, steps, seed):
     for k in range(steps):
         r, wbar, h1 = data(k, x)
         t = time.perf_counter_ns()
-        res = ctrl.step(x, r, wbar, h1)
+        res = ctrl.make_step(x, r, wbar, h1)
         wall.append((time.perf_counter_ns() - t) / 1e3)
         solve.append(res.qp_time_us)
         iters.append(res.iterations)

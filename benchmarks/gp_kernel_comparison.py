@@ -62,7 +62,7 @@ def evaluate(y: np.ndarray, preds, H: int, t0: int, t_event: int):
 def run(cfg: GPConfig, y: np.ndarray):
     with GPLoadEstimator(cfg) as est:
         t = time.perf_counter()
-        preds = [est.step(k, y[k]) for k in range(len(y))]
+        preds = [est.make_step(k, y[k]) for k in range(len(y))]
         dt = time.perf_counter() - t
     return preds, dt
 

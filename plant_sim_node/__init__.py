@@ -7,7 +7,7 @@
 * ``frames``     each DG's own (droop) frame and the bus PLLs against the common frame
 * ``log``        the record of a run (per-step samples, fine grid, abc waveforms)
 * ``simulator``  ``make_simulator(scenario, seed)`` -> ``MicrogridSimulator``
-                 (``measure()`` / ``step()``)
+                 (``measure()`` / ``make_step()``)
 * ``transforms`` Clarke / Park transforms
 * ``node``       the ``plant_sim`` ROS adapter (the only module that imports rclpy)
 

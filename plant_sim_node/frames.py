@@ -5,7 +5,7 @@ The network (network.py) is LTI in a common frame rotating at omega_0. What is t
 is only the rotation between each DG's own frame and the common one,
 delta_i(t) = theta_i - omega_0 t (docs/multi_dg.md):
 
-* the frequency f_i given to step() at k acts over [t_k, t_k+1) (held; delta_i is integrated
+* the frequency f_i given to make_step() at k acts over [t_k, t_k+1) (held; delta_i is integrated
   exactly: delta_{k+1} = delta_k + 2 pi (f_i - f_0) T_s). It acts from t_k, the voltage
   command from t_k + delay; the droop changes f by ~1e-4 Hz per step, so the 202 us of
   difference is ~1e-7 rad.
@@ -142,20 +142,23 @@ class DGFrames:
         new = {}
         for g, f in (frequencies or {}).items():
             if g not in names:
-                raise ValueError(f"step(): frequencies: unknown DG {g!r}; DGs are {list(names)}")
+                raise ValueError(
+                    f"make_step(): frequencies: unknown DG {g!r}; DGs are {list(names)}"
+                )
             try:
                 fv = float(f)
             except (TypeError, ValueError):
                 raise ValueError(
-                    f"step(): frequency for {g!r} must be a number, got {f!r}"
+                    f"make_step(): frequency for {g!r} must be a number, got {f!r}"
                 ) from None
             if not (math.isfinite(fv) and 0.5 * self.f_0 < fv < 1.5 * self.f_0):
                 raise ValueError(
-                    f"step(): frequency for {g!r} must be finite and within 0.5..1.5 f_0, got {f!r}"
+                    f"make_step(): frequency for {g!r} must be finite and within "
+                    f"0.5..1.5 f_0, got {f!r}"
                 )
             if not self.rotating and fv != self.f_0:
                 raise ValueError(
-                    f"step(): frequency {f!r} for {g!r}: DG frequencies other than f_0 "
+                    f"make_step(): frequency {f!r} for {g!r}: DG frequencies other than f_0 "
                     "need a scenario with a 'network' section"
                 )
             new[names.index(g)] = fv

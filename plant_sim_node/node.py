@@ -318,9 +318,9 @@ class PlantSimNode(Node):
         k = sim.k
         cmds = self.barrier.take(sim.u_prev)
         if self.grid:  # a DG without a frequency this step keeps its last one
-            sim.step(cmds.u, frequencies=cmds.frequencies)
+            sim.make_step(cmds.u, frequencies=cmds.frequencies)
         else:
-            sim.step(cmds.u)
+            sim.make_step(cmds.u)
         if sim.k < sim.n_steps:
             self._publish_measurements()  # the critical path first
         self._timing[1] += time.monotonic() - t0

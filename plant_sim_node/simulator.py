@@ -3,10 +3,10 @@
     sim = make_simulator("single-dg-harmonic", seed=0)
     while not sim.done:
         m = sim.measure()["dg1"]          # noisy sample at t_k (repeatable for the same k)
-        sim.step({"dg1": u})              # u computed from m; applied after the delay
+        sim.make_step({"dg1": u})              # u computed from m; applied after the delay
 
     sim = make_simulator("two-dg-droop")  # a network: each DG in its own (droop) frame
-    sim.step({"dg1": u1, "dg2": u2}, frequencies={"dg1": 59.8, "dg2": 59.8})
+    sim.make_step({"dg1": u1, "dg2": u2}, frequencies={"dg1": 59.8, "dg2": 59.8})
 
 Integration (see docs/plant.md): the LC filters, the network and all load states form one
 LTI system in the common frame (network.py); each sampling period T_s is split into
@@ -21,7 +21,7 @@ order in the 25 us sub-step). When no constant-power load is connected and no lo
 inside the period, the whole period, including the fine samples, is one precomputed matrix
 product.
 
-Timing convention: the command u_k passed to step() at sample k takes effect at
+Timing convention: the command u_k passed to make_step() at sample k takes effect at
 t_k + delay; on [t_k, t_k + delay) the previous applied command still acts. The state at a
 switching instant is the one after the switching (right-continuous): a load switched on at
 t_k is seen in the sample at k.
@@ -87,7 +87,7 @@ def make_simulator(
 
 
 class MicrogridSimulator:
-    """The true plant of a scenario, advanced one sampling period per step().
+    """The true plant of a scenario, advanced one sampling period per make_step().
 
     ``measure()`` gives each DG's sample in its own frame (``theta`` = its Park angle
     omega_0 t_k + delta_i); ``step(u, frequencies={dg: Hz})`` sets the DG frames' frequencies
@@ -403,11 +403,13 @@ class MicrogridSimulator:
                 ug = u[g]
             except KeyError:
                 raise ValueError(
-                    f"step(): missing command for {g!r}; need {list(self.dg_names)}"
+                    f"make_step(): missing command for {g!r}; need {list(self.dg_names)}"
                 ) from None
             ud, uq = float(ug[0]), float(ug[1])
             if not (math.isfinite(ud) and math.isfinite(uq)) or len(ug) != 2:
-                raise ValueError(f"step(): command for {g!r} must be 2 finite numbers, got {ug!r}")
+                raise ValueError(
+                    f"make_step(): command for {g!r} must be 2 finite numbers, got {ug!r}"
+                )
             cmd += (ud, uq)
             mag = math.hypot(ud, uq)
             umax = self.u_max[g]
@@ -419,7 +421,7 @@ class MicrogridSimulator:
             applied += (ud, uq)
         return cmd, np.array(applied), sat
 
-    def step(self, u: dict, frequencies: dict | None = None) -> None:
+    def make_step(self, u: dict, frequencies: dict | None = None) -> None:
         """Apply the commands u[dg] (own-frame dq inverter voltage, V) computed at k, with
         each DG's frame at ``frequencies[dg]`` Hz over [t_k, t_k+1) (missing DGs keep their
         last frequency; only f_0 without a network section); advance to k+1."""

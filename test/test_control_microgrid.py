@@ -144,21 +144,21 @@ def test_each_fallback_yields_a_finite_admissible_command(kind, expected):
     p = DGParameters()
     c = MicrogridTubeController("rmpc", p)
     for k in range(3):
-        assert c.step(_inp(k, p)).status == "optimal"
+        assert c.make_step(_inp(k, p)).status == "optimal"
     c.mpc.force_failure(kind)
-    out = c.step(_inp(3, p))
+    out = c.make_step(_inp(3, p))
     assert out.status == expected and out.fallback
     assert np.all(np.isfinite(out.u))
     assert np.all(c.u_set.F @ out.u <= c.u_set.f + 1e-9)
-    assert c.step(_inp(4, p)).status == "optimal"  # and it recovers
+    assert c.make_step(_inp(4, p)).status == "optimal"  # and it recovers
 
 
 def test_lrmpc_without_estimate_uses_worst_case_set_and_says_so():
     p = DGParameters()
     c = MicrogridTubeController("lrmpc", p)
-    out = c.step(_inp(0, p, estimate=None))
+    out = c.make_step(_inp(0, p, estimate=None))
     assert out.extra["gp_used"] == 0.0
-    r = MicrogridTubeController("rmpc", p).step(_inp(0, p))
+    r = MicrogridTubeController("rmpc", p).make_step(_inp(0, p))
     assert out.margins["v_d"] == pytest.approx(r.margins["v_d"])
 
 

@@ -101,7 +101,7 @@ def test_simulator_reproduces_the_unstable_mode():
         f = {g: droops[g].make_step(meas[g].v_dq, meas[g].i_o_dq).f_hz for g in sim.dg_names}
         if 20 <= sim.k < 24:
             f["dg1"] += 0.05  # a small angle kick
-        sim.step(u, frequencies=f)
+        sim.make_step(u, frequencies=f)
     p = sim.log.p["dg1"] - sim.log.p["dg2"]
     t = sim.log.t
     env = np.array([np.max(np.abs(p[i : i + 100])) for i in range(200, 1000, 100)])

@@ -50,7 +50,7 @@ def _predictions(cfg: GPConfig, n: int, seed: int = 1):
     try:
         for k in range(n):
             i_o = np.array([300.0, -20.0]) + 8.0 * np.sin(2 * np.pi * 360 * t[k])
-            yield k, est.step(k, i_o + rng.normal(0.0, 0.1, 2))
+            yield k, est.make_step(k, i_o + rng.normal(0.0, 0.1, 2))
     finally:
         est.close()
 

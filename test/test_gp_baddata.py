@@ -56,12 +56,12 @@ def test_prior_before_any_sample():
 
 def test_fewer_samples_than_window_uses_the_available_ones():
     est = GPLoadEstimator(_fixed())
-    p = est.step(0, Y[0])
+    p = est.make_step(0, Y[0])
     np.testing.assert_allclose(p.mean, np.tile(Y[0], (6, 1)), rtol=1e-12)  # one sample
     assert p.n_samples == (1, 1) and not p.valid and not p.stale and not p.fast_path
     kern = make_kernel("se")
     for k in range(1, N):
-        p = est.step(k, Y[k])
+        p = est.make_step(k, Y[k])
         assert p.n_samples == (k + 1, k + 1) and p.valid == (k == N - 1)
         assert p.fast_path == (k == N - 1)
         if k in (5, 20):
@@ -80,7 +80,7 @@ def test_fewer_samples_than_window_uses_the_available_ones():
 def test_min_valid_samples_controls_validity():
     est = GPLoadEstimator(_fixed(min_valid_samples=10))
     for k in range(10):
-        p = est.step(k, Y[k])
+        p = est.make_step(k, Y[k])
     assert p.valid and not p.fast_path and p.n_samples == (10, 10)
 
 
@@ -88,7 +88,7 @@ def test_min_valid_samples_controls_validity():
 def test_bad_sample_is_skipped_and_flagged(bad):
     est = GPLoadEstimator(_fixed())
     for k in range(100):
-        est.step(k, Y[k])
+        est.make_step(k, Y[k])
     ok = est.update(100, (bad, Y[100, 1]))
     p = est.predict()
     assert ok is False and p.bad_sample and not p.fast_path and _finite(p)
@@ -105,19 +105,19 @@ def test_bad_sample_is_skipped_and_flagged(bad):
     # q axis untouched: still the fast-path numbers
     ref = GPLoadEstimator(_fixed())
     for k in range(101):
-        pr = ref.step(k, Y[k])
+        pr = ref.make_step(k, Y[k])
     np.testing.assert_allclose(p.mean[:, 1], pr.mean[:, 1], rtol=1e-12)
     # after a full window of good samples the fast path is back
     for k in range(101, 101 + N):
-        p = est.step(k, Y[k])
+        p = est.make_step(k, Y[k])
     assert p.fast_path and p.valid and not p.bad_sample
 
 
 def test_hold_policy_keeps_the_fast_path():
     est = GPLoadEstimator(_fixed(bad_sample_policy="hold"))
     for k in range(100):
-        est.step(k, Y[k])
-    p = est.step(100, (np.nan, np.nan))
+        est.make_step(k, Y[k])
+    p = est.make_step(100, (np.nan, np.nan))
     assert p.bad_sample and p.fast_path and p.valid and _finite(p)
     _, Yw, M = est.window_data()
     assert M.all() and np.array_equal(Yw[-1], Y[99])  # the last valid sample held
@@ -130,10 +130,10 @@ def test_hold_policy_keeps_the_fast_path():
 def test_malformed_samples_never_raise(sample):
     est = GPLoadEstimator(_fixed())
     for k in range(60):
-        est.step(k, Y[k])
-    p = est.step(60, sample)
+        est.make_step(k, Y[k])
+    p = est.make_step(60, sample)
     assert p.bad_sample and _finite(p)
-    p = est.step(61, Y[61])
+    p = est.make_step(61, Y[61])
     assert not p.bad_sample and _finite(p)
 
 
@@ -148,13 +148,13 @@ def test_integer_like_time_indices():
 def test_not_valid_before_the_first_fit():
     est = GPLoadEstimator(GPConfig(refit_mode="sync", refit_interval=100, refit_latency=20))
     for k in range(N + 20):
-        p = est.step(k, Y[k])
+        p = est.make_step(k, Y[k])
         assert p.valid == (k >= N - 1 + 20) and p.fitted == (k >= N - 1 + 20)
 
 
 def test_column_vector_sample_is_accepted():
     est = GPLoadEstimator(_fixed())
-    p = est.step(0, np.array([[400.0], [-20.0]]))
+    p = est.make_step(0, np.array([[400.0], [-20.0]]))
     assert not p.bad_sample
     np.testing.assert_allclose(p.mean[0], [400.0, -20.0])
 
@@ -163,20 +163,20 @@ def test_column_vector_sample_is_accepted():
 def test_bad_or_repeated_time_index_is_rejected(k):
     est = GPLoadEstimator(_fixed())
     for j in range(60):
-        before = est.step(j, Y[j])
+        before = est.make_step(j, Y[j])
     ok = est.update(k, Y[60])
     p = est.predict()
     assert ok is False and p.bad_sample and est.k_last == 59
     np.testing.assert_array_equal(p.mean, before.mean)  # state unchanged
-    p = est.step(60, Y[60])
+    p = est.make_step(60, Y[60])
     assert not p.bad_sample and p.fast_path
 
 
 def test_gap_in_time_index_is_missing_data():
     est = GPLoadEstimator(_fixed())
     for k in range(60):
-        est.step(k, Y[k])
-    p = est.step(65, Y[65])  # samples 60..64 lost
+        est.make_step(k, Y[k])
+    p = est.make_step(65, Y[65])  # samples 60..64 lost
     assert p.n_samples == (N - 5, N - 5) and not p.fast_path and _finite(p)
     t, Yw, M = est.window_data()
     assert t[-1] == 65 and not M[-6:-1].any()
@@ -185,7 +185,7 @@ def test_gap_in_time_index_is_missing_data():
         kern, np.array([200.0, 4.0]), 0.1, t[M[:, 0]], Yw[M[:, 0], 0], 65 + np.arange(1, 7)
     )
     np.testing.assert_allclose(p.mean[:, 0], mu, rtol=1e-9)
-    p = est.step(10_000, Y[66])  # a gap longer than the window
+    p = est.make_step(10_000, Y[66])  # a gap longer than the window
     assert p.n_samples == (1, 1) and _finite(p)
     np.testing.assert_allclose(p.mean, np.tile(Y[66], (6, 1)), rtol=1e-12)
 
@@ -193,9 +193,9 @@ def test_gap_in_time_index_is_missing_data():
 def test_long_outage_holds_the_last_value_and_flags_stale():
     est = GPLoadEstimator(_fixed())
     for k in range(60):
-        est.step(k, Y[k])
+        est.make_step(k, Y[k])
     for k in range(60, 60 + N + 5):
-        p = est.step(k, (np.nan, Y[k, 1]))
+        p = est.make_step(k, (np.nan, Y[k, 1]))
     assert p.stale and not p.valid and p.n_samples == (0, N) and _finite(p)
     np.testing.assert_array_equal(p.mean[:, 0], Y[59, 0])
     np.testing.assert_allclose(p.var[:, 0], 200.0**2 + 0.1**2)
@@ -209,7 +209,7 @@ def test_constant_signal_predicts_the_constant_and_fits(kernel, mean):
     )
     est = GPLoadEstimator(cfg)
     for k in range(300):
-        p = est.step(k, (412.3, -0.1))
+        p = est.make_step(k, (412.3, -0.1))
     assert p.fitted and not p.fit_failed and p.valid and _finite(p)
     assert np.all(p.mean == np.array([412.3, -0.1]))  # exactly (reference = newest sample)
     assert np.all(p.dmu == 0.0) and np.all(p.resid == 0.0)
@@ -221,7 +221,7 @@ def test_zero_mean_constant_signal_does_not_fail():
         GPConfig(mean="zero", refit_mode="sync", refit_interval=100, refit_latency=10)
     )
     for k in range(300):
-        p = est.step(k, (412.3, 0.0))
+        p = est.make_step(k, (412.3, 0.0))
     assert p.fitted and not p.fit_failed and _finite(p)
     # the zero-mean prior shrinks towards 0: close to, not exactly, the constant
     np.testing.assert_allclose(p.mean, np.tile([412.3, 0.0], (6, 1)), rtol=1e-4, atol=1e-9)
@@ -231,7 +231,7 @@ def test_failed_fit_keeps_last_good_hyperparameters(monkeypatch):
     cfg = GPConfig(refit_mode="sync", refit_interval=100, refit_latency=10)
     est = GPLoadEstimator(cfg)
     for k in range(100):
-        p = est.step(k, Y[k])
+        p = est.make_step(k, Y[k])
     good = p.hyperparameters
     assert p.fitted and p.fit_count == 1
 
@@ -240,7 +240,7 @@ def test_failed_fit_keeps_last_good_hyperparameters(monkeypatch):
 
     monkeypatch.setattr(refit_job, "fit_hyperparameters", failing)
     for k in range(100, 200):
-        p = est.step(k, Y[k])
+        p = est.make_step(k, Y[k])
     assert p.fit_failed and p.fitted and p.fit_count == 1 and p.hyperparameters == good
     assert p.valid and _finite(p) and "forced" in est.last_error
 
@@ -249,24 +249,24 @@ def test_failed_fit_keeps_last_good_hyperparameters(monkeypatch):
 
     monkeypatch.setattr(refit_job, "fit_hyperparameters", raising)
     for k in range(200, 300):
-        p = est.step(k, Y[k])
+        p = est.make_step(k, Y[k])
     assert p.fit_failed and p.hyperparameters == good and _finite(p)
     monkeypatch.undo()
     for k in range(300, 400):
-        p = est.step(k, Y[k])
+        p = est.make_step(k, Y[k])
     assert not p.fit_failed and p.fit_count == 2
 
 
 def test_internal_error_is_caught(monkeypatch):
     est = GPLoadEstimator(_fixed())
     for k in range(60):
-        est.step(k, Y[k])
+        est.make_step(k, Y[k])
 
     def broken(*a, **kw):
         raise ZeroDivisionError("internal")
 
     monkeypatch.setattr(est, "_predict", broken)
-    p = est.step(60, Y[60])
+    p = est.make_step(60, Y[60])
     assert not p.valid and p.bad_sample and _finite(p) and "internal" in est.last_error
 
 
@@ -302,7 +302,7 @@ def test_fuzz_never_raises_never_nan(events, policy, changepoint, mean):
     k = 0
     for dk, sample in events:
         k += dk
-        p = est.step(k, sample)
+        p = est.make_step(k, sample)
         assert _finite(p)
         assert p.mean.shape == (6, 2)
     assert est.last_error is None or est.last_error.startswith("refit")
@@ -329,18 +329,18 @@ def test_missing_samples_equal_exact_gp_on_the_valid_ones(mean, kernel):
     rng = np.random.default_rng(5)
     est = GPLoadEstimator(cfg)
     for k in range(100):
-        est.step(k, Y[k])
+        est.make_step(k, Y[k])
     k = 100
     for n_miss in (1, 2, 3, 6, 10):
         for j in range(N):  # refill the window
-            est.step(k + j, Y[k + j])
+            est.make_step(k + j, Y[k + j])
         k += N
         drop = set(rng.choice(N, size=n_miss, replace=False).tolist()) | (
             {N - 1} if n_miss == 3 else set()
         )
         for j in range(N):
             kk = k + j
-            p = est.step(kk, (np.nan, Y[kk, 1]) if j in drop else Y[kk])
+            p = est.make_step(kk, (np.nan, Y[kk, 1]) if j in drop else Y[kk])
         t, Yw, M = est.window_data()
         assert int((~M[:, 0]).sum()) == len(drop) and M[:, 1].all()
         sel = M[:, 0]

@@ -37,7 +37,7 @@ def scenario():
 
 def _run(cfg, y, k0=0):
     with GPLoadEstimator(cfg) as est:
-        return [est.step(k0 + k, y[k]) for k in range(len(y))]
+        return [est.make_step(k0 + k, y[k]) for k in range(len(y))]
 
 
 # --- API --------------------------------------------------------------------------------
@@ -72,7 +72,7 @@ def test_step_is_update_then_predict(scenario):
     cfg = GPConfig(refit_mode="sync", refit_interval=100, refit_latency=5)
     a, b = GPLoadEstimator(cfg), GPLoadEstimator(cfg)
     for k in range(200):
-        pa = a.step(k, scenario[k])
+        pa = a.make_step(k, scenario[k])
         assert b.update(k, scenario[k]) is True
         pb = b.predict()
         assert np.array_equal(pa.mean, pb.mean) and np.array_equal(pa.var, pb.var)
@@ -141,7 +141,7 @@ def test_fast_path_equals_direct_computation(scenario, kernel, mean):
 
     with GPLoadEstimator(cfg) as est:
         for k in range(400):
-            p = est.step(k, scenario[k])
+            p = est.make_step(k, scenario[k])
             if k >= 60 and k % 37 == 0:
                 _check_against_posterior(est, p, kern, mean, tol)
 
@@ -164,7 +164,7 @@ def test_fast_path_equals_direct_with_fitted_hyperparameters(scenario, kernel):
     n = 0
     with GPLoadEstimator(cfg) as est:
         for k in range(700):
-            p = est.step(k, scenario[k])
+            p = est.make_step(k, scenario[k])
             if k >= 200 and k % 41 == 0:
                 _check_against_posterior(est, p, kern, "constant", tol)
                 n += 1

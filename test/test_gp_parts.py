@@ -124,7 +124,7 @@ def test_predictions_do_not_depend_on_the_executor(monkeypatch):
 
     def run(**extra):
         with GPLoadEstimator(GPConfig(**cfg, **extra)) as est:
-            preds = [est.step(k, y[k]) for k in range(len(y))]
+            preds = [est.make_step(k, y[k]) for k in range(len(y))]
             return preds, dict(est.join_stats)
 
     inline, inline_joins = run(refit_mode="sync")
@@ -145,6 +145,6 @@ def test_adoption_steps_are_start_plus_latency():
     then every 100 steps."""
     y, _ = switching_scenario(n_steps=400)
     with GPLoadEstimator(GPConfig(refit_mode="sync", refit_interval=100, refit_latency=30)) as est:
-        counts = [est.step(k, y[k]).fit_count for k in range(len(y))]
+        counts = [est.make_step(k, y[k]).fit_count for k in range(len(y))]
     adopted = [k for k in range(1, len(y)) if counts[k] != counts[k - 1]]
     assert adopted == [77, 177, 277, 377]

@@ -100,9 +100,9 @@ def run_lqr(sim, freqs=None):
         m = sim.measure()
         u = {g: ctl[g](sim.k, m[g].x, m[g].i_o_dq) for g in sim.dg_names}
         if freqs is None:
-            sim.step(u)
+            sim.make_step(u)
         else:
-            sim.step(u, frequencies=freqs)
+            sim.make_step(u, frequencies=freqs)
 
 
 # ---------------------------------------------------------------------------------------
@@ -144,8 +144,8 @@ def test_one_dg_at_another_frequency_equals_single_dg_simulator_at_that_f0():
     while not ref.done:
         ma, mb = ref.measure()["dg1"], sim.measure()["dg1"]
         assert mb.theta == pytest.approx(ma.theta, abs=1e-9)
-        ref.step({"dg1": ca(ref.k, ma.x, ma.i_o_dq)})
-        sim.step({"dg1": cb(sim.k, mb.x, mb.i_o_dq)}, frequencies={"dg1": f1})
+        ref.make_step({"dg1": ca(ref.k, ma.x, ma.i_o_dq)})
+        sim.make_step({"dg1": cb(sim.k, mb.x, mb.i_o_dq)}, frequencies={"dg1": f1})
     # own-frame dq data, fine grid and abc waveforms: exact up to the (dw T_s)^3 truncation
     assert np.max(np.abs(ref.log.x["dg1"] - sim.log.x["dg1"])) < 1e-8 * V_PEAK
     assert np.max(np.abs(ref.log.v_dq_fine["dg1"] - sim.log.v_dq_fine["dg1"])) < 1e-8 * V_PEAK
@@ -173,8 +173,8 @@ def test_other_frequency_cpl_steady_state_and_harmonic_staircase():
         ca, cb = LQRLoop(p, ref.u_prev["dg1"]), LQRLoop(p, sim.u_prev["dg1"])
         while not ref.done:
             ma, mb = ref.measure()["dg1"], sim.measure()["dg1"]
-            ref.step({"dg1": ca(ref.k, ma.x, ma.i_o_dq)})
-            sim.step({"dg1": cb(sim.k, mb.x, mb.i_o_dq)}, frequencies={"dg1": f1})
+            ref.make_step({"dg1": ca(ref.k, ma.x, ma.i_o_dq)})
+            sim.make_step({"dg1": cb(sim.k, mb.x, mb.i_o_dq)}, frequencies={"dg1": f1})
         io_a, io_b = ref.log.i_o["dg1"], sim.log.i_o["dg1"]
         last = slice(-80, None)
         if tol_end is not None:  # CPL: the (1 + j dw tau) correction makes the steady state exact
@@ -241,7 +241,7 @@ def test_two_dg_initial_state_is_the_phasor_steady_state():
     u = sim.u_prev
     y0 = sim.outputs()
     while not sim.done:
-        sim.step(u)
+        sim.make_step(u)
     assert np.max(np.abs(sim.outputs() - y0)) < 1e-8 * V_PEAK
     # DG output current = its line current (dg2's line is oriented pcc -> dg2) + local load
     i2 = sim.log.i_o["dg2"][-1]
@@ -278,7 +278,7 @@ def test_two_dg_at_a_common_off_nominal_frequency_matches_the_phasor_solution():
     u = {g: np.array([emf[g].real, emf[g].imag]) for g in sim.dg_names}
     sim._U_prev = np.concatenate([u["dg1"], u["dg2"]])
     while not sim.done:
-        sim.step(u, frequencies={"dg1": f, "dg2": f})
+        sim.make_step(u, frequencies={"dg1": f, "dg2": f})
     # in the DGs' own frames (rotating at f) every quantity is constant and equals the phasor
     for g in sim.dg_names:
         x = sim.log.x[g]
@@ -371,7 +371,7 @@ def test_two_dg_different_frequencies_against_abc_reference():
         {"dg1": 60.3 if k < K // 2 else 59.8, "dg2": 59.7 if k < K // 2 else 60.2} for k in range(K)
     ]
     for k in range(K):
-        sim.step(cmds[k], frequencies=freqs[k])
+        sim.make_step(cmds[k], frequencies=freqs[k])
     T, d_dl = sim.T_s, sim.true_params["dg1"].delay
     h = sim.h_fine
     t_fine = np.arange(K * sim.substeps) * h
@@ -432,10 +432,10 @@ def test_api_frequencies_measurement_and_log():
         ({"dg1": "x"}, "dg1"),
     ):
         with pytest.raises(ValueError, match=match):
-            sim.step(u, frequencies=bad)
+            sim.make_step(u, frequencies=bad)
     assert sim.k == 0
-    sim.step(u, frequencies={"dg1": 60.5})  # dg2 keeps 60
-    sim.step(u)  # frequencies persist
+    sim.make_step(u, frequencies={"dg1": 60.5})  # dg2 keeps 60
+    sim.make_step(u)  # frequencies persist
     assert sim.frequencies == {"dg1": 60.5, "dg2": 60.0}
     assert sim.delta["dg1"] == pytest.approx(2 * 2 * math.pi * 0.5 * sim.T_s)
     assert sim.measure()["dg1"].theta == pytest.approx(W0 * sim.t + sim.delta["dg1"])
@@ -448,9 +448,9 @@ def test_api_frequencies_measurement_and_log():
     assert {"dg1/frequency", "dg2/p", "pcc/bus_voltage", "pcc/bus_v_abc"} <= set(arrs)
     # the single-DG simulator accepts f_0 only
     single = make_simulator(one_dg([RL], False))
-    single.step(single.u_prev, frequencies={"dg1": 60.0})
+    single.make_step(single.u_prev, frequencies={"dg1": 60.0})
     with pytest.raises(ValueError, match="network"):
-        single.step(single.u_prev, frequencies={"dg1": 59.0})
+        single.make_step(single.u_prev, frequencies={"dg1": 59.0})
 
 
 def test_impedance_reading_and_transformer():

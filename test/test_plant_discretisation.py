@@ -81,7 +81,7 @@ def test_simulator_period_map_equals_delay_augmented_model_on_true_plant():
     z = np.concatenate([sim.state("dg1"), sim.u_prev["dg1"]])
     while not sim.done:
         u = rng.normal([490, 10], 60, 2)
-        sim.step({"dg1": u})
+        sim.make_step({"dg1": u})
         z = m.step(z, u, np.zeros(2))
         assert np.max(np.abs(sim.state("dg1") - z[:4])) < 1e-9 * np.max(np.abs(z[:4]))
     # and the nominal model differs from the true plant (the uncertainty is applied)

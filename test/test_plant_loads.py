@@ -127,7 +127,7 @@ def test_harmonic_load_current_thd_equals_target(name):
     sim = make_simulator(only, seed=0)
     u = sim.u_prev["dg1"]
     while not sim.done:
-        sim.step({"dg1": u})
+        sim.make_step({"dg1": u})
     r = metrics.current_thd(sim.log, "dg1", (0.05, 0.1))
     for p in range(3):
         assert r.per_phase[p] == pytest.approx(spec.thd, abs=1e-9)
@@ -149,7 +149,7 @@ def test_harmonic_sequences_and_dq_frequencies():
     sim = make_simulator(sc, seed=0)
     u = sim.u_prev["dg1"]
     while not sim.done:
-        sim.step({"dg1": u})
+        sim.make_step({"dg1": u})
     i_abc = sim.log.i_o_abc["dg1"][:, :2000]
     X = np.fft.rfft(i_abc, axis=1)  # 3 cycles: harmonic h at bin 3h
     for h, seq in ((1, +1), (5, -1), (7, +1), (11, -1), (13, +1)):

@@ -64,7 +64,7 @@ def test_open_loop_rl_and_harmonic_exact(signs):
     while not sim.done:  # steady-state feed-forward of the sampled load current + a dither
         m = sim.measure()["dg1"]
         _, u = steady_state(model, [p.v_peak, 0.0], m.i_o_dq)
-        sim.step({"dg1": u + rng.uniform(-20.0, 20.0, 2)})
+        sim.make_step({"dg1": u + rng.uniform(-20.0, 20.0, 2)})
     log = sim.log
     plant = AbcPlant(R, L, C, p.f_0, p.V_base, sc.loads)
     y0 = abc_no_load_state(plant.n, p.v_peak, p.omega_0, C)
@@ -91,7 +91,7 @@ def test_closed_loop_with_constant_power_load():
     ctl = LQRLoop(p, u_init)
     while not sim.done:
         m = sim.measure()["dg1"]
-        sim.step({"dg1": ctl(sim.k, m.x, m.i_o_dq)})
+        sim.make_step({"dg1": ctl(sim.k, m.x, m.i_o_dq)})
     log = sim.log
     plant = AbcPlant(R, L, C, p.f_0, p.V_base, sc.loads)
     y0 = abc_no_load_state(plant.n, p.v_peak, p.omega_0, C)

@@ -36,13 +36,13 @@ def test_api_basics():
     assert me.v_dq[0] == pytest.approx(sim.nominal_params["dg1"].v_peak, abs=1.0)
     with pytest.raises(ValueError):
         me.v_dq[0] = 1.0  # read-only
-    sim.step({"dg1": sim.u_prev["dg1"]})
+    sim.make_step({"dg1": sim.u_prev["dg1"]})
     assert sim.k == 1 and sim.t == pytest.approx(250e-6)
     assert sim.measure()["dg1"].theta == pytest.approx(2 * math.pi * 60 * 250e-6)
     with pytest.raises(ValueError, match="dg1"):
-        sim.step({})
+        sim.make_step({})
     with pytest.raises(ValueError, match="finite"):
-        sim.step({"dg1": [np.nan, 0.0]})
+        sim.make_step({"dg1": [np.nan, 0.0]})
 
 
 def test_initial_steady_state_is_exact_on_the_true_plant():
@@ -52,7 +52,7 @@ def test_initial_steady_state_is_exact_on_the_true_plant():
     u = no_load_inverter_voltage(pt.R_f, pt.L_f, pt.C_f, pt.omega_0, pt.v_peak)
     assert np.allclose(sim.u_prev["dg1"], u, rtol=1e-12)
     while not sim.done:
-        sim.step({"dg1": u})
+        sim.make_step({"dg1": u})
     x = sim.log.x["dg1"]
     assert np.max(np.abs(x[:, 0] - pt.v_peak)) < 1e-9 * pt.v_peak and np.max(np.abs(x[:, 1])) < 1e-9
     zero = make_simulator(scenario([], duration=0.001, dg={"initial_state": "zero"}))
@@ -83,7 +83,7 @@ def test_noise_in_per_unit():
     p = sim.nominal_params["dg1"]
     u = sim.u_prev["dg1"]
     while not sim.done:
-        sim.step({"dg1": u})
+        sim.make_step({"dg1": u})
     n = sim.log.measured["dg1"] - np.column_stack([sim.log.x["dg1"], sim.log.i_o["dg1"]])
     s = n.std(axis=0)
     assert s[:2] == pytest.approx(np.full(2, 0.1 * p.v_peak), rel=0.05)
@@ -98,9 +98,9 @@ def test_command_takes_effect_after_the_delay():
         sim = make_simulator(sc, seed=0)
         u0 = sim.u_prev["dg1"]
         for _ in range(10):
-            sim.step({"dg1": u0})
-        sim.step({"dg1": u0 + du})  # k = 10: affects t >= 10 T_s + 202 us
-        sim.step({"dg1": u0})
+            sim.make_step({"dg1": u0})
+        sim.make_step({"dg1": u0 + du})  # k = 10: affects t >= 10 T_s + 202 us
+        sim.make_step({"dg1": u0})
         runs.append(sim.log.v_dq_fine["dg1"])
     a, b = runs
     t = np.arange(a.shape[0]) * 25e-6
@@ -113,9 +113,9 @@ def test_saturation_to_the_circle():
     sim = make_simulator(scenario([], duration=0.002), seed=0)
     umax = sim.true_params["dg1"].u_max
     assert umax == pytest.approx(2000 / math.sqrt(3))
-    sim.step({"dg1": [3000.0, 4000.0]})
-    sim.step({"dg1": [500.0, 0.0]})
-    sim.step({"dg1": [0.0, -umax * 1.0001]})
+    sim.make_step({"dg1": [3000.0, 4000.0]})
+    sim.make_step({"dg1": [500.0, 0.0]})
+    sim.make_step({"dg1": [0.0, -umax * 1.0001]})
     ua = sim.log.u_applied["dg1"]
     assert np.hypot(*ua[0]) == pytest.approx(umax) and ua[0, 1] / ua[0, 0] == pytest.approx(4 / 3)
     assert np.array_equal(ua[1], [500.0, 0.0])
@@ -177,7 +177,7 @@ def test_log_shapes_and_thd_on_a_scenario():
     arrays = log.as_arrays()
     assert arrays["dg1/v_abc"].shape == (3, 10 * K) and len(arrays["events"]) == 2
     # stepping past the scenario's end grows the log
-    sim.step({"dg1": sim.u_prev["dg1"]})
+    sim.make_step({"dg1": sim.u_prev["dg1"]})
     assert log.n == K + 1 and log.v_abc["dg1"].shape == (3, 10 * (K + 1))
 
 
@@ -187,5 +187,5 @@ def test_violation_flags_against_limits():
     ctl = LQRLoop(sim.nominal_params["dg1"], sim.u_prev["dg1"])
     while not sim.done:
         m = sim.measure()["dg1"]
-        sim.step({"dg1": ctl(sim.k, m.x, m.i_o_dq)})
+        sim.make_step({"dg1": ctl(sim.k, m.x, m.i_o_dq)})
     assert sim.log.violation["dg1"].all() and sim.log.violation_count["dg1"] == sim.n_steps

@@ -91,7 +91,7 @@ def test_gp_estimate_crosses_the_wire_bit_for_bit():
     writer = wire.JointStateWriter("dg1/dq")
     try:
         for k in range(40):
-            pred = est.step(k, np.array([300.0, -20.0]) + rng.normal(0, 1, 2))
+            pred = est.make_step(k, np.array([300.0, -20.0]) + rng.normal(0, 1, 2))
             names, values = enc.encode(k + 1, pred)
             sent = writer.fill((k + 1) * 250e-6, values, names)
             got = deserialize_message(serialize_message(sent), JointState)

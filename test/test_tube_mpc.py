@@ -126,7 +126,7 @@ def _independent_qp(ctrl: TubeMPC, x, r, wbar):
 def test_qp_solution_equals_independent_solve(x):
     ctrl = _ctrl(backoff=0.0, eps_abs=1e-7, eps_rel=1e-7, max_iter=20000, aux_regularisation=0.0)
     r = np.zeros(1)
-    res = ctrl.step(x, r)
+    res = ctrl.make_step(x, r)
     assert res.status == StepStatus.OPTIMAL
     x0, u0, J = _independent_qp(ctrl, x, r, np.zeros(2))
     np.testing.assert_allclose(res.x_nom_0, x0, atol=2e-4)
@@ -134,7 +134,7 @@ def test_qp_solution_equals_independent_solve(x):
     assert res.objective == pytest.approx(J, rel=1e-4, abs=1e-6)
     # default accuracy (eps 1e-5) is within 1e-3 of the exact optimum on the input
     ctrl_default = _ctrl()
-    res_d = ctrl_default.step(x, r)
+    res_d = ctrl_default.make_step(x, r)
     assert abs(res_d.u_nom_0[0] - u0[0]) < 1e-3
 
 
@@ -162,7 +162,7 @@ def test_controller_margins_equal_support_from_scratch_for_learned_halfwidths():
     rng = np.random.default_rng(1)
     for _ in range(5):
         h1 = rng.uniform(0.0, 0.3, 2)
-        res = ctrl.step(np.zeros(2), np.zeros(1), None, h1)
+        res = ctrl.make_step(np.zeros(2), np.zeros(1), None, h1)
         S = ctrl.mrpi.zonotope(np.concatenate([h1, [0.0, 0.0]]))
         np.testing.assert_allclose(res.margins_x, S.support(np.array([[0.0, 1.0]])), rtol=1e-12)
         np.testing.assert_allclose(res.margins_u, S.support(ctrl.K), rtol=1e-12)
@@ -176,7 +176,7 @@ def _run(ctrl, x0, steps, rng, mode, r=None, h1=None, w_fn=None):
     viol_x = viol_u = 0
     r = np.zeros(1) if r is None else r
     for k in range(steps):
-        res = ctrl.step(x, r, None, h1)
+        res = ctrl.make_step(x, r, None, h1)
         u = res.u
         assert np.isfinite(u).all()
         viol_u += int(abs(u[0]) > 1.0)
@@ -244,7 +244,7 @@ def test_lrmpc_time_varying_halfwidths_keep_constraints():
     margins = []
     for k in range(200):
         h1 = np.full(2, 0.02 + 0.08 * (0.5 + 0.5 * np.sin(0.05 * k)))
-        res = ctrl.step(x, np.zeros(1), None, h1)
+        res = ctrl.make_step(x, np.zeros(1), None, h1)
         margins.append(res.margins_u[0])
         w = rng.choice([-1.0, 1.0], 2) * h1
         x = A @ x + B @ res.u + w
@@ -262,18 +262,18 @@ def test_forced_failures_exercise_each_fallback():
     ctrl = _ctrl()
     # no plan yet: forced failure at the first step -> ancillary (saturated terminal law)
     ctrl.force_failure("infeasible")
-    res = ctrl.step(X0, np.zeros(1))
+    res = ctrl.make_step(X0, np.zeros(1))
     assert res.status == StepStatus.ANCILLARY and res.solver_status == "forced:infeasible"
     xr, ur = ctrl.steady_state(np.zeros(1))
     assert res.u[0] == pytest.approx(np.clip(ur + ctrl.K @ (X0 - xr), -1, 1)[0])
     x = A @ X0 + B @ res.u
-    prev = ctrl.step(x, np.zeros(1))  # optimal, plan stored
+    prev = ctrl.make_step(x, np.zeros(1))  # optimal, plan stored
     assert prev.status == StepStatus.OPTIMAL
     plan_X, plan_U = ctrl.stored_plan()[:2]
     x = A @ x + B @ prev.u + np.array([0.05, -0.05])
     for kind in ("infeasible", "max_iter", "non_finite"):
         ctrl.force_failure(kind)
-        res = ctrl.step(x, np.zeros(1))
+        res = ctrl.make_step(x, np.zeros(1))
         assert res.status == StepStatus.CANDIDATE, kind
         assert res.solver_status == f"forced:{kind}"
         assert np.isfinite(res.u).all() and np.isnan(res.objective)
@@ -282,7 +282,7 @@ def test_forced_failures_exercise_each_fallback():
             np.testing.assert_allclose(res.u, np.clip(plan_U[1] + ctrl.K @ (x - plan_X[1]), -1, 1))
         x = A @ x + B @ res.u
     ctrl.force_failure("no_candidate")
-    res = ctrl.step(x, np.zeros(1))
+    res = ctrl.make_step(x, np.zeros(1))
     assert res.status == StepStatus.ANCILLARY
     assert ctrl.fallback_count == 5
     assert ctrl.status_counts == {"optimal": 1, "candidate": 3, "ancillary": 2}
@@ -292,15 +292,15 @@ def test_forced_failures_exercise_each_fallback():
 
 def test_candidate_rejected_when_state_leaves_the_tube_and_real_infeasibility():
     ctrl = _ctrl()
-    res = ctrl.step(X0, np.zeros(1))
+    res = ctrl.make_step(X0, np.zeros(1))
     assert res.status == StepStatus.OPTIMAL
     x_far = A @ X0 + B @ res.u + np.array([3.0, 0.0])  # disturbance far outside W
     ctrl.force_failure("infeasible")
-    res = ctrl.step(x_far, np.zeros(1))
+    res = ctrl.make_step(x_far, np.zeros(1))
     assert res.status == StepStatus.ANCILLARY
     # genuinely infeasible state (x2 far above its bound): OSQP fails, output finite and in U
-    res = ctrl.step(np.array([0.0, 2.5]), np.zeros(1))
-    res = ctrl.step(np.array([0.0, 6.0]), np.zeros(1))
+    res = ctrl.make_step(np.array([0.0, 2.5]), np.zeros(1))
+    res = ctrl.make_step(np.array([0.0, 6.0]), np.zeros(1))
     assert res.status != StepStatus.OPTIMAL
     assert np.isfinite(res.u).all() and abs(res.u[0]) <= 1.0
 
@@ -310,11 +310,11 @@ def test_many_consecutive_candidates_stay_safe():
     rng = np.random.default_rng(5)
     x = X0.copy()
     for _ in range(3):
-        res = ctrl.step(x, np.zeros(1))
+        res = ctrl.make_step(x, np.zeros(1))
         x = A @ x + B @ res.u + rng.uniform(-0.1, 0.1, 2)
     ctrl.force_failure("infeasible", times=25)  # far beyond the horizon N = 9
     for _ in range(25):
-        res = ctrl.step(x, np.zeros(1))
+        res = ctrl.make_step(x, np.zeros(1))
         assert res.status == StepStatus.CANDIDATE
         assert abs(res.u[0]) <= 1.0
         x = A @ x + B @ res.u + rng.choice([-0.1, 0.1], 2)
@@ -326,7 +326,7 @@ def test_plain_mpc_is_lqr_near_the_reference():
     ctrl = _ctrl(tube=False)
     res_lqr = lqr(A, B, Q, R)
     for x in (np.array([0.05, -0.02]), np.array([-0.2, 0.1])):
-        res = ctrl.step(x, np.array([0.1]))
+        res = ctrl.make_step(x, np.array([0.1]))
         xr, ur = ctrl.steady_state(np.array([0.1]))
         assert res.status == StepStatus.OPTIMAL
         np.testing.assert_allclose(res.u, ur + res_lqr.K @ (x - xr), atol=2e-4)
@@ -366,13 +366,13 @@ def test_polytope_constraints_and_paper_cost_option():
         options=TubeMPCOptions(cost="paper"),
     )
     c2.force_failure("no_candidate")
-    res = c2.step(np.array([4.0, -4.0]), np.array([1.0, 0.5]))
+    res = c2.make_step(np.array([4.0, -4.0]), np.array([1.0, 0.5]))
     assert res.status == StepStatus.ANCILLARY
     assert (octagon @ res.u <= 1.0 + 1e-12).all()
     # paper cost (||u~||_R) leaves an offset, the offset-free cost does not
     x = np.zeros(2)
     for _ in range(60):
-        x = A2 @ x + c2.step(x, np.array([1.0, 0.5])).u
+        x = A2 @ x + c2.make_step(x, np.array([1.0, 0.5])).u
     c3 = TubeMPC(
         m2,
         Constraints(Box([-5, -5], [5, 5]), Uo),
@@ -383,7 +383,7 @@ def test_polytope_constraints_and_paper_cost_option():
     )
     x3 = np.zeros(2)
     for _ in range(60):
-        x3 = A2 @ x3 + c3.step(x3, np.array([1.0, 0.5])).u
+        x3 = A2 @ x3 + c3.make_step(x3, np.array([1.0, 0.5])).u
     assert np.abs(x - [1.0, 0.5]).max() > 0.02
     assert np.abs(x3 - [1.0, 0.5]).max() < 1e-3
 
@@ -391,19 +391,19 @@ def test_polytope_constraints_and_paper_cost_option():
 def test_validation_errors_name_the_argument():
     ctrl = _ctrl()
     with pytest.raises(ValueError, match="x_t"):
-        ctrl.step(np.zeros(3), np.zeros(1))
+        ctrl.make_step(np.zeros(3), np.zeros(1))
     with pytest.raises(ValueError, match="x_t"):
-        ctrl.step(np.array([np.nan, 0.0]), np.zeros(1))
+        ctrl.make_step(np.array([np.nan, 0.0]), np.zeros(1))
     with pytest.raises(ValueError, match="r "):
-        ctrl.step(np.zeros(2), np.zeros(2))
+        ctrl.make_step(np.zeros(2), np.zeros(2))
     with pytest.raises(ValueError, match="w_mean_seq"):
-        ctrl.step(np.zeros(2), np.zeros(1), np.zeros((3, 2)))
+        ctrl.make_step(np.zeros(2), np.zeros(1), np.zeros((3, 2)))
     with pytest.raises(ValueError, match="w_mean_seq"):
-        ctrl.step(np.zeros(2), np.zeros(1), np.full(2, np.inf))
+        ctrl.make_step(np.zeros(2), np.zeros(1), np.full(2, np.inf))
     with pytest.raises(ValueError, match="w1_halfwidths"):
-        ctrl.step(np.zeros(2), np.zeros(1), None, np.array([-0.1, 0.1]))
+        ctrl.make_step(np.zeros(2), np.zeros(1), None, np.array([-0.1, 0.1]))
     with pytest.raises(ValueError, match="w1_halfwidths"):
-        ctrl.step(np.zeros(2), np.zeros(1), None, np.array([np.nan, 0.1]))
+        ctrl.make_step(np.zeros(2), np.zeros(1), None, np.array([np.nan, 0.1]))
     with pytest.raises(ValueError, match="N"):
         TubeMPC(MODEL, Constraints(X_SET, U_SET), W, N=0, Q=Q, R=R)
     with pytest.raises(ValueError, match="Q"):
@@ -424,7 +424,7 @@ def test_public_osqp_api_path_gives_the_same_result():
     rng = np.random.default_rng(7)
     x = X0.copy()
     for _ in range(15):
-        a, b = fast.step(x, np.zeros(1)), slow.step(x, np.zeros(1))
+        a, b = fast.make_step(x, np.zeros(1)), slow.make_step(x, np.zeros(1))
         np.testing.assert_allclose(a.u, b.u, rtol=1e-12, atol=1e-12)
         assert a.iterations == b.iterations and a.status == b.status
         x = A @ x + B @ a.u + rng.uniform(-0.1, 0.1, 2)
@@ -438,7 +438,7 @@ def test_non_centred_W_shifts_the_tube_and_keeps_constraints():
     rng = np.random.default_rng(8)
     x, viol = X0.copy(), 0
     for _ in range(80):
-        res = ctrl.step(x, np.zeros(1))
+        res = ctrl.make_step(x, np.zeros(1))
         x = A @ x + B @ res.u + np.array([0.03, 0.04]) + rng.choice([-0.05, 0.05], 2)
         viol += int(x[1] > 2.0) + int(abs(res.u[0]) > 1.0)
     assert viol == 0 and ctrl.status_counts["ancillary"] == 0

@@ -74,7 +74,7 @@ def test_closed_loop_with_true_perturbed_plants(setup):
         x = steady_state(truth, VREF, IO)[0]
         start = ctrl.fallback_count
         for _ in range(500):
-            res = ctrl.step(x, VREF, IO)
+            res = ctrl.make_step(x, VREF, IO)
             assert np.isfinite(res.u).all()
             w = IO + rng.choice([-20.0, 20.0], 2) * rng.uniform(0.5, 1.0, 2)
             x_next = truth.A @ x + truth.B @ res.u + truth.E @ w
@@ -105,7 +105,7 @@ def test_offset_free_tracking_under_constant_load():
     for c, bound in ((ctrl, 1e-3), (paper, None)):
         x = steady_state(NOM, VREF, np.zeros(2))[0]  # no load, then a 300 - j100 A load
         for _ in range(300):
-            res = c.step(x, VREF, IO)  # measured load current as feed-forward
+            res = c.make_step(x, VREF, IO)  # measured load current as feed-forward
             x = NOM.A @ x + NOM.B @ res.u + NOM.E @ IO
         err = np.abs(x[:2] - VREF).max()
         if bound is not None:
@@ -129,11 +129,11 @@ def test_nominal_mpc_variant_and_fallback_on_the_realistic_model():
             R=R,
             options=TubeMPCOptions(tube=False, eps_abs=eps, eps_rel=eps, max_iter_cold=100000),
         )
-        res = mpc.step(x, VREF, IO)
+        res = mpc.make_step(x, VREF, IO)
         xr, ur = mpc.steady_state(VREF, IO)
         assert res.status == StepStatus.OPTIMAL
         np.testing.assert_allclose(res.u, ur + mpc.K @ (x - xr), atol=tol)
     assert res.margins_x.max() == 0.0
     mpc.force_failure("infeasible")
-    res2 = mpc.step(x, VREF, IO)
+    res2 = mpc.make_step(x, VREF, IO)
     assert res2.status == StepStatus.CANDIDATE and np.isfinite(res2.u).all()

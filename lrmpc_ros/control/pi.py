@@ -93,7 +93,7 @@ class PIController:
         self._int_i = np.zeros(2)
         self._u_prev: np.ndarray | None = None
 
-    def step(self, inp: ControllerInput) -> ControllerOutput:
+    def make_step(self, inp: ControllerInput) -> ControllerOutput:
         t0 = time.perf_counter()
         p = self.params
         x = check_finite_vector("x", inp.x, 4)

@@ -300,7 +300,7 @@ class MicrogridTubeController:
             self._r_corr = self._r_corr + gain * (r - v)
         return r + self._r_corr
 
-    def step(self, inp: ControllerInput) -> ControllerOutput:
+    def make_step(self, inp: ControllerInput) -> ControllerOutput:
         t0 = time.perf_counter()
         x = check_finite_vector("x", inp.x, 4)
         i_o = check_finite_vector("i_o", inp.i_o, 2)
@@ -313,7 +313,7 @@ class MicrogridTubeController:
         p_s, used_gp = self._sample_predictions(i_o, inp.estimate)
         w_seq = 0.5 * (p_s[:-1] + p_s[1:])  # mean over each interval (trapezoid)
         halfwidths = self._learned_halfwidths(inp.estimate) if used_gp else None
-        res = self.mpc.step(z, r_eff, w_seq, halfwidths)
+        res = self.mpc.make_step(z, r_eff, w_seq, halfwidths)
         u = np.asarray(res.u, dtype=float)
         self._u_prev = u
         extra = {

@@ -1,6 +1,6 @@
 """Gaussian-process load-current estimator (w_1 = i_o prediction), ROS-free core.
 
-``GPLoadEstimator(GPConfig(...)).step(k, i_o)`` returns a :class:`GPPrediction` with
+``GPLoadEstimator(GPConfig(...)).make_step(k, i_o)`` returns a :class:`GPPrediction` with
 the predictive mean and variance of ``[i_od, i_oq]`` [A] for the offsets 1..H after
 sample ``k``, the chi-square confidence radius and the paper's Delta mu: everything
 the tube needs for W-hat(k) (eq. (distsethat)). See docs/gp.md.

@@ -6,10 +6,10 @@ for ``k+1..k+H``, one independent GP per axis with the time index as input, with
 chi-square radius and Delta mu of the learned set W-hat(k) (eq. (distsethat))::
 
     est = GPLoadEstimator(GPConfig(window=48, horizon=6))
-    pred = est.step(k, i_o)          # = est.update(k, i_o); est.predict()
+    pred = est.make_step(k, i_o)          # = est.update(k, i_o); est.predict()
     w_hat_half_width = pred.half_width   # (H, 2): radius + dmu
 
-:meth:`GPLoadEstimator.step` composes the parts, one module each: read the sample
+:meth:`GPLoadEstimator.make_step` composes the parts, one module each: read the sample
 (:mod:`.samples`), store it in the sliding window (:mod:`.window`), score it against
 the previous prediction and restart the window at a change point
 (:mod:`.prediction_history`), adopt / start hyperparameter fits at deterministic steps
@@ -135,7 +135,7 @@ class GPLoadEstimator:
         return self._window.data()
 
     # --- control-loop interface ---------------------------------------------------------
-    def step(self, k: int, i_o: Any) -> GPPrediction:
+    def make_step(self, k: int, i_o: Any) -> GPPrediction:
         """Ingest the sample at ``k`` and return the prediction for ``k+1..k+H``."""
         self.update(k, i_o)
         return self._pred

@@ -2,7 +2,7 @@
 
     gp_estimator --ros-args -r __ns:=/dg1 --params-file config/gp_estimator.yaml
 
-On every ``measurement`` (step k) it calls ``GPLoadEstimator.step(k, i_o)`` and publishes
+On every ``measurement`` (step k) it calls ``GPLoadEstimator.make_step(k, i_o)`` and publishes
 the prediction on ``gp_estimate`` stamped with the step it is FOR (k+1, t_k + T_s): the
 controller uses it at k+1, so the estimator never sits on the control path. The
 prediction travels in the fixed channel layout of :mod:`lrmpc_ros.nodes.estimate_codec`
@@ -86,7 +86,7 @@ class GPEstimatorNode(Node):
         if m is None:
             return
         t0 = time.perf_counter()
-        est = self.estimator.step(m.k, m.i_o_dq)
+        est = self.estimator.make_step(m.k, m.i_o_dq)
         self._next_k = m.k + 1
         names, values = self._encoder.encode(m.k + 1, est)
         self.pub.publish(self._writer.fill(m.t + self.T_s, values, names))

@@ -281,7 +281,7 @@ class LrmpcNode(Node):
         if ref is not None:  # droop: this step's reference and frequency (held if one is late)
             self.r, self.omega, self.f_hz = ref.r, ref.omega, ref.f_hz
         r = self.r
-        out = self.controller.step(ControllerInput(k, m.t, m.x, m.i_o_dq, r, est, self.omega))
+        out = self.controller.make_step(ControllerInput(k, m.t, m.x, m.i_o_dq, r, est, self.omega))
         if self.wait_for_reference:
             f = self.f_hz if self.f_hz is not None else math.nan
             self.pub_cmd.publish(self._cmd.fill(m.t, (float(k), out.u[0], out.u[1], f)))

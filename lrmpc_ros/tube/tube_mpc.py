@@ -7,7 +7,7 @@
 * :class:`~lrmpc_ros.tube.fallback.Fallbacks` (fallback.py): Theorem 1's candidate
   (eq. (nextsol)) and the saturated ancillary law.
 
-:meth:`TubeMPC.step` is Algorithm 1, steps 2-7: take the data (x_t, r, the learned mean
+:meth:`TubeMPC.make_step` is Algorithm 1, steps 2-7: take the data (x_t, r, the learned mean
 mu* and the half-widths of W-hat_1), re-tighten the constraints with them (one
 mat-vec), solve, accept the plan or fall back, and apply
 ``u = u~*_0 + K (x_t - x~*_0)`` (eq. (FeedPol)). ``tube=False`` gives the plain
@@ -44,7 +44,7 @@ class StepStatus(str, Enum):
 
 @dataclass(frozen=True)
 class StepResult:
-    """Outcome of one :meth:`TubeMPC.step`.
+    """Outcome of one :meth:`TubeMPC.make_step`.
 
     u: applied input (always finite). x_nom_0, u_nom_0: x~_0, u~_0 of the plan used.
     status: 'optimal' | 'candidate' | 'ancillary'. solver_status: the solver's status
@@ -133,7 +133,7 @@ class TubeMPC:
         return self.design.terminal
 
     # ------------------------------------------------------------------ Algorithm 1
-    def step(self, x_t, r, w_mean_seq=None, w1_halfwidths=None) -> StepResult:
+    def make_step(self, x_t, r, w_mean_seq=None, w1_halfwidths=None) -> StepResult:
         """One control step (Algorithm 1, steps 2-7).
 
         x_t (n,): measured state. r (p,): reference for C x. w_mean_seq (N, q) or (q,):

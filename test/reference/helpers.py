@@ -55,7 +55,7 @@ def run_closed_loop(sim, ctl=None):
     ctl = ctl or LQRLoop(p, sim.u_prev["dg1"])
     while not sim.done:
         m = sim.measure()["dg1"]
-        sim.step({"dg1": ctl(sim.k, m.x, m.i_o_dq)})
+        sim.make_step({"dg1": ctl(sim.k, m.x, m.i_o_dq)})
     return ctl
 
 

@@ -3,11 +3,11 @@
 The loop is the distributed system's data flow, written out (do-mpc style):
 
     for k in steps:
-        meas = plant.measure()                        # /dgX/measurement at step k
-        r_k  = reference.step(meas_k)                 # constant, or droop: P, Q -> LPF -> f_k, v*_k
-        u_k  = controller.step(meas_k, r_k, est_k)    # est_k was computed during step k-1
-        est_{k+1} = estimator.step(k, meas_k.i_o)     # the GP node's work, off the critical path
-        plant.step(u, frequencies=f)                  # lockstep: advance once every DG answered
+        meas = plant.measure()                          # /dgX/measurement at step k
+        r_k  = reference.make_step(meas_k)              # constant, or droop: P, Q -> f_k, v*_k
+        u_k  = controller.make_step(meas_k, r_k, est_k) # est_k was computed during step k-1
+        est_{k+1} = estimator.make_step(k, meas_k.i_o)  # the GP node's work, off the critical path
+        plant.make_step(u, frequencies=f)               # lockstep: once every DG answered
 
 The reference stage is the scenario's constant reference at omega_0, or in a scenario with
 a ``network`` section (DGs sharing loads) each DG's droop, whose frequency the plant
@@ -57,7 +57,7 @@ class ScenarioReference:
     def __init__(self, stack: DGStack):
         self.reference = stack.reference
 
-    def step(self, m) -> DGReference:
+    def make_step(self, m) -> DGReference:
         return DGReference(self.reference(m.t))
 
 
@@ -67,7 +67,7 @@ class DroopReference:
     def __init__(self, droop: DroopController):
         self.droop = droop
 
-    def step(self, m) -> DGReference:
+    def make_step(self, m) -> DGReference:
         d = self.droop.make_step(m.v_dq, m.i_o_dq)
         return DGReference(
             d.v_ref,
@@ -116,20 +116,20 @@ def run_inprocess(
         commands, freqs = {}, {}
         for dg in dgs:
             m, st = meas[dg], stacks[dg]
-            ref = references[dg].step(m)
+            ref = references[dg].make_step(m)
             est = estimates[dg]
-            out = st.controller.step(
+            out = st.controller.make_step(
                 ControllerInput(k, m.t, m.x, m.i_o_dq, ref.r, est, omega=ref.omega)
             )
             commands[dg] = out.u
             if ref.f_hz is not None:
                 freqs[dg] = ref.f_hz
             if use_gp:
-                estimates[dg] = st.estimator.step(k, m.i_o_dq)
+                estimates[dg] = st.estimator.make_step(k, m.i_o_dq)
             row = controller_row(k, m.t, m, ref.r, out, est)
             row.update(ref.recorded)
             recorders[dg].add(**row)
-        sim.step(commands, frequencies=freqs or None)
+        sim.make_step(commands, frequencies=freqs or None)
         bar.update(k + 1)
     wall = time.perf_counter() - t0
     bar.close(sim.n_steps)
