@@ -9,7 +9,7 @@ time per simulated 250 us step, the real-time factor, and where the time goes:
 * round trip: plant publishes measurement k -> lrmpc computes -> command k back at the
   plant (two DDS hops, the controller's callback and the executor wake-ups);
 * controller callback: estimate lookup, controller.step, command published (``compute``),
-  of which the controller core itself is ``solve_time_us``;
+  of which the controller core itself is ``step_time_us``;
 * plant: sim.step and the measurement publish (critical), plus the truth/clock publish.
 
 Network rule: own domain (default 97), discovery on localhost only.
@@ -140,7 +140,7 @@ def main(argv=None) -> int:
         if key in gp:
             out[f"gp_{key}"] = float(gp[key])
     if res.record is not None:
-        st = res.record.dgs[sc.dg_names[0]]["solve_time_us"]
+        st = res.record.dgs[sc.dg_names[0]]["step_time_us"]
         import numpy as np
 
         out["controller_core_us_median"] = float(np.median(st))

@@ -21,12 +21,12 @@ def test_fresh_inputs_are_ok_and_report_ages():
     rep = evaluate_health(
         10.0,
         {"measurement": InputState(9.9, 40, stale_after_s=1.0)},
-        values={"solve_time_us": 45.25, "controller": "lrmpc"},
+        values={"step_time_us": 45.25, "controller": "lrmpc"},
     )
     assert rep.level == OK and rep.message == "ok"
     assert rep.values["age.measurement"] == "0.100"
     assert rep.values["count.measurement"] == "40"
-    assert rep.values["solve_time_us"] == "45.25" and rep.values["controller"] == "lrmpc"
+    assert rep.values["step_time_us"] == "45.25" and rep.values["controller"] == "lrmpc"
 
 
 def test_stale_input_warns_and_names_it():

@@ -4,6 +4,7 @@ and the dashboard frame (rendered to a string). Messages are rosbags' classes (n
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -44,7 +45,7 @@ def test_units_and_aliases():
     assert U.unit_of("v_d") == "V" and U.unit_of("i_od") == "A" and U.unit_of("t") == "s"
     assert U.unit_of("x_meas[2]") == "A" and U.alias_of("x_meas[2]") == "i_fd"
     assert U.unit_of("x_meas[7,0]") == "V" and U.alias_of("x_meas[7,1]") == "v_q"  # block
-    assert U.unit_of("solve_time_us[3]") == "us" and U.unit_of("margin.u") == "V"
+    assert U.unit_of("step_time_us[3]") == "us" and U.unit_of("margin.u") == "V"
     assert U.unit_of("var[0,1]") == "A^2" and U.unit_of("n_samples.0:int") == ""
     assert U.alias_of("r[1]") == "v_q*" and U.alias_of("gp_mean[0]") == "i_od"
     assert U.unit_of("hyperparameters.0.sigma_n") == "A"
@@ -101,13 +102,13 @@ def test_echo_status_row_names_status_and_aliases(ts):
     msg = joint_state(
         ts,
         0.0,
-        ["k", "status", "x_meas[0]", "x_meas[2]", "solve_time_us"],
+        ["k", "status", "x_meas[0]", "x_meas[2]", "step_time_us"],
         [7, 2, 489.0, 11.0, 42.5],
     )
     text = E.format_message(msg)
-    assert "status:        2 (ancillary)" in text
-    assert "x_meas[2]:     11  # A i_fd" in text
-    assert "solve_time_us: 42.5  # us" in text
+    assert re.search(r"status: +2 \(ancillary\)", text), text
+    assert re.search(r"x_meas\[2\]: +11  # A i_fd", text), text
+    assert "step_time_us: 42.5  # us" in text
 
 
 def test_echo_generic_message_is_yaml_like(ts):
@@ -220,7 +221,7 @@ def _status_block(k0: int, n: int, status=0):
     cols = {
         "k": [k0 + j for j in range(n)],
         "status": [status] * n,
-        "solve_time_us": [40.0 + j for j in range(n)],
+        "step_time_us": [40.0 + j for j in range(n)],
     }
     for key, v in cols.items():
         names += [f"{key}[{j}]" for j in range(n)]

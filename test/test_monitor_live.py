@@ -348,7 +348,7 @@ def fake_system() -> None:  # pragma: no cover - runs in the subprocess
                     "k": k0 + j,
                     "t": (k0 + j) * T_S,
                     "status": 0,
-                    "solve_time_us": 45.0,
+                    "step_time_us": 45.0,
                     "r": [489.9, 0.0],
                     "gp_mean": [300.0, 20.0],
                     "gp_radius": [6.0, 4.0],

@@ -33,7 +33,7 @@ REQUIRED_DG = {
     "constraint_violations",
     "fallbacks",
     "missed_steps",
-    "solve_time_us",
+    "step_time_us",
     "tube",
 }
 
@@ -60,7 +60,7 @@ def test_inprocess_run_writes_summary_report_and_figures(tmp_path, capsys):
     assert s["steps"] == 400 and s["sim_time_s"] == pytest.approx(0.1)
     d = s["dgs"]["dg1"]
     assert REQUIRED_DG <= set(d)
-    assert set(d["solve_time_us"]) == {"median", "p99", "max"}
+    assert set(d["step_time_us"]) == {"median", "p99", "max"}
     assert {"v_d", "v_q", "i_fd", "i_fq", "u"} <= set(d["tube"])
     assert 0 < d["thd_percent"] < 5
     report = (out / "report.md").read_text()

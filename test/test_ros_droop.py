@@ -8,6 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from lrmpc_ros.control.record_row import TIMING_FIELDS
+
 pytest.importorskip("rclpy", reason="rclpy (ROS 2) not importable: ROS droop tests skipped")
 
 from lrmpc_ros.apps.orchestrator.inprocess import run_inprocess  # noqa: E402
@@ -25,7 +27,7 @@ def assert_records_equal(rec, ref) -> None:
     for dg in ref.dgs:
         assert sorted(rec.dgs[dg]) == sorted(ref.dgs[dg]), dg
         for key, x in ref.dgs[dg].items():
-            if key == "solve_time_us":  # wall time
+            if key in TIMING_FIELDS:  # wall time
                 continue
             y = rec.dgs[dg][key]
             assert x.shape == y.shape and np.array_equal(x, y, equal_nan=True), (dg, key)

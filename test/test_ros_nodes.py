@@ -16,14 +16,11 @@ from rclpy.parameter import Parameter  # noqa: E402
 
 from lrmpc_ros.apps.orchestrator.inprocess import run_inprocess  # noqa: E402
 from lrmpc_ros.apps.orchestrator.settings import default_settings  # noqa: E402
+from lrmpc_ros.control.record_row import TIMING_FIELDS  # noqa: E402
 from lrmpc_ros.ros_common.params import ParameterError  # noqa: E402
 from plant_sim_node.scenario import load_scenario  # noqa: E402
 
 pytestmark = pytest.mark.ros
-
-
-#: wall-clock measurements: the only recorded values that differ between two runs
-TIMING_KEYS = ("solve_time_us",)
 
 
 def assert_records_equal(a, b):
@@ -32,7 +29,7 @@ def assert_records_equal(a, b):
     for dg in a.dgs:
         assert sorted(a.dgs[dg]) == sorted(b.dgs[dg]), dg
         for key, x in a.dgs[dg].items():
-            if key in TIMING_KEYS:
+            if key in TIMING_FIELDS:
                 continue
             y = b.dgs[dg][key]
             assert x.shape == y.shape, (dg, key, x.shape, y.shape)

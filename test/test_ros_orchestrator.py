@@ -17,6 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from lrmpc_ros.control.record_row import TIMING_FIELDS
+
 pytest.importorskip("rclpy", reason="rclpy (ROS 2) not importable: ROS orchestrator tests skipped")
 
 from conftest import ros_env  # noqa: E402
@@ -57,7 +59,7 @@ def test_ros_mode_equals_inprocess_and_cleans_up(data_dir, ros_domain, scenario,
     for dg in sc.dg_names:
         assert sorted(rec.dgs[dg]) == sorted(ref.dgs[dg])
         for key, x in ref.dgs[dg].items():
-            if key == "solve_time_us":  # wall time
+            if key in TIMING_FIELDS:  # wall time
                 continue
             y = rec.dgs[dg][key]
             assert x.shape == y.shape and np.array_equal(x, y, equal_nan=True), (dg, key)

@@ -35,7 +35,8 @@ class ControllerInput:
 class ControllerOutput:
     u: np.ndarray  # command [u_d, u_q] [V], finite, inside the input set
     status: str = OPTIMAL
-    step_time_us: float = 0.0  # wall time of the whole step [us]
+    step_time_us: float = 0.0  # wall time of the whole controller step [us]
+    qp_time_us: float = math.nan  # of which the QP solver's own time [us] (nan: no QP)
     qp_iterations: int = 0
     margins: dict[str, float] = field(default_factory=dict)  # tightening per constraint
     extra: dict[str, float] = field(default_factory=dict)

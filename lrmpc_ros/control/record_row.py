@@ -12,6 +12,10 @@ import numpy as np
 
 from lrmpc_ros.common.status import status_code
 
+#: the recorded fields that are wall-clock measurements: the only ones that differ between
+#: two runs of the same scenario (every other field is bit-identical, in both modes)
+TIMING_FIELDS = ("step_time_us", "qp_time_us")
+
 
 def controller_row(k: int, t: float, meas, r, out, est_used) -> dict[str, Any]:
     """One step of a DG as recorded (shared with the ROS orchestrator's recorder)."""
@@ -23,7 +27,8 @@ def controller_row(k: int, t: float, meas, r, out, est_used) -> dict[str, Any]:
         "r": r,
         "u": out.u,
         "status": status_code(out.status),
-        "solve_time_us": out.step_time_us,
+        "step_time_us": out.step_time_us,
+        "qp_time_us": out.qp_time_us,
         "qp_iterations": out.qp_iterations,
         "missed": 0.0,
     }

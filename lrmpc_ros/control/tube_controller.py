@@ -322,12 +322,12 @@ class MicrogridTubeController:
             "w1_halfwidth_q": float(halfwidths[1]) if halfwidths is not None else math.nan,
             "r_corr_d": float(self._r_corr[0]),
             "r_corr_q": float(self._r_corr[1]),
-            "qp_time_us": float(res.qp_time_us),
         }
         return ControllerOutput(
             u=u,
             status=res.status.value,
             step_time_us=(time.perf_counter() - t0) * 1e6,
+            qp_time_us=float(res.qp_time_us),
             qp_iterations=int(res.iterations),
             margins=self._margins(res),
             extra=extra,

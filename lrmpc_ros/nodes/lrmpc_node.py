@@ -154,7 +154,7 @@ class LrmpcNode(Node):
 
         self._est_decoder = EstimateDecoder()
         self.counts = {"steps": 0, "fallbacks": 0, "solver_failures": 0, "bad_messages": 0}
-        self._last = {"status": "none", "solve_time_us": 0.0}
+        self._last = {"status": "none", "step_time_us": 0.0}
 
         frame = f"{self.dg}/dq"
         self._cmd = wire.JointStateWriter(
@@ -293,7 +293,7 @@ class LrmpcNode(Node):
         fallback = bool(getattr(out, "fallback", False))
         self.counts["fallbacks"] += fallback
         self.counts["solver_failures"] += out.status == "ancillary"  # no QP, no candidate
-        self._last = {"status": out.status, "solve_time_us": float(out.step_time_us)}
+        self._last = {"status": out.status, "step_time_us": float(out.step_time_us)}
         row = controller_row(k, m.t, m, r, out, est)
         if self.wait_for_reference:  # as the in-process run records it
             row.update(

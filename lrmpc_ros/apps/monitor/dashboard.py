@@ -115,7 +115,7 @@ class DGState:
     status_counts: Counter = field(default_factory=Counter)
     steps: int = 0
     last_status_step: int | None = None
-    solve_us: deque = field(default_factory=lambda: deque(maxlen=2000))
+    step_us: deque = field(default_factory=lambda: deque(maxlen=2000))
     gp_mean: np.ndarray | None = None
     gp_radius: np.ndarray | None = None
     margins: dict[str, float] = field(default_factory=dict)
@@ -218,8 +218,8 @@ class DashboardState:
                 code = int(r["status"])
                 d.status = code
                 d.status_counts[code] += 1
-            if "solve_time_us" in r:
-                d.solve_us.append(float(r["solve_time_us"]))
+            if "step_time_us" in r:
+                d.step_us.append(float(r["step_time_us"]))
             for key, attr in (
                 ("r", "ref_status"),
                 ("gp_mean", "gp_mean"),
@@ -464,7 +464,7 @@ def _control(state: DashboardState, dgs: list[DGState], color: bool) -> list[str
         ),
     ]
     for d in dgs:
-        med, p99 = _median_p99(d.solve_us)
+        med, p99 = _median_p99(d.step_us)
         fb = sum(n for c, n in d.status_counts.items() if is_fallback_code(c))
         missed = max(d.status_counts.get(MISSED_CODE, 0), d.missed_plant)
         name = STATUS_NAMES.get(d.status, "-") if d.status is not None else "-"

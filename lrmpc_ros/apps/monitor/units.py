@@ -29,7 +29,7 @@ UNITS: dict[str, str] = {
     "i_o_meas": "A",
     "r": "V",
     "u": "V",
-    "solve_time_us": "us",
+    "step_time_us": "us",
     "gp_mean": "A",
     "gp_radius": "A",
     "margin.v_d": "V",

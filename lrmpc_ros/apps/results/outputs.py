@@ -19,14 +19,29 @@ def print_summary(s: dict[str, Any]) -> None:
     )
     for dg, d in s["dgs"].items():
         thd = d["thd_percent"]
-        st = d["solve_time_us"]
         print(f"  {dg}: THD {thd:.3f} %" if thd is not None else f"  {dg}: THD n/a", end="")
         print(
             f" over {d['thd_window_s']} s, v_d rms err {d['v_d_rms_error']:.3f} V, "
             f"v_q rms err {d['v_q_rms_error']:.3f} V, fallbacks {d['fallbacks']}, "
-            f"violations {d['constraint_violations']}, step {st['median']:.1f}/"
-            f"{st['p99']:.1f} us (median/p99)"
+            f"violations {d['constraint_violations']}"
         )
+        print(f"       {_timing_line(d)}")
+
+
+def _us(stats: dict[str, Any] | None) -> str:
+    if not stats or stats.get("median") is None or stats["median"] != stats["median"]:
+        return "n/a"
+    return f"{stats['median']:.1f}/{stats['p99']:.1f}"
+
+
+def _timing_line(d: dict[str, Any]) -> str:
+    """Controller compute per step: the whole step and its QP, median/p99 [us], misses."""
+    qp = _us(d.get("qp_time_us"))
+    qp_text = f", QP {qp} us" if qp != "n/a" else ", no QP"
+    return (
+        f"step {_us(d.get('step_time_us'))} us{qp_text} (median/p99), "
+        f"deadline misses {d.get('deadline_misses', 'n/a')}"
+    )
 
 
 def write_outputs(rec: RunRecord, summary: dict[str, Any], out: Path, with_figures: bool) -> None:

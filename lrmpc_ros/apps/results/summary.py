@@ -80,7 +80,11 @@ def summarize_dg(rec: RunRecord, dg: str) -> dict[str, Any]:
         "fallbacks": fallbacks,
         "status_counts": by_status,
         "missed_steps": int(np.sum(d["missed"])) if "missed" in d else 0,
-        "solve_time_us": _stats_us(d["solve_time_us"]),
+        # wall-clock timings of the controller (never bit-identical between runs):
+        # the whole step, the QP solver's part, and steps whose compute exceeded T_s
+        "step_time_us": _stats_us(d["step_time_us"]),
+        "qp_time_us": _stats_us(d.get("qp_time_us", np.full(0, np.nan))),
+        "deadline_misses": int(np.sum(d["step_time_us"] > 1e6 * float(meta["T_s"]))),
     }
     tube = {}
     for k in sorted(d):

@@ -199,7 +199,7 @@ def write_report(rec: RunRecord, summary: dict[str, Any], out: Path, figs: list[
         "|---|---|---|---|---|---|---|---|",
     ]
     for dg, s in summary["dgs"].items():
-        st = s["solve_time_us"]
+        st = s["step_time_us"]
         lines.append(
             f"| {dg} | {_fmt(s['thd_percent'])} | {_fmt(s['v_d_rms_error'])} | "
             f"{_fmt(s['v_q_rms_error'])} | {s['fallbacks']} | {s['constraint_violations']} | "
