@@ -1,4 +1,4 @@
-"""The controllers of one DG behind one interface (no ROS): one ``step`` per sample.
+"""The controllers of one DG behind one interface (no ROS): one ``make_step`` per sample.
 
 * :mod:`.base` - the ``Controller`` protocol (``step(ControllerInput) ->
   ControllerOutput``, ``reset()``), its input and output records, ``check_finite_vector``.

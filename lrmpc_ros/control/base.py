@@ -1,4 +1,4 @@
-"""The one interface every controller implements (do-mpc style: one ``step`` per sample).
+"""The one interface every controller implements (do-mpc style: one ``make_step`` per sample).
 
 A controller sees, at control step k, the (noisy) measured state x_t = [v_d, v_q, i_fd, i_fq],
 the measured load current i_o, the voltage reference r = [v_d*, v_q*], and optionally the
