@@ -64,7 +64,7 @@ class PIConfig:
 
 
 class PIController:
-    """Cascaded dq PI with decoupling and load-current feed-forward; one ``make_step`` per sample."""
+    """Cascaded dq PI with decoupling and load-current feed-forward; a make_step per sample."""
 
     name = "pi"
 
