@@ -31,6 +31,8 @@ def controller_row(k: int, t: float, meas, r, out, est_used) -> dict[str, Any]:
         "qp_time_us": out.qp_time_us,
         "qp_iterations": out.qp_iterations,
         "missed": 0.0,
+        # the realised disturbance of the last period inside the tube's W (NaN: undefined)
+        "w_inside": float(out.extra.get("w_inside", np.nan)),
     }
     for name, v in out.margins.items():
         row[f"margin.{name}"] = v

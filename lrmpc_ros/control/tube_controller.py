@@ -222,6 +222,9 @@ class MicrogridTubeController:
     ``mpc`` is the :class:`TubeMPC` on the delay-augmented nominal model with the state
     box X, the input polygon U and, for rmpc / lrmpc, W = E W_1 (+) W_2 (W_1 the
     worst-case box of ``rmpc_w1_halfwidth_a``, W_2 bounded by :attr:`L2`).
+
+    Every step reports ``extra["w_inside"]``: whether the disturbance realised over the
+    previous period was inside the set the tube was built for (:meth:`_w_inside`).
     """
 
     def __init__(self, kind: str, params: DGParameters, config: TubeControllerConfig | None = None):
@@ -236,10 +239,11 @@ class MicrogridTubeController:
         )
         self.u_set = input_polygon(params.u_max, int(cfg.u_polygon_sides))
         self.L2 = parametric_envelope_bound(params, cfg)
-        disturbance = None
-        if kind != "mpc":
-            w1 = np.full(2, cfg.rmpc_w1_halfwidth_a)
-            disturbance = BoxDisturbance(w1_halfwidths=w1, L2=self.L2)
+        w1 = np.full(2, cfg.rmpc_w1_halfwidth_a)
+        #: W = E W_1 (+) W_2 of rmpc's tube (lrmpc replaces W_1 per step); mpc is
+        #: compared with it too (same model and feed-forward), without a tube
+        self.disturbance = BoxDisturbance(w1_halfwidths=w1, L2=self.L2)
+        self._w_test = self.disturbance.membership(self.model.E)
         options = TubeMPCOptions(
             tube=kind != "mpc",
             initial_constraint=cfg.initial_constraint,
@@ -252,7 +256,7 @@ class MicrogridTubeController:
         self.mpc = TubeMPC(
             self.model,
             Constraints(x=state_box(params, cfg), u=self.u_set),
-            disturbance,
+            self.disturbance if kind != "mpc" else None,
             N=self.N,
             Q=np.diag([cfg.q_v] * 2 + [cfg.q_i] * 2 + [cfg.q_u_prev] * 2),
             R=np.eye(2) * cfg.r_u,
@@ -264,6 +268,7 @@ class MicrogridTubeController:
         self.mpc.reset()
         self._u_prev: np.ndarray | None = None
         self._r_corr = np.zeros(2)
+        self._last_step: tuple | None = None  # (z, u, w_bar_0, W_1 half-widths) of k-1
 
     # -- disturbance mean and learned half-widths ---------------------------------------
     def _sample_predictions(self, i_o: np.ndarray, estimate) -> tuple[np.ndarray, bool]:
@@ -309,6 +314,7 @@ class MicrogridTubeController:
             _, u0 = self.mpc.steady_state(r, i_o)
             self._u_prev = np.asarray(u0, dtype=float)
         z = np.concatenate([x, self._u_prev])
+        w_inside = self._w_inside(z)
         r_eff = self._reference(r, x[:2])
         p_s, used_gp = self._sample_predictions(i_o, inp.estimate)
         w_seq = 0.5 * (p_s[:-1] + p_s[1:])  # mean over each interval (trapezoid)
@@ -316,7 +322,9 @@ class MicrogridTubeController:
         res = self.mpc.make_step(z, r_eff, w_seq, halfwidths)
         u = np.asarray(res.u, dtype=float)
         self._u_prev = u
+        self._last_step = (z, u, w_seq[0].copy(), halfwidths)
         extra = {
+            "w_inside": w_inside,
             "gp_used": float(used_gp),
             "w1_halfwidth_d": float(halfwidths[0]) if halfwidths is not None else math.nan,
             "w1_halfwidth_q": float(halfwidths[1]) if halfwidths is not None else math.nan,
@@ -332,6 +340,19 @@ class MicrogridTubeController:
             margins=self._margins(res),
             extra=extra,
         )
+
+    def _w_inside(self, z: np.ndarray) -> float:
+        """1.0 if the disturbance realised over the last period,
+        w = z(k) - (A z(k-1) + B u(k-1) + E w_bar_0(k-1)) in the controller's model, lies
+        in the set W of that step (lrmpc: its learned W-hat; rmpc and mpc: the design W),
+        else 0.0; NaN at the first step. z(k) = [x_t(k); u(k-1)], so the stored-input
+        rows of w are exactly 0."""
+        if self._last_step is None:
+            return math.nan
+        z0, u0, w_bar, halfwidths = self._last_step
+        m = self.model
+        w = z - (m.A @ z0 + m.B @ u0 + m.E @ w_bar)
+        return float(self._w_test.contains(w, halfwidths))
 
     def _margins(self, res) -> dict[str, float]:
         """Tightening per state row (v_d, v_q, i_fd, i_fq) and the largest of the input

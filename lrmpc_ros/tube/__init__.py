@@ -6,7 +6,8 @@ concept per module, bottom to top:
 
 * :mod:`.sets` - Box, Polytope, Zonotope, support functions, Minkowski / Pontryagin.
 * :mod:`.lqr` - ancillary gain K (u = u~ + K (x - x~), eq. (FeedPol)), P (DARE), Schur.
-* :mod:`.disturbance` - :class:`BoxDisturbance` (W) and :func:`parametric_bound` (L_2).
+* :mod:`.disturbance` - :class:`BoxDisturbance` (W), :func:`parametric_bound` (L_2) and
+  :class:`MembershipTest` (w in W, one mat-vec).
 * :mod:`.mrpi` - :class:`ParametricMRPI`, the tube S: an RPI outer approximation of
   S_K(inf) (eq. (W), (hatW)) whose support is linear in the box half-widths.
 * :mod:`.terminal` - :func:`steady_state_operator` and :class:`ScaledTerminalSet`
@@ -32,6 +33,7 @@ See docs/tube.md for the derivations and the guarantees.
 from lrmpc_ros.tube.design import Constraints, LTIModel, TubeDesign
 from lrmpc_ros.tube.disturbance import (
     BoxDisturbance,
+    MembershipTest,
     box_vertices,
     parametric_bound,
     parametric_bound_polytope,
@@ -56,6 +58,7 @@ __all__ = [
     "LQRResult",
     "LTIModel",
     "MRPIReport",
+    "MembershipTest",
     "ParametricMRPI",
     "Polytope",
     "ScaledTerminalSet",

@@ -12,6 +12,8 @@ The model is ``x+ = A x + B u + E w_1 + w_2`` with
   a per-component bound vector is allowed).
 
 ``parametric_bound`` derives L2 from perturbed models, see docs/tube.md.
+:class:`MembershipTest` says whether a realised disturbance lies in W(hw) (the
+w_coverage of a run), by a precomputed H-representation: one mat-vec per step.
 """
 
 from __future__ import annotations
@@ -23,7 +25,13 @@ import numpy as np
 
 from lrmpc_ros.tube.sets import Box, Polytope, Zonotope, as_array
 
-__all__ = ["BoxDisturbance", "box_vertices", "parametric_bound", "parametric_bound_polytope"]
+__all__ = [
+    "BoxDisturbance",
+    "MembershipTest",
+    "box_vertices",
+    "parametric_bound",
+    "parametric_bound_polytope",
+]
 
 
 @dataclass(frozen=True)
@@ -78,6 +86,11 @@ class BoxDisturbance:
         hw = np.concatenate([self.w1_halfwidths, self.L2_vector(n)])
         return G0, hw, E @ self.w1_centre
 
+    def membership(self, E, tol: float = 1e-9) -> MembershipTest:
+        """The test w in W(hw) for this W with disturbance matrix E (:class:`MembershipTest`)."""
+        G0, hw, c = self.directions(E)
+        return MembershipTest(G0, c, hw, self.q, tol)
+
     def zonotope(self, E, w1_halfwidths=None) -> Zonotope:
         """W as a zonotope (for checks and plots)."""
         G0, hw, c = self.directions(E)
@@ -85,6 +98,67 @@ class BoxDisturbance:
             hw = hw.copy()
             hw[: self.q] = as_array(w1_halfwidths, "w1_halfwidths", (self.q,))
         return Zonotope(c, G0 * hw[None, :]).drop_zero_generators()
+
+
+class MembershipTest:
+    """w in W(hw) = c (+) G0 diag(hw) [-1, 1]^p, exactly, for every hw >= 0 in one mat-vec.
+
+    Generators with a fixed half-width of 0 are left out. The rows of R^n that no other
+    generator reaches must hold w_i = c_i (up to ``tol``); on the
+    others (dimension d) W is a zonotope whose facet normals are among the normals of
+    the (d-1)-subsets of its generator directions (they depend on the directions only,
+    not on hw). With N those normals (both signs), w is in W iff
+    ``N (w - c) <= |N G0| hw``: exact whenever the generators with hw_j > 0 span the d
+    reached rows (else the test is only necessary). ``tol`` is relative to the scale of
+    the set. hw_ref: the design half-widths; the first q entries (W_1) can be replaced
+    per call.
+    """
+
+    def __init__(self, G0, centre, hw_ref, q: int, tol: float = 1e-9):
+        G0 = as_array(G0, "G0", (None, None))
+        n, p = G0.shape
+        self.centre = as_array(centre, "centre", (n,))
+        self.hw_ref = as_array(hw_ref, "hw_ref", (p,))
+        self.q = int(q)
+        self.tol = float(tol)
+        # fixed half-widths that are 0 (e.g. L2 on the stored input) drop their generator
+        self._cols = (np.arange(p) < self.q) | (self.hw_ref > 0)
+        G = G0[:, self._cols]
+        self._reached = np.abs(G).max(axis=1) > 0
+        G = G[self._reached]
+        normals = _facet_normals(G)
+        self._N = np.vstack([normals, -normals])
+        self._NG = np.abs(self._N @ G)
+
+    def contains(self, w, w1_halfwidths=None) -> bool:
+        """Whether w is in W(hw), hw = [w1_halfwidths; L2] (the design W_1 if None)."""
+        hw = self.hw_ref
+        if w1_halfwidths is not None:
+            hw = hw.copy()
+            hw[: self.q] = w1_halfwidths
+        r = np.asarray(w, dtype=float) - self.centre
+        h = self._NG @ hw[self._cols]
+        scale = max(float(np.max(h)) if h.size else 0.0, 1.0)
+        if (np.abs(r[~self._reached]) > self.tol * scale).any():
+            return False
+        return bool((self._N @ r[self._reached] <= h + self.tol * scale).all())
+
+
+def _facet_normals(G) -> np.ndarray:
+    """Unit normals of the hyperplanes spanned by (d-1)-subsets of the columns of G (d, p)
+    that have rank d - 1 (duplicates left in: harmless)."""
+    d, p = G.shape
+    if d == 1:
+        return np.ones((1, 1))
+    out = []
+    for cols in itertools.combinations(range(p), d - 1):
+        sub = G[:, cols]
+        u, sv, _ = np.linalg.svd(sub, full_matrices=True)
+        if sv.size == d - 1 and sv[-1] > 1e-12 * max(sv[0], 1e-300):
+            out.append(u[:, -1])
+    if not out:
+        raise ValueError("G0 must span the rows it reaches (no facet normal found)")
+    return np.array(out)
 
 
 def box_vertices(lo, hi) -> np.ndarray:

@@ -17,7 +17,7 @@ from lrmpc_ros.apps.orchestrator.inprocess import run_inprocess
 from lrmpc_ros.apps.orchestrator.ros_cli import add_ros_arguments, main_ros
 from lrmpc_ros.apps.orchestrator.settings import dg_settings, droop_configs
 from lrmpc_ros.apps.results.outputs import print_summary, write_outputs
-from lrmpc_ros.apps.results.summary import summarize
+from lrmpc_ros.apps.results.summary import exit_code, summarize
 from lrmpc_ros.common.config_paths import config_dir
 from lrmpc_ros.control.factory import CONTROLLERS
 from plant_sim_node.scenario import load_scenario
@@ -95,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
         f"  results in {out}/ (summary.json, report.md, figures); "
         f"total {time.perf_counter() - t0:.1f} s"
     )
-    return 0
+    return exit_code(summary["status"])
 
 
 if __name__ == "__main__":

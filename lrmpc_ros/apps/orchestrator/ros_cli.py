@@ -17,7 +17,7 @@ from lrmpc_ros.apps.monitor.record import BagTap
 from lrmpc_ros.apps.orchestrator.planning import DEFAULT_DOMAIN_ID, RosOptions, default_domain_id
 from lrmpc_ros.apps.results.outputs import print_summary, write_outputs
 from lrmpc_ros.apps.results.record import run_meta
-from lrmpc_ros.apps.results.summary import summarize
+from lrmpc_ros.apps.results.summary import exit_code, summarize
 
 
 def add_ros_arguments(p) -> None:
@@ -180,9 +180,9 @@ def main_ros(args, scenario, settings, out: Path) -> int:
             f"  results in {out}/ (summary.json, report.md, figures); "
             f"total {time.perf_counter() - t0:.1f} s"
         )
-        return 0
+        return exit_code(summary["status"])
     _write_failure(res, scenario, args, out)
-    return 130 if res.status == "interrupted" else 1
+    return exit_code(res.status)
 
 
 def _bag_tap(bag: Path, scenario, args):

@@ -11,7 +11,8 @@ from lrmpc_ros.apps.results.writer import figures, write_report
 
 
 def print_summary(s: dict[str, Any]) -> None:
-    """The summary in a few lines: per DG THD, tracking errors, fallbacks, step time."""
+    """The summary in a few lines: per DG THD, tracking errors, fallbacks, disturbance
+    coverage, step time, and why a run is not "ok"."""
     print(
         f"{s['scenario']} / {s['controller']} / {s['mode']}: status {s['status']}, "
         f"{s['steps']} steps, {s['sim_time_s']:.3f} s simulated"
@@ -23,9 +24,17 @@ def print_summary(s: dict[str, Any]) -> None:
         print(
             f" over {d['thd_window_s']} s, v_d rms err {d['v_d_rms_error']:.3f} V, "
             f"v_q rms err {d['v_q_rms_error']:.3f} V, fallbacks {d['fallbacks']}, "
-            f"violations {d['constraint_violations']}"
+            f"violations {d['constraint_violations']}{_coverage_text(d)}"
         )
         print(f"       {_timing_line(d)}")
+    for dg, reasons in s.get("status_reasons", {}).items():
+        for reason in reasons:
+            print(f"  {s['status']}: {dg}: {reason}")
+
+
+def _coverage_text(d: dict[str, Any]) -> str:
+    cov = d.get("w_coverage")
+    return f", w inside W on {100 * cov:.1f} % of steps" if cov is not None else ""
 
 
 def _us(stats: dict[str, Any] | None) -> str:

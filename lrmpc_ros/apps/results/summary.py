@@ -1,7 +1,24 @@
-"""summary.json from a RunRecord: THD, tracking errors, fallbacks, timing, tube margins.
+"""summary.json from a RunRecord: THD, tracking errors, fallbacks, timing, tube margins,
+the disturbance coverage and the run's health status.
 
 One function for every mode (in-process, ROS, from a rosbag2), so their summaries are
 comparable field by field.
+
+Run status. A run that completed is classified from its record (never from wall-clock
+fields, so ROS and in-process agree):
+
+* ``"unstable"``: a DG's true state is non-finite, or outside its constraint set X for
+  ``UNSTABLE_VIOLATION_RUN`` consecutive steps or more than ``UNSTABLE_VIOLATION_FRACTION``
+  of the steps (persistently), or its voltage error grows over the THD window (the peak
+  of |v - r| in the second half more than ``GROWTH_RATIO`` times the first half's and
+  above ``GROWTH_FLOOR_PU`` of |r|);
+* ``"degraded"``: otherwise, any step outside X, or fallbacks on more than
+  ``DEGRADED_FALLBACK_FRACTION`` of the steps;
+* ``"ok"``: none of these.
+
+``status_reasons`` says which rule fired, per DG. A run that did not complete keeps the
+status its runner gives it (``"interrupted"``, ``"failed"``, ...). :data:`EXIT_CODES` is
+the one table lrmpc-launch turns a status into its exit code with.
 """
 
 from __future__ import annotations
@@ -15,6 +32,24 @@ from lrmpc_ros.apps.analysis.sharing import network_summary
 from lrmpc_ros.apps.results.record import RunRecord
 from lrmpc_ros.common import metrics
 from lrmpc_ros.common.status import STATUS_CODES, is_fallback_code
+
+#: health thresholds of a completed run (module docstring)
+UNSTABLE_VIOLATION_RUN = 20  # consecutive steps outside X (5 ms at 4 kHz)
+UNSTABLE_VIOLATION_FRACTION = 0.05
+GROWTH_RATIO = 2.0
+GROWTH_FLOOR_PU = 0.05
+DEGRADED_FALLBACK_FRACTION = 0.02
+
+#: exit code of lrmpc-launch per run status; a status not listed (a run that failed) exits 1
+EXIT_CODES = {"ok": 0, "degraded": 3, "unstable": 4, "interrupted": 130}
+
+
+_SEVERITY = {"ok": 0, "degraded": 1, "unstable": 2}
+
+
+def exit_code(status: str) -> int:
+    """lrmpc-launch's exit code for a run of ``status`` (:data:`EXIT_CODES`)."""
+    return EXIT_CODES.get(status, 1)
 
 
 def _stats_us(a: np.ndarray) -> dict[str, float]:
@@ -97,10 +132,82 @@ def summarize_dg(rec: RunRecord, dg: str) -> dict[str, Any]:
                     "max": float(np.max(a)),
                 }
     out["tube"] = tube
+    out["w_coverage"] = _coverage(d.get("w_inside"))
     return out
 
 
+def _coverage(w_inside: np.ndarray | None) -> float | None:
+    """Fraction of the steps whose realised disturbance was inside the tube's set W
+    (steps where it is not defined, NaN, left out); None without any such step."""
+    if w_inside is None:
+        return None
+    a = np.asarray(w_inside, dtype=float)
+    a = a[np.isfinite(a)]
+    return float(np.mean(a)) if a.size else None
+
+
+def _longest_run(flags: np.ndarray) -> int:
+    """Length of the longest run of consecutive True entries."""
+    best = run = 0
+    for f in np.asarray(flags, dtype=bool):
+        run = run + 1 if f else 0
+        best = max(best, run)
+    return best
+
+
+def dg_health(rec: RunRecord, dg: str, summary_dg: dict[str, Any]) -> tuple[str, list[str]]:
+    """("ok" | "degraded" | "unstable", reasons) of one DG (module docstring)."""
+    d = rec.dgs[dg]
+    n = len(d["t"])
+    x = np.asarray(d.get("x_true", d["x_meas"]), dtype=float)
+    unstable, degraded = [], []
+    if not np.isfinite(x).all():
+        unstable.append("non-finite state")
+    viol = np.asarray(d.get("violation", np.zeros(n)), dtype=bool)
+    n_viol, longest = int(viol.sum()), _longest_run(viol)
+    if longest >= UNSTABLE_VIOLATION_RUN or n_viol > UNSTABLE_VIOLATION_FRACTION * n:
+        unstable.append(
+            f"state outside X on {n_viol} of {n} steps (longest run {longest} steps; "
+            f"unstable from {UNSTABLE_VIOLATION_RUN} in a row or "
+            f"{100 * UNSTABLE_VIOLATION_FRACTION:g} %)"
+        )
+    elif n_viol:
+        degraded.append(f"state outside X on {n_viol} of {n} steps")
+    growth = _voltage_growth(rec, d)
+    if growth is not None:
+        unstable.append(growth)
+    fb = summary_dg["fallbacks"]
+    if fb > DEGRADED_FALLBACK_FRACTION * n:
+        degraded.append(
+            f"fallbacks on {fb} of {n} steps (more than {100 * DEGRADED_FALLBACK_FRACTION:g} %)"
+        )
+    if unstable:
+        return "unstable", unstable + degraded
+    return ("degraded", degraded) if degraded else ("ok", [])
+
+
+def _voltage_growth(rec: RunRecord, d: dict[str, np.ndarray]) -> str | None:
+    """The reason text if the peak voltage error grows over the THD window, else None."""
+    m = _window_mask(d["t"], tuple(rec.meta["thd_window_s"]))
+    x = np.asarray(d.get("x_true", d["x_meas"]), dtype=float)[m]
+    r = np.asarray(d["r"], dtype=float)[m]
+    if len(x) < 4:
+        return None
+    e = np.hypot(x[:, 0] - r[:, 0], x[:, 1] - r[:, 1])
+    half = len(e) // 2
+    first, second = float(np.max(e[:half])), float(np.max(e[half:]))
+    floor = GROWTH_FLOOR_PU * float(np.mean(np.hypot(r[:, 0], r[:, 1])))
+    if second > GROWTH_RATIO * first and second > floor:
+        return (
+            f"voltage error grows over the THD window: peak |v - r| {first:.1f} V, then "
+            f"{second:.1f} V"
+        )
+    return None
+
+
 def summarize(rec: RunRecord, status: str = "ok", **timing: float) -> dict[str, Any]:
+    """summary.json of ``rec``; ``status`` is the runner's: "ok" (the run completed) is
+    replaced by the health classification (module docstring), any other is kept."""
     meta = rec.meta
     n_steps = int(max(len(d["t"]) for d in rec.dgs.values())) if rec.dgs else 0
     s: dict[str, Any] = {
@@ -117,6 +224,16 @@ def summarize(rec: RunRecord, status: str = "ok", **timing: float) -> dict[str, 
         s["wall_per_step_ms"] = 1e3 * s["wall_time_s"] / n_steps
         s["real_time_factor"] = s["sim_time_s"] / s["wall_time_s"] if s["wall_time_s"] > 0 else None
     s["dgs"] = {dg: summarize_dg(rec, dg) for dg in sorted(rec.dgs)}
+    s["status_reasons"] = {}
+    if status == "ok":
+        worst = "ok"
+        for dg, sd in s["dgs"].items():
+            health, reasons = dg_health(rec, dg, sd)
+            if reasons:
+                s["status_reasons"][dg] = reasons
+            if _SEVERITY[health] > _SEVERITY[worst]:
+                worst = health
+        s["status"] = worst
     if "droop" in meta:  # multi-DG network run: power sharing, per-event powers, load bus
         net = network_summary(rec)
         for dg, extra in net.pop("dg_updates").items():  # THD at the droop frequency
