@@ -1,0 +1,111 @@
+"""Robustness of the controllers' linear laws over the parametric uncertainty box.
+
+The true filter has R_f (1 + dR), L_f (1 + dL), C_f (1 + dC) (paper section V, "the upper
+bound of parametric uncertainties" |dR| <= 0.1, |dL| <= 0.2, |dC| <= 0.1, either sign);
+the controllers use the nominal delay-augmented model z = [v, i_f, u(k-1)]. Away from
+the constraints each controller is a linear law, and its closed loop with a true plant
+(A_t, B_t) is linear:
+
+* rmpc / lrmpc: the ancillary gain K (with x~_0 free the tube MPC applies
+  u ~ u_r + K (x - x_r), docs/robustness.md), closed loop A_t + B_t K;
+* mpc: its implicit gain, the first-stage gain of the unconstrained horizon-N problem
+  from the terminal weight P (Riccati recursion), closed loop A_t + B_t K_N;
+* pi: the cascaded PI with its one-step predictor and four integrators, a linear map
+  of (z, integrators), probed from the controller itself (:func:`pi_closed_loop`).
+
+:func:`closed_loop_matrix` gives that matrix, :func:`spectral_radius_at` its spectral
+radius for a true plant; a radius >= 1 means the loop diverges on that plant (the
+reference integrator of the tube controllers is left out: its gain is small).
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from lrmpc_ros.common.dg import DGParameters, Uncertainty
+from lrmpc_ros.control.base import ControllerInput
+from lrmpc_ros.control.pi import PIController
+from lrmpc_ros.control.tube_controller import MicrogridTubeController
+from lrmpc_ros.model.lc_filter import delay_augmented_model
+
+__all__ = [
+    "box_vertices_rel",
+    "closed_loop_matrix",
+    "implicit_gain",
+    "pi_closed_loop",
+    "spectral_radius_at",
+    "true_model",
+]
+
+
+def true_model(nominal: DGParameters, unc: Uncertainty):
+    """The delay-augmented model of the true filter (nominal scaled by 1 + d*)."""
+    t = unc.apply(nominal)
+    return delay_augmented_model(t.R_f, t.L_f, t.C_f, t.omega_0, t.T_s, t.delay)
+
+
+def box_vertices_rel(box=(0.1, 0.2, 0.1)) -> list[Uncertainty]:
+    """The 8 vertices (dR, dL, dC) of the box |dR| <= box[0], |dL| <= box[1], |dC| <= box[2]."""
+    return [
+        Uncertainty(sR * box[0], sL * box[1], sC * box[2])
+        for sR, sL, sC in itertools.product((-1.0, 1.0), repeat=3)
+    ]
+
+
+def implicit_gain(A, B, Q, R, P, N: int) -> np.ndarray:
+    """First-stage gain of the unconstrained horizon-N LQ problem with terminal weight P
+    (u = K x, Riccati recursion from P): the nominal MPC's law away from constraints."""
+    P = np.asarray(P, dtype=float)
+    K = np.zeros((B.shape[1], A.shape[0]))
+    for _ in range(int(N)):
+        K = -np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+        P = Q + A.T @ P @ A + A.T @ P @ B @ K
+        P = 0.5 * (P + P.T)
+    return K
+
+
+def pi_closed_loop(ctrl: PIController, A_t, B_t) -> np.ndarray:
+    """Closed loop of the PI controller with the true plant (A_t, B_t), zero load and
+    reference (a linear map of s = [z; int_v; int_i], 10 states), without saturation.
+
+    Probed column by column: the controller's state is set to s, one make_step is taken
+    and the plant advanced by one period; PI without saturation is linear in s.
+    """
+    n = A_t.shape[0] + 4
+    M = np.zeros((n, n))
+    for j in range(n):
+        s = np.zeros(n)
+        s[j] = 1.0
+        ctrl.reset()
+        z = s[:6]
+        ctrl._u_prev = z[4:].copy()
+        ctrl._int_v = s[6:8].copy()
+        ctrl._int_i = s[8:10].copy()
+        out = ctrl.make_step(ControllerInput(0, 0.0, z[:4], np.zeros(2), np.zeros(2)))
+        z1 = A_t @ z + B_t @ out.u
+        M[:, j] = np.concatenate([z1, ctrl._int_v, ctrl._int_i])
+    ctrl.reset()
+    return M
+
+
+def closed_loop_matrix(ctrl, A_t, B_t) -> np.ndarray:
+    """The linear closed loop of ``ctrl`` (pi, mpc, rmpc, lrmpc) with the true (A_t, B_t)."""
+    if isinstance(ctrl, PIController):
+        return pi_closed_loop(ctrl, A_t, B_t)
+    if not isinstance(ctrl, MicrogridTubeController):
+        raise ValueError(f"no linear law known for {type(ctrl).__name__}")
+    ds = ctrl.mpc.design
+    if ctrl.name == "mpc":
+        K = implicit_gain(ds.A, ds.B, ds.Q, ds.R, ds.P, ds.N)
+    else:
+        K = ds.K
+    return A_t + B_t @ K
+
+
+def spectral_radius_at(ctrl, nominal: DGParameters, unc: Uncertainty) -> float:
+    """rho of the closed loop of ``ctrl`` with the true plant ``unc`` (>= 1: divergent)."""
+    m = true_model(nominal, unc)
+    M = closed_loop_matrix(ctrl, m.A, m.B)
+    return float(np.max(np.abs(np.linalg.eigvals(M))))
