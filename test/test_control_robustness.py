@@ -13,10 +13,12 @@ from lrmpc_ros.control.factory import make_controller
 from lrmpc_ros.control.robustness import (
     box_vertices_rel,
     closed_loop_matrix,
+    design_box_warning,
     implicit_gain,
     spectral_radius_at,
     true_model,
 )
+from lrmpc_ros.control.tube_controller import TubeControllerConfig
 
 P = DGParameters()
 
@@ -63,3 +65,11 @@ def test_pi_closed_loop_predicts_a_simulated_step():
     z1 = m.A @ s[:6] + m.B @ out.u
     expect = np.concatenate([z1, ctrl._int_v, ctrl._int_i])
     assert np.allclose(M @ s, expect, rtol=1e-9, atol=1e-9)
+
+
+def test_design_box_warning_names_the_box():
+    cfg = TubeControllerConfig()
+    for u in box_vertices_rel((0.1, 0.2, 0.1)) + [Uncertainty(0, 0, 0)]:
+        assert design_box_warning(u, cfg) is None
+    msg = design_box_warning(Uncertainty(0.0, -0.3, 0.0), cfg)
+    assert msg is not None and "|dL| <= 0.2" in msg and "-0.3" in msg

@@ -27,12 +27,13 @@ import numpy as np
 from lrmpc_ros.common.dg import DGParameters, Uncertainty
 from lrmpc_ros.control.base import ControllerInput
 from lrmpc_ros.control.pi import PIController
-from lrmpc_ros.control.tube_controller import MicrogridTubeController
+from lrmpc_ros.control.tube_controller import MicrogridTubeController, TubeControllerConfig
 from lrmpc_ros.model.lc_filter import delay_augmented_model
 
 __all__ = [
     "box_vertices_rel",
     "closed_loop_matrix",
+    "design_box_warning",
     "implicit_gain",
     "pi_closed_loop",
     "spectral_radius_at",
@@ -52,6 +53,24 @@ def box_vertices_rel(box=(0.1, 0.2, 0.1)) -> list[Uncertainty]:
         Uncertainty(sR * box[0], sL * box[1], sC * box[2])
         for sR, sL, sC in itertools.product((-1.0, 1.0), repeat=3)
     ]
+
+
+def design_box_warning(unc: Uncertainty, cfg: TubeControllerConfig) -> str | None:
+    """A warning naming the design box if the true plant ``unc`` lies outside it, else None.
+
+    The box is the controllers' |dR| <= mpc.dR_rel, |dL| <= mpc.dL_rel, |dC| <= mpc.dC_rel
+    (the one W_2 is computed for, docs/robustness.md); a plant outside it is run all the
+    same, without the guarantees the design claims.
+    """
+    box = (cfg.dR_rel, cfg.dL_rel, cfg.dC_rel)
+    got = (unc.dR_rel, unc.dL_rel, unc.dC_rel)
+    if all(abs(g) <= b + 1e-12 for g, b in zip(got, box, strict=True)):
+        return None
+    return (
+        f"plant dR/dL/dC = {got[0]:+.3g}/{got[1]:+.3g}/{got[2]:+.3g} lies outside the design "
+        f"box |dR| <= {box[0]:g}, |dL| <= {box[1]:g}, |dC| <= {box[2]:g} (mpc.dR_rel, "
+        "mpc.dL_rel, mpc.dC_rel): no robustness guarantee"
+    )
 
 
 def implicit_gain(A, B, Q, R, P, N: int) -> np.ndarray:
