@@ -1,0 +1,74 @@
+"""Every controller at the nominal plant and at the 8 vertices of the uncertainty box
+(|dR| <= 10 %, |dL| <= 20 %, |dC| <= 10 %), in-process, on single-dg-harmonic and
+single-dg-cpl: stable, THD < 5 %, no step outside X, status ok, w_coverage reported
+(issue 14, "Done when"). And the two-DG droop scenario with the box applied per DG.
+
+The shipped designs do not meet this yet (docs/robustness.md): the dL = -20 % vertices
+diverge for mpc / rmpc / lrmpc (their common K: rho 0.996 to 1.081) and the PI diverges
+at the nominal plant and most vertices. Those cases are marked expected failures and
+not run (to be removed from the list as the designs get robust); every other case must
+pass. Up to 72 + 2 runs: slow.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import pytest
+import yaml
+
+from lrmpc_ros.apps.orchestrator.inprocess import run_inprocess
+from lrmpc_ros.apps.results.summary import summarize
+from lrmpc_ros.common.config_paths import config_dir
+from plant_sim_node.scenario import parse_scenario
+
+pytestmark = pytest.mark.slow
+
+PLANTS = [(0.0, 0.0, 0.0)] + [
+    (sR * 0.1, sL * 0.2, sC * 0.1) for sR in (-1, 1) for sL in (-1, 1) for sC in (-1, 1)
+]
+CONTROLLERS = ("pi", "mpc", "rmpc", "lrmpc")
+#: the PI holds only near the +20 % L_f corner it was tuned on (docs/robustness.md)
+PI_HOLDS = {(-0.1, 0.2, 0.1), (0.1, 0.2, 0.1)}
+
+
+def _known_to_fail(controller: str, unc) -> bool:
+    if controller == "pi":
+        return tuple(unc) not in PI_HOLDS
+    return unc[1] < 0  # dL = -20 %: the shipped K is not robust there
+
+
+def _scenario(name: str, unc):
+    d = copy.deepcopy(yaml.safe_load((config_dir() / "scenarios" / f"{name}.yaml").read_text()))
+    for dg in d["dgs"].values():
+        dg["uncertainty"] = dict(zip(("dR_rel", "dL_rel", "dC_rel"), unc, strict=True))
+    return parse_scenario(d, source=f"{name} at {unc}")
+
+
+@pytest.mark.parametrize("unc", PLANTS, ids=lambda u: "/".join(f"{v:+.1f}" for v in u))
+@pytest.mark.parametrize("controller", CONTROLLERS)
+@pytest.mark.parametrize("scenario", ["single-dg-harmonic", "single-dg-cpl"])
+def test_controller_holds_on_the_box(scenario, controller, unc):
+    if _known_to_fail(controller, unc):
+        pytest.xfail("not robust over the box yet (docs/robustness.md)")
+    rec, timing = run_inprocess(_scenario(scenario, unc), controller, 0, progress=False)
+    s = summarize(rec, **timing)
+    d = s["dgs"]["dg1"]
+    assert s["status"] == "ok", s["status_reasons"]
+    assert d["constraint_violations"] == 0
+    assert d["thd_percent"] < 5.0
+    if controller != "pi":
+        assert d["w_coverage"] is not None and d["w_coverage"] > 0.95
+
+
+@pytest.mark.parametrize("unc", [(0.1, 0.2, 0.1), (0.1, -0.2, 0.1)], ids=["+20%L", "-20%L"])
+def test_two_dg_droop_with_the_box_applied_per_dg(unc):
+    """Both DGs at the same vertex, lrmpc: ok at +20 % L_f; -20 % L_f is outside what the
+    shipped K stabilises."""
+    if unc[1] < 0:
+        pytest.xfail("not robust over the box yet (docs/robustness.md)")
+    rec, timing = run_inprocess(_scenario("two-dg-droop", unc), "lrmpc", 0, progress=False)
+    s = summarize(rec, **timing)
+    assert s["status"] == "ok", s["status_reasons"]
+    for d in s["dgs"].values():
+        assert d["constraint_violations"] == 0 and d["thd_percent"] < 5.0
