@@ -110,8 +110,8 @@ class MembershipTest:
     not on hw). With N those normals (both signs), w is in W iff
     ``N (w - c) <= |N G0| hw``: exact whenever the generators with hw_j > 0 span the d
     reached rows (else the test is only necessary). ``tol`` is relative to the scale of
-    the set. hw_ref: the design half-widths; the first q entries (W_1) can be replaced
-    per call.
+    the design set. hw_ref: the design half-widths; the first q entries (W_1) can be
+    replaced per call (the others are fixed).
     """
 
     def __init__(self, G0, centre, hw_ref, q: int, tol: float = 1e-9):
@@ -128,20 +128,21 @@ class MembershipTest:
         G = G[self._reached]
         normals = _facet_normals(G)
         self._N = np.vstack([normals, -normals])
-        self._NG = np.abs(self._N @ G)
+        NG = np.abs(self._N @ G)
+        # h_W(N) = |N G_1| h_1 + |N G_2| L2: the fixed part once, the W_1 part per call
+        self._NG1 = NG[:, : self.q]
+        self._h_fixed = NG[:, self.q :] @ self.hw_ref[self._cols][self.q :]
+        self._h1_ref = self._NG1 @ self.hw_ref[: self.q]
+        self._unreached = np.flatnonzero(~self._reached)
+        self._atol = self.tol * max(float(np.max(self._h_fixed + self._h1_ref)), 1.0)
 
     def contains(self, w, w1_halfwidths=None) -> bool:
         """Whether w is in W(hw), hw = [w1_halfwidths; L2] (the design W_1 if None)."""
-        hw = self.hw_ref
-        if w1_halfwidths is not None:
-            hw = hw.copy()
-            hw[: self.q] = w1_halfwidths
         r = np.asarray(w, dtype=float) - self.centre
-        h = self._NG @ hw[self._cols]
-        scale = max(float(np.max(h)) if h.size else 0.0, 1.0)
-        if (np.abs(r[~self._reached]) > self.tol * scale).any():
+        if self._unreached.size and np.abs(r[self._unreached]).max() > self._atol:
             return False
-        return bool((self._N @ r[self._reached] <= h + self.tol * scale).all())
+        h1 = self._h1_ref if w1_halfwidths is None else self._NG1 @ w1_halfwidths
+        return bool((self._N @ r[self._reached] <= self._h_fixed + h1 + self._atol).all())
 
 
 def _facet_normals(G) -> np.ndarray:
