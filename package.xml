@@ -20,9 +20,11 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- pip keys: rosbags (bag writing and reading) and osqp (the QP solver); osqp has no
-       rosdep key of its own, so on a system ROS 2 install `pip install osqp` (README) -->
+  <!-- pip keys: rosbags (bag writing and reading), daqp (the default QP solver) and osqp
+       (the optional one); daqp and osqp have no rosdep key of their own, so on a system
+       ROS 2 install `pip install daqp osqp` (README) -->
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <exec_depend>python3-daqp-pip</exec_depend>
   <exec_depend>python3-osqp-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

@@ -138,9 +138,13 @@ def test_qp_solution_equals_independent_solve(x):
     assert abs(res_d.u_nom_0[0] - u0[0]) < 1e-3
 
 
-def test_fast_path_equals_reference_vectors():
-    """The tabulated y = y0 + M_y d (and theta) equals the readable definition."""
-    ctrl = _ctrl()
+@pytest.mark.parametrize(
+    "solver, formulation", [("daqp", "condensed"), ("osqp", "condensed"), ("osqp", "sparse")]
+)
+def test_fast_path_equals_reference_vectors(solver, formulation):
+    """The tabulated y = y0 + M_y d (and theta) equals the readable definition, with the
+    condensing folded into the map as much as without."""
+    ctrl = _ctrl(solver=solver, formulation=formulation)
     data = StepData(2, 1, 2, 9, ctrl.design.hw_ref[:2])
     rng = np.random.default_rng(0)
     for _ in range(5):
@@ -418,8 +422,10 @@ def test_validation_errors_name_the_argument():
     assert sum(ctrl.status_counts.values()) == 0
 
 
-def test_public_osqp_api_path_gives_the_same_result():
-    fast, slow = _ctrl(), _ctrl(fast_api=False)
+@pytest.mark.parametrize("formulation", ["condensed", "sparse"])
+def test_public_osqp_api_path_gives_the_same_result(formulation):
+    fast = _ctrl(solver="osqp", formulation=formulation)
+    slow = _ctrl(solver="osqp", formulation=formulation, fast_api=False)
     assert fast.qp.solver.uses_fast_api and not slow.qp.solver.uses_fast_api
     rng = np.random.default_rng(7)
     x = X0.copy()

@@ -1,4 +1,4 @@
-"""Options of the tube MPC: design choices, OSQP settings and fallback tolerances."""
+"""Options of the tube MPC: design choices, the QP's solver and its settings, fallbacks."""
 
 from __future__ import annotations
 
@@ -12,6 +12,8 @@ _CHOICES = {
     "initial_constraint": ("inner", "rpi", "measured"),
     "terminal": ("polytope", "equality", "none"),
     "cost": ("offset_free", "paper"),
+    "solver": ("daqp", "osqp"),
+    "formulation": ("condensed", "sparse"),
 }
 _NON_NEGATIVE = ("backoff", "eps_abs", "eps_rel", "candidate_tol", "aux_regularisation")
 
@@ -41,8 +43,13 @@ class TubeMPCOptions:
         (so the true constraints hold without tolerance) and, in 'rpi' mode, the slack
         gamma of the initial set.
 
-    QP (:mod:`~lrmpc_ros.tube.qp`, :mod:`~lrmpc_ros.tube.osqp_solver`):
+    QP (:mod:`~lrmpc_ros.tube.qp`, :mod:`~lrmpc_ros.tube.condensing`, the solvers):
 
+    solver: 'daqp' (default; dual active set, exact, :mod:`~lrmpc_ros.tube.daqp_solver`)
+        | 'osqp' (ADMM, :mod:`~lrmpc_ros.tube.osqp_solver`).
+    formulation: 'condensed' (default; the nominal states eliminated) | 'sparse' (all
+        of x~_0..x~_N as variables; OSQP only: the sparse Hessian is singular wherever
+        a state has no weight, which DAQP's dense factorisation cannot take).
     cost: 'offset_free' (u~ - u_r) | 'paper' (literal ||u~||_R).
     aux_regularisation: weight of ||mu^||^2 on the (scaled) auxiliary variables of the
         initial constraint (tie-breaker: makes the QP strictly convex in them; ADMM
@@ -50,7 +57,9 @@ class TubeMPCOptions:
     eps_abs, eps_rel, max_iter, check_termination, adaptive_rho_interval, rho: OSQP
         settings; max_iter_cold applies to the first solve and the first one after an
         ancillary fallback (no usable warm start); time_limit [s] > 0 caps the solve time
-        (0: no cap). A solve that stops on either limit triggers the fallback unless its
+        (0: no cap). DAQP takes max(max_iter, max_iter_cold) as its iteration limit and
+        the time limit; its tolerances are its own (an active-set solution is exact).
+        An OSQP solve that stops on either limit triggers the fallback unless its
         primal residual is small (accept_inaccurate).
     eps_infeasible: OSQP's eps_prim_inf / eps_dual_inf. Smaller than OSQP's 1e-4 default:
         with 1e-4, nearly active QPs at a constraint boundary were declared infeasible;
@@ -78,6 +87,8 @@ class TubeMPCOptions:
     terminal: str = "polytope"
     terminal_design_point: tuple | None = None
     cost: str = "offset_free"
+    solver: str = "daqp"
+    formulation: str = "condensed"
     state_scale: np.ndarray | None = None
     input_scale: np.ndarray | None = None
     mrpi_eps_rel: float = 1e-3
@@ -110,6 +121,8 @@ class TubeMPCOptions:
                 continue
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"options.{name} must be finite and >= 0")
+        if self.solver == "daqp" and self.formulation != "condensed":
+            raise ValueError("options.solver 'daqp' needs options.formulation 'condensed'")
 
     @property
     def backoff_value(self) -> float:

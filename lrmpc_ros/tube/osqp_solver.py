@@ -13,14 +13,13 @@ whose primal residual is at most ``prim_res_ok`` (or any 'solved inaccurate' wit
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import osqp
 
 from lrmpc_ros.tube.options import TubeMPCOptions
+from lrmpc_ros.tube.solver_result import SolverResult
 
-__all__ = ["INFINITY", "OSQPResult", "OSQPSolver"]
+__all__ = ["INFINITY", "OSQPSolver"]
 
 #: OSQP's infinity: a bound at or beyond it is no bound
 INFINITY = float(osqp.constant("OSQP_INFTY"))
@@ -32,19 +31,6 @@ _NEAR_SOLVED = (
     int(osqp.SolverStatus.OSQP_TIME_LIMIT_REACHED),
 )
 _STATUS_NAMES = {int(v): k for k, v in osqp.SolverStatus.__members__.items()}
-
-
-@dataclass(slots=True)
-class OSQPResult:
-    """One solve: accepted (see module docstring), OSQP's status name, the primal
-    solution z, ADMM iterations, OSQP's solve time [us] and objective value."""
-
-    accepted: bool
-    status: str
-    z: np.ndarray
-    iterations: int
-    solve_time_us: float
-    objective: float
 
 
 class OSQPSolver:
@@ -96,7 +82,7 @@ class OSQPSolver:
     def warm_start(self, z: np.ndarray) -> None:
         self._solver.warm_start(x=z)
 
-    def solve(self, q, lower, upper) -> OSQPResult:
+    def solve(self, q, lower, upper) -> SolverResult:
         """Update the vectors, solve from the warm start."""
         cold = self._cold
         if cold:
@@ -123,7 +109,7 @@ class OSQPSolver:
                 or (self._accept_inaccurate and status == _SOLVED_INACCURATE)
             )
         )
-        return OSQPResult(
+        return SolverResult(
             accepted=accepted,
             status=_STATUS_NAMES.get(int(status), str(status)),
             z=z,

@@ -30,6 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from lrmpc_ros.tube.condensing import Condensing
+from lrmpc_ros.tube.daqp_solver import DAQPSolver
 from lrmpc_ros.tube.design import TubeDesign
 from lrmpc_ros.tube.options import TubeMPCOptions
 from lrmpc_ros.tube.osqp_solver import INFINITY, OSQPSolver
@@ -119,18 +121,12 @@ class TubeQP:
         self._build_cost_matrix(options.aux_regularisation)
         self.layout = PlanLayout(design.N, design.n, design.m, self._nz, design.sx, design.su)
         self._tabulate(data)
-        y0, ys = self._y0, self._ys
-        self.solver = OSQPSolver(
-            self.P,
-            y0[ys["q"]].copy(),
-            self.A,
-            np.minimum(y0[ys["l"]], y0[ys["u"]]),
-            np.maximum(y0[ys["l"]], y0[ys["u"]]),
-            options,
-            prim_res_ok=0.25 * design.tightening.backoff,
-        )
+        self.condensing: Condensing | None = None
+        if options.formulation == "condensed":
+            self._condense()
+        self.solver = self._make_solver(options)
         self._forced: list[str] = []
-        self._y = y0.copy()
+        self._y = self._y0.copy()
         self.theta = math.nan
 
     # ------------------------------------------------------------------ set-up
@@ -283,6 +279,51 @@ class TubeQP:
             ys["term_u"] = slice(ys["u"].start + t.start, ys["u"].start + t.stop)
         self._ys = ys
 
+    def _condense(self) -> None:
+        """Replace the sparse layout of y by the condensed one (condensing.py): the
+        solver's vectors (q, l, u) are f and the condensed bounds; s = z at v = 0 and the
+        sparse q_z are kept for the plan and the objective. Composed with y0 and every
+        column of M_y once, so a step is still one mat-vec."""
+        ys, y0 = self._ys, self._y0
+        Y = np.column_stack([y0, self._My])
+        never = (np.abs(y0[ys["l"]]) >= 0.5 * INFINITY) & (np.abs(y0[ys["u"]]) >= 0.5 * INFINITY)
+        c = Condensing(self.P, self.A, self._rows, self._nX, self.n_aux, never)
+        f, lo, up, s = c.vectors(Y[ys["q"]], Y[ys["l"]], Y[ys["u"]])
+        inf_lo, inf_up = c.infinite_bounds(y0[ys["l"]], y0[ys["u"]], INFINITY)
+        for bounds, infinite, sign in ((lo, inf_lo, -1.0), (up, inf_up, 1.0)):
+            bounds[infinite] = 0.0
+            bounds[infinite, 0] = sign * INFINITY
+        pieces = [("q", f), ("l", lo), ("u", up), ("s", s), ("q_z", Y[ys["q"]])]
+        pieces += [(name, Y[ys[name]]) for name in ("b", "zref", "mx", "mu")]
+        layout, start = {}, 0
+        for name, block in pieces:
+            layout[name] = slice(start, start + block.shape[0])
+            start += block.shape[0]
+        if "term_u" in ys:
+            t = c.row_positions(self._rows["term"])
+            layout["term_u"] = slice(layout["u"].start + t[0], layout["u"].start + t[-1] + 1)
+        Y = np.vstack([block for _, block in pieces])
+        self._y0, self._My, self._ys = Y[:, 0].copy(), np.ascontiguousarray(Y[:, 1:]), layout
+        self.condensing = c
+        self._P_full = c.P_full
+
+    def _make_solver(self, options: TubeMPCOptions):
+        """The solver of the formulation, set up with the vectors of d = 0."""
+        y0, ys = self._y0, self._ys
+        lower = np.minimum(y0[ys["l"]], y0[ys["u"]])
+        upper = np.maximum(y0[ys["l"]], y0[ys["u"]])
+        prim_res_ok = 0.25 * self._design.tightening.backoff
+        c = self.condensing
+        if c is None:
+            return OSQPSolver(
+                self.P, y0[ys["q"]].copy(), self.A, lower, upper, options, prim_res_ok
+            )
+        if options.solver == "daqp":
+            return DAQPSolver(c.H, y0[ys["q"]], c.A, lower, upper, c.n_aux, options, prim_res_ok)
+        A = sp.vstack([sp.eye(c.n_aux, c.n_v), sp.csr_matrix(c.A)], format="csc")
+        P = sp.triu(sp.csc_matrix(c.H), format="csc")
+        return OSQPSolver(P, y0[ys["q"]].copy(), A, lower, upper, options, prim_res_ok)
+
     # ------------------------------------------------------------------ per-step data
     def _vectors(self, x, r, W, h1) -> np.ndarray:
         """y = [l; u; q; b; z_ref; margins_x; margins_u] for the data, without theta.
@@ -349,14 +390,29 @@ class TubeQP:
         margins = (tg.margin_map_x @ hw, tg.margin_map_u @ hw)
         return np.concatenate([lo, up, qv, b, zref, *margins])
 
-    def vectors(self, x, r, W, h1):
-        """(q, l, u, theta) of the QP for validated data, by the readable path."""
-        y, ys = self._vectors(x, r, W, h1), self._ys
+    def sparse_vectors(self, x, r, W, h1):
+        """(q, l, u, theta) of the sparse QP (P, A) for validated data, readable path."""
+        y = self._vectors(x, r, W, h1)
+        rows, n_rows = self._rows, self._n_rows
+        q, lo, up = y[2 * n_rows : 2 * n_rows + self._nz], y[:n_rows], y[n_rows : 2 * n_rows]
         theta = math.nan
         if self._design.terminal is not None:
-            theta = self._design.terminal.theta(y[ys["b"]])
-            y[ys["term_u"]] += theta
-        return y[ys["q"]], y[ys["l"]], y[ys["u"]], theta
+            nb = self._design.terminal.h.shape[0]
+            b = y[2 * n_rows + self._nz : 2 * n_rows + self._nz + nb]
+            theta = self._design.terminal.theta(b)
+            up[rows["term"]] += theta
+        return q, lo, up, theta
+
+    def vectors(self, x, r, W, h1):
+        """(q, l, u, theta) of the solver's QP (sparse or condensed) for validated data,
+        by the readable path: the condensing applied to :meth:`sparse_vectors`."""
+        q, lo, up, theta = self.sparse_vectors(x, r, W, h1)
+        c = self.condensing
+        if c is not None:
+            inf_lo, inf_up = c.infinite_bounds(lo, up, INFINITY)
+            q, lo, up, _ = c.vectors(q, lo, up)
+            lo[inf_lo], up[inf_up] = -INFINITY, INFINITY
+        return q, lo, up, theta
 
     def update(self, d: np.ndarray) -> None:
         """Re-tighten for the step data d: y = y0 + M_y d, then theta (one mat-vec)."""
@@ -390,9 +446,16 @@ class TubeQP:
     def solve(self) -> QPSolution:
         """Solve with the vectors of the last update (and apply a forced failure)."""
         y, ys = self._y, self._ys
-        qv = y[ys["q"]]
-        res = self.solver.solve(qv, y[ys["l"]], y[ys["u"]])
+        res = self.solver.solve(y[ys["q"]], y[ys["l"]], y[ys["u"]])
         accepted, status, z, forced = res.accepted, res.status, res.z, None
+        objective = res.objective
+        c = self.condensing
+        if c is None:
+            q_z = y[ys["q"]]
+        else:  # z = T v + s; the sparse objective is the condensed one plus its constant
+            q_z, s = y[ys["q_z"]], y[ys["s"]]
+            z = c.full(z, s)
+            objective += 0.5 * float(s @ (c.P_full @ s)) + float(q_z @ s)
         if self._forced:
             forced = self._forced.pop(0)
             status = f"forced:{forced}"
@@ -402,12 +465,13 @@ class TubeQP:
                 accepted = False
         zref = y[ys["zref"]]
         x0 = u0 = None
-        objective = math.nan
         if accepted:
             ds = self._design
             x0 = z[: ds.n] * ds.sx
             u0 = z[self._nX : self._nX + ds.m] * ds.su
-            objective = (res.objective - 0.5 * float(qv[: zref.shape[0]] @ zref)) / self._cscale
+            objective = (objective - 0.5 * float(q_z[: zref.shape[0]] @ zref)) / self._cscale
+        else:
+            objective = math.nan
         return QPSolution(
             accepted=accepted,
             status=status,
@@ -424,7 +488,9 @@ class TubeQP:
 
     def warm_start(self, X, U) -> None:
         """Start the next solve from the plan (X, U) (original units)."""
-        self.solver.warm_start(self.layout.scale(X, U))
+        z = self.layout.scale(X, U)
+        c = self.condensing
+        self.solver.warm_start(z if c is None else c.free_variables(z))
 
     def cold_start(self) -> None:
         """The next solve has no usable warm start (more iterations allowed)."""

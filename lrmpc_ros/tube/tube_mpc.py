@@ -229,6 +229,11 @@ class TubeMPC:
         return self.design.steady_state(r, w_bar)
 
     @property
+    def step_data(self) -> StepData:
+        """The data d of the last step (read it, do not write: QP replays, tests)."""
+        return self._data
+
+    @property
     def qp_size(self):
         """(variables, constraint rows, nnz(P), nnz(A)) of the QP."""
         return self.qp.size

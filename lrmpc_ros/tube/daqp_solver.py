@@ -1,0 +1,107 @@
+"""DAQP (a dual active-set solver) for the condensed QP of condensing.py.
+
+One ``daqp.Model`` workspace is set up once with the dense H and A; a step updates only
+f and the bounds and solves. The workspace keeps the active set of the previous solve, so
+each solve starts from it (the warm start of an active-set method; in steady state the
+active set rarely changes and a solve takes one or two iterations). After a failed solve
+or a fallback the active set is cleared (``cold_start`` / ``warm_start``): the next solve
+starts from the unconstrained optimum.
+
+An active-set method ends on an exact solution of the KKT system of its final active
+set, so the result does not depend on iteration tolerances the way ADMM's does.
+Acceptance: DAQP's exit flag is "optimal" and the solution meets every bound to within
+``prim_res_ok`` plus DAQP's primal_tol (checked here: DAQP does not detect crossed bounds,
+l_i > u_i, of an infeasible step).
+"""
+
+from __future__ import annotations
+
+import daqp
+import numpy as np
+
+from lrmpc_ros.tube.options import TubeMPCOptions
+from lrmpc_ros.tube.solver_result import SolverResult
+
+__all__ = ["DAQPSolver"]
+
+#: DAQP's exit flags (its documentation), for the status names
+_EXIT_NAMES = {
+    1: "OPTIMAL",
+    2: "SOFT_OPTIMAL",
+    -1: "INFEASIBLE",
+    -2: "CYCLING",
+    -3: "UNBOUNDED",
+    -4: "ITERATION_LIMIT",
+    -5: "NONCONVEX",
+    -6: "OVERDETERMINED_INITIAL",
+    -7: "TIME_LIMIT",
+}
+_INFEASIBLE_BOUNDS = "INFEASIBLE_BOUNDS"
+
+
+class DAQPSolver:
+    """``min 1/2 v^T H v + f^T v, lower <= [I 0; A] v <= upper``: the first ``n_bounds``
+    entries of the bound vectors are simple bounds on the first variables (DAQP's
+    convention), the rest belong to the rows of A."""
+
+    def __init__(self, H, f, A, lower, upper, n_bounds: int, options: TubeMPCOptions, prim_res_ok):
+        self._model = daqp.Model()
+        self._A = np.ascontiguousarray(A, dtype=float)
+        self._sense_cold = np.zeros(n_bounds + self._A.shape[0], dtype=np.int32)
+        # every bound as a row: [I 0] for the simple bounds, then A
+        self._rows_of_bounds = np.vstack([np.eye(n_bounds, self._A.shape[1]), self._A])
+        flag, _ = self._model.setup(
+            np.ascontiguousarray(H, dtype=float),
+            np.asarray(f, dtype=float),
+            self._A,
+            np.asarray(upper, dtype=float),
+            np.asarray(lower, dtype=float),
+            self._sense_cold,
+        )
+        if flag < 0:
+            raise ValueError(f"DAQP set-up failed (exit flag {flag}): H must be positive definite")
+        settings = {"iter_limit": int(max(options.max_iter, options.max_iter_cold))}
+        if options.time_limit > 0:
+            settings["time_limit"] = float(options.time_limit)
+        self._model.settings = settings
+        # DAQP stops once every bound holds to within its primal_tol
+        self._prim_res_ok = float(prim_res_ok) + self._model.settings["primal_tol"]
+        self._cold = False
+
+    def cold_start(self) -> None:
+        """The next solve starts from an empty active set."""
+        self._cold = True
+
+    def warm_start(self, v: np.ndarray) -> None:
+        """A fallback plan replaces the last solution: its active set is not DAQP's, so
+        the next solve starts from an empty one (v is not used)."""
+        self._cold = True
+
+    def primal_residual(self, v, lower, upper) -> float:
+        """The largest violation of a bound by v."""
+        rows = self._rows_of_bounds @ v
+        return float(np.maximum(rows - upper, lower - rows).max())
+
+    def solve(self, f, lower, upper) -> SolverResult:
+        """Update f and the bounds, solve from the previous active set."""
+        model = self._model
+        if self._cold:
+            model.update(f=f, bupper=upper, blower=lower, sense=self._sense_cold)
+            self._cold = False
+        else:
+            model.update(f=f, bupper=upper, blower=lower)
+        v, fval, flag, info = model.solve()
+        status = _EXIT_NAMES.get(flag, str(flag))
+        accepted = flag == 1
+        if accepted and self.primal_residual(v, lower, upper) > self._prim_res_ok:
+            accepted, status = False, _INFEASIBLE_BOUNDS
+        if not accepted:
+            self._cold = True
+        return SolverResult(
+            accepted=accepted,
+            status=status,
+            z=v,
+            iterations=int(info["iterations"]),
+            solve_time_us=info["solve_time"] * 1e6,
+            objective=fval,
+        )
