@@ -51,11 +51,9 @@ class TubeMPCOptions:
         of x~_0..x~_N as variables; OSQP only: the sparse Hessian is singular wherever
         a state has no weight, which DAQP's dense factorisation cannot take).
     cost: 'offset_free' (u~ - u_r) | 'paper' (literal ||u~||_R).
-    aux_regularisation: weight of ||Pi mu^||^2, Pi the projector onto the null space of
-        the (scaled) generators of the initial constraint: a tie-breaker that makes the
-        QP strictly convex in the auxiliary variables without moving the optimum
-        (x~, u~). ADMM stalls without it; at 1e-4 on the whole of mu (the previous
-        form) OSQP took 60-145 iterations on 48 % of the steady-state steps.
+    aux_regularisation: weight of ||mu^||^2 on the (scaled) auxiliary variables of the
+        initial constraint (tie-breaker: makes the QP strictly convex in them; ADMM
+        stalls without it).
     eps_abs, eps_rel, max_iter, check_termination, adaptive_rho_interval, rho: OSQP
         settings; max_iter_cold applies to the first solve and the first one after an
         ancillary fallback (no usable warm start); time_limit [s] > 0 caps the solve time
@@ -109,7 +107,7 @@ class TubeMPCOptions:
     candidate_tol: float = 1e-6
     fast_api: bool = True
     terminal_k_max: int = 200
-    aux_regularisation: float = 1.0
+    aux_regularisation: float = 1e-4
     eps_infeasible: float = 1e-6
 
     def __post_init__(self) -> None:

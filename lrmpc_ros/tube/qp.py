@@ -10,8 +10,7 @@ bound): z = [x~_0..x~_N, u~_0..u~_{N-1}, mu]. The problem solved every step:
          D (x~_N - x_r,N) <= theta                             (X_f = theta O, Lemma 1)
 
 The cost is normalised by its largest diagonal entry, plus ``aux_regularisation``
-||Pi mu^||^2, Pi the projector onto the null space of G^ (a tie-breaker: mu has no cost
-and a non-unique decomposition; it leaves the optimum (x~, u~) unchanged). ``cost='paper'``
+||mu^||^2 (a tie-breaker: mu has no cost and a non-unique decomposition). ``cost='paper'``
 drops u_r,k (the literal ||u~_k||_R^2). The steady states (x_r,k, u_r,k) follow from r
 and w_bar_k (k = N: w_bar_{N-1}).
 
@@ -29,7 +28,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg as sla
 import scipy.sparse as sp
 
 from lrmpc_ros.tube.condensing import Condensing
@@ -231,7 +229,7 @@ class TubeQP:
         self._n_rows = self.A.shape[0]
 
     def _build_cost_matrix(self, aux_regularisation: float) -> None:
-        """P of the QP (upper triangle): 2 c blockdiag(Q^.., P^, R^.., aux Pi / (2 c))."""
+        """P of the QP (upper triangle): 2 c blockdiag(Q^.., P^, R^.., aux I / (2 c))."""
         N = self._design.N
         c2 = 2 * self._cscale
         P = (
@@ -240,30 +238,13 @@ class TubeQP:
                     sp.kron(sp.identity(N), self._Qh),
                     self._Ph,
                     sp.kron(sp.identity(N), self._Rh),
-                    aux_regularisation * self._null_space_projector() / c2,
+                    aux_regularisation * sp.identity(self.n_aux) / c2,
                 ],
                 format="csc",
             )
             * c2
         )
         self.P = sp.triu(P, format="csc")
-
-    def _null_space_projector(self):
-        """Pi, the orthogonal projector onto the null space of G^ (mu^ -> x~_0).
-
-        The tie-breaker ``aux_regularisation`` ||Pi mu^||^2: mu has no cost and G^ has
-        more columns than rank (the decomposition of x_t - x~_0 - c_S into generators
-        is not unique). Only the part of mu^ that does not move x~_0 is penalised, so
-        the optimum (x~, u~) of eq. (OptimFinal) is that of the problem without it,
-        and mu is unique.
-        """
-        G = self._Gmuh
-        if G.shape[1] == 0:
-            return sp.csr_matrix((0, 0))
-        basis = sla.null_space(G)
-        Pi = basis @ basis.T
-        Pi[np.abs(Pi) < 1e-14] = 0.0
-        return sp.csr_matrix(Pi)
 
     def _tabulate(self, data: StepData) -> None:
         """y0, M_y of y = y0 + M_y d by probing :meth:`_vectors` at d = 0 and d = e_j."""
