@@ -32,6 +32,8 @@
   <test_depend>python3-hypothesis</test_depend>
   <test_depend>python3-sklearn</test_depend>
   <test_depend>python3-mcap-ros2-support-pip</test_depend>
+  <!-- the reference QP solver of the tests (pip key, no rosdep key) -->
+  <test_depend>python3-clarabel-pip</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

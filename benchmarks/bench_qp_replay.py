@@ -10,7 +10,7 @@ active sets evolve as in the loop). Reported per configuration: the solver's own
 time and the wall time of update + solve (median, p99, max), iterations (median, p99,
 max), steps not accepted, and the largest |u - u_ref| [V] of the applied input
 u = u~*_0 + K (x_t - x~*_0) against the exact solution of the sparse QP
-(test/reference/qp_reference.py: KKT-certified active-set solve).
+(test/reference/qp_reference.py: Clarabel at tolerances of 1e-12).
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ from plant_sim_node.scenario import load_scenario
 from plant_sim_node.simulator import make_simulator
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "test"))
-from reference.qp_reference import NotCertified, exact_solution  # noqa: E402
+from reference.qp_reference import NotSolved, exact_solution  # noqa: E402
 
 CONFIGS = (
     ("DAQP condensed", {"solver": "daqp", "formulation": "condensed"}),
@@ -70,15 +70,15 @@ def applied_input(design, x, x_nom_0, u_nom_0):
 
 
 def reference_inputs(mpc, D, every: int):
-    """{step: u_ref [V]} of the exact solutions of the sparse QP."""
+    """{step: u_ref [V]} of the reference solutions of the sparse QP."""
     ds, qp, data = mpc.design, mpc.qp, mpc.step_data
     out = {}
     for k in range(0, D.shape[0], every):
         x, r, W, h1 = data.split(D[k])
         q, lo, up, _ = qp.sparse_vectors(x, r, W, h1)
         try:
-            z, _ = exact_solution(qp.P, q, qp.A, lo, up)
-        except NotCertified:
+            z = exact_solution(qp.P, q, qp.A, lo, up)
+        except NotSolved:
             continue
         X, U = qp.layout.unscale(z)
         out[k] = applied_input(ds, x, X[0], U[0])
@@ -125,7 +125,7 @@ def main() -> None:
     U_ref = np.array([u_ref[k] for k in ref_steps])
     print(
         f"{args.scenario} / {args.controller}: {D.shape[0]} captured steps, "
-        f"{len(ref_steps)} with a certified exact solution; load "
+        f"{len(ref_steps)} with a reference solution; load "
         f"{' '.join(f'{v:.2f}' for v in os.getloadavg())}; {args.repeat} replays each"
     )
     print(

@@ -1,81 +1,51 @@
-"""An exact solution of a convex QP, certified by its KKT conditions (test reference).
+"""A high-accuracy solution of a convex QP by an independent solver (test reference).
 
     min 1/2 z^T P z + q^T z   s.t.  l <= A z <= u
 
-OSQP at eps 1e-10 with polishing only proposes the active set (its multipliers); the
-solution is then the exact solution of the equality-constrained KKT system of that
-active set, solved by least squares in float64, and it is accepted only if it passes
-the optimality conditions of a convex QP: every bound holds, every multiplier has the
-sign of its active side, and stationarity P z + q + A^T y = 0 holds. A convex QP has no
-other local optimum, so a certified point is the optimum; nothing of the solver under
-test (the condensing, DAQP) is used.
+Clarabel (an interior-point method: nothing in common with the active-set DAQP or the
+ADMM of OSQP) at gap and feasibility tolerances of 1e-12, on the QP as it is written:
+rows with l = u as equalities, every finite bound as a non-negative slack. The result is
+accepted only if Clarabel reports it solved and every bound holds to ``tol``.
 """
 
 from __future__ import annotations
 
+import clarabel
 import numpy as np
-import osqp
 import scipy.sparse as sp
 
+#: bounds at or beyond this are no bounds (OSQP's infinity, as the QP writes them)
+_INFINITE = 1e29
 
-class NotCertified(AssertionError):
-    """The KKT check failed (the QP may be infeasible, or the active set guess wrong)."""
+
+class NotSolved(AssertionError):
+    """No solution to compare with: infeasible, or not solved to the tolerances."""
 
 
-def exact_solution(P, q, A, lo, up, tol=1e-9):
-    """(z, y) of the QP with P the upper triangle (as OSQP takes it); raises NotCertified."""
+def exact_solution(P, q, A, lo, up, tol=1e-9) -> np.ndarray:
+    """z of the QP, P its upper triangle (as OSQP takes it); raises NotSolved."""
     P = sp.csc_matrix(P)
-    A = sp.csc_matrix(A)
-    solver = osqp.OSQP()
-    solver.setup(
-        P,
-        q,
-        A,
-        lo,
-        up,
-        verbose=False,
-        eps_abs=1e-10,
-        eps_rel=1e-10,
-        polishing=True,
-        max_iter=400000,
-    )
-    res = solver.solve(raise_error=False)
-    if res.info.status_val not in (1, 2):  # solved, solved inaccurate
-        raise NotCertified(f"OSQP: {res.info.status}")
-    y_guess = res.y
-    P_full = (P + sp.triu(P, 1).T).toarray()
-    A_dense = A.toarray()
-    scale = max(1.0, float(np.abs(y_guess).max()))
+    A = sp.csr_matrix(A)
+    P_full = sp.csc_matrix(P + sp.triu(P, 1).T)
     equality = np.isclose(lo, up, rtol=0.0, atol=1e-12)
-    active = equality | (np.abs(y_guess) > 1e-7 * scale)
-    rows = np.flatnonzero(active)
-    side = np.where(y_guess[rows] >= 0, up[rows], lo[rows])
-    side = np.where(equality[rows], up[rows], side)
-    n, k = P_full.shape[0], rows.shape[0]
-    kkt = np.block([[P_full, A_dense[rows].T], [A_dense[rows], np.zeros((k, k))]])
-    rhs = np.concatenate([-q, side])
-    sol = np.linalg.lstsq(kkt, rhs, rcond=None)[0]
-    z = sol[:n]
-    y = np.zeros(A_dense.shape[0])
-    y[rows] = sol[n:]
-    _certify(P_full, q, A_dense, lo, up, z, y, equality, tol)
-    return z, y
-
-
-def _certify(P, q, A, lo, up, z, y, equality, tol):
-    """Raise NotCertified unless (z, y) satisfy the KKT conditions to ``tol``."""
+    upper = ~equality & (up < _INFINITE)
+    lower = ~equality & (lo > -_INFINITE)
+    rows = sp.vstack([A[equality], A[upper], -A[lower]], format="csc")
+    rhs = np.concatenate([up[equality], up[upper], -lo[lower]])
+    cones = [clarabel.ZeroConeT(int(equality.sum()))]
+    if upper.sum() + lower.sum():
+        cones.append(clarabel.NonnegativeConeT(int(upper.sum() + lower.sum())))
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.tol_gap_abs = settings.tol_gap_rel = 1e-12
+    settings.tol_feas = settings.tol_ktratio = 1e-12
+    settings.max_iter = 500
+    solution = clarabel.DefaultSolver(P_full, q, rows, rhs, cones, settings).solve()
+    if str(solution.status) != "Solved":
+        raise NotSolved(f"Clarabel: {solution.status}")
+    z = np.asarray(solution.x)
     Az = A @ z
-    scale = 1.0 + np.abs(Az)
-    violation = np.maximum(Az - up, lo - Az) / scale
+    violation = np.maximum(Az - up, lo - Az) / (1.0 + np.abs(Az))
     if violation.max(initial=0.0) > tol:
-        raise NotCertified(f"bound violated by {violation.max():.2e}")
-    stationarity = P @ z + q + A.T @ y
-    if np.abs(stationarity).max() > tol * (1.0 + np.abs(q).max()):
-        raise NotCertified(f"stationarity residual {np.abs(stationarity).max():.2e}")
-    free = ~equality
-    at_up = np.abs(Az - up) <= tol * scale
-    at_lo = np.abs(Az - lo) <= tol * scale
-    ymax = 1.0 + np.abs(y).max()
-    wrong_sign = free & (((y > tol * ymax) & ~at_up) | ((y < -tol * ymax) & ~at_lo))
-    if wrong_sign.any():
-        raise NotCertified(f"{int(wrong_sign.sum())} multipliers of inactive or wrong sides")
+        raise NotSolved(f"a bound is violated by {violation.max():.1e}")
+    return z

@@ -1,0 +1,255 @@
+"""The QP solvers against a high-accuracy solution of the sparse QP by another solver.
+
+Reference: test/reference/qp_reference.py (Clarabel, interior point, tolerances 1e-12, on
+the sparse QP: neither the condensing nor DAQP nor OSQP is involved). The QPs: every step
+of an actual in-process single-dg-harmonic lrmpc run (captured d), random perturbations
+of them, random generic systems in every initial / terminal mode, and the
+double integrator of Mayne et al. (2005) with a large state box.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from reference.qp_reference import NotSolved, exact_solution
+
+from lrmpc_ros.apps.orchestrator.settings import build_dg_stack, default_settings
+from lrmpc_ros.control.base import ControllerInput
+from lrmpc_ros.tube import Box, BoxDisturbance, Constraints, LTIModel, TubeMPC, TubeMPCOptions
+from lrmpc_ros.tube.daqp_solver import DAQPSolver
+from lrmpc_ros.tube.qp import TubeQP
+from lrmpc_ros.tube.step_data import StepData
+from plant_sim_node.scenario import load_scenario
+from plant_sim_node.simulator import make_simulator
+
+SOLVERS = {
+    "daqp": {"solver": "daqp", "formulation": "condensed"},
+    "osqp condensed": {"solver": "osqp", "formulation": "condensed"},
+    "osqp sparse": {"solver": "osqp", "formulation": "sparse"},
+}
+
+
+@pytest.fixture(scope="module")
+def captured():
+    """(TubeMPC, D): the step data of every step of single-dg-harmonic under lrmpc."""
+    sc = load_scenario("single-dg-harmonic")
+    sim = make_simulator(sc, seed=0)
+    dg = sim.dg_names[0]
+    settings = default_settings([dg], "lrmpc")[dg]
+    settings["gp_estimator"]["refit_mode"] = "sync"
+    st = build_dg_stack("lrmpc", sc, dg, settings)
+    mpc, D, est = st.controller.mpc, [], None
+    for k in range(sim.n_steps):
+        m = sim.measure()[dg]
+        out = st.controller.make_step(
+            ControllerInput(k, m.t, m.x, m.i_o_dq, st.reference(m.t), est)
+        )
+        D.append(mpc.step_data.d.copy())
+        est = st.estimator.make_step(k, m.i_o_dq)
+        sim.make_step({dg: out.u})
+    return mpc, np.array(D)
+
+
+def _fresh_qp(mpc: TubeMPC, **choice) -> TubeQP:
+    ds = mpc.design
+    data = StepData(ds.n, ds.p, ds.q, ds.N, ds.hw_ref[: ds.q])
+    return TubeQP(ds, data, dataclasses.replace(mpc.options, **choice))
+
+
+def _exact_input(mpc: TubeMPC, d):
+    """u = u~*_0 + K (x_t - x~*_0) of the exact solution of the sparse QP (or None)."""
+    qp, ds = mpc.qp, mpc.design
+    x, r, W, h1 = mpc.step_data.split(d)
+    q, lo, up, _ = qp.sparse_vectors(x, r, W, h1)
+    try:
+        z = exact_solution(qp.P, q, qp.A, lo, up)
+    except NotSolved:
+        return None
+    X, U = qp.layout.unscale(z)
+    return U[0] + ds.K @ (x - X[0])
+
+
+def _replay(qp: TubeQP, mpc: TubeMPC, D):
+    """Applied inputs (nan where not accepted) and iterations of a replay in order."""
+    ds = mpc.design
+    U, iters = [], []
+    for d in D:
+        qp.update(d)
+        sol = qp.solve()
+        iters.append(sol.iterations)
+        if sol.accepted:
+            U.append(sol.u_nom_0 + ds.K @ (d[: ds.n] - sol.x_nom_0))
+        else:
+            U.append(np.full(ds.m, np.nan))
+            qp.cold_start()
+    return np.array(U), np.array(iters)
+
+
+@pytest.mark.parametrize(
+    "name, tolerance", [("daqp", 1e-6), ("osqp condensed", 0.03), ("osqp sparse", 0.03)]
+)
+def test_captured_steps_against_the_exact_solution(captured, name, tolerance):
+    """DAQP is exact (1e-6 V); OSQP at eps 1e-5 is within tens of mV (measured 5-14 mV)."""
+    mpc, D = captured
+    U, _ = _replay(_fresh_qp(mpc, **SOLVERS[name]), mpc, D)
+    checked = 0
+    for k in range(0, D.shape[0], 4):
+        u_ref = _exact_input(mpc, D[k])
+        assert u_ref is not None, f"step {k}: the captured QP has no reference solution"
+        assert np.abs(U[k] - u_ref).max() <= tolerance, (k, U[k], u_ref)
+        checked += 1
+    assert checked == 200
+
+
+def test_random_qps_near_the_captured_ones(captured):
+    """Perturbed state, half-widths and load-current means: every QP the reference
+    solves, DAQP solves to 1e-6 V (one workspace, active set carried over); every QP
+    the reference calls infeasible, DAQP rejects."""
+    mpc, D = captured
+    qp = _fresh_qp(mpc, **SOLVERS["daqp"])
+    data = mpc.step_data
+    rng = np.random.default_rng(0)
+    feasible = infeasible = 0
+    for k in rng.choice(D.shape[0], 120, replace=False):
+        x, r, W, h1 = (a.copy() for a in data.split(D[k]))
+        x += rng.normal(0.0, [8, 8, 40, 40, 8, 8])
+        W += rng.normal(0.0, 15.0, W.shape)
+        h1 = rng.uniform(2.0, 60.0, h1.shape)
+        d = np.concatenate([x, r, W.ravel(), h1])
+        u_ref = _exact_input(mpc, d)
+        qp.update(d)
+        sol = qp.solve()
+        if u_ref is None:
+            infeasible += 1
+            assert not sol.accepted
+            qp.cold_start()
+            continue
+        feasible += 1
+        assert sol.accepted, sol.status
+        u = sol.u_nom_0 + mpc.design.K @ (x - sol.x_nom_0)
+        assert np.abs(u - u_ref).max() <= 1e-6
+    assert feasible >= 60
+
+
+def _random_system(rng, n, m):
+    while True:
+        A = rng.normal(size=(n, n)) / np.sqrt(n)
+        A *= 1.02 / np.max(np.abs(np.linalg.eigvals(A)))
+        B = rng.normal(size=(n, m))
+        ctrb = np.hstack([np.linalg.matrix_power(A, k) @ B for k in range(n)])
+        if np.linalg.matrix_rank(ctrb) == n:
+            return LTIModel(A, B, rng.normal(size=(n, 2)) * 0.5, np.eye(n)[:m])
+
+
+INITIAL_MODES = ("inner", "rpi", "measured")
+TERMINAL_MODES = ("polytope", "equality", "none")
+
+
+@pytest.mark.parametrize("initial", INITIAL_MODES)
+@pytest.mark.parametrize("terminal", TERMINAL_MODES)
+def test_random_generic_systems_in_every_mode(initial, terminal):
+    rng = np.random.default_rng([INITIAL_MODES.index(initial), TERMINAL_MODES.index(terminal)])
+    n, m = 4, 2
+    model = _random_system(rng, n, m)
+    cons = Constraints(Box.symmetric(np.full(n, 10.0)), Box.symmetric(np.full(m, 3.0)))
+    options = TubeMPCOptions(initial_constraint=initial, terminal=terminal)
+    mpc = TubeMPC(
+        model, cons, BoxDisturbance([0.05, 0.05], L2=0.01), 5, np.eye(n), 0.1 * np.eye(m), options
+    )
+    qp, data = mpc.qp, mpc.step_data
+    checked = 0
+    for _ in range(30):
+        x, r = rng.uniform(-2, 2, n), rng.uniform(-0.5, 0.5, m)
+        W, h1 = rng.uniform(-0.1, 0.1, (5, 2)), rng.uniform(0.0, 0.05, 2)
+        d = np.concatenate([x, r, W.ravel(), h1])
+        u_ref = _exact_input(mpc, d)
+        data.load(x, r, W, h1)
+        qp.update(data.d)
+        sol = qp.solve()
+        if u_ref is None:
+            assert not sol.accepted
+            qp.cold_start()
+            continue
+        assert sol.accepted, sol.status
+        np.testing.assert_allclose(sol.u_nom_0 + mpc.K @ (x - sol.x_nom_0), u_ref, atol=1e-6)
+        checked += 1
+    assert checked >= 15
+
+
+@pytest.mark.parametrize("name", ["daqp", "osqp condensed"])
+def test_double_integrator_with_a_large_state_box_never_falls_back(name):
+    """Mayne et al. (2005) with X = [-1000, 1000] x [-1000, 2] and Omega_0 = S ('rpi'):
+    Theorem 1 says the QP is always feasible. The default state scaling (the box's
+    half-widths) made OSQP on the sparse QP stop at max_iter on feasible QPs; the
+    condensed QP solves every one, and DAQP's solutions are exact."""
+    A = np.array([[1.0, 1.0], [0.0, 1.0]])
+    B = np.array([[0.5], [1.0]])
+    mpc = TubeMPC(
+        LTIModel(A, B, np.eye(2), np.array([[1.0, 0.0]])),
+        Constraints(Box([-1000.0, -1000.0], [1000.0, 2.0]), Box([-1.0], [1.0])),
+        BoxDisturbance([0.1, 0.1]),
+        N=9,
+        Q=np.eye(2),
+        R=np.array([[0.01]]),
+        options=TubeMPCOptions(initial_constraint="rpi", **SOLVERS[name]),
+    )
+    rng = np.random.default_rng(0)
+    x = np.array([-5.0, -2.0])
+    for k in range(10_000):
+        r = np.array([3.0 * np.sin(0.01 * k)])
+        res = mpc.make_step(x, r)
+        if name == "daqp" and k % 1000 == 0:
+            u_ref = _exact_input(mpc, mpc.step_data.d)
+            np.testing.assert_allclose(res.u, u_ref, atol=1e-6)
+        w = rng.choice([-0.1, 0.1], 2) if k % 2 else rng.uniform(-0.1, 0.1, 2)
+        x = A @ x + B @ res.u + w
+        assert x[1] <= 2.0
+    assert mpc.fallback_count == 0
+    assert mpc.status_counts["optimal"] == 10_000
+
+
+def test_osqp_with_a_larger_tie_breaker_has_no_steady_state_spikes(captured):
+    """At aux_regularisation 1e-4 OSQP needs 60-145 iterations on about half of the
+    steps after 500 (a bound of mu toggles; the tie-breaker is its only curvature in the
+    null space of G); at 1e-3 hardly any (measured 0-1 of 300), and the input of the
+    exact solution moves by about 1e-12 V here (0.2 V at one degenerate step of
+    table2-5-7-11-thd51.39: a larger tie-breaker is a slightly different QP)."""
+    mpc, D = captured
+    U_default, it_default = _replay(_fresh_qp(mpc, **SOLVERS["osqp condensed"]), mpc, D)
+    U, it = _replay(_fresh_qp(mpc, aux_regularisation=1e-3, **SOLVERS["osqp condensed"]), mpc, D)
+    assert np.mean(it_default[500:] >= 60) > 0.3
+    assert np.mean(it[500:] >= 60) < 0.01
+    U_exact, _ = _replay(_fresh_qp(mpc, aux_regularisation=1e-3, **SOLVERS["daqp"]), mpc, D)
+    U_exact_default, _ = _replay(_fresh_qp(mpc, **SOLVERS["daqp"]), mpc, D)
+    assert np.abs(U_exact - U_exact_default).max() < 1e-9
+    assert np.abs(U - U_exact).max() < 0.03
+
+
+def test_daqp_rejects_crossed_bounds_and_recovers():
+    """DAQP reports 'optimal' for l_i > u_i; the solver checks the bounds itself."""
+    H = np.eye(2)
+    A = np.array([[1.0, 1.0]])
+    solver = DAQPSolver(
+        H,
+        np.array([-1.0, -1.0]),
+        A,
+        np.full(1, -1.0),
+        np.full(1, 1.0),
+        0,
+        TubeMPCOptions(),
+        prim_res_ok=0.0,
+    )
+    res = solver.solve(np.array([-1.0, -1.0]), np.full(1, -1.0), np.full(1, -2.0))
+    assert not res.accepted and res.status == "INFEASIBLE_BOUNDS"
+    res = solver.solve(np.array([-1.0, -1.0]), np.full(1, -1.0), np.full(1, 1.0))
+    assert res.accepted
+    np.testing.assert_allclose(res.z, [0.5, 0.5], atol=1e-12)
+
+
+def test_daqp_needs_the_condensed_formulation():
+    with pytest.raises(ValueError, match="formulation"):
+        TubeMPCOptions(solver="daqp", formulation="sparse")
+    with pytest.raises(ValueError, match="solver"):
+        TubeMPCOptions(solver="quadprog")
