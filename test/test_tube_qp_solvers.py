@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import daqp
 import numpy as np
 import pytest
 from reference.qp_reference import NotSolved, exact_solution
@@ -229,21 +230,15 @@ def test_osqp_with_a_larger_tie_breaker_has_no_steady_state_spikes(captured):
 
 def test_daqp_rejects_crossed_bounds_and_recovers():
     """DAQP reports 'optimal' for l_i > u_i; the solver checks the bounds itself."""
-    H = np.eye(2)
-    A = np.array([[1.0, 1.0]])
-    solver = DAQPSolver(
-        H,
-        np.array([-1.0, -1.0]),
-        A,
-        np.full(1, -1.0),
-        np.full(1, 1.0),
-        0,
-        TubeMPCOptions(),
-        prim_res_ok=0.0,
-    )
-    res = solver.solve(np.array([-1.0, -1.0]), np.full(1, -1.0), np.full(1, -2.0))
-    assert not res.accepted and res.status == "INFEASIBLE_BOUNDS"
-    res = solver.solve(np.array([-1.0, -1.0]), np.full(1, -1.0), np.full(1, 1.0))
+    raw = daqp.Model()
+    raw.setup(np.eye(2), np.array([-1.0, -1.0]), np.array([[1.0, 1.0]]), np.ones(1), -np.ones(1))
+    raw.update(bupper=np.full(1, -2.0), blower=np.full(1, -1.0))
+    assert raw.solve()[2] == 1  # DAQP alone: "optimal"
+    f, A = np.array([-1.0, -1.0]), np.array([[1.0, 1.0]])
+    solver = DAQPSolver(np.eye(2), f, A, -np.ones(1), np.ones(1), 0, TubeMPCOptions())
+    res = solver.solve(f, np.full(1, -1.0), np.full(1, -2.0))
+    assert not res.accepted and res.status == "CROSSED_BOUNDS"
+    res = solver.solve(f, -np.ones(1), np.ones(1))
     assert res.accepted
     np.testing.assert_allclose(res.z, [0.5, 0.5], atol=1e-12)
 

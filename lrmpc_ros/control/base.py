@@ -56,11 +56,13 @@ class Controller(Protocol):
 
 def check_finite_vector(name: str, value: Any, size: int) -> np.ndarray:
     """Return ``value`` as a float vector of ``size`` or raise ValueError naming it."""
-    a = np.asarray(value, dtype=float).reshape(-1)
+    a = np.asarray(value, dtype=float)
     if a.shape != (size,):
-        raise ValueError(f"{name} must have {size} elements, got shape {np.shape(value)}")
-    with np.errstate(over="ignore", invalid="ignore"):
-        ok = math.isfinite(a.sum())  # cheap on the hot path; NaN/inf make the sum non-finite
-    if not ok and not np.isfinite(a).all():  # (a finite sum overflow is not an error)
+        a = a.reshape(-1)
+        if a.shape != (size,):
+            raise ValueError(f"{name} must have {size} elements, got shape {np.shape(value)}")
+    # element by element in Python: for a handful of entries this is cheaper than numpy's
+    # reductions, and it has no floating-point error state (no warning on inf - inf)
+    if not all(map(math.isfinite, a.tolist())):
         raise ValueError(f"{name} must be finite, got {a}")
     return a

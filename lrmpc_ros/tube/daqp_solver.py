@@ -9,9 +9,10 @@ starts from the unconstrained optimum.
 
 An active-set method ends on an exact solution of the KKT system of its final active
 set, so the result does not depend on iteration tolerances the way ADMM's does.
-Acceptance: DAQP's exit flag is "optimal" and the solution meets every bound to within
-``prim_res_ok`` plus DAQP's primal_tol (checked here: DAQP does not detect crossed bounds,
-l_i > u_i, of an infeasible step).
+Acceptance: DAQP's exit flag is "optimal" (every bound then holds to DAQP's primal_tol),
+and no bound is crossed: DAQP does not detect l_i > u_i (an infeasible step whose
+tightened bounds cross) and reports the solution of the other rows as optimal, so a step
+with crossed bounds is rejected here before the solve.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ _EXIT_NAMES = {
     -6: "OVERDETERMINED_INITIAL",
     -7: "TIME_LIMIT",
 }
-_INFEASIBLE_BOUNDS = "INFEASIBLE_BOUNDS"
+_CROSSED_BOUNDS = "CROSSED_BOUNDS"
 
 
 class DAQPSolver:
@@ -44,16 +45,14 @@ class DAQPSolver:
     entries of the bound vectors are simple bounds on the first variables (DAQP's
     convention), the rest belong to the rows of A."""
 
-    def __init__(self, H, f, A, lower, upper, n_bounds: int, options: TubeMPCOptions, prim_res_ok):
+    def __init__(self, H, f, A, lower, upper, n_bounds: int, options: TubeMPCOptions):
         self._model = daqp.Model()
-        self._A = np.ascontiguousarray(A, dtype=float)
-        self._sense_cold = np.zeros(n_bounds + self._A.shape[0], dtype=np.int32)
-        # every bound as a row: [I 0] for the simple bounds, then A
-        self._rows_of_bounds = np.vstack([np.eye(n_bounds, self._A.shape[1]), self._A])
+        A = np.ascontiguousarray(A, dtype=float)
+        self._sense_cold = np.zeros(n_bounds + A.shape[0], dtype=np.int32)
         flag, _ = self._model.setup(
             np.ascontiguousarray(H, dtype=float),
             np.asarray(f, dtype=float),
-            self._A,
+            A,
             np.asarray(upper, dtype=float),
             np.asarray(lower, dtype=float),
             self._sense_cold,
@@ -64,8 +63,7 @@ class DAQPSolver:
         if options.time_limit > 0:
             settings["time_limit"] = float(options.time_limit)
         self._model.settings = settings
-        # DAQP stops once every bound holds to within its primal_tol
-        self._prim_res_ok = float(prim_res_ok) + self._model.settings["primal_tol"]
+        self._no_solution = np.full(A.shape[1], np.nan)
         self._cold = False
 
     def cold_start(self) -> None:
@@ -77,13 +75,11 @@ class DAQPSolver:
         the next solve starts from an empty one (v is not used)."""
         self._cold = True
 
-    def primal_residual(self, v, lower, upper) -> float:
-        """The largest violation of a bound by v."""
-        rows = self._rows_of_bounds @ v
-        return float(np.maximum(rows - upper, lower - rows).max())
-
     def solve(self, f, lower, upper) -> SolverResult:
         """Update f and the bounds, solve from the previous active set."""
+        if (lower > upper).any():
+            self._cold = True
+            return SolverResult(False, _CROSSED_BOUNDS, self._no_solution, 0, 0.0, np.nan)
         model = self._model
         if self._cold:
             model.update(f=f, bupper=upper, blower=lower, sense=self._sense_cold)
@@ -91,17 +87,14 @@ class DAQPSolver:
         else:
             model.update(f=f, bupper=upper, blower=lower)
         v, fval, flag, info = model.solve()
-        status = _EXIT_NAMES.get(flag, str(flag))
         accepted = flag == 1
-        if accepted and self.primal_residual(v, lower, upper) > self._prim_res_ok:
-            accepted, status = False, _INFEASIBLE_BOUNDS
         if not accepted:
             self._cold = True
         return SolverResult(
             accepted=accepted,
-            status=status,
+            status="OPTIMAL" if accepted else _EXIT_NAMES.get(flag, str(flag)),
             z=v,
-            iterations=int(info["iterations"]),
+            iterations=info["iterations"],
             solve_time_us=info["solve_time"] * 1e6,
             objective=fval,
         )

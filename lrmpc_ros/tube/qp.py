@@ -84,7 +84,8 @@ class QPSolution:
     accepted: the plan may be applied (still check that the input is finite). status:
     the solver's status name, or ``forced:<kind>``; forced: that kind or None.
     iterations, qp_time_us: the solver's. x_nom_0, u_nom_0: x~*_0, u~*_0 (None unless
-    accepted); objective: the cost of eq. (OptimFinal) (nan unless accepted).
+    accepted); :attr:`objective`: the cost of eq. (OptimFinal) (nan unless accepted),
+    computed when asked for (no step needs it).
     """
 
     accepted: bool
@@ -94,10 +95,24 @@ class QPSolution:
     qp_time_us: float
     x_nom_0: np.ndarray | None
     u_nom_0: np.ndarray | None
-    objective: float
     z: np.ndarray
     zref: np.ndarray
     layout: PlanLayout
+    #: (the solver's objective, s and P of the condensing or None, q_z, cost scale c)
+    cost_terms: tuple
+
+    @property
+    def objective(self) -> float:
+        """The cost of eq. (OptimFinal): the sparse objective 1/2 z^T P z + q_z^T z (the
+        condensed one plus its constant 1/2 s^T P s + q_z^T s), without its
+        normalisation c and with the constant of the references added back."""
+        if not self.accepted:
+            return math.nan
+        value, s, P_full, q_z, cscale = self.cost_terms
+        if s is not None:
+            value += 0.5 * float(s @ (P_full @ s)) + float(q_z @ s)
+        zref = self.zref
+        return (value - 0.5 * float(q_z[: zref.shape[0]] @ zref)) / cscale
 
     def plan(self):
         """(X, U, x_r,N, u_r,N) of this solution in original units."""
@@ -319,7 +334,7 @@ class TubeQP:
                 self.P, y0[ys["q"]].copy(), self.A, lower, upper, options, prim_res_ok
             )
         if options.solver == "daqp":
-            return DAQPSolver(c.H, y0[ys["q"]], c.A, lower, upper, c.n_aux, options, prim_res_ok)
+            return DAQPSolver(c.H, y0[ys["q"]], c.A, lower, upper, c.n_aux, options)
         A = sp.vstack([sp.eye(c.n_aux, c.n_v), sp.csr_matrix(c.A)], format="csc")
         P = sp.triu(sp.csc_matrix(c.H), format="csc")
         return OSQPSolver(P, y0[ys["q"]].copy(), A, lower, upper, options, prim_res_ok)
@@ -448,14 +463,13 @@ class TubeQP:
         y, ys = self._y, self._ys
         res = self.solver.solve(y[ys["q"]], y[ys["l"]], y[ys["u"]])
         accepted, status, z, forced = res.accepted, res.status, res.z, None
-        objective = res.objective
         c = self.condensing
         if c is None:
-            q_z = y[ys["q"]]
-        else:  # z = T v + s; the sparse objective is the condensed one plus its constant
-            q_z, s = y[ys["q_z"]], y[ys["s"]]
+            cost_terms = (res.objective, None, None, y[ys["q"]], self._cscale)
+        else:  # z = T v + s
+            s = y[ys["s"]]
             z = c.full(z, s)
-            objective += 0.5 * float(s @ (c.P_full @ s)) + float(q_z @ s)
+            cost_terms = (res.objective, s, c.P_full, y[ys["q_z"]], self._cscale)
         if self._forced:
             forced = self._forced.pop(0)
             status = f"forced:{forced}"
@@ -463,15 +477,11 @@ class TubeQP:
                 z = np.full(self._nz, np.nan)
             else:
                 accepted = False
-        zref = y[ys["zref"]]
         x0 = u0 = None
         if accepted:
             ds = self._design
             x0 = z[: ds.n] * ds.sx
             u0 = z[self._nX : self._nX + ds.m] * ds.su
-            objective = (objective - 0.5 * float(q_z[: zref.shape[0]] @ zref)) / self._cscale
-        else:
-            objective = math.nan
         return QPSolution(
             accepted=accepted,
             status=status,
@@ -480,10 +490,10 @@ class TubeQP:
             qp_time_us=res.solve_time_us,
             x_nom_0=x0,
             u_nom_0=u0,
-            objective=objective,
             z=z,
-            zref=zref,
+            zref=y[ys["zref"]],
             layout=self.layout,
+            cost_terms=cost_terms,
         )
 
     def warm_start(self, X, U) -> None:

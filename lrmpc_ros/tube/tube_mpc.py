@@ -51,8 +51,9 @@ class StepResult:
     name (or 'forced:<kind>'). qp_time_us: the solver's solve time; step_time_us: the
     whole step. iterations: ADMM iterations. margins_x, margins_u: tightening h_S(F_i),
     h_S(K^T G_i) of every state / input constraint row (original units; rows are further
-    shifted by F c_S for a non-centred W). objective: the cost of eq. (OptimFinal) (nan
-    on fallback). theta_f: terminal set scaling. fallback_count: cumulative fallbacks.
+    shifted by F c_S for a non-centred W). solution: the QP solution applied (None on a
+    fallback); :attr:`objective`: its cost of eq. (OptimFinal) (nan on a fallback).
+    theta_f: terminal set scaling. fallback_count: cumulative fallbacks.
     """
 
     u: np.ndarray
@@ -65,9 +66,14 @@ class StepResult:
     iterations: int
     margins_x: np.ndarray
     margins_u: np.ndarray
-    objective: float
+    solution: QPSolution | None
     theta_f: float
     fallback_count: int
+
+    @property
+    def objective(self) -> float:
+        """The cost of eq. (OptimFinal) of the applied plan (nan on a fallback)."""
+        return self.solution.objective if self.solution is not None else math.nan
 
 
 class TubeMPC:
@@ -154,15 +160,14 @@ class TubeMPC:
             self._fallbacks.forget()
         u = self._feedback(solution, x) if solution.accepted else None
         solver_status = solution.status
-        if u is not None:
+        applied = solution if u is not None else None
+        if applied is not None:
             state, x0, u0 = StepStatus.OPTIMAL, solution.x_nom_0, solution.u_nom_0
             self._fallbacks.remember(solution, self._data.W[-1].copy(), self._data.h1.copy())
-            objective = solution.objective
         else:
             if solution.accepted and solution.forced is None:
                 solver_status += "_NON_FINITE"
             u, x0, u0, state = self._fall_back(x)
-            objective = math.nan
             self.fallback_count += 1
         self.status_counts[state.value] += 1
         margins_x, margins_u = self.qp.margins()
@@ -177,7 +182,7 @@ class TubeMPC:
             iterations=solution.iterations,
             margins_x=margins_x,
             margins_u=margins_u,
-            objective=objective,
+            solution=applied,
             theta_f=self.qp.theta,
             fallback_count=self.fallback_count,
         )
