@@ -3,8 +3,9 @@
     .venv/bin/python benchmarks/bench_controller.py [--scenario single-dg-harmonic] [--repeat 3]
 
 Times, per control step: the GP update + prediction, the controller step (re-tightening
-of the constraints, QP update, OSQP solve, feedback), the OSQP solve alone, and the plant
-step; prints median, p99 and max in microseconds. The goal is p99 <= 250 us (one sampling
+of the constraints, QP update, solve, feedback), the solver's own solve time (DAQP by
+default, options.solver), and the plant step; prints median, p99 and max in
+microseconds. The goal is p99 <= 250 us (one sampling
 period) and median <= 100 us for the controller side (GP + controller).
 """
 
@@ -52,7 +53,7 @@ def run(kind: str, scenario: str, refit_mode: str):
         t_ctrl.append((t1 - t0) * 1e6)
         t_gp.append((t2 - t1) * 1e6)
         t_plant.append((t3 - t2) * 1e6)
-        t_qp.append(out.extra.get("qp_time_us", 0.0))
+        t_qp.append(out.qp_time_us)
     close = getattr(st.estimator, "close", None)
     if close:
         close()
@@ -66,15 +67,17 @@ def main() -> None:
     ap.add_argument(
         "--refit-mode",
         default="sync",
-        choices=("sync", "thread"),
+        choices=("sync", "thread", "process"),
         help="sync (default): the GP's hyperparameter fits run inside its step, so "
         "each part is timed alone (the fits show as the GP's max); thread: as "
-        "shipped in-process, the fits share the interpreter with the control step",
+        "shipped in-process, the fits share the interpreter with the control step; "
+        "process: the fits in a worker process",
     )
     args = ap.parse_args()
     print(
         f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-        f"load {os.getloadavg()[0]:.2f}; scenario {args.scenario}; {args.repeat} runs each; "
+        f"load {' '.join(f'{v:.2f}' for v in os.getloadavg())}; scenario {args.scenario}; "
+        f"{args.repeat} runs each; "
         f"GP refit_mode {args.refit_mode}"
     )
     print(f"{'controller':10s} {'part':22s} {'median':>8s} {'p99':>8s} {'max':>9s}  [us]")
@@ -88,7 +91,7 @@ def main() -> None:
         print(f"{kind:10s} {'GP update+predict':22s} {stats(gp)}")
         print(f"{'':10s} {'controller step':22s} {stats(ctrl)}")
         if kind != "pi":
-            print(f"{'':10s} {'  of which OSQP solve':22s} {stats(qp)}")
+            print(f"{'':10s} {'  of which the solve':22s} {stats(qp)}")
         print(f"{'':10s} {'GP + controller':22s} {stats(total)}")
         print(f"{'':10s} {'plant step':22s} {stats(plant)}")
 

@@ -1,25 +1,39 @@
-"""Per-step cost of lrmpc_ros.tube.TubeMPC (re-tightening + QP update + OSQP + feedback).
+"""Per-step cost of lrmpc_ros.tube.TubeMPC (re-tightening + QP update + solve + feedback).
 
 Usage: .venv/bin/python benchmarks/bench_tube.py [--steps 3000] [--seed 0]
+    [--solver daqp|osqp|all]
 
 Cases: a random 6-state / 2-input / 2-disturbance system, and the delay-augmented LC
 filter of the project (6 states, volts and amperes). Every step gets a new state, new
-learned half-widths (LRMPC re-tightening) and a new disturbance-mean sequence. Reported:
-median / p90 / p99 of the wall time of ``step`` (measured outside it), the OSQP solve
-time, ADMM iterations, and the input error against a high-accuracy solve of the same QP
-(OSQP, eps 1e-10, polishing) on a subset of the steps.
+learned half-widths (LRMPC re-tightening) and a new disturbance-mean sequence. Reported
+per solver (DAQP on the condensed QP, OSQP on the condensed and on the sparse QP):
+median / p90 / p99 of the wall time of ``make_step`` (measured outside it), the solver's
+own solve time, its iterations, and the input error against a high-accuracy solve of
+the same sparse QP (Clarabel at 1e-12, test/reference/qp_reference.py) on a subset of
+the steps.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
-import osqp
 
 from lrmpc_ros.model import delay_augmented_model, steady_state
 from lrmpc_ros.tube import Box, BoxDisturbance, Constraints, TubeMPC, TubeMPCOptions
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "test"))
+from reference.qp_reference import exact_solution  # noqa: E402
+
+SOLVERS = {
+    "daqp": {"solver": "daqp", "formulation": "condensed"},
+    "osqp condensed": {"solver": "osqp", "formulation": "condensed"},
+    "osqp sparse": {"solver": "osqp", "formulation": "sparse"},
+}
 
 
 def random_case(seed):
@@ -93,22 +107,9 @@ def lc_case(seed):
 
 
 def reference_u(ctrl, x, r, wbar, h1):
-    q, lo, up, _ = ctrl.qp_vectors(x, r, wbar, h1)
-    s = osqp.OSQP()
-    s.setup(
-        ctrl.qp.P,
-        q,
-        ctrl.qp.A,
-        np.minimum(lo, up),
-        up,
-        verbose=False,
-        eps_abs=1e-10,
-        eps_rel=1e-10,
-        polishing=True,
-        max_iter=200000,
-    )
-    res = s.solve(raise_error=False)
-    X, U = ctrl.qp.layout.unscale(res.x)
+    q, lo, up, _ = ctrl.qp.sparse_vectors(*ctrl.step_data.parse(x, r, wbar, h1))
+    z = exact_solution(ctrl.qp.P, q, ctrl.qp.A, lo, up)
+    X, U = ctrl.qp.layout.unscale(z)
     return U[0] + ctrl.K @ (x - X[0])
 
 
@@ -134,12 +135,12 @@ def run(name, case, opts, steps, seed):
     nz, nrow, nnzP, nnzA = ctrl.qp_size
     rep = ctrl.mrpi.report if ctrl.mrpi is not None else None
     tube = f"s={rep.s} alpha={rep.alpha:.2e} m={rep.m}" if rep else "no tube"
-    print(f"{name:34s} setup {setup_s:5.2f}s  QP {nz:3d} var {nrow:3d} rows  {tube}")
+    print(f"{name:50s} setup {setup_s:5.2f}s  sparse QP {nz:3d} var {nrow:3d} rows  {tube}")
     print(
-        f"{'':34s} step  median {np.median(w):6.1f} us  p90 {np.percentile(w, 90):6.1f}  "
-        f"p99 {np.percentile(w, 99):6.1f}  | OSQP median {np.median(solve[50:]):5.1f} us  "
+        f"{'':50s} step  median {np.median(w):6.1f} us  p90 {np.percentile(w, 90):6.1f}  "
+        f"p99 {np.percentile(w, 99):6.1f}  | solver median {np.median(solve[50:]):5.1f} us  "
         f"iters median {np.median(iters[50:]):.0f} max {np.max(iters)}  | "
-        f"max |u - u_ref|/u_max {max(errs) if errs else float('nan'):.1e}  {ctrl.status_counts}"
+        f"max |u - u_ref| / u_max {max(errs) if errs else float('nan'):.1e}  {ctrl.status_counts}"
     )
 
 
@@ -147,7 +148,10 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--solver", default="all", choices=("all", *SOLVERS))
     a = ap.parse_args()
+    print(f"load average {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
+    solvers = SOLVERS if a.solver == "all" else {a.solver: SOLVERS[a.solver]}
     for name, case in (("random n=6 m=2", random_case), ("LC filter + delay n=6 m=2", lc_case)):
         for label, opts in (
             ("tube, Omega_0 = c_S + W", {}),
@@ -155,7 +159,8 @@ def main():
             ("tube, x~_0 = x_t", {"initial_constraint": "measured"}),
             ("nominal MPC", {"tube": False}),
         ):
-            run(f"{name}: {label}", case, opts, a.steps, a.seed)
+            for solver, choice in solvers.items():
+                run(f"{name}: {label} [{solver}]", case, {**opts, **choice}, a.steps, a.seed)
 
 
 if __name__ == "__main__":
