@@ -3,9 +3,10 @@
     .venv/bin/python benchmarks/bench_controller.py [--scenario single-dg-harmonic] [--repeat 3]
 
 Times, per control step: the GP update + prediction, the controller step (re-tightening
-of the constraints, QP update, solve, feedback), the solver's own solve time (DAQP by
-default, options.solver), and the plant step; prints median, p99 and max in
-microseconds. The goal is p99 <= 250 us (one sampling
+of the constraints, QP update, solve, feedback) in wall time and in CPU time of the
+thread (what the step itself costs: on a shared machine the wall time's p99 is mostly
+the scheduler), the solver's own solve time (DAQP by default, options.solver), and the
+plant step; prints median, p99 and max in microseconds. The goal is p99 <= 250 us (one sampling
 period) and median <= 100 us for the controller side (GP + controller).
 """
 
@@ -36,28 +37,29 @@ def run(kind: str, scenario: str, refit_mode: str):
     settings = default_settings([dg], kind)[dg]
     settings["gp_estimator"]["refit_mode"] = refit_mode
     st = build_dg_stack(kind, sc, dg, settings)
-    t_gp, t_ctrl, t_qp, t_plant = [], [], [], []
+    t_gp, t_ctrl, t_cpu, t_qp, t_plant = [], [], [], [], []
     est = None
-    pc = time.perf_counter
+    pc, cpu = time.perf_counter, time.thread_time
     for k in range(sim.n_steps):
         m = sim.measure()[dg]
-        t0 = pc()
+        t0, c0 = pc(), cpu()
         out = st.controller.make_step(
             ControllerInput(k, m.t, m.x, m.i_o_dq, st.reference(m.t), est)
         )
-        t1 = pc()
+        t1, c1 = pc(), cpu()
         est = st.estimator.make_step(k, m.i_o_dq)
         t2 = pc()
         sim.make_step({dg: out.u})
         t3 = pc()
         t_ctrl.append((t1 - t0) * 1e6)
+        t_cpu.append((c1 - c0) * 1e6)
         t_gp.append((t2 - t1) * 1e6)
         t_plant.append((t3 - t2) * 1e6)
         t_qp.append(out.qp_time_us)
     close = getattr(st.estimator, "close", None)
     if close:
         close()
-    return t_gp, t_ctrl, t_qp, t_plant
+    return t_gp, t_ctrl, t_cpu, t_qp, t_plant
 
 
 def main() -> None:
@@ -82,14 +84,15 @@ def main() -> None:
     )
     print(f"{'controller':10s} {'part':22s} {'median':>8s} {'p99':>8s} {'max':>9s}  [us]")
     for kind in ("lrmpc", "rmpc", "mpc", "pi"):
-        acc = [[], [], [], []]
+        acc = [[], [], [], [], []]
         for _ in range(args.repeat):
             for a, b in zip(acc, run(kind, args.scenario, args.refit_mode), strict=True):
                 a.extend(b)
-        gp, ctrl, qp, plant = acc
+        gp, ctrl, ctrl_cpu, qp, plant = acc
         total = np.asarray(gp) + np.asarray(ctrl)
         print(f"{kind:10s} {'GP update+predict':22s} {stats(gp)}")
         print(f"{'':10s} {'controller step':22s} {stats(ctrl)}")
+        print(f"{'':10s} {'  its CPU time':22s} {stats(ctrl_cpu)}")
         if kind != "pi":
             print(f"{'':10s} {'  of which the solve':22s} {stats(qp)}")
         print(f"{'':10s} {'GP + controller':22s} {stats(total)}")
