@@ -140,6 +140,12 @@ class TubeQP:
         if options.formulation == "condensed":
             self._condense()
         self.solver = self._make_solver(options)
+        # column-major: the mat-vec of update() reads M_y by columns (faster gemv)
+        self._My = np.asfortranarray(self._My)
+        terminal = design.terminal
+        self._inv_h = None if terminal is None else terminal.inv_h
+        self._b_rows = self._ys["b"]
+        self._term_upper = self._ys.get("term_u")
         self._forced: list[str] = []
         self._y = self._y0.copy()
         self.theta = math.nan
@@ -318,7 +324,7 @@ class TubeQP:
             t = c.row_positions(self._rows["term"])
             layout["term_u"] = slice(layout["u"].start + t[0], layout["u"].start + t[-1] + 1)
         Y = np.vstack([block for _, block in pieces])
-        self._y0, self._My, self._ys = Y[:, 0].copy(), np.ascontiguousarray(Y[:, 1:]), layout
+        self._y0, self._My, self._ys = Y[:, 0].copy(), Y[:, 1:], layout
         self.condensing = c
         self._P_full = c.P_full
 
@@ -430,16 +436,16 @@ class TubeQP:
         return q, lo, up, theta
 
     def update(self, d: np.ndarray) -> None:
-        """Re-tighten for the step data d: y = y0 + M_y d, then theta (one mat-vec)."""
+        """Re-tighten for the step data d: y = y0 + M_y d, then theta (one mat-vec).
+
+        y is a new vector every step: a solution keeps views of it (its references)."""
         y = self._My @ d
         y += self._y0
-        ys = self._ys
         theta = math.nan
-        terminal = self._design.terminal
-        if terminal is not None:
-            b = y[ys["b"]] * terminal.inv_h
-            theta = max(0.0, float(b.min()))
-            y[ys["term_u"]] += theta
+        if self._inv_h is not None:
+            theta = float((y[self._b_rows] * self._inv_h).min())
+            theta = theta if theta > 0.0 else 0.0
+            y[self._term_upper] += theta
         self._y, self.theta = y, theta
 
     def current_vectors(self):

@@ -39,6 +39,7 @@ class StepData:
         self.d[self.slices["h1"]] = self._w1_design
         self.W = self.d[self.slices["W"]].reshape(N, q)
         self.h1 = self.d[self.slices["h1"]]
+        self._x, self._r = self.d[self.slices["x"]], self.d[self.slices["r"]]
 
     @property
     def size(self) -> int:
@@ -55,35 +56,37 @@ class StepData:
         w_mean_seq None: zero mean; a (q,) vector is held over the horizon.
         w1_halfwidths None: the design half-widths.
         """
-        n, p, q, N = self.n, self.p, self.q, self.N
-        d, s = self.d, self.slices
         x = np.asarray(x_t, dtype=float)
-        if x.shape != (n,):
-            raise ValueError(f"x_t must have shape ({n},), got {x.shape}")
-        d[s["x"]] = x
+        if x.shape != self._x.shape:
+            raise ValueError(f"x_t must have shape ({self.n},), got {x.shape}")
+        self._x[:] = x
         r = np.asarray(r, dtype=float)
-        if r.shape != (p,):
-            raise ValueError(f"r must have shape ({p},), got {r.shape}")
-        d[s["r"]] = r
+        if r.shape != self._r.shape:
+            raise ValueError(f"r must have shape ({self.p},), got {r.shape}")
+        self._r[:] = r
         if w_mean_seq is None:
             self.W[:] = 0.0
         else:
             W = np.asarray(w_mean_seq, dtype=float)
-            if W.shape != (N, q) and W.shape != (q,):
-                raise ValueError(f"w_mean_seq must have shape ({N}, {q}) or ({q},), got {W.shape}")
+            if W.shape != self.W.shape and W.shape != self.h1.shape:
+                raise ValueError(
+                    f"w_mean_seq must have shape ({self.N}, {self.q}) or ({self.q},), got {W.shape}"
+                )
             self.W[:] = W
         if w1_halfwidths is None:
             self.h1[:] = self._w1_design
         else:
             h = np.asarray(w1_halfwidths, dtype=float)
-            if h.shape != (q,):
-                raise ValueError(f"w1_halfwidths must have shape ({q},), got {h.shape}")
-            if q and not h.min() >= 0.0:  # also catches NaN
+            if h.shape != self.h1.shape:
+                raise ValueError(f"w1_halfwidths must have shape ({self.q},), got {h.shape}")
+            if self.q and not min(h.tolist()) >= 0.0:  # NaN: here or below
                 raise ValueError("w1_halfwidths must be >= 0 and not NaN")
             self.h1[:] = h
-        if not math.isfinite(d.sum()):
+        # element by element in Python: cheaper than a numpy reduction at this size, and
+        # without floating-point warnings (inf - inf)
+        if not all(map(math.isfinite, self.d.tolist())):
             for name, arg in _ARGUMENT.items():
-                if not np.isfinite(d[s[name]]).all():
+                if not np.isfinite(self.d[self.slices[name]]).all():
                     raise ValueError(f"{arg} must be finite")
         return x
 

@@ -190,7 +190,7 @@ class TubeMPC:
     def _feedback(self, solution: QPSolution, x) -> np.ndarray | None:
         """u = u~*_0 + K (x_t - x~*_0) (eq. (FeedPol)), or None if not finite."""
         u = solution.u_nom_0 + self.design.K @ (x - solution.x_nom_0)
-        return u if all(map(math.isfinite, u)) else None
+        return u if all(map(math.isfinite, u.tolist())) else None
 
     def _fall_back(self, x):
         """(u, x~_0, u~_0, status) of the candidate, else of the ancillary law."""
