@@ -20,9 +20,11 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- pip keys: rosbags (bag writing and reading) and osqp (the QP solver); osqp has no
-       rosdep key of its own, so on a system ROS 2 install `pip install osqp` (README) -->
+  <!-- pip keys: rosbags (bag writing and reading), daqp (the default QP solver) and osqp
+       (the optional one); daqp and osqp have no rosdep key of their own, so on a system
+       ROS 2 install `pip install daqp osqp` (README) -->
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <exec_depend>python3-daqp-pip</exec_depend>
   <exec_depend>python3-osqp-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
@@ -30,6 +32,8 @@
   <test_depend>python3-hypothesis</test_depend>
   <test_depend>python3-sklearn</test_depend>
   <test_depend>python3-mcap-ros2-support-pip</test_depend>
+  <!-- the reference QP solver of the tests (pip key, no rosdep key) -->
+  <test_depend>python3-clarabel-pip</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -30,6 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from lrmpc_ros.tube.condensing import Condensing
+from lrmpc_ros.tube.daqp_solver import DAQPSolver
 from lrmpc_ros.tube.design import TubeDesign
 from lrmpc_ros.tube.options import TubeMPCOptions
 from lrmpc_ros.tube.osqp_solver import INFINITY, OSQPSolver
@@ -82,7 +84,8 @@ class QPSolution:
     accepted: the plan may be applied (still check that the input is finite). status:
     the solver's status name, or ``forced:<kind>``; forced: that kind or None.
     iterations, qp_time_us: the solver's. x_nom_0, u_nom_0: x~*_0, u~*_0 (None unless
-    accepted); objective: the cost of eq. (OptimFinal) (nan unless accepted).
+    accepted); :attr:`objective`: the cost of eq. (OptimFinal) (nan unless accepted),
+    computed when asked for (no step needs it).
     """
 
     accepted: bool
@@ -92,10 +95,24 @@ class QPSolution:
     qp_time_us: float
     x_nom_0: np.ndarray | None
     u_nom_0: np.ndarray | None
-    objective: float
     z: np.ndarray
     zref: np.ndarray
     layout: PlanLayout
+    #: (the solver's objective, s and P of the condensing or None, q_z, cost scale c)
+    cost_terms: tuple
+
+    @property
+    def objective(self) -> float:
+        """The cost of eq. (OptimFinal): the sparse objective 1/2 z^T P z + q_z^T z (the
+        condensed one plus its constant 1/2 s^T P s + q_z^T s), without its
+        normalisation c and with the constant of the references added back."""
+        if not self.accepted:
+            return math.nan
+        value, s, P_full, q_z, cscale = self.cost_terms
+        if s is not None:
+            value += 0.5 * float(s @ (P_full @ s)) + float(q_z @ s)
+        zref = self.zref
+        return (value - 0.5 * float(q_z[: zref.shape[0]] @ zref)) / cscale
 
     def plan(self):
         """(X, U, x_r,N, u_r,N) of this solution in original units."""
@@ -119,18 +136,18 @@ class TubeQP:
         self._build_cost_matrix(options.aux_regularisation)
         self.layout = PlanLayout(design.N, design.n, design.m, self._nz, design.sx, design.su)
         self._tabulate(data)
-        y0, ys = self._y0, self._ys
-        self.solver = OSQPSolver(
-            self.P,
-            y0[ys["q"]].copy(),
-            self.A,
-            np.minimum(y0[ys["l"]], y0[ys["u"]]),
-            np.maximum(y0[ys["l"]], y0[ys["u"]]),
-            options,
-            prim_res_ok=0.25 * design.tightening.backoff,
-        )
+        self.condensing: Condensing | None = None
+        if options.formulation == "condensed":
+            self._condense()
+        self.solver = self._make_solver(options)
+        # column-major: the mat-vec of update() reads M_y by columns (faster gemv)
+        self._My = np.asfortranarray(self._My)
+        terminal = design.terminal
+        self._inv_h = None if terminal is None else terminal.inv_h
+        self._b_rows = self._ys["b"]
+        self._term_upper = self._ys.get("term_u")
         self._forced: list[str] = []
-        self._y = y0.copy()
+        self._y = self._y0.copy()
         self.theta = math.nan
 
     # ------------------------------------------------------------------ set-up
@@ -283,6 +300,51 @@ class TubeQP:
             ys["term_u"] = slice(ys["u"].start + t.start, ys["u"].start + t.stop)
         self._ys = ys
 
+    def _condense(self) -> None:
+        """Replace the sparse layout of y by the condensed one (condensing.py): the
+        solver's vectors (q, l, u) are f and the condensed bounds; s = z at v = 0 and the
+        sparse q_z are kept for the plan and the objective. Composed with y0 and every
+        column of M_y once, so a step is still one mat-vec."""
+        ys, y0 = self._ys, self._y0
+        Y = np.column_stack([y0, self._My])
+        never = (np.abs(y0[ys["l"]]) >= 0.5 * INFINITY) & (np.abs(y0[ys["u"]]) >= 0.5 * INFINITY)
+        c = Condensing(self.P, self.A, self._rows, self._nX, self.n_aux, never)
+        f, lo, up, s = c.vectors(Y[ys["q"]], Y[ys["l"]], Y[ys["u"]])
+        inf_lo, inf_up = c.infinite_bounds(y0[ys["l"]], y0[ys["u"]], INFINITY)
+        for bounds, infinite, sign in ((lo, inf_lo, -1.0), (up, inf_up, 1.0)):
+            bounds[infinite] = 0.0
+            bounds[infinite, 0] = sign * INFINITY
+        pieces = [("q", f), ("l", lo), ("u", up), ("s", s), ("q_z", Y[ys["q"]])]
+        pieces += [(name, Y[ys[name]]) for name in ("b", "zref", "mx", "mu")]
+        layout, start = {}, 0
+        for name, block in pieces:
+            layout[name] = slice(start, start + block.shape[0])
+            start += block.shape[0]
+        if "term_u" in ys:
+            t = c.row_positions(self._rows["term"])
+            layout["term_u"] = slice(layout["u"].start + t[0], layout["u"].start + t[-1] + 1)
+        Y = np.vstack([block for _, block in pieces])
+        self._y0, self._My, self._ys = Y[:, 0].copy(), Y[:, 1:], layout
+        self.condensing = c
+        self._P_full = c.P_full
+
+    def _make_solver(self, options: TubeMPCOptions):
+        """The solver of the formulation, set up with the vectors of d = 0."""
+        y0, ys = self._y0, self._ys
+        lower = np.minimum(y0[ys["l"]], y0[ys["u"]])
+        upper = np.maximum(y0[ys["l"]], y0[ys["u"]])
+        prim_res_ok = 0.25 * self._design.tightening.backoff
+        c = self.condensing
+        if c is None:
+            return OSQPSolver(
+                self.P, y0[ys["q"]].copy(), self.A, lower, upper, options, prim_res_ok
+            )
+        if options.solver == "daqp":
+            return DAQPSolver(c.H, y0[ys["q"]], c.A, lower, upper, c.n_aux, options)
+        A = sp.vstack([sp.eye(c.n_aux, c.n_v), sp.csr_matrix(c.A)], format="csc")
+        P = sp.triu(sp.csc_matrix(c.H), format="csc")
+        return OSQPSolver(P, y0[ys["q"]].copy(), A, lower, upper, options, prim_res_ok)
+
     # ------------------------------------------------------------------ per-step data
     def _vectors(self, x, r, W, h1) -> np.ndarray:
         """y = [l; u; q; b; z_ref; margins_x; margins_u] for the data, without theta.
@@ -349,26 +411,41 @@ class TubeQP:
         margins = (tg.margin_map_x @ hw, tg.margin_map_u @ hw)
         return np.concatenate([lo, up, qv, b, zref, *margins])
 
-    def vectors(self, x, r, W, h1):
-        """(q, l, u, theta) of the QP for validated data, by the readable path."""
-        y, ys = self._vectors(x, r, W, h1), self._ys
+    def sparse_vectors(self, x, r, W, h1):
+        """(q, l, u, theta) of the sparse QP (P, A) for validated data, readable path."""
+        y = self._vectors(x, r, W, h1)
+        rows, n_rows = self._rows, self._n_rows
+        q, lo, up = y[2 * n_rows : 2 * n_rows + self._nz], y[:n_rows], y[n_rows : 2 * n_rows]
         theta = math.nan
         if self._design.terminal is not None:
-            theta = self._design.terminal.theta(y[ys["b"]])
-            y[ys["term_u"]] += theta
-        return y[ys["q"]], y[ys["l"]], y[ys["u"]], theta
+            nb = self._design.terminal.h.shape[0]
+            b = y[2 * n_rows + self._nz : 2 * n_rows + self._nz + nb]
+            theta = self._design.terminal.theta(b)
+            up[rows["term"]] += theta
+        return q, lo, up, theta
+
+    def vectors(self, x, r, W, h1):
+        """(q, l, u, theta) of the solver's QP (sparse or condensed) for validated data,
+        by the readable path: the condensing applied to :meth:`sparse_vectors`."""
+        q, lo, up, theta = self.sparse_vectors(x, r, W, h1)
+        c = self.condensing
+        if c is not None:
+            inf_lo, inf_up = c.infinite_bounds(lo, up, INFINITY)
+            q, lo, up, _ = c.vectors(q, lo, up)
+            lo[inf_lo], up[inf_up] = -INFINITY, INFINITY
+        return q, lo, up, theta
 
     def update(self, d: np.ndarray) -> None:
-        """Re-tighten for the step data d: y = y0 + M_y d, then theta (one mat-vec)."""
+        """Re-tighten for the step data d: y = y0 + M_y d, then theta (one mat-vec).
+
+        y is a new vector every step: a solution keeps views of it (its references)."""
         y = self._My @ d
         y += self._y0
-        ys = self._ys
         theta = math.nan
-        terminal = self._design.terminal
-        if terminal is not None:
-            b = y[ys["b"]] * terminal.inv_h
-            theta = max(0.0, float(b.min()))
-            y[ys["term_u"]] += theta
+        if self._inv_h is not None:
+            theta = float((y[self._b_rows] * self._inv_h).min())
+            theta = theta if theta > 0.0 else 0.0
+            y[self._term_upper] += theta
         self._y, self.theta = y, theta
 
     def current_vectors(self):
@@ -390,9 +467,15 @@ class TubeQP:
     def solve(self) -> QPSolution:
         """Solve with the vectors of the last update (and apply a forced failure)."""
         y, ys = self._y, self._ys
-        qv = y[ys["q"]]
-        res = self.solver.solve(qv, y[ys["l"]], y[ys["u"]])
+        res = self.solver.solve(y[ys["q"]], y[ys["l"]], y[ys["u"]])
         accepted, status, z, forced = res.accepted, res.status, res.z, None
+        c = self.condensing
+        if c is None:
+            cost_terms = (res.objective, None, None, y[ys["q"]], self._cscale)
+        else:  # z = T v + s
+            s = y[ys["s"]]
+            z = c.full(z, s)
+            cost_terms = (res.objective, s, c.P_full, y[ys["q_z"]], self._cscale)
         if self._forced:
             forced = self._forced.pop(0)
             status = f"forced:{forced}"
@@ -400,14 +483,11 @@ class TubeQP:
                 z = np.full(self._nz, np.nan)
             else:
                 accepted = False
-        zref = y[ys["zref"]]
         x0 = u0 = None
-        objective = math.nan
         if accepted:
             ds = self._design
             x0 = z[: ds.n] * ds.sx
             u0 = z[self._nX : self._nX + ds.m] * ds.su
-            objective = (res.objective - 0.5 * float(qv[: zref.shape[0]] @ zref)) / self._cscale
         return QPSolution(
             accepted=accepted,
             status=status,
@@ -416,15 +496,17 @@ class TubeQP:
             qp_time_us=res.solve_time_us,
             x_nom_0=x0,
             u_nom_0=u0,
-            objective=objective,
             z=z,
-            zref=zref,
+            zref=y[ys["zref"]],
             layout=self.layout,
+            cost_terms=cost_terms,
         )
 
     def warm_start(self, X, U) -> None:
         """Start the next solve from the plan (X, U) (original units)."""
-        self.solver.warm_start(self.layout.scale(X, U))
+        z = self.layout.scale(X, U)
+        c = self.condensing
+        self.solver.warm_start(z if c is None else c.free_variables(z))
 
     def cold_start(self) -> None:
         """The next solve has no usable warm start (more iterations allowed)."""
