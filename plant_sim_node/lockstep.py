@@ -14,8 +14,9 @@ now), :meth:`~LockstepBarrier.overdue` on a timer (the DGs to give up on), and
 :meth:`~LockstepBarrier.take` to close step k with the commands to apply.
 
 Per DG it counts ``missed`` steps (previous command held), ``late`` commands (for a step
-already taken) and ``duplicate`` commands (a second one for the open step: the first
-stays). A command before the run has started or for a later step is ignored.
+already taken), ``duplicate`` commands (a second one for the open step: the first
+stays) and ``future`` commands (for a step whose measurement is not out yet: no
+controller can have computed it). A command before the run has started is ignored.
 """
 
 from __future__ import annotations
@@ -61,6 +62,7 @@ class LockstepBarrier:
         self.missed = dict.fromkeys(self.dgs, 0)
         self.late = dict.fromkeys(self.dgs, 0)
         self.duplicate = dict.fromkeys(self.dgs, 0)
+        self.future = dict.fromkeys(self.dgs, 0)
         self._u: dict[str, np.ndarray] = {}
         self._f: dict[str, float] = {}
 
@@ -78,7 +80,10 @@ class LockstepBarrier:
         if step < self.k:
             self.late[dg] += 1
             return False
-        if not self.waiting or step != self.k:
+        if step > self.k:
+            self.future[dg] += 1
+            return False
+        if not self.waiting:
             return False
         if dg in self._u:
             self.duplicate[dg] += 1

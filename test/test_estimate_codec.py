@@ -94,16 +94,17 @@ def test_layout_covers_every_field_of_the_prediction():
 
 
 def _small_prediction() -> GPPrediction:
-    ro = np.array([[1.5, -2.5]])
-    ro.flags.writeable = False
+    mean = np.array([[1.5, -2.5]])
+    spread = np.array([[1.5, 2.5]])
     two = np.array([0.25, 0.125])
-    two.flags.writeable = False
+    for a in (mean, spread, two):
+        a.flags.writeable = False
     hyper = GPHyperparameters("se", ("h", "lambda", "sigma_n"), (3.0, 7.0, 0.1))
     return GPPrediction(
         k=41,
-        mean=ro,
-        var=ro,
-        radius=ro,
+        mean=mean,
+        var=spread,
+        radius=spread,
         dmu=two,
         dmu_revision=two,
         resid=two,
@@ -137,7 +138,7 @@ def test_the_channel_layout_written_out():
     expected += ["kernel[1]=se", *(h.format(a=1) for h in hyper)]
     assert names == expected
     assert values.tolist() == (
-        [42.0, 41.0, 1.5, -2.5, 1.5, -2.5, 1.5, -2.5]
+        [42.0, 41.0, 1.5, -2.5, 1.5, 2.5, 1.5, 2.5]
         + [0.25, 0.125] * 4
         + [1.0, 0.0, 1.0, 0.0, 0.0, 1.0, 48.0, 47.0, 2.0]
         + [3.0, 3.0, 7.0, 0.1] * 2
@@ -176,6 +177,13 @@ def _revalued(channel: str, value: float):
         (_revalued("kernel[1]=se", 2.0), r"'kernel\[1\]' counts 2.0 hyperparameters, 3 follow"),
         ((["step"], np.zeros(1)), "no 'mean"),
         ((_message()[0], np.zeros(3)), "channel names and"),
+        (_revalued("mean[0,1]", math.nan), r"'mean\[0,1\]' must be finite, in \[-inf, inf\]"),
+        (_revalued("mean[0,0]", math.inf), r"'mean\[0,0\]' must be finite"),
+        (_revalued("var[0,1]", -0.5), r"'var\[0,1\]' must be finite, in \[0, inf\]"),
+        (_revalued("radius[0,0]", math.nan), r"'radius\[0,0\]' must be finite"),
+        (_revalued("dmu[1]", -math.inf), r"'dmu\[1\]' must be finite"),
+        (_revalued("innovation[0]", math.nan), r"'innovation\[0\]' must be finite"),
+        (_revalued("hyperparameters[1].lambda", math.inf), "hyperparameters of axis 1 must"),
     ],
     ids=lambda x: x if isinstance(x, str) else "",
 )
@@ -184,6 +192,33 @@ def test_decoder_refuses_a_message_off_the_layout(message, error):
     dec.decode(*_message())  # a good message first: the kept layout must not let these by
     with pytest.raises(ValueError, match=error):
         dec.decode(*message)
+
+
+def test_decoder_bounds_the_currents_by_the_dgs_ratings():
+    """With the DG's bounds, a mean or radius beyond SIGNAL_MARGIN i_peak (40.8 kA at
+    Table I's 3 MVA, 600 V) and a variance beyond its square are refused; the same
+    message within them is taken."""
+    from lrmpc_ros.common.bounds import SignalBounds
+    from lrmpc_ros.common.dg import DGParameters
+
+    bounds = SignalBounds.of(DGParameters())
+    i_abs = 10.0 * DGParameters().S_base / (1.5 * DGParameters().v_peak)
+    assert bounds.i_abs == pytest.approx(i_abs, rel=1e-12) and 40_800 < i_abs < 40_900
+    dec = EstimateDecoder(bounds)
+    for channel, value, ok in [
+        ("mean[0,0]", -0.999 * i_abs, True),
+        ("mean[0,0]", -1.001 * i_abs, False),
+        ("radius[0,1]", 1.001 * i_abs, False),
+        ("var[0,0]", 0.999 * i_abs**2, True),
+        ("var[0,0]", 1.001 * i_abs**2, False),
+        ("dmu_revision[0]", 1e6, False),
+    ]:
+        message = _revalued(channel, value)
+        if ok:
+            assert dec.decode(*message)[0] == 42
+        else:
+            with pytest.raises(ValueError, match=channel.replace("[", r"\[").replace("]", r"\]")):
+                dec.decode(*message)
 
 
 def test_decoder_never_imports_what_a_message_names(monkeypatch):

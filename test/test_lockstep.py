@@ -118,3 +118,14 @@ def test_frequencies_of_the_step_only_finite_and_in_barrier_order():
 def test_bad_settings_are_refused(dgs, timeout, error):
     with pytest.raises(ValueError, match=error):
         LockstepBarrier(dgs, timeout)
+
+
+def test_a_command_for_a_step_not_yet_measured_is_counted_and_ignored():
+    """No controller can have computed step k+1 before its measurement: an outsider's
+    (or a confused) command for it changes nothing and is counted per DG."""
+    b = LockstepBarrier(["dg1", "dg2"], 1.0)
+    b.open(0.0)
+    assert not b.command("dg1", 1, u(9.0)) and not b.command("dg2", 10**6, u(9.0))
+    assert b.future == {"dg1": 1, "dg2": 1}
+    assert not b.command("dg1", 0, u(1.0)) and b.command("dg2", 0, u(2.0))
+    assert applied(b.take(HELD)) == {"dg1": 1.0, "dg2": 2.0}

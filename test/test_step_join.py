@@ -157,3 +157,30 @@ def test_zero_timeout_releases_at_the_first_tick():
 def test_bad_timeout_is_refused(bad):
     with pytest.raises(ValueError, match="timeout_s"):
         StepJoin(bad)
+
+
+def test_an_input_far_ahead_neither_moves_the_join_nor_fills_it():
+    """One measurement (or estimate, or droop reference) for step k + 1000 is refused and
+    counted; the genuine step k+1 after it is computed as if it had never come."""
+    j = StepJoin(1.0, window=100)
+    assert released(j.on_measurement(meas(0), 0.0)) == [(0, None, None, False)]
+    assert j.on_measurement(meas(1000), 1e-3) == []
+    assert j.on_estimate(5000, "bogus") == [] and j.on_estimate(1, "est1") == []
+    assert released(j.on_measurement(meas(1), 2e-3)) == [(1, "est1", None, False)]
+    assert j._estimates == {} and j.next_k == 2
+    assert j.counts == counts(future_steps=2)
+    jr = StepJoin(1.0, wait_for_reference=True, window=100)
+    assert jr.on_reference(ref(10_000)) == [] and jr._references == {}
+    assert jr.counts == counts(future_steps=1)
+    # within the window an input for a later step is kept until its step
+    assert j.on_estimate(50, "est50") == [] and 50 in j._estimates
+
+
+def test_a_measurement_stream_that_is_really_ahead_is_followed():
+    """Free-running, a controller that fell more than the window behind: the first
+    measurement far ahead is refused, the next one that continues it is taken."""
+    j = StepJoin(1.0, wait_for_estimate=False, window=100)
+    j.on_measurement(meas(0), 0.0)
+    assert j.on_measurement(meas(400), 1.0) == []
+    assert released(j.on_measurement(meas(402), 1.1)) == [(402, None, None, False)]
+    assert j.next_k == 403 and j.counts == counts(future_steps=1)

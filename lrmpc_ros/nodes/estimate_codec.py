@@ -21,10 +21,13 @@ estimate of w_1 = i_o that the controller of step k+1 builds W-hat from (eq.
 ====================================  ====================================================
 
 H and the hyperparameter names are read from the message; every channel name is then
-checked against the layout they imply, and every integer and flag against its range, so
-a message either rebuilds a GPPrediction equal to the sender's, value for value (float64
-bit for bit, arrays read-only), or raises ValueError naming the channel. Nothing named by
-a message is ever imported.
+checked against the layout they imply, every integer and flag against its range, and
+every value is finite: the means within the DG's current bound, variances, radii and
+the Delta mu / residual channels non-negative and bounded by it (its square for the
+variance; :class:`~lrmpc_ros.common.bounds.SignalBounds`). So a message either rebuilds
+a GPPrediction equal to the sender's, value for value (float64 bit for bit, arrays
+read-only), or raises ValueError naming the channel. Nothing named by a message is ever
+imported.
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lrmpc_ros.common.bounds import SignalBounds
 from lrmpc_ros.common.codec import index_names
 from lrmpc_ros.gp import KERNELS, GPHyperparameters, GPPrediction
 
@@ -156,6 +160,34 @@ def parse_layout(names: Sequence[str]) -> EstimateLayout:
     return layout
 
 
+def value_limits(layout: EstimateLayout, i_abs: float) -> tuple[np.ndarray, np.ndarray]:
+    """(lower, upper) of the array channels of ``layout`` (mean .. innovation), in order:
+    mean within +-i_abs, var in [0, i_abs^2], radius, dmu, dmu_revision, resid in
+    [0, i_abs], innovation (dimensionless) in [0, inf)."""
+    n = layout.horizon * AXES
+    upper = {"mean": i_abs, "var": i_abs**2, "innovation": math.inf}
+    lo, hi = [], []
+    for key in HORIZON_ARRAYS:
+        lo += [-i_abs if key == "mean" else 0.0] * n
+        hi += [upper.get(key, i_abs)] * n
+    for key in AXIS_ARRAYS:
+        lo += [0.0] * AXES
+        hi += [upper.get(key, i_abs)] * AXES
+    return np.array(lo), np.array(hi)
+
+
+def _check_block(block: np.ndarray, limits, layout: EstimateLayout) -> None:
+    lo, hi = limits
+    with np.errstate(invalid="ignore"):
+        ok = np.isfinite(block) & (block >= lo) & (block <= hi)
+    if not ok.all():
+        i = int(np.flatnonzero(~ok)[0])
+        raise ValueError(
+            f"estimate channel '{layout.names()[2 + i]}' must be finite, in "
+            f"[{lo[i]:.6g}, {hi[i]:.6g}], got {float(block[i])!r}"
+        )
+
+
 def _integer(x: float, channel: str) -> int:
     if not (math.isfinite(x) and x == int(x) and x >= 0):
         raise ValueError(f"estimate channel '{channel}' must be an integer >= 0, got {x!r}")
@@ -168,11 +200,15 @@ def _flag(x: float, channel: str) -> bool:
     return x == 1.0
 
 
-def unpack(layout: EstimateLayout, v: np.ndarray) -> tuple[int, GPPrediction]:
-    """(step, prediction) from the values of a message of ``layout`` (names checked)."""
+def unpack(
+    layout: EstimateLayout, v: np.ndarray, limits: tuple[np.ndarray, np.ndarray]
+) -> tuple[int, GPPrediction]:
+    """(step, prediction) from the values of a message of ``layout`` (names checked), its
+    array channels within ``limits`` (:func:`value_limits`)."""
     H = layout.horizon
     n_arrays = (len(HORIZON_ARRAYS) * H + len(AXIS_ARRAYS)) * AXES
     block = np.array(v[2 : 2 + n_arrays], dtype=np.float64)  # a copy: the buffer is reused
+    _check_block(block, limits, layout)
     block.flags.writeable = False  # and so are the views of it below
     arrays, o = {}, 0
     for key in HORIZON_ARRAYS:
@@ -197,6 +233,8 @@ def unpack(layout: EstimateLayout, v: np.ndarray) -> tuple[int, GPPrediction]:
                 f"{len(names)} follow"
             )
         values = tuple(rest[o + 1 : o + 1 + len(names)])
+        if not all(math.isfinite(x) for x in values):
+            raise ValueError(f"estimate hyperparameters of axis {a} must be finite: {values}")
         hyper.append(GPHyperparameters(layout.kernels[a], names, values))
         o += 1 + len(names)
     pred = GPPrediction(
@@ -213,13 +251,16 @@ def unpack(layout: EstimateLayout, v: np.ndarray) -> tuple[int, GPPrediction]:
 class EstimateDecoder:
     """(names, values) of an estimate message -> (step, GPPrediction); ValueError if bad.
 
-    The layout of the last message is kept: a message with the same names (every one
+    ``bounds``: the DG's signal bounds (None: only finiteness and signs are checked). The
+    layout of the last message is kept: a message with the same names (every one
     compared) is unpacked at once, any other is parsed and checked whole first.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, bounds: SignalBounds | None = None) -> None:
+        self._i_abs = bounds.i_abs if bounds is not None else math.inf
         self._names: list[str] = []
         self._layout: EstimateLayout | None = None
+        self._limits = (np.zeros(0), np.zeros(0))
 
     def decode(self, names: Sequence[str], values) -> tuple[int, GPPrediction]:
         v = np.asarray(values, dtype=np.float64)
@@ -227,4 +268,5 @@ class EstimateDecoder:
             raise ValueError(f"estimate has {len(names)} channel names and {v.shape} values")
         if self._layout is None or list(names) != self._names:
             self._layout, self._names = parse_layout(names), list(names)
-        return unpack(self._layout, v)
+            self._limits = value_limits(self._layout, self._i_abs)
+        return unpack(self._layout, v, self._limits)

@@ -13,11 +13,16 @@ order, each as a :class:`ReadyStep`:
   measurement of a later step arrives (the plant has moved on without it);
 * an estimate or reference for a step already released is late, a measurement of a step
   already released or waiting is stale: counted and dropped. Inputs for later steps are
-  kept until their step; those of earlier steps are dropped at each release.
+  kept until their step; those of earlier steps are dropped at each release;
+* an input more than ``window`` steps ahead of the step expected next is refused
+  (``future_steps``): one message for step k+1000 neither moves the controller ahead nor
+  fills its memory. A measurement stream that really is further on is followed once a
+  second measurement continues it (:class:`~lrmpc_ros.common.bounds.StepWindow`).
 
 ``counts`` holds ``estimate_timeouts`` (steps released incomplete), ``reference_timeouts``
 (steps released without their droop reference, when one is awaited), ``late_estimates``,
-``late_references`` and ``stale_measurements``; the node reports them on /diagnostics.
+``late_references``, ``stale_measurements`` and ``future_steps``; the node reports them on
+/diagnostics.
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from lrmpc_ros.common.bounds import FUTURE, STALE, StepWindow
 from lrmpc_ros.common.signals import DroopReference, Measurement
 
 COUNTERS = (
@@ -34,6 +40,7 @@ COUNTERS = (
     "stale_measurements",
     "reference_timeouts",
     "late_references",
+    "future_steps",
 )
 
 
@@ -59,15 +66,21 @@ class StepJoin:
     """Joins measurement, estimate and droop reference per step; see the module doc.
 
     ``timeout_s``, ``wait_for_estimate`` and ``wait_for_reference`` may be changed
-    between events (the node's parameters); ``next_k`` is the first step not yet released.
+    between events (the node's parameters); ``next_k`` is the first step not yet released;
+    ``window``: how far ahead of the expected step an input may be.
     """
 
     def __init__(
-        self, timeout_s: float, wait_for_estimate: bool = True, wait_for_reference: bool = False
+        self,
+        timeout_s: float,
+        wait_for_estimate: bool = True,
+        wait_for_reference: bool = False,
+        window: int = 100,
     ) -> None:
         self.timeout_s = _timeout(timeout_s)
         self.wait_for_estimate = bool(wait_for_estimate)
         self.wait_for_reference = bool(wait_for_reference)
+        self._window = StepWindow(window)
         self.next_k = 0
         self.counts = dict.fromkeys(COUNTERS, 0)
         self._pending: Measurement | None = None
@@ -79,8 +92,12 @@ class StepJoin:
     def on_measurement(self, m: Measurement, now: float) -> list[ReadyStep]:
         """The measurement of step ``m.k`` arrived at ``now``."""
         p = self._pending
-        if m.k < self.next_k or (p is not None and m.k <= p.k):
+        verdict = self._window.classify(m.k, self.next_k if p is None else p.k + 1)
+        if verdict == STALE:
             self.counts["stale_measurements"] += 1
+            return []
+        if verdict == FUTURE:
+            self.counts["future_steps"] += 1
             return []
         ready = [self._release(timed_out=True)] if p is not None else []
         self._pending, self._arrived = m, now
@@ -93,6 +110,8 @@ class StepJoin:
         if step < self.next_k:
             self.counts["late_estimates"] += 1
             return []
+        if self._beyond(step):
+            return []
         self._estimates[step] = estimate
         return self._release_if_complete(step)
 
@@ -100,6 +119,8 @@ class StepJoin:
         """The droop reference of step ``reference.k`` arrived."""
         if reference.k < self.next_k:
             self.counts["late_references"] += 1
+            return []
+        if self._beyond(reference.k):
             return []
         self._references[reference.k] = reference
         return self._release_if_complete(reference.k)
@@ -111,6 +132,15 @@ class StepJoin:
         return []
 
     # ---- the join ----------------------------------------------------------------------
+    def _beyond(self, step: int) -> bool:
+        """An input for a step more than the window ahead of the next one: counted."""
+        p = self._pending
+        latest = self.next_k if p is None else p.k + 1  # the estimate for k+1 comes during k
+        if step - latest > self._window.window:
+            self.counts["future_steps"] += 1
+            return True
+        return False
+
     def _complete(self, k: int) -> bool:
         """Every input of step k besides its measurement that is awaited is in."""
         estimate_in = k == 0 or not self.wait_for_estimate or k in self._estimates
