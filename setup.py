@@ -20,6 +20,7 @@ setup(
         ("share/" + package_name, ["package.xml", "LICENSE"]),
         ("share/" + package_name + "/config", glob("config/*.yaml")),
         ("share/" + package_name + "/config/scenarios", glob("config/scenarios/*.yaml")),
+        ("share/" + package_name + "/config/dds", glob("config/dds/*.xml")),
     ],
     install_requires=["setuptools", "numpy", "scipy", "osqp", "PyYAML"],
     zip_safe=True,

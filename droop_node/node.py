@@ -12,6 +12,8 @@ rotates the DG's frame over [t_k, t_k+1): the data flow of the in-process run (`
 
 Parameters: the fields of :class:`droop_node.droop.DroopConfig` (config/droop.yaml), each
 read-only with its unit; the core validates them together (its error names the key).
+``run_id`` and ``model.*`` (the DG's nominal parameters, which bound the measurements
+taken) as for the other per-DG nodes. A reference that is not finite is never sent.
 """
 
 from __future__ import annotations
@@ -19,19 +21,33 @@ from __future__ import annotations
 import sys
 import time
 
+import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from droop_node.droop import M_UNITS, N_UNITS, DroopConfig, DroopController
 from lrmpc_ros.common import signals, topics
+from lrmpc_ros.common.bounds import SignalBounds
+from lrmpc_ros.common.inbound import expected_frame, run_frame
 from lrmpc_ros.ros_common import qos, wire
 from lrmpc_ros.ros_common.node import (
-    accept_measurement,
+    MeasurementInput,
     attach_reports,
+    guard_clock,
+    guarded,
     namespace_dg,
     run_node,
 )
-from lrmpc_ros.ros_common.params import ParameterError, ParamSpec, declare
+from lrmpc_ros.ros_common.params import (
+    MODEL_PREFIX,
+    ParameterError,
+    ParamSpec,
+    declare,
+    declared_run_id,
+    model_of,
+    model_specs,
+    run_id_spec,
+)
 
 
 def droop_specs() -> list[ParamSpec]:
@@ -111,12 +127,14 @@ class DroopNode(Node):
     def __init__(self, **kwargs):
         super().__init__("droop", **kwargs)
         self.dg = namespace_dg(self)
-        self._specs = droop_specs()
+        self._specs = [run_id_spec(), *model_specs(), *droop_specs()]
         p = declare(self, self._specs)
+        self.run_id = declared_run_id(p)
+        model = model_of(p)
         values = {
             k: (float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else v)
             for k, v in p.items()
-            if k != "use_sim_time"
+            if k != "run_id" and not k.startswith(MODEL_PREFIX)
         }
         try:
             self.config = DroopConfig.from_dict(values)
@@ -124,17 +142,17 @@ class DroopNode(Node):
             raise ParameterError(f"droop settings: {exc}") from None
         self.core = DroopController(self.config)
         self._next_k = 0
-        self.counts = {
-            "steps": 0,
-            "gaps": 0,
-            "stale_measurements": 0,
-            "bad_messages": 0,
-            "step_us_max": 0.0,
-        }
-        self._writer = wire.JointStateWriter(f"{self.dg}/dq", signals.DROOP_REFERENCE_CHANNELS)
+        self.counts = {"steps": 0, "invalid_outputs": 0, "step_us_max": 0.0}
+        frame = run_frame(self.run_id, f"{self.dg}/dq")
+        expect = expected_frame(self.run_id, f"{self.dg}/dq")
+        self._input = MeasurementInput(self, SignalBounds.of(model), expect)
+        self._writer = wire.JointStateWriter(frame, signals.DROOP_REFERENCE_CHANNELS)
         self.pub = self.create_publisher(JointState, topics.REFERENCE, qos.LOCKSTEP)
         self.sub = self.create_subscription(
-            JointState, topics.MEASUREMENT, self._on_measurement, qos.LOCKSTEP
+            JointState,
+            topics.MEASUREMENT,
+            guarded(self, self._on_measurement, "measurement"),
+            qos.LOCKSTEP_IN,
         )
         self.reports = attach_reports(
             self,
@@ -142,20 +160,27 @@ class DroopNode(Node):
             self._specs,
             inputs={"measurement": self.sub},
             counters=lambda: self.counts,
+            run_id=self.run_id,
         )
+        guard_clock(self)
         self.get_logger().info(
             f"droop for {self.dg} ready: m = {self.config.m} {self.config.m_unit}, "
-            f"n = {self.config.n} {self.config.n_unit}"
+            f"n = {self.config.n} {self.config.n_unit}, run '{self.run_id}'"
         )
 
     def _on_measurement(self, msg: JointState) -> None:
-        m = accept_measurement(self, msg, self._next_k)
+        m = self._input.accept(msg, self._next_k)
         if m is None:
             return
         t0 = time.perf_counter()
         d = self.core.make_step(m.v_dq, m.i_o_dq)
         self._next_k = m.k + 1
-        self.pub.publish(self._writer.fill(m.t, signals.droop_reference_values(m.k, d)))
+        values = signals.droop_reference_values(m.k, d)
+        if not np.all(np.isfinite(values)):
+            self.counts["invalid_outputs"] += 1  # never sent: the controller holds the last
+            self.get_logger().error(f"step {m.k}: droop output {values} not sent")
+            return
+        self.pub.publish(self._writer.fill(m.t, values))
         self.counts["steps"] += 1
         self.counts["step_us_max"] = max(
             self.counts["step_us_max"], round(1e6 * (time.perf_counter() - t0), 1)

@@ -18,9 +18,15 @@ whose command has not arrived yet. Which commands apply is decided by the ROS-fr
 :class:`plant_sim_node.lockstep.LockstepBarrier`; this node turns messages and timers
 into its events and steps the simulator.
 
+Inputs are untrusted: a command counts only if its frame names this run and its DG
+(``<run_id>/<dg>/dq``), its layout is the command's, its step an integer and its values
+finite and within the DG's bounds (:mod:`lrmpc_ros.common.inbound`); anything else is
+counted (``bad_messages``, ``foreign_messages``, ``future_commands.<dg>``) and dropped.
+
 Start: with ``autostart`` the run starts ``start_delay_s`` after every command
-subscription has matched a publisher; otherwise (the orchestrator) on ``/plant/start``.
-This node is the clock source, so it keeps use_sim_time false.
+subscription has matched a publisher; otherwise (the orchestrator) on ``/plant/start``
+(std_msgs/String: the run id). This node is the clock source, so it keeps use_sim_time
+false.
 """
 
 from __future__ import annotations
@@ -33,18 +39,35 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Empty
+from std_msgs.msg import String
 
 from lrmpc_ros.common import codec, signals, topics
+from lrmpc_ros.common.bounds import SignalBounds
+from lrmpc_ros.common.inbound import Rejected, expected_frame, run_frame
 from lrmpc_ros.ros_common import qos, wire
-from lrmpc_ros.ros_common.node import attach_reports, run_node, steady_clock
-from lrmpc_ros.ros_common.params import ParameterError, ParamSpec, declare
+from lrmpc_ros.ros_common.node import (
+    attach_reports,
+    count_rejected,
+    guarded,
+    run_node,
+    steady_clock,
+)
+from lrmpc_ros.ros_common.params import (
+    ParameterError,
+    ParamSpec,
+    declare,
+    declared_run_id,
+    run_id_spec,
+)
 from plant_sim_node.lockstep import LockstepBarrier
 from plant_sim_node.scenario import load_scenario
 from plant_sim_node.simulator import make_simulator
 from plant_sim_node.transforms import inv_park
 
 MODES = ("lockstep", "free")
+#: lockstep command timeout when changed at run time [s]: above any step's round trip
+#: (~2 ms; 40 ms with a GP fit), so that a change from outside cannot make steps missed
+COMMAND_TIMEOUT_MIN_S = 0.5
 #: per-step fields of the simulator's log sent on plant_truth (those the log has)
 TRUTH_FIELDS = ("x", "i_o", "u_cmd", "u_applied", "saturated", "violation")
 #: network scenarios (rotating DG frames) add the true P, Q and the frame angle of each DG
@@ -53,6 +76,7 @@ GRID_TRUTH_FIELDS = ("p", "q", "delta")
 
 def plant_specs() -> list[ParamSpec]:
     return [
+        run_id_spec(),
         ParamSpec(
             "scenario",
             "single-dg-harmonic",
@@ -75,6 +99,7 @@ def plant_specs() -> list[ParamSpec]:
             "s",
             lo=1e-3,
             hi=3600.0,
+            runtime_lo=COMMAND_TIMEOUT_MIN_S,
         ),
         ParamSpec(
             "real_time_factor",
@@ -134,6 +159,7 @@ class PlantSimNode(Node):
         super().__init__("plant_sim", **kwargs)
         self._specs = plant_specs()
         p = declare(self, self._specs)
+        self.run_id = declared_run_id(p)
         try:
             self.scenario = load_scenario(p["scenario"])
         except (ValueError, FileNotFoundError) as exc:
@@ -168,37 +194,18 @@ class PlantSimNode(Node):
         # last command in), plant step until the next measurement is out, whole advance
         self._timing = [0.0, 0.0, 0.0]
 
-        self.pub_meas, self.pub_truth, self.subs_cmd = {}, {}, []
-        self._meas_w, self._truth_w = {}, {}
-        for dg in self.dgs:
-            self.pub_meas[dg] = self.create_publisher(
-                JointState, topics.dg_topic(dg, topics.MEASUREMENT), qos.LOCKSTEP
-            )
-            if self.publish_truth:
-                self.pub_truth[dg] = self.create_publisher(
-                    JointState, topics.dg_topic(dg, topics.TRUTH), qos.RECORD
-                )
-            self._meas_w[dg] = wire.JointStateWriter(f"{dg}/dq", signals.MEASUREMENT_CHANNELS)
-            self._truth_w[dg] = wire.JointStateWriter(f"{dg}/dq")
-            self.subs_cmd.append(
-                self.create_subscription(
-                    JointState,
-                    topics.dg_topic(dg, topics.COMMAND),
-                    lambda msg, dg=dg: self._on_command(dg, msg),
-                    qos.LOCKSTEP,
-                )
-            )
-        self.pub_bus = None
-        if self.publish_truth and self.grid:
-            self.pub_bus = self.create_publisher(JointState, topics.BUS_TRUTH, qos.RECORD)
-            self._bus_w = wire.JointStateWriter("common/dq")
+        self._create_dg_endpoints()
         self.pub_clock = self.create_publisher(Clock, topics.CLOCK, qos.CLOCK)
         self._clock_msg = Clock()
         self.pub_done = self.create_publisher(DiagnosticStatus, topics.DONE, qos.LATCHED)
-        self.sub_start = self.create_subscription(Empty, topics.START, self._on_start, qos.LATCHED)
+        self.sub_start = self.create_subscription(
+            String, topics.START, guarded(self, self._on_start, "start"), qos.LATCHED
+        )
 
         self._steady = steady_clock()
-        self._poll = self.create_timer(0.02, self._poll_start, clock=self._steady)
+        self._poll = self.create_timer(
+            0.02, guarded(self, self._poll_start, "autostart"), clock=self._steady
+        )
         self._watchdog = None
         self._free_timer = None
         self.reports = attach_reports(
@@ -211,12 +218,46 @@ class PlantSimNode(Node):
             active=lambda: self.started and not self.finished,
             values=lambda: {"sim_time_s": float(self.sim.t), "mode": self.mode},
             extra_ready=lambda: (True, "running" if self.started else "ready"),
+            run_id=self.run_id,
         )
         self.get_logger().info(
             f"scenario {self.scenario.name}: {len(self.dgs)} DG(s) {list(self.dgs)}, "
             f"{self.sim.n_steps} steps of {self.sim.T_s * 1e6:.0f} us, mode {self.mode}, "
             f"{'autostart' if self.autostart else 'waiting for ' + topics.START}"
         )
+
+    def _create_dg_endpoints(self) -> None:
+        """Per DG: measurement and truth publishers, the command subscription (taken only
+        from the run's messages of that DG, within its bounds), in the run's frame."""
+        self.frames = {dg: run_frame(self.run_id, f"{dg}/dq") for dg in self.dgs}
+        self.expect = {dg: expected_frame(self.run_id, f"{dg}/dq") for dg in self.dgs}
+        self.bounds = {dg: SignalBounds.of(self.scenario.dgs[dg].nominal) for dg in self.dgs}
+        self.counts = {"bad_messages": 0, "foreign_messages": 0}
+        self.pub_meas, self.pub_truth, self.subs_cmd = {}, {}, []
+        self._meas_w, self._truth_w = {}, {}
+        for dg in self.dgs:
+            self.pub_meas[dg] = self.create_publisher(
+                JointState, topics.dg_topic(dg, topics.MEASUREMENT), qos.LOCKSTEP
+            )
+            if self.publish_truth:
+                self.pub_truth[dg] = self.create_publisher(
+                    JointState, topics.dg_topic(dg, topics.TRUTH), qos.RECORD
+                )
+            frame = self.frames[dg]
+            self._meas_w[dg] = wire.JointStateWriter(frame, signals.MEASUREMENT_CHANNELS)
+            self._truth_w[dg] = wire.JointStateWriter(frame)
+            self.subs_cmd.append(
+                self.create_subscription(
+                    JointState,
+                    topics.dg_topic(dg, topics.COMMAND),
+                    guarded(self, lambda msg, dg=dg: self._on_command(dg, msg), f"command {dg}"),
+                    qos.LOCKSTEP_IN,
+                )
+            )
+        self.pub_bus = None
+        if self.publish_truth and self.grid:
+            self.pub_bus = self.create_publisher(JointState, topics.BUS_TRUTH, qos.RECORD)
+            self._bus_w = wire.JointStateWriter(run_frame(self.run_id, "common/dq"))
 
     # ---- parameters / status ---------------------------------------------------------
     def _apply_param(self, name: str, value) -> None:
@@ -227,13 +268,16 @@ class PlantSimNode(Node):
             if self._free_timer is not None:
                 self._free_timer.cancel()
                 self.destroy_timer(self._free_timer)
-                self._free_timer = self.create_timer(
-                    self.sim.T_s / self.rtf, self._free_tick, clock=self._steady
-                )
+                self._start_free_timer()
+
+    def _start_free_timer(self) -> None:
+        self._free_timer = self.create_timer(
+            self.sim.T_s / self.rtf, guarded(self, self._free_tick, "free tick"), clock=self._steady
+        )
 
     def _counters(self) -> dict:
         c = {"step": self.sim.k, "n_steps": self.sim.n_steps, "finished": self.finished}
-        return c | self._command_counts()
+        return c | self.counts | self._command_counts()
 
     def _command_counts(self) -> dict[str, int]:
         """The barrier's counts per DG: ``missed.<dg>``, ``late_commands.<dg>``, ..."""
@@ -243,6 +287,7 @@ class PlantSimNode(Node):
             ("missed", b.missed),
             ("late_commands", b.late),
             ("duplicate_commands", b.duplicate),
+            ("future_commands", b.future),
         ):
             out.update({f"{key}.{dg}": n for dg, n in per_dg.items()})
         return out
@@ -262,7 +307,13 @@ class PlantSimNode(Node):
         elif now - self._ready_since >= self.start_delay_s:
             self._start()
 
-    def _on_start(self, _msg: Empty) -> None:
+    def _on_start(self, msg: String) -> None:
+        """/plant/start carries the run id: only this run's orchestrator starts the plant."""
+        if self.run_id and msg.data != self.run_id:
+            count_rejected(
+                self, topics.START, Rejected("foreign_messages", f"run '{msg.data[:64]}'")
+            )
+            return
         if not self.started:
             self._start()
 
@@ -277,21 +328,19 @@ class PlantSimNode(Node):
         if self.mode == "lockstep":
             self._watchdog = self.create_timer(
                 min(max(self.barrier.timeout_s / 4.0, 1e-3), 0.1),
-                self._check_timeout,
+                guarded(self, self._check_timeout, "command timeout"),
                 clock=self._steady,
             )
         else:
-            self._free_timer = self.create_timer(
-                self.sim.T_s / self.rtf, self._free_tick, clock=self._steady
-            )
+            self._start_free_timer()
         self._publish_measurements()
 
     # ---- lockstep: commands and timers in, steps out ---------------------------------
     def _on_command(self, dg: str, msg: JointState) -> None:
         try:
-            step, u, f = wire.decode_command(msg)
+            step, u, f = wire.decode_command(msg, self.bounds[dg], self.expect[dg])
         except ValueError as exc:
-            self.get_logger().error(f"bad command from {dg}: {exc}", throttle_duration_sec=1.0)
+            count_rejected(self, f"command of {dg}", exc)
             return
         if self.barrier.command(dg, step, u, f):
             self._timing[0] += time.monotonic() - self.barrier.opened_at
@@ -397,6 +446,7 @@ class PlantSimNode(Node):
             hardware_id=self.scenario.name,
         )
         values = {
+            "run_id": self.run_id,
             "steps": str(sim.k),
             "sim_time_s": repr(sim.t),
             "wall_time_s": repr(wall),

@@ -59,10 +59,11 @@ def next_ros_domain() -> int:
     return next(_DOMAINS)
 
 
-def ros_env(domain: int, discovery: str = "localhost") -> dict[str, str]:
-    """The environment of a child process on ``domain``: the one the orchestrator gives
-    its nodes (discovery range, no static peers, unbuffered output)."""
-    return child_env(domain, discovery)
+def ros_env(domain: int) -> dict[str, str]:
+    """The environment of a child process on ``domain`` (localhost discovery, no static
+    peers, unbuffered output). An lrmpc-launch started with it gives its own nodes its
+    DDS profile (config/dds/)."""
+    return child_env(domain)
 
 
 def script_command(name: str, module: str) -> list[str]:
@@ -144,6 +145,7 @@ class Run:
     collector: Any  # the RunCollection the collector node filled
     nodes: dict[str, Any] = field(default_factory=dict)
     wall_s: float = 0.0
+    run_id: str = ""
 
 
 def spin_run(
@@ -157,16 +159,23 @@ def spin_run(
     timeout_s: float = 120.0,
     opt=None,
     taps=(),
+    extra_nodes=None,
 ) -> Run:
     """Run a scenario with the nodes in one executor; ``overrides[node_fqn]`` adds params,
     ``skip`` leaves nodes out (e.g. the GP, to test the estimate timeout); ``timeout_s``
-    bounds the start-up and any stretch without a new step."""
+    bounds the start-up and any stretch without a new step; ``extra_nodes(ctx, run_id)``
+    gives more nodes to spin with them (e.g. a fault injector on the run's domain)."""
     from rclpy.parameter import Parameter
 
     from lrmpc_ros.apps.orchestrator.collection import RunCollection
     from lrmpc_ros.apps.orchestrator.collector_node import CollectorNode
     from lrmpc_ros.apps.orchestrator.context import RunContext
-    from lrmpc_ros.apps.orchestrator.planning import RosOptions, is_network, plan_nodes
+    from lrmpc_ros.apps.orchestrator.planning import (
+        RosOptions,
+        is_network,
+        new_run_id,
+        plan_nodes,
+    )
     from lrmpc_ros.apps.orchestrator.rebuild import build_record
     from lrmpc_ros.apps.orchestrator.ros_mode import collect_until_complete, wait_until_ready
     from lrmpc_ros.apps.orchestrator.settings import default_settings
@@ -177,6 +186,7 @@ def spin_run(
     opt = replace(
         opt or RosOptions(), startup_timeout_s=timeout_s, stall_timeout_s=timeout_s, progress=False
     )
+    opt = replace(opt, run_id=opt.run_id or new_run_id())
     launches = [
         n
         for n in plan_nodes(sc, str(scenario_path), controller, seed, settings, opt)
@@ -184,7 +194,7 @@ def spin_run(
     ]
     controllers = any(n.executable == "lrmpc" for n in launches)
     collection = RunCollection(
-        sc.dg_names, sc.n_steps, bus_truth=is_network(sc), status=controllers
+        sc.dg_names, sc.n_steps, bus_truth=is_network(sc), status=controllers, run_id=opt.run_id
     )
     nodes = {}
     with RunContext(ctx.get_domain_id(), context=ctx) as run:
@@ -197,11 +207,13 @@ def spin_run(
                 parameter_overrides=[Parameter(k, value=v) for k, v in params.items()],
             )
             run.add_node(nodes[launch.name])
-        collector = CollectorNode(collection, ctx, taps)
+        collector = CollectorNode(collection, ctx, taps, announce=True)
         run.add_node(collector)
+        for node in extra_nodes(ctx, opt.run_id) if extra_nodes else ():
+            run.add_node(node)
         # without controllers the plant is never "ready" (its command subscriptions stay
         # unmatched): then only the collector's own subscriptions are waited for
         wait_until_ready(run, collector, ["/plant_sim"] if controllers else [], timeout_s)
         wall, _ = collect_until_complete(run, collector, sc.T_s, opt)
         rec, info = build_record(collection, sc, controller, seed)
-    return Run(sc, rec, info, collection, nodes, wall)
+    return Run(sc, rec, info, collection, nodes, wall, opt.run_id)

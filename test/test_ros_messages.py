@@ -12,13 +12,20 @@ pytest.importorskip("rclpy", reason="rclpy (ROS 2) not importable: ROS message t
 from sensor_msgs.msg import JointState  # noqa: E402
 
 from lrmpc_ros.common import codec, signals
+from lrmpc_ros.common.bounds import SignalBounds
+from lrmpc_ros.common.dg import DGParameters
+from lrmpc_ros.common.inbound import Rejected
 from lrmpc_ros.ros_common import wire
 
 pytestmark = pytest.mark.ros
 
+BOUNDS = SignalBounds.of(DGParameters())
+FRAME = "0123abcd/dg1/dq"
 
-def _msg(names, values) -> JointState:
+
+def _msg(names, values, frame=FRAME) -> JointState:
     m = JointState()
+    m.header.frame_id = frame
     m.name = list(names)
     m.position = wire._as_double_array(values)
     return m
@@ -36,7 +43,7 @@ def test_measurement_roundtrip():
 
     v = np.array([489.123456789, -0.1]), np.array([1.0 / 3.0, 2e-17]), np.array([-5.5, math.pi])
     m = Measurement(17, 17 * 250e-6, *v, 0.7)
-    back = wire.decode_measurement(_msg(signals.MEASUREMENT_CHANNELS, m.values()))
+    back = wire.decode_measurement(_msg(signals.MEASUREMENT_CHANNELS, m.values()), BOUNDS, FRAME)
     assert back.k == 17 and back.t == m.t and back.theta == m.theta
     assert back.x.tobytes() == m.x.tobytes() and back.i_o_dq.tobytes() == m.i_o_dq.tobytes()
 
@@ -103,32 +110,42 @@ def test_gp_estimate_crosses_the_wire_bit_for_bit():
 
 
 def test_reference_decoding():
-    r, omega = wire.decode_reference(_msg(["v_d", "v_q"], [480.0, 1.0]))
+    r, omega = wire.decode_reference(_msg(["v_d", "v_q"], [480.0, 1.0]), BOUNDS, FRAME)
     assert r.tolist() == [480.0, 1.0] and omega is None
-    with pytest.raises(ValueError, match="v_d, v_q"):
-        wire.decode_reference(_msg(["v_d"], [480.0]))
+    with pytest.raises(ValueError, match=r"\['v_d', 'v_q'\]"):
+        wire.decode_reference(_msg(["v_d"], [480.0]), BOUNDS, FRAME)
     with pytest.raises(ValueError, match="finite"):
-        wire.decode_reference(_msg(["v_d", "v_q"], [math.nan, 0.0]))
+        wire.decode_reference(_msg(["v_d", "v_q"], [math.nan, 0.0]), BOUNDS, FRAME)
+
+
+def test_a_message_of_another_run_is_refused_as_foreign_and_any_frame_without_a_run():
+    msg = _msg(["v_d", "v_q"], [480.0, 1.0], frame="ffff0000/dg1/dq")
+    with pytest.raises(Rejected, match="not this run's") as exc:
+        wire.decode_reference(msg, BOUNDS, FRAME)
+    assert exc.value.counter == "foreign_messages"
+    r, _ = wire.decode_reference(msg, BOUNDS, None)  # a standalone node: any frame
+    assert r.tolist() == [480.0, 1.0]
 
 
 def test_command_with_frequency_and_droop_reference_round_trip():
     from droop_node.config import droop_config
     from droop_node.droop import DroopController
 
-    step, u, f = wire.decode_command(_msg(signals.COMMAND_CHANNELS, [3.0, 1.5, -2.5]))
+    cmd = wire.decode_command(_msg(signals.COMMAND_CHANNELS, [3.0, 1.5, -2.5]), BOUNDS, FRAME)
+    step, u, f = cmd
     assert (step, u.tolist(), f) == (3, [1.5, -2.5], None)
     step, u, f = wire.decode_command(
-        _msg(signals.COMMAND_CHANNELS_F, [4.0, 1.0, 2.0, 59.9123456789])
+        _msg(signals.COMMAND_CHANNELS_F, [4.0, 1.0, 2.0, 59.9123456789]), BOUNDS, FRAME
     )
     assert (step, u.tolist(), f) == (4, [1.0, 2.0], 59.9123456789)
-    with pytest.raises(ValueError, match="command layout"):
-        wire.decode_command(_msg(["step", "u_d", "u_q", "x"], [0.0, 0.0, 0.0, 0.0]))
+    with pytest.raises(ValueError, match="command: layout"):
+        wire.decode_command(_msg(["step", "u_d", "u_q", "x"], [0.0, 0.0, 0.0, 0.0]), BOUNDS, FRAME)
     core = DroopController(
         droop_config("dg1", None, None, {"m": 0.6, "n": 0.5, "virtual_resistance_pu_per_m": 0.25})
     )
     d = core.make_step([489.9, 1.3], [120.7, -33.1])
     ref = wire.decode_droop_reference(
-        _msg(signals.DROOP_REFERENCE_CHANNELS, signals.droop_reference_values(7, d))
+        _msg(signals.DROOP_REFERENCE_CHANNELS, signals.droop_reference_values(7, d)), BOUNDS, FRAME
     )
     assert ref.k == 7 and np.array_equal(ref.r, d.v_ref)
     assert (ref.omega, ref.f_hz) == (d.omega, d.f_hz)  # bit for bit
@@ -139,5 +156,5 @@ def test_command_with_frequency_and_droop_reference_round_trip():
         "q_filt": d.q_filtered,
         "f_hz": d.f_hz,
     }
-    with pytest.raises(ValueError, match="droop reference layout"):
-        wire.decode_droop_reference(_msg(["v_d", "v_q"], [1.0, 2.0]))
+    with pytest.raises(ValueError, match="droop reference: layout"):
+        wire.decode_droop_reference(_msg(["v_d", "v_q"], [1.0, 2.0]), BOUNDS, FRAME)

@@ -16,8 +16,9 @@ REFERENCE = "reference"
 TRUTH = "plant_truth"
 BUS_TRUTH = "/plant/bus_truth"  # network scenarios: per bus v_dq, PLL f, abc (blocks)
 CLOCK = "/clock"
-START = "/plant/start"
+START = "/plant/start"  # std_msgs/String: the run id
 DONE = "/plant/done"
+RUN = "/plant/run"  # std_msgs/String, latched: the run id, announced by the orchestrator
 DIAGNOSTICS = "/diagnostics"
 
 #: the per-DG topics, in data-flow order

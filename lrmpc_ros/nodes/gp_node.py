@@ -8,6 +8,10 @@ controller uses it at k+1, so the estimator never sits on the control path. The
 prediction travels in the fixed channel layout of :mod:`lrmpc_ros.nodes.estimate_codec`
 (mean (H,2) [A], var (H,2) [A^2], radius (H,2) [A], dmu (2,) [A], the flags, the
 hyperparameters), which the controller node rebuilds value for value.
+
+Parameters: ``run_id``, ``model.*`` (the DG's nominal parameters: its sampling period
+``model.T_s`` is the GP's ``T_s`` and the estimate's stamp t_k + T_s; its ratings bound
+the measurements taken), and every GPConfig field of the params file, read-only.
 """
 
 from __future__ import annotations
@@ -19,57 +23,55 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from lrmpc_ros.common import topics
-from lrmpc_ros.common.dg import DGParameters
+from lrmpc_ros.common.bounds import SignalBounds
+from lrmpc_ros.common.inbound import expected_frame, run_frame
 from lrmpc_ros.control.factory import make_estimator
 from lrmpc_ros.nodes.estimate_codec import EstimateEncoder
 from lrmpc_ros.ros_common import qos, wire
 from lrmpc_ros.ros_common.node import (
-    accept_measurement,
+    MeasurementInput,
     attach_reports,
+    guard_clock,
+    guarded,
     namespace_dg,
     run_node,
 )
-from lrmpc_ros.ros_common.params import ParamSpec, declare, declare_core_overrides
-
-
-def estimator_specs() -> list[ParamSpec]:
-    return [
-        ParamSpec(
-            "T_s",
-            DGParameters().T_s,
-            "sampling period: GPConfig.T_s (harmonic kernel frequencies in cycles per sample) "
-            "and the stamp t_k + T_s of the estimate",
-            "s",
-            read_only=True,
-            positive=True,
-        ),
-    ]
+from lrmpc_ros.ros_common.params import (
+    MODEL_PREFIX,
+    declare,
+    declare_core_overrides,
+    declared_run_id,
+    model_of,
+    model_specs,
+    run_id_spec,
+)
 
 
 class GPEstimatorNode(Node):
     def __init__(self, **kwargs):
         super().__init__("gp_estimator", **kwargs)
         self.dg = namespace_dg(self)
-        self._specs = estimator_specs()
+        self._specs = [run_id_spec(), *model_specs()]
         p = declare(self, self._specs)
-        self.T_s = float(p["T_s"])
-        self._core = declare_core_overrides(self, {s.name for s in self._specs}, (), "GP")
+        self.run_id = declared_run_id(p)
+        model = model_of(p)
+        self.T_s = model.T_s
+        self._core = declare_core_overrides(self, set(p), (MODEL_PREFIX,), "GP")
         self.estimator = make_estimator({**self._core, "T_s": self.T_s})
         self._next_k = 0
-        self.counts = {
-            "steps": 0,
-            "gaps": 0,
-            "stale_measurements": 0,
-            "bad_messages": 0,
-            "step_us_mean": 0.0,
-            "step_us_max": 0.0,
-        }
+        self.counts = {"steps": 0, "step_us_mean": 0.0, "step_us_max": 0.0}
+        frame = run_frame(self.run_id, f"{self.dg}/dq")
+        expect = expected_frame(self.run_id, f"{self.dg}/dq")
+        self._input = MeasurementInput(self, SignalBounds.of(model), expect)
         self._busy = 0.0
-        self._writer = wire.JointStateWriter(f"{self.dg}/dq")
+        self._writer = wire.JointStateWriter(frame)
         self._encoder = EstimateEncoder()
         self.pub = self.create_publisher(JointState, topics.ESTIMATE, qos.LOCKSTEP)
         self.sub = self.create_subscription(
-            JointState, topics.MEASUREMENT, self._on_measurement, qos.LOCKSTEP
+            JointState,
+            topics.MEASUREMENT,
+            guarded(self, self._on_measurement, "measurement"),
+            qos.LOCKSTEP_IN,
         )
         self.reports = attach_reports(
             self,
@@ -78,11 +80,13 @@ class GPEstimatorNode(Node):
             inputs={"measurement": self.sub},
             counters=lambda: self.counts,
             fixed=self._core,
+            run_id=self.run_id,
         )
-        self.get_logger().info(f"GP estimator for {self.dg} ready")
+        guard_clock(self)
+        self.get_logger().info(f"GP estimator for {self.dg} ready, run '{self.run_id}'")
 
     def _on_measurement(self, msg: JointState) -> None:
-        m = accept_measurement(self, msg, self._next_k)
+        m = self._input.accept(msg, self._next_k)
         if m is None:
             return
         t0 = time.perf_counter()

@@ -29,54 +29,51 @@ from __future__ import annotations
 import math
 import sys
 import time
-from dataclasses import fields
 
 import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from lrmpc_ros.common import codec, signals, topics
+from lrmpc_ros.common.bounds import SignalBounds
 from lrmpc_ros.common.dg import DGParameters
+from lrmpc_ros.common.inbound import expected_frame, run_frame
 from lrmpc_ros.control.base import ControllerInput
 from lrmpc_ros.control.factory import CONTROLLERS, make_controller
 from lrmpc_ros.control.record_row import controller_row
+from lrmpc_ros.control.tube_controller import TubeControllerConfig
 from lrmpc_ros.nodes.estimate_codec import EstimateDecoder
 from lrmpc_ros.nodes.step_join import ReadyStep, StepJoin
 from lrmpc_ros.ros_common import qos, wire
-from lrmpc_ros.ros_common.node import attach_reports, namespace_dg, run_node, steady_clock
-from lrmpc_ros.ros_common.params import ParamSpec, declare, declare_core_overrides
+from lrmpc_ros.ros_common.node import (
+    attach_reports,
+    count_rejected,
+    guard_clock,
+    guarded,
+    namespace_dg,
+    run_node,
+    steady_clock,
+)
+from lrmpc_ros.ros_common.params import (
+    MODEL_PREFIX,
+    ParameterError,
+    ParamSpec,
+    declare,
+    declare_core_overrides,
+    declared_run_id,
+    model_of,
+    model_specs,
+    run_id_spec,
+)
 
-_UNITS = {
-    "R_f": "ohm",
-    "L_f": "H",
-    "C_f": "F",
-    "f_0": "Hz",
-    "S_base": "VA",
-    "V_base": "V",
-    "V_dc": "V",
-    "T_s": "s",
-    "delay": "s",
-    "transformer_ratio": "-",
-}
-
-
-def model_specs() -> list[ParamSpec]:
-    """``model.*``: the DG's nominal parameters (what the controller knows), read-only."""
-    d = DGParameters()
-    return [
-        ParamSpec(
-            f"model.{f.name}",
-            float(getattr(d, f.name)),
-            f"nominal DG parameter {f.name} (default: Table I, corrected)",
-            _UNITS.get(f.name, ""),
-            read_only=True,
-            positive=True,
-        )
-        for f in fields(DGParameters)
-    ]
+#: wall time a step may wait for its estimate (or droop reference) when changed at run time
+#: [s]: far above a loop round trip (~2 ms), so that lockstep results never depend on load
+ESTIMATE_TIMEOUT_MIN_S = 0.1
 
 
-def controller_specs() -> list[ParamSpec]:
+def controller_specs(v_ref_abs: float) -> list[ParamSpec]:
+    """The adapter's own parameters; the reference within +-``v_ref_abs`` (the state
+    constraint set X of the controllers)."""
     v_peak = DGParameters().v_peak
     return [
         ParamSpec(
@@ -85,12 +82,20 @@ def controller_specs() -> list[ParamSpec]:
         ParamSpec(
             "reference.v_d",
             v_peak,
-            "d-axis voltage reference, until /<dg>/reference publishes one",
+            "d-axis voltage reference, until /<dg>/reference publishes one; inside the state "
+            "constraint set X",
             "V",
-            lo=-5000.0,
-            hi=5000.0,
+            lo=-v_ref_abs,
+            hi=v_ref_abs,
         ),
-        ParamSpec("reference.v_q", 0.0, "q-axis voltage reference", "V", lo=-5000.0, hi=5000.0),
+        ParamSpec(
+            "reference.v_q",
+            0.0,
+            "q-axis voltage reference; inside X",
+            "V",
+            lo=-v_ref_abs,
+            hi=v_ref_abs,
+        ),
         ParamSpec(
             "estimate_timeout_s",
             1.0,
@@ -100,11 +105,13 @@ def controller_specs() -> list[ParamSpec]:
             "s",
             lo=0.0,
             hi=3600.0,
+            runtime_lo=ESTIMATE_TIMEOUT_MIN_S,
         ),
         ParamSpec(
             "wait_for_estimate",
             True,
             "wait for the estimate of step k (False: use it only if already there)",
+            read_only=True,
         ),
         ParamSpec(
             "wait_for_reference",
@@ -128,59 +135,42 @@ def controller_specs() -> list[ParamSpec]:
     ]
 
 
-ADAPTER_PREFIXES = ("reference.", "model.")
+ADAPTER_PREFIXES = ("reference.", MODEL_PREFIX)
+
+
+def reference_limit_pu(core: dict) -> float:
+    """v_max_pu of the controller's state constraint set X (``mpc.v_max_pu``)."""
+    value = core.get("mpc.v_max_pu", TubeControllerConfig.v_max_pu)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+        raise ParameterError(f"parameter 'mpc.v_max_pu' must be a number > 0, got {value!r}")
+    return float(value)
 
 
 class LrmpcNode(Node):
     def __init__(self, **kwargs):
         super().__init__("lrmpc", **kwargs)
         self.dg = namespace_dg(self)
-        self._specs = controller_specs() + model_specs()
-        p = declare(self, self._specs)
-        adapter = {s.name for s in self._specs}
-        self._core = declare_core_overrides(self, adapter, ADAPTER_PREFIXES, "controller")
-        model = DGParameters.from_dict(
-            {k[len("model.") :]: v for k, v in p.items() if k.startswith("model.")}
-        )
+        p = self._declare_parameters()
         self.kind = p["controller"]
-        self.controller = make_controller(self.kind, model, self._core)
+        self.controller = make_controller(self.kind, self.model, self._core)
         self.r = np.array([float(p["reference.v_d"]), float(p["reference.v_q"])])
         self.omega: float | None = None
         self.wait_for_reference = bool(p["wait_for_reference"])
         self.join = StepJoin(
-            float(p["estimate_timeout_s"]), bool(p["wait_for_estimate"]), self.wait_for_reference
+            float(p["estimate_timeout_s"]),
+            bool(p["wait_for_estimate"]),
+            self.wait_for_reference,
+            window=self.bounds.step_window,
         )
         self.f_hz: float | None = None  # the droop frequency last received (sent in commands)
 
-        self._est_decoder = EstimateDecoder()
-        self.counts = {"steps": 0, "fallbacks": 0, "solver_failures": 0, "bad_messages": 0}
+        self._est_decoder = EstimateDecoder(self.bounds)
+        self.counts = dict.fromkeys(
+            ("steps", "fallbacks", "solver_failures", "w_outside", "invalid_outputs"), 0
+        )
+        self.counts.update(dict.fromkeys(("bad_messages", "foreign_messages"), 0))
         self._last = {"status": "none", "step_time_us": 0.0}
-
-        frame = f"{self.dg}/dq"
-        self._cmd = wire.JointStateWriter(
-            frame,
-            signals.COMMAND_CHANNELS_F if self.wait_for_reference else signals.COMMAND_CHANNELS,
-        )
-        self._status = wire.JointStateWriter(frame)
-        self._status_rows = codec.BlockWriter(
-            p["status_every_steps"],
-            lambda t0, names, values: self.pub_status.publish(self._status.fill(t0, values, names)),
-        )
-        self.pub_cmd = self.create_publisher(JointState, topics.COMMAND, qos.LOCKSTEP)
-        self.pub_status = self.create_publisher(JointState, topics.STATUS, qos.RECORD)
-        self.sub_meas = self.create_subscription(
-            JointState, topics.MEASUREMENT, self._on_measurement, qos.LOCKSTEP
-        )
-        self.sub_est = self.create_subscription(
-            JointState, topics.ESTIMATE, self._on_estimate, qos.LOCKSTEP
-        )
-        self.sub_ref = self.create_subscription(
-            JointState, topics.REFERENCE, self._on_reference, qos.REFERENCE
-        )
-        self._steady = steady_clock()
-        self._watchdog = None
-        self._start_watchdog()
-        self._flusher = self.create_timer(0.05, self._flush_status, clock=self._steady)
+        self._create_endpoints(p["status_every_steps"])
         required = (
             [self.sub_meas]
             + ([self.sub_est] if self.join.wait_for_estimate else [])
@@ -201,10 +191,65 @@ class LrmpcNode(Node):
                 "reference.v_d": float(self.r[0]),
                 "reference.v_q": float(self.r[1]),
             },
+            run_id=self.run_id,
         )
+        guard_clock(self)
         self.get_logger().info(
             f"{self.kind} controller for {self.dg} ready: r = {self.r.tolist()} V, "
-            f"estimate timeout {self.join.timeout_s} s"
+            f"estimate timeout {self.join.timeout_s} s, run '{self.run_id}'"
+        )
+
+    def _declare_parameters(self) -> dict:
+        """Run id and model first (the signal bounds follow from them and from the core's
+        constraint set), then the core settings as given, then the adapter's own."""
+        base_specs = [run_id_spec(), *model_specs()]
+        base = declare(self, base_specs)
+        self.run_id = declared_run_id(base)
+        self.model = model_of(base)
+        adapter = {s.name for s in controller_specs(1.0)} | set(base)
+        self._core = declare_core_overrides(self, adapter, ADAPTER_PREFIXES, "controller")
+        self.bounds = SignalBounds.of(self.model, reference_limit_pu(self._core))
+        specs = controller_specs(self.bounds.v_ref_abs)
+        self._specs = base_specs + specs
+        return declare(self, specs)
+
+    def _create_endpoints(self, status_every_steps: int) -> None:
+        self.frame = run_frame(self.run_id, f"{self.dg}/dq")  # what it sends
+        self.expect = expected_frame(self.run_id, f"{self.dg}/dq")  # what it takes
+        self._cmd = wire.JointStateWriter(
+            self.frame,
+            signals.COMMAND_CHANNELS_F if self.wait_for_reference else signals.COMMAND_CHANNELS,
+        )
+        self._status = wire.JointStateWriter(self.frame)
+        self._status_rows = codec.BlockWriter(
+            status_every_steps,
+            lambda t0, names, values: self.pub_status.publish(self._status.fill(t0, values, names)),
+        )
+        self.pub_cmd = self.create_publisher(JointState, topics.COMMAND, qos.LOCKSTEP)
+        self.pub_status = self.create_publisher(JointState, topics.STATUS, qos.RECORD)
+        self.sub_meas = self.create_subscription(
+            JointState,
+            topics.MEASUREMENT,
+            guarded(self, self._on_measurement, "measurement"),
+            qos.LOCKSTEP_IN,
+        )
+        self.sub_est = self.create_subscription(
+            JointState,
+            topics.ESTIMATE,
+            guarded(self, self._on_estimate, "gp_estimate"),
+            qos.LOCKSTEP_IN,
+        )
+        self.sub_ref = self.create_subscription(
+            JointState,
+            topics.REFERENCE,
+            guarded(self, self._on_reference, "reference"),
+            qos.REFERENCE,
+        )
+        self._steady = steady_clock()
+        self._watchdog = None
+        self._start_watchdog()
+        self._flusher = self.create_timer(
+            0.05, guarded(self, self._flush_status, "status flush"), clock=self._steady
         )
 
     # ---- parameters ----------------------------------------------------------------
@@ -216,8 +261,6 @@ class LrmpcNode(Node):
         elif name == "estimate_timeout_s":
             self.join.timeout_s = float(value)
             self._start_watchdog()
-        elif name == "wait_for_estimate":
-            self.join.wait_for_estimate = bool(value)
 
     def _start_watchdog(self) -> None:
         """The timeout is checked at half its period, on the steady clock."""
@@ -225,7 +268,9 @@ class LrmpcNode(Node):
             self._watchdog.cancel()
             self.destroy_timer(self._watchdog)
         self._watchdog = self.create_timer(
-            max(self.join.timeout_s / 2.0, 1e-3), self._check_timeout, clock=self._steady
+            max(self.join.timeout_s / 2.0, 1e-3),
+            guarded(self, self._check_timeout, "estimate timeout"),
+            clock=self._steady,
         )
 
     def _counters(self) -> dict:
@@ -234,35 +279,36 @@ class LrmpcNode(Node):
     # ---- callbacks: messages and timers in, joined steps out -------------------------
     def _on_measurement(self, msg: JointState) -> None:
         try:
-            m = wire.decode_measurement(msg)
+            m = wire.decode_measurement(msg, self.bounds, self.expect)
         except ValueError as exc:
-            self._bad_message("measurement", exc)
+            count_rejected(self, "measurement", exc)
             return
         self._compute_ready(self.join.on_measurement(m, time.perf_counter()))
 
     def _on_estimate(self, msg: JointState) -> None:
         try:
-            step, est = self._est_decoder.decode(msg.name, wire.values_of(msg))
+            step, est = self._est_decoder.decode(*wire.channels(msg, self.expect))
         except ValueError as exc:
-            self._bad_message("estimate", exc)
+            count_rejected(self, "gp_estimate", exc)
             return
         self._compute_ready(self.join.on_estimate(step, est))
 
     def _on_reference(self, msg: JointState) -> None:
+        """The droop node's reference of one step (a ``step`` channel), or a reference
+        set from outside (v_d, v_q, optional omega), inside the constraint set X."""
         try:
-            if msg.name[:1] == ["step"]:  # the droop node's reference of one step
-                self._compute_ready(self.join.on_reference(wire.decode_droop_reference(msg)))
+            if msg.name[:1] == ["step"]:
+                ref = wire.decode_droop_reference(msg, self.bounds, self.expect)
             else:
-                self.r, self.omega = wire.decode_reference(msg)
+                self.r, self.omega = wire.decode_reference(msg, self.bounds, self.expect)
+                return
         except ValueError as exc:
-            self._bad_message("reference", exc)
+            count_rejected(self, "reference", exc)
+            return
+        self._compute_ready(self.join.on_reference(ref))
 
     def _check_timeout(self) -> None:
         self._compute_ready(self.join.on_tick(time.perf_counter()))
-
-    def _bad_message(self, what: str, exc: Exception) -> None:
-        self.counts["bad_messages"] += 1
-        self.get_logger().error(f"bad {what} ignored: {exc}", throttle_duration_sec=1.0)
 
     def _flush_status(self) -> None:
         b = self._status_rows
@@ -282,6 +328,10 @@ class LrmpcNode(Node):
             self.r, self.omega, self.f_hz = ref.r, ref.omega, ref.f_hz
         r = self.r
         out = self.controller.make_step(ControllerInput(k, m.t, m.x, m.i_o_dq, r, est, self.omega))
+        if not self._valid_command(out.u):
+            self.counts["invalid_outputs"] += 1  # never sent: the plant holds the last one
+            self.get_logger().error(f"step {k}: controller output {out.u} not sent")
+            return
         if self.wait_for_reference:
             f = self.f_hz if self.f_hz is not None else math.nan
             self.pub_cmd.publish(self._cmd.fill(m.t, (float(k), out.u[0], out.u[1], f)))
@@ -290,6 +340,7 @@ class LrmpcNode(Node):
         t_out = time.perf_counter()
         # off the critical path: the plant is already stepping
         self.counts["steps"] += 1
+        self.counts["w_outside"] += out.extra.get("w_inside") == 0.0  # missing: not reported
         fallback = bool(getattr(out, "fallback", False))
         self.counts["fallbacks"] += fallback
         self.counts["solver_failures"] += out.status == "ancillary"  # no QP, no candidate
@@ -307,6 +358,11 @@ class LrmpcNode(Node):
         row["ros.compute_us"] = 1e6 * (t_out - t_in)  # step start .. command published
         row["ros.estimate_wait_us"] = 1e6 * (t_in - step.arrived)  # measurement in .. step start
         self._status_rows.add(m.t, row, t_out)
+
+    def _valid_command(self, u: np.ndarray) -> bool:
+        """A command the plant would take: two finite values within the DG's bound."""
+        u = np.asarray(u)
+        return u.shape == (2,) and bool(np.all(np.abs(u) <= self.bounds.u_abs))
 
     def destroy_node(self):
         self._status_rows.flush()

@@ -57,12 +57,16 @@ class Rule:
 
 
 # First match wins. Names of the counters the project's nodes keep (lrmpc: fallbacks,
-# estimate_timeouts, late_estimates, stale_measurements, bad_messages; gp_estimator: gaps;
-# plant: missed.<dg>, late_commands.<dg>, duplicate_commands.<dg>) and the events of
-# NodeHealth.event().
+# estimate_timeouts, late_estimates, stale_measurements, w_outside; gp_estimator: gaps;
+# plant: missed.<dg>, late_commands.<dg>, duplicate_commands.<dg>, future_commands.<dg>;
+# every node: the refused messages per reason, bad_messages, foreign_messages,
+# future_steps, and callback_errors) and the events of NodeHealth.event().
 DEFAULT_RULES: tuple[Rule, ...] = (
     Rule("solver_failure*", "solver failure", ERROR),
     Rule("*error*", "error", ERROR),
+    Rule("foreign*", "message of another run"),
+    Rule("future*", "step far ahead"),
+    Rule("w_outside*", "disturbance outside W-hat"),
     Rule("fallback*", "fallback used"),
     Rule("deadline*", "deadline missed"),
     Rule("*timeout*", "deadline missed"),

@@ -6,8 +6,12 @@
 * :func:`attach_reports`: the set-up call after a node's publishers and subscriptions:
   the readiness report (:class:`Readiness`), the health report
   (:mod:`lrmpc_ros.ros_common.diagnostics`) and the run-time parameter checks;
-* :func:`namespace_dg` (the DG a per-DG node serves), :func:`accept_measurement` (the
-  measurement input of the nodes that answer every step), :func:`steady_clock`.
+* what no input can break: :func:`guarded` (no exception escapes a callback: it is
+  counted in ``callback_errors`` and logged), :func:`count_rejected` (a rejected message
+  counted per reason: ``bad_messages``, ``foreign_messages``, ...), :func:`guard_clock`
+  (a /clock message rclpy cannot convert is dropped, not fatal), :class:`MeasurementInput`
+  (the measurement input of the nodes that answer every step);
+* :func:`namespace_dg` (the DG a per-DG node serves), :func:`steady_clock`.
 
 Readiness: every node reports on /diagnostics (diagnostic_msgs/DiagnosticArray, one
 DiagnosticStatus named after the node) whether each of its required subscriptions has a
@@ -21,8 +25,10 @@ simulated clock stands still.
 from __future__ import annotations
 
 import contextlib
+import functools
 import signal
 import sys
+import traceback
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -32,6 +38,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 
+from lrmpc_ros.common.bounds import AHEAD, FUTURE, STALE, SignalBounds, StepWindow
+from lrmpc_ros.common.inbound import BAD, Rejected
 from lrmpc_ros.common.signals import Measurement
 from lrmpc_ros.ros_common import qos
 from lrmpc_ros.ros_common.diagnostics import NodeHealth, attach_health
@@ -161,9 +169,11 @@ class Readiness:
         period_s: float = 0.1,
         counters: Callable[[], dict] | None = None,
         extra_ready: Callable[[], tuple[bool, str]] | None = None,
+        run_id: str = "",
     ):
         self.node = node
         self.hardware_id = hardware_id
+        self.run_id = run_id
         self.required = list(required)  # subscriptions that need >= 1 matched publisher
         self.counters = counters or (lambda: {})
         self.name = node.get_fully_qualified_name()
@@ -187,7 +197,7 @@ class Readiness:
             message=message or ("ready" if ready else "not ready"),
             hardware_id=self.hardware_id,
         )
-        values = {"ready": "true" if ready else "false"}
+        values = {"ready": "true" if ready else "false", "run_id": self.run_id}
         values.update({k: str(v) for k, v in self.counters().items()})
         st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         msg = DiagnosticArray(status=[st])
@@ -226,6 +236,7 @@ def attach_reports(
     values: Callable[[], Mapping[str, Any]] | None = None,
     active: Callable[[], bool] | None = None,
     extra_ready: Callable[[], tuple[bool, str]] | None = None,
+    run_id: str = "",
 ) -> NodeReports:
     """What every node of the project reports and checks, set up in one call once its
     publishers and subscriptions exist:
@@ -238,32 +249,109 @@ def attach_reports(
     * parameter changes at run time checked against ``specs``: accepted values passed to
       ``apply(name, value)``, read-only ones and the core settings ``fixed`` refused, and
       every rejection (rclpy's own too) shown in the health report.
+
+    Both reports carry the node's ``run_id`` (the orchestrator takes only its own run's).
     """
     subs = list(inputs.values()) if required is None else list(required)
-    readiness = Readiness(node, hardware_id, subs, counters=counters, extra_ready=extra_ready)
+    readiness = Readiness(
+        node, hardware_id, subs, counters=counters, extra_ready=extra_ready, run_id=run_id
+    )
+    own_values = values or (lambda: {})
     health = attach_health(
-        node, hardware_id, inputs=inputs, counters=counters, values=values, active=active
+        node,
+        hardware_id,
+        inputs=inputs,
+        counters=counters,
+        values=lambda: {"run_id": run_id, **own_values()},
+        active=active,
     )
     node.add_on_set_parameters_callback(on_set_callback(specs, apply, fixed))
     health.watch_node_parameters()
     return NodeReports(readiness, health)
 
 
-def accept_measurement(node, msg, next_k: int) -> Measurement | None:
-    """A /<dg>/measurement message for a node that answers every step (gp_estimator,
-    droop) and expects step ``next_k``: the Measurement, or None for a malformed message
-    (counted in ``node.counts["bad_messages"]``) or one older than ``next_k``
-    (``stale_measurements``). A later step is accepted, counted in ``gaps`` and logged."""
-    try:
-        m = decode_measurement(msg)
-    except ValueError as exc:
-        node.counts["bad_messages"] += 1
-        node.get_logger().error(f"bad measurement: {exc}", throttle_duration_sec=1.0)
-        return None
-    if m.k < next_k:
-        node.counts["stale_measurements"] += 1
-        return None
-    if m.k != next_k:
-        node.counts["gaps"] += 1
-        node.get_logger().warn(f"measurement gap: expected step {next_k}, got {m.k}")
-    return m
+def guarded(node, callback: Callable, what: str) -> Callable:
+    """``callback`` (of a subscription or timer of ``node``) that never raises: an
+    exception is counted in ``node.counts["callback_errors"]`` and logged (once a second
+    at most, with its traceback); the node keeps running."""
+
+    @functools.wraps(callback)
+    def safe(*args):
+        try:
+            return callback(*args)
+        except Exception as exc:  # noqa: BLE001 - nothing may escape into the executor
+            node.counts["callback_errors"] = node.counts.get("callback_errors", 0) + 1
+            node.get_logger().error(
+                f"{what}: {type(exc).__name__}: {exc}\n{traceback.format_exc(limit=4)}",
+                throttle_duration_sec=1.0,
+            )
+
+    return safe
+
+
+def count_rejected(node, what: str, exc: Exception) -> None:
+    """A message of input ``what`` refused: counted under its reason (Rejected.counter,
+    else ``bad_messages``) in ``node.counts`` and logged, once a second at most."""
+    counter = exc.counter if isinstance(exc, Rejected) else BAD
+    node.counts[counter] = node.counts.get(counter, 0) + 1
+    node.get_logger().warn(f"{what} refused ({counter}): {exc}", throttle_duration_sec=1.0)
+
+
+def guard_clock(node) -> None:
+    """rclpy's own /clock subscription (use_sim_time) converts every message with
+    ``Time.from_msg``, which raises on a negative time: wrap it so that such a message is
+    dropped and counted in ``bad_messages`` instead of ending the node."""
+    source = getattr(node, "_time_source", None)
+    sub = getattr(source, "_clock_sub", None)
+    if sub is None:
+        return
+    convert = sub.callback
+
+    def checked(msg):
+        try:
+            convert(msg)
+        except (ValueError, OverflowError) as exc:
+            count_rejected(node, "/clock", exc)
+
+    sub.callback = checked
+
+
+class MeasurementInput:
+    """The /<dg>/measurement input of a node that answers every step (gp_estimator, droop):
+    decoded and checked (:func:`lrmpc_ros.common.inbound.measurement`, the run's
+    ``frame`` expected, None: any), then its step against the one the node expects
+    (:class:`StepWindow`)."""
+
+    def __init__(self, node, bounds: SignalBounds, frame: str | None):
+        self.node = node
+        self.bounds = bounds
+        self.frame = frame
+        self.window = StepWindow(bounds.step_window)
+        for key in (BAD, "foreign_messages", "stale_measurements", "future_steps", "gaps"):
+            node.counts.setdefault(key, 0)
+
+    def accept(self, msg, next_k: int) -> Measurement | None:
+        """The Measurement, or None for a refused message (counted): malformed or foreign,
+        older than ``next_k`` (``stale_measurements``) or too far ahead (``future_steps``).
+        A step a little ahead is accepted, counted in ``gaps`` and logged."""
+        try:
+            m = decode_measurement(msg, self.bounds, self.frame)
+        except ValueError as exc:
+            count_rejected(self.node, "measurement", exc)
+            return None
+        verdict = self.window.classify(m.k, next_k)
+        counts = self.node.counts
+        if verdict == STALE:
+            counts["stale_measurements"] += 1
+            return None
+        if verdict == FUTURE:
+            count_rejected(
+                self.node,
+                "measurement",
+                Rejected("future_steps", f"step {m.k}, expected {next_k}"),
+            )
+            return None
+        if verdict == AHEAD:
+            counts["gaps"] += 1
+            self.node.get_logger().warn(f"measurement gap: expected step {next_k}, got {m.k}")
+        return m

@@ -6,7 +6,13 @@ time makes no sense, e.g. the scenario). :func:`declare` declares them with a fu
 ParameterDescriptor, validates the values once at start-up (a bad value raises
 :class:`ParameterError` naming the parameter; the node's ``main`` turns it into a log line
 and a non-zero exit) and :func:`on_set_callback` applies the same checks to changes at
-run time, rejecting them with the reason.
+run time, rejecting them with the reason. A change at run time may come from anyone on
+the domain, so it can be held to a tighter lower bound (``runtime_lo``: a timeout that
+keeps the loop safe) than the start-up value the run was configured with; ``use_sim_time``
+never changes mid-run.
+
+Shared by several nodes: :func:`model_specs` (``model.*``, the DG's nominal parameters,
+from which its signal bounds follow) and :func:`run_id_spec` (the run the node belongs to).
 
 The cores' own settings (config/lrmpc.yaml, config/gp_estimator.yaml: keys of
 TubeControllerConfig, PIConfig, GPConfig) are not redeclared here with their own
@@ -31,6 +37,9 @@ from rcl_interfaces.msg import (
 )
 from rclpy.exceptions import ParameterException
 
+from lrmpc_ros.common.dg import DGParameters
+from lrmpc_ros.common.inbound import check_run_id
+
 
 class ParameterError(ValueError):
     """A node parameter has a bad value; the message names the parameter."""
@@ -47,11 +56,18 @@ class ParamSpec:
     hi: float | None = None
     positive: bool = False  # strictly > 0 (not expressible in a ROS range)
     choices: tuple[str, ...] = ()
+    runtime_lo: float | None = None  # a change at run time must be >= this
+
+    def __post_init__(self) -> None:
+        if self.runtime_lo is not None and self.read_only:
+            raise ValueError(f"{self.name}: a read-only parameter has no run-time bound")
 
     def descriptor(self) -> ParameterDescriptor:
         text = self.description + (f" [{self.unit}]" if self.unit else "")
         if self.choices:
             text += f"; one of {', '.join(self.choices)}"
+        if self.runtime_lo is not None:
+            text += f"; a change at run time >= {self.runtime_lo:g}"
         d = ParameterDescriptor(description=text, read_only=self.read_only)
         if self.choices:
             d.additional_constraints = "one of: " + ", ".join(self.choices)
@@ -98,6 +114,74 @@ class ParamSpec:
             if self.choices and value not in self.choices:
                 return f"must be one of {list(self.choices)}, got {value!r}"
         return None
+
+    def check_change(self, value: Any) -> str | None:
+        """:meth:`check` for a change at run time (read-only aside): also ``runtime_lo``."""
+        reason = self.check(value)
+        if reason is None and self.runtime_lo is not None and float(value) < self.runtime_lo:
+            reason = f"must be >= {self.runtime_lo:g} when changed at run time, got {value!r}"
+        return reason
+
+
+_MODEL_UNITS = {
+    "R_f": "ohm",
+    "L_f": "H",
+    "C_f": "F",
+    "f_0": "Hz",
+    "S_base": "VA",
+    "V_base": "V",
+    "V_dc": "V",
+    "T_s": "s",
+    "delay": "s",
+    "transformer_ratio": "-",
+}
+MODEL_PREFIX = "model."
+
+
+def model_specs() -> list[ParamSpec]:
+    """``model.*``: the DG's nominal parameters (what its nodes know), read-only."""
+    d = DGParameters()
+    return [
+        ParamSpec(
+            f"{MODEL_PREFIX}{name}",
+            float(getattr(d, name)),
+            f"nominal DG parameter {name} (default: Table I, corrected)",
+            unit,
+            read_only=True,
+            positive=True,
+        )
+        for name, unit in _MODEL_UNITS.items()
+    ]
+
+
+def model_of(values: Mapping[str, Any]) -> DGParameters:
+    """The DGParameters of the ``model.*`` values among ``values`` (ParameterError if bad)."""
+    try:
+        return DGParameters.from_dict(
+            {k[len(MODEL_PREFIX) :]: v for k, v in values.items() if k.startswith(MODEL_PREFIX)}
+        )
+    except ValueError as exc:
+        raise ParameterError(f"parameters model.*: {exc}") from None
+
+
+def run_id_spec() -> ParamSpec:
+    """``run_id``: the run this node belongs to (given by lrmpc-launch; '' when standalone).
+    Its messages carry it as their frame's prefix and it takes only messages that do."""
+    return ParamSpec(
+        "run_id",
+        "",
+        "identity of the run (lrmpc-launch gives every node of a run the same random id; "
+        "'' standalone: messages of any run are taken)",
+        read_only=True,
+    )
+
+
+def declared_run_id(values: Mapping[str, Any]) -> str:
+    """The checked ``run_id`` of declared ``values`` (ParameterError if malformed)."""
+    try:
+        return check_run_id(values["run_id"])
+    except ValueError as exc:
+        raise ParameterError(f"parameter 'run_id' {exc}") from None
 
 
 def python_value(value: Any) -> Any:
@@ -172,6 +256,10 @@ def on_set_callback(
             name, value = p.name, python_value(p.value)
             s = by_name.get(name)
             if s is None:
+                if name == "use_sim_time":
+                    return SetParametersResult(
+                        successful=False, reason="'use_sim_time' is fixed at start-up"
+                    )
                 if name in fixed:
                     return SetParametersResult(
                         successful=False,
@@ -180,7 +268,7 @@ def on_set_callback(
                 continue
             if s.read_only:
                 return SetParametersResult(successful=False, reason=f"'{name}' is read-only")
-            reason = s.check(value)
+            reason = s.check_change(value)
             if reason:
                 return SetParametersResult(successful=False, reason=f"'{name}' {reason}")
             accepted.append((name, value))

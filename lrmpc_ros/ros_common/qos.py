@@ -6,6 +6,12 @@
   discovery order can never lose step 0), keep-last 100. In lockstep at most one or two
   samples per DG are outstanding, so 100 is ample; in free-running mode it lets a slow
   reader fall behind by 25 ms of simulated time before it loses data.
+* ``LOCKSTEP_IN``: the subscriptions of those topics. The same, but keep-all: a reader's
+  history is shared by every writer of the topic, so with keep-last a flood of messages
+  from anyone on the domain (refused one by one) would push a genuine sample out before
+  the node takes it. Keep-all with reliable delivery never drops a sample the reader has
+  accepted; when the reader's resource limit is reached the writers re-send later.
+  (History depth is not part of QoS matching: the writers keep their keep-last 100.)
 * ``RECORD``: controller status rows and plant truth. The orchestrator records them and
   the plant never waits for it, so the writer's history is what absorbs a slow recorder:
   reliable, transient-local, keep-last 4000 (one second of simulated time at 4 kHz, a few
@@ -30,6 +36,12 @@ RECORD_DEPTH = 4000
 LOCKSTEP = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=LOCKSTEP_DEPTH,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+LOCKSTEP_IN = QoSProfile(
+    history=HistoryPolicy.KEEP_ALL,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )

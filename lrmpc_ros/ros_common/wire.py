@@ -3,36 +3,35 @@
 Only standard message types are used. A vector of named channels travels as a
 JointState: ``header.stamp`` = simulated time (of the first step, for a block),
 ``header.frame_id`` = the frame of the values (``dg1/dq``: synchronous dq frame of DG 1),
+prefixed with the run id under the orchestrator (``3f9c.../dg1/dq``, as tf_prefix names
+one robot among several): a node takes only its own run's messages,
 ``name[i]`` = channel name, ``position[i]`` = its value (float64, so every number crosses
 the wire bit for bit; integers are exact below 2^53). ``velocity`` and ``effort`` are
 empty.
 
 This module is the JointState part only: :class:`JointStateWriter` puts (names, values)
-into a reused message, :func:`values_of` reads them back, :func:`stamp` converts times.
-It decodes the fixed layouts of :mod:`lrmpc_ros.common.signals` (measurement, command,
-references); the names/values codecs of rows and blocks (:mod:`lrmpc_ros.common.codec`)
-and of the GP estimate (:mod:`lrmpc_ros.nodes.estimate_codec`) know nothing of ROS.
+into a reused message, :func:`values_of` reads them back, :func:`stamp` converts times,
+:func:`channels` gives (names, values) of a message of this run (its frame id checked).
+The fixed layouts of :mod:`lrmpc_ros.common.signals` (measurement, command, references)
+are decoded and checked by the ROS-free :mod:`lrmpc_ros.common.inbound`; the codecs of
+rows and blocks (:mod:`lrmpc_ros.common.codec`) and of the GP estimate
+(:mod:`lrmpc_ros.nodes.estimate_codec`) know nothing of ROS either.
 Units are tabulated in docs/ros.md.
 """
 
 from __future__ import annotations
 
 import array
-import math
 from collections.abc import Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
 from sensor_msgs.msg import JointState
 
-from lrmpc_ros.common.signals import (
-    COMMAND_CHANNELS,
-    COMMAND_CHANNELS_F,
-    DROOP_REFERENCE_CHANNELS,
-    MEASUREMENT_CHANNELS,
-    DroopReference,
-    Measurement,
-)
+from lrmpc_ros.common import inbound
+from lrmpc_ros.common.bounds import SignalBounds
+from lrmpc_ros.common.inbound import check_frame
+from lrmpc_ros.common.signals import DroopReference, Measurement
 
 _NS = 1_000_000_000
 
@@ -75,50 +74,34 @@ class JointStateWriter:
         return m
 
 
-def decode_measurement(msg: JointState) -> Measurement:
-    """A /<dg>/measurement message (MEASUREMENT_CHANNELS); ValueError on another layout."""
-    v = values_of(msg)
-    if msg.name[:1] != ["step"] or len(v) != len(MEASUREMENT_CHANNELS):
-        raise ValueError(f"measurement layout {list(msg.name)} != {MEASUREMENT_CHANNELS}")
-    return Measurement.from_values(v)
+def channels(msg: JointState, frame: str | None) -> tuple[list[str], np.ndarray]:
+    """(names, values) of a message of this run (``frame``: the frame id expected, None:
+    any, see :func:`lrmpc_ros.common.inbound.expected_frame`); Rejected
+    (``foreign_messages``) if not."""
+    check_frame(msg.header.frame_id, frame)
+    return msg.name, values_of(msg)
 
 
-def decode_command(msg: JointState) -> tuple[int, np.ndarray, float | None]:
+def decode_measurement(msg: JointState, bounds: SignalBounds, frame: str | None) -> Measurement:
+    """A /<dg>/measurement message, checked (:func:`lrmpc_ros.common.inbound.measurement`)."""
+    return inbound.measurement(*channels(msg, frame), bounds)
+
+
+def decode_command(
+    msg: JointState, bounds: SignalBounds, frame: str | None
+) -> tuple[int, np.ndarray, float | None]:
     """(step, u, f): f [Hz] the DG's frame frequency of that step, None without droop."""
-    v = values_of(msg)
-    if len(v) == 3:
-        return int(v[0]), v[1:3].copy(), None
-    if len(v) == 4 and msg.name[3:4] == ["f"]:
-        return int(v[0]), v[1:3].copy(), float(v[3])
-    raise ValueError(
-        f"command layout {list(msg.name)} != {COMMAND_CHANNELS} or {COMMAND_CHANNELS_F}"
-    )
+    return inbound.command(*channels(msg, frame), bounds)
 
 
-def decode_droop_reference(msg: JointState) -> DroopReference:
-    v = values_of(msg)
-    if list(msg.name) != DROOP_REFERENCE_CHANNELS:
-        raise ValueError(f"droop reference layout {list(msg.name)} != {DROOP_REFERENCE_CHANNELS}")
-    v = v.copy()
-    if not np.all(np.isfinite(v)):
-        raise ValueError(f"reference must be finite, got {v.tolist()}")
-    return DroopReference(
-        int(v[0]),
-        v[1:3],
-        float(v[3]),
-        float(v[4]),
-        {"p": float(v[5]), "q": float(v[6]), "p_filt": float(v[7]), "q_filt": float(v[8])},
-    )
+def decode_droop_reference(
+    msg: JointState, bounds: SignalBounds, frame: str | None
+) -> DroopReference:
+    return inbound.droop_reference(*channels(msg, frame), bounds)
 
 
-def decode_reference(msg: JointState) -> tuple[np.ndarray, float | None]:
-    """(r = [v_d*, v_q*], omega or None); ValueError on a bad message."""
-    vals = dict(zip(msg.name, values_of(msg).tolist(), strict=False))
-    try:
-        r = np.array([vals["v_d"], vals["v_q"]], dtype=float)
-    except KeyError:
-        raise ValueError(f"reference needs channels v_d, v_q; got {list(msg.name)}") from None
-    omega = vals.get("omega")
-    if not np.all(np.isfinite(r)) or (omega is not None and not math.isfinite(omega)):
-        raise ValueError(f"reference must be finite, got {vals}")
-    return r, omega
+def decode_reference(
+    msg: JointState, bounds: SignalBounds, frame: str | None
+) -> tuple[np.ndarray, float | None]:
+    """(r = [v_d*, v_q*], omega or None) of a reference set from outside."""
+    return inbound.reference(*channels(msg, frame), bounds)

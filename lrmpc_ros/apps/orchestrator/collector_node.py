@@ -1,8 +1,10 @@
 """The orchestrator's own node: subscribes to what a RunCollection records and feeds it.
 
-It also follows /diagnostics (every node's readiness and counters), publishes
-/plant/start, and hands every recorded message, serialized, to the taps (e.g. the
-rosbag2 writer of ``lrmpc-launch --record``).
+It also follows /diagnostics (every node's readiness and counters), announces the run's
+id on /plant/run (latched: a DG started elsewhere with ``--only-dg`` learns it there),
+publishes /plant/start (the run id: only this run's plant starts), and hands every
+message the collection took, serialized, to the taps (e.g. the rosbag2 writer of
+``lrmpc-launch --record``).
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ from typing import Protocol
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rclpy.serialization import serialize_message
-from std_msgs.msg import Empty
+from std_msgs.msg import String
 
 from lrmpc_ros.apps.monitor.graph import import_message
 from lrmpc_ros.apps.orchestrator.collection import RunCollection
@@ -40,7 +42,7 @@ def qos_for(topic: str):
         return qos.CLOCK
     if topic == topics.DIAGNOSTICS:
         return qos.DIAGNOSTICS
-    if topic in (topics.START, topics.DONE):
+    if topic in (topics.START, topics.DONE, topics.RUN):
         return qos.LATCHED
     split = topics.split_dg_topic(topic)
     if split is not None and split[1] == topics.REFERENCE:
@@ -52,10 +54,16 @@ def qos_for(topic: str):
 
 class CollectorNode(Node):
     """Feeds ``collection`` from the topics it records; ``matched()`` once each of them has
-    a publisher; ``start()`` publishes /plant/start."""
+    a publisher; ``start()`` publishes /plant/start; ``announce``: the run's id on
+    /plant/run (the orchestrator of the run)."""
 
     def __init__(
-        self, collection: RunCollection, context=None, taps=(), name: str = "lrmpc_orchestrator"
+        self,
+        collection: RunCollection,
+        context=None,
+        taps=(),
+        name: str = "lrmpc_orchestrator",
+        announce: bool = False,
     ):
         super().__init__(name, context=context)
         self.collection = collection
@@ -75,7 +83,11 @@ class CollectorNode(Node):
             lambda msg: collection.add(topics.DIAGNOSTICS, msg),
             qos.DIAGNOSTICS,
         )
-        self.pub_start = self.create_publisher(Empty, topics.START, qos.LATCHED)
+        self.pub_start = self.create_publisher(String, topics.START, qos.LATCHED)
+        self.run_id = collection.run_id or ""
+        if announce and self.run_id:
+            self.pub_run = self.create_publisher(String, topics.RUN, qos.LATCHED)
+            self.pub_run.publish(String(data=self.run_id))
         for tap in self.taps:  # extra topics a tap wants, raw (serialized) as they come
             for topic, msgtype in tap.topics():
                 self.create_subscription(
@@ -89,7 +101,8 @@ class CollectorNode(Node):
                 )
 
     def _record(self, topic: str, msgtype: str, msg) -> None:
-        self.collection.add(topic, msg)
+        if not self.collection.add(topic, msg):  # another run's, or malformed
+            return
         if self.taps:  # from this (matched, latched) reader: a late raw reader can miss it
             data = serialize_message(msg)
             t_ns = time.time_ns()  # receive time, like ros2 bag record
@@ -101,4 +114,4 @@ class CollectorNode(Node):
         return all(s.get_publisher_count() >= 1 for s in self.subs)
 
     def start(self) -> None:
-        self.pub_start.publish(Empty())
+        self.pub_start.publish(String(data=self.run_id))

@@ -1,7 +1,8 @@
 """One run context for every ROS entry point: what a run holds, and gives back at the end.
 
-A temp dir (``lrmpc-ros-<pid>-*``: the params files, and the node logs unless a log
-dir is given), the nodes' environment (own domain, discovery range), their processes,
+A temp dir (``lrmpc-ros-<pid>-*``: the params files, the subnet DDS profile, and the
+node logs unless a log dir is given), the nodes' environment (own domain, the Fast DDS
+profile of the discovery range: config/dds/), their processes,
 an rclpy Context on that domain with an executor, the nodes added to it, and
 ``os.environ`` as it was. ``run_ros``, ``run_dg`` and the test harness (which brings its
 own rclpy Context and runs the nodes in-process) all use it::
@@ -25,11 +26,18 @@ from pathlib import Path
 import rclpy
 from rclpy.context import Context
 
-from lrmpc_ros.apps.orchestrator.processes import NodeLaunch, ProcessSet, alive, child_env
+from lrmpc_ros.apps.orchestrator.processes import (
+    PROFILES_ENV,
+    NodeLaunch,
+    ProcessSet,
+    alive,
+    child_env,
+    dds_profile,
+)
 from lrmpc_ros.ros_common.node import make_executor
 
 #: environment variables rclpy reads when our own participant is created
-ROS_ENV = ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_STATIC_PEERS")
+ROS_ENV = ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_STATIC_PEERS", PROFILES_ENV)
 TMP_PREFIX = "lrmpc-ros-"
 
 
@@ -42,11 +50,19 @@ class RunFailed(RuntimeError):
         self.node = node
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (systemd, docker stop, a CI timeout): handled like Ctrl-C, the run ends
+    ``interrupted`` with its summary; ``signum`` for the exit code 128 + signum."""
+
+    signum = 15
+
+
 class RunContext:
     """Temp dir, environment, processes, rclpy context and executor of one run.
 
     ``context``: an rclpy Context that is already initialised (the test harness); it is
-    used as it is and not shut down here.
+    used as it is and not shut down here, and no DDS profile is set. ``interface``: the
+    address ``discovery='subnet'`` binds to (None: the default route's).
     """
 
     def __init__(
@@ -55,10 +71,16 @@ class RunContext:
         discovery: str = "localhost",
         log_dir: str | os.PathLike | None = None,
         context: Context | None = None,
+        interface: str | None = None,
     ):
         self.domain_id = int(domain_id)
-        self.env = child_env(self.domain_id, discovery)
         self.tmp = Path(tempfile.mkdtemp(prefix=f"{TMP_PREFIX}{os.getpid()}-"))
+        try:
+            profile = None if context is not None else dds_profile(discovery, self.tmp, interface)
+        except ValueError:
+            shutil.rmtree(self.tmp, ignore_errors=True)
+            raise
+        self.env = child_env(self.domain_id, profile)
         self.own_log_dir = log_dir is None
         self.log_dir = self.tmp / "logs" if log_dir is None else Path(log_dir)
         self.procs = ProcessSet(self.env, self.tmp / "params", self.log_dir)
@@ -114,9 +136,11 @@ class RunContext:
         an executor on it."""
         if self._own_context:
             for k in ROS_ENV:
+                self._saved_env[k] = os.environ.get(k)
                 if k in self.env:
-                    self._saved_env[k] = os.environ.get(k)
                     os.environ[k] = self.env[k]
+                else:
+                    os.environ.pop(k, None)
             self.context = Context()
             rclpy.init(context=self.context, domain_id=self.domain_id)
         self.executor = make_executor(self.context)

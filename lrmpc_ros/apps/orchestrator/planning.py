@@ -4,12 +4,18 @@ The plant (``/plant_sim``) and per DG ``/<dg>/lrmpc``, with ``/<dg>/gp_estimator
 the controller uses the GP and ``/<dg>/droop`` in network scenarios: the same cores with
 the same settings as the in-process run (:func:`run_inprocess`), so the two give the same
 numbers. :class:`RosOptions` are the run's options (domain, discovery, plant mode,
-timeouts); nothing here touches DDS.
+timeouts, the run id); nothing here touches DDS.
+
+Every node of a run gets the run's id (``run_id``, :func:`new_run_id`): its messages carry
+it as their frame's prefix and it takes only messages that do, so two runs on one domain
+never mix; and every per-DG node gets the DG's nominal parameters (``model.*``), from
+which the bounds on what it takes follow (lrmpc_ros.common.bounds).
 """
 
 from __future__ import annotations
 
 import os
+import secrets
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -34,6 +40,13 @@ class RosOptions:
     startup_timeout_s: float = 120.0  # all nodes up and matched
     stall_timeout_s: float = 60.0  # no step recorded for this long -> failed
     drain_timeout_s: float = 10.0  # after /plant/done, wait for the last rows
+    #: a node of an external DG silent on /diagnostics for this long -> failed (its
+    #: reports come twice a second)
+    heartbeat_timeout_s: float = 10.0
+    #: the run's identity ('' : a new one for each run; --only-dg: learned from /plant/run)
+    run_id: str = ""
+    #: --discovery subnet: the IPv4 address of the interface DDS uses (None: default route)
+    interface: str | None = None
     log_dir: Path | None = None  # node logs (default: the temp dir, removed)
     progress: bool = True
     #: taps (collector_node.Tap) that get every recorded message, serialized
@@ -41,6 +54,16 @@ class RosOptions:
     #: DGs whose nodes run elsewhere (another machine: ``lrmpc-launch --only-dg``); the
     #: orchestrator does not start them but waits for them like for its own
     external_dgs: tuple[str, ...] = ()
+
+
+def new_run_id() -> str:
+    """A random run id (64 bits, hex): what tells this run's messages from any other's."""
+    return secrets.token_hex(8)
+
+
+def model_params(scenario, dg: str) -> dict[str, float]:
+    """``model.*``: the DG's nominal parameters, as every per-DG node gets them."""
+    return {f"model.{k}": float(v) for k, v in scenario.dgs[dg].nominal.to_dict().items()}
 
 
 def default_domain_id() -> int:
@@ -95,6 +118,7 @@ def plant_launch(scenario_arg: str, seed: int, opt: RosOptions) -> NodeLaunch:
         module="plant_sim_node.node",
         node_name="plant_sim",
         params={
+            "run_id": opt.run_id,
             "scenario": scenario_param(scenario_arg),
             "seed": int(seed),
             "mode": opt.plant_mode,
@@ -117,6 +141,7 @@ def controller_params(
     params = dict(settings.get("lrmpc", {}))
     params.update(
         {
+            "run_id": opt.run_id,
             "controller": controller,
             "reference.v_d": float(spec.v_ref[0]),
             "reference.v_q": float(spec.v_ref[1]),
@@ -128,7 +153,7 @@ def controller_params(
         params.update(
             {"wait_for_reference": True, "wait_for_estimate": uses_estimator(scenario, controller)}
         )
-    params.update({f"model.{k}": float(v) for k, v in spec.nominal.to_dict().items()})
+    params.update(model_params(scenario, dg))
     return params
 
 
@@ -137,6 +162,7 @@ def dg_launches(
 ) -> list[NodeLaunch]:
     """The nodes of one DG, in start order: droop (network), gp_estimator (if used), lrmpc."""
     ns = f"/{dg}"
+    own = {"run_id": opt.run_id, **model_params(scenario, dg), "use_sim_time": True}
     out = []
     if is_network(scenario):
         out.append(
@@ -145,12 +171,11 @@ def dg_launches(
                 executable="droop",
                 module="droop_node.node",
                 namespace=ns,
-                params={**droop_params(scenario, dg), "use_sim_time": True},
+                params={**droop_params(scenario, dg), **own},
             )
         )
     if uses_estimator(scenario, controller):
-        gp = dict(settings.get("gp_estimator", {}))
-        gp.update({"T_s": float(scenario.dgs[dg].nominal.T_s), "use_sim_time": True})
+        gp = {**settings.get("gp_estimator", {}), **own}
         out.append(
             NodeLaunch(
                 name=f"{ns}/gp_estimator",

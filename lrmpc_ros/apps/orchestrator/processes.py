@@ -112,18 +112,67 @@ def find_executable(name: str) -> str | None:
     return None
 
 
-def child_env(domain_id: int, discovery: str = "localhost") -> dict[str, str]:
-    """Environment of the node processes: own domain, discovery range, unbuffered output."""
+DISCOVERY = ("localhost", "subnet")
+#: the environment variable through which Fast DDS (2.x) reads its XML profiles
+PROFILES_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"
+
+
+def default_interface_address() -> str:
+    """The IPv4 address of the interface of this host's default route (a UDP socket is
+    connected, nothing is sent); ValueError when there is none (or only loopback)."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.connect(("198.51.100.1", 9))  # TEST-NET-2: a route lookup only
+            addr = s.getsockname()[0]
+        except OSError as exc:
+            raise ValueError(f"no default route ({exc}); give --interface ADDRESS") from None
+    if addr.startswith("127.") or addr == "0.0.0.0":
+        raise ValueError("no interface besides loopback; give --interface ADDRESS")
+    return addr
+
+
+def dds_profile(discovery: str, directory: Path, interface: str | None = None) -> Path:
+    """The Fast DDS profile of a run: localhost, config/dds/localhost.xml as shipped;
+    subnet, config/dds/subnet.xml with the interface's address (``interface``, else the
+    default route's), written into ``directory``."""
+    import ipaddress
+
+    from lrmpc_ros.common.config_paths import config_dir
+
+    if discovery not in DISCOVERY:
+        raise ValueError(f"discovery must be one of {DISCOVERY}, got {discovery!r}")
+    shipped = config_dir() / "dds" / f"{discovery}.xml"
+    if discovery == "localhost":
+        return shipped
+    addr = interface or default_interface_address()
+    try:
+        ipaddress.IPv4Address(addr)
+    except ValueError:
+        raise ValueError(f"--interface must be an IPv4 address, got {addr!r}") from None
+    directory.mkdir(parents=True, exist_ok=True)
+    out = directory / "dds_subnet.xml"
+    out.write_text(shipped.read_text().replace("{interface}", addr))
+    return out
+
+
+def child_env(domain_id: int, profile: Path | None = None) -> dict[str, str]:
+    """Environment of the node processes: own domain, unbuffered output and, with a Fast
+    DDS ``profile`` (:func:`dds_profile`), only the transports it names: the discovery
+    range is then left at SYSTEM_DEFAULT (LOCALHOST would add rmw's own transports on
+    every interface). Without one, localhost discovery (the tests' in-process nodes)."""
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str(int(domain_id))
-    if discovery == "localhost":
-        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-        env["ROS_STATIC_PEERS"] = ""
-    elif discovery == "subnet":
-        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
+    env["ROS_STATIC_PEERS"] = ""
+    if profile is not None:
+        env[PROFILES_ENV] = str(profile)
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SYSTEM_DEFAULT"
     else:
-        raise ValueError(f"discovery must be 'localhost' or 'subnet', got {discovery!r}")
+        env.pop(PROFILES_ENV, None)
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env.pop("ROS_LOCALHOST_ONLY", None)
+    env.pop("FASTDDS_BUILTIN_TRANSPORTS", None)  # the profile decides the transports
     env["PYTHONUNBUFFERED"] = "1"
     env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
     # two cores shared by four processes: BLAS thread pools would only fight for them

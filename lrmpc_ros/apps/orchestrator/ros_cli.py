@@ -14,10 +14,17 @@ from pathlib import Path
 from typing import Any
 
 from lrmpc_ros.apps.monitor.record import BagTap
-from lrmpc_ros.apps.orchestrator.planning import DEFAULT_DOMAIN_ID, RosOptions, default_domain_id
+from lrmpc_ros.apps.orchestrator.planning import (
+    DEFAULT_DOMAIN_ID,
+    RosOptions,
+    default_domain_id,
+    new_run_id,
+)
+from lrmpc_ros.apps.orchestrator.processes import default_interface_address
 from lrmpc_ros.apps.results.outputs import print_summary, write_outputs
 from lrmpc_ros.apps.results.record import run_meta
 from lrmpc_ros.apps.results.summary import summarize
+from lrmpc_ros.common.inbound import check_run_id
 
 
 def add_ros_arguments(p) -> None:
@@ -32,9 +39,23 @@ def add_ros_arguments(p) -> None:
         "--discovery",
         choices=("localhost", "subnet"),
         default="localhost",
-        help="DDS discovery range of every node: localhost (default, nothing leaves "
-        "this host) or subnet (opt-in: nodes on other machines of the subnet can "
+        help="DDS discovery range of every node: localhost (default: every socket on "
+        "127.0.0.1, config/dds/localhost.xml) or subnet (opt-in: UDP on one interface, "
+        "--interface, config/dds/subnet.xml; nodes on other machines of the subnet can "
         "join, e.g. to monitor)",
+    )
+    g.add_argument(
+        "--interface",
+        default=None,
+        metavar="ADDRESS",
+        help="--discovery subnet: IPv4 address of the interface DDS uses "
+        "(default: the default route's)",
+    )
+    g.add_argument(
+        "--run-id",
+        default=None,
+        help="identity of the run (default: a new random one; --only-dg: the one its "
+        "orchestrator announces). Every node takes only messages of its run",
     )
     g.add_argument(
         "--plant-mode",
@@ -111,7 +132,18 @@ def options_from_args(args) -> RosOptions:
             raise ValueError(f"--{name.replace('_', '-')} must be > 0, got {v}")
     if args.clock_every < 1:
         raise ValueError(f"--clock-every must be >= 1, got {args.clock_every}")
+    try:
+        run_id = check_run_id(args.run_id or ("" if args.only_dg else new_run_id()))
+    except ValueError as exc:
+        raise ValueError(f"--run-id {exc}") from None
+    interface = args.interface
+    if args.discovery == "subnet" and interface is None:
+        interface = default_interface_address()
+    elif interface is not None and args.discovery != "subnet":
+        raise ValueError("--interface goes with --discovery subnet")
     return RosOptions(
+        run_id=run_id,
+        interface=interface,
         domain_id=args.domain_id if args.domain_id is not None else default_domain_id(),
         discovery=args.discovery,
         plant_mode=args.plant_mode,
@@ -141,10 +173,11 @@ def main_ros(args, scenario, settings, out: Path) -> int:
         )
         return 2
     opt.log_dir = Path(out) / "logs"
+    network = opt.discovery + (f" on {opt.interface}" if opt.interface else "")
     if args.only_dg:
         print(
             f"lrmpc-launch: nodes of {args.only_dg} only, domain {opt.domain_id}, discovery "
-            f"{opt.discovery}; node logs in {opt.log_dir}/",
+            f"{network}; node logs in {opt.log_dir}/",
             file=sys.stderr,
         )
         return ros_mode.run_dg(
@@ -152,8 +185,8 @@ def main_ros(args, scenario, settings, out: Path) -> int:
         )
     t0 = time.perf_counter()
     print(
-        f"lrmpc-launch: ROS mode, domain {opt.domain_id}, discovery {opt.discovery}, "
-        f"plant {opt.plant_mode}; node logs in {opt.log_dir}/",
+        f"lrmpc-launch: ROS mode, domain {opt.domain_id}, run {opt.run_id}, discovery "
+        f"{network}, plant {opt.plant_mode}; node logs in {opt.log_dir}/",
         file=sys.stderr,
     )
     tap = None
@@ -182,7 +215,7 @@ def main_ros(args, scenario, settings, out: Path) -> int:
         )
         return 0
     _write_failure(res, scenario, args, out)
-    return 130 if res.status == "interrupted" else 1
+    return 128 + (res.signum or 2) if res.status == "interrupted" else 1
 
 
 def _bag_tap(bag: Path, scenario, args):
@@ -208,16 +241,20 @@ def _write_failure(res, scenario, args, out: Path) -> None:
 
 
 def failed_summary(result, scenario, controller: str, seed: int) -> dict[str, Any]:
-    """summary.json of a run that did not complete (whatever could be computed)."""
+    """summary.json of a run that did not complete: the steps it recorded, summarised
+    (THD only where its whole window was reached, else null with the reason), or the
+    header alone when nothing was recorded."""
     rec = result.record
     failure = {"message": result.message, "node": result.failed_node}
     if rec is not None and rec.dgs and all(len(d.get("t", ())) for d in rec.dgs.values()):
         try:
             s = summarize(rec, status=result.status, **result.timing)
-        except Exception:  # noqa: BLE001 - partial data: fall back to the header only
+        except Exception as exc:  # noqa: BLE001 - partial data: fall back to the header only
+            failure["summary_error"] = repr(exc)
             s = None
         if s is not None:
             s["failure"] = failure
+            _null_unreached_thd(s, scenario)
             return s
     meta = run_meta(scenario, controller, "ros", seed)
     return {
@@ -231,3 +268,18 @@ def failed_summary(result, scenario, controller: str, seed: int) -> dict[str, An
         "failure": failure,
         "dgs": {},
     }
+
+
+def _null_unreached_thd(summary: dict[str, Any], scenario) -> None:
+    """THD of a run that ended before the end of its window is not the THD of the
+    window: null, with the reason."""
+    t_end = summary["steps"] * scenario.T_s
+    for d in summary["dgs"].values():
+        t0, t1 = d["thd_window_s"]
+        if t_end < t1 - 1e-9:
+            d["thd_percent"] = None
+            d["thd_phases_percent"] = []
+            d["thd_reason"] = (
+                f"the run ended at {t_end:.6g} s, before the end of the THD window "
+                f"[{t0:g}, {t1:g}] s"
+            )
