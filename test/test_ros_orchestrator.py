@@ -123,12 +123,26 @@ def test_cli_ros_mode_writes_outputs(data_dir, ros_domain, tmp_path):
     assert s["ros"]["plant"]["steps"] == "200"
 
 
-def test_cli_bad_parameter_fails_naming_node_and_parameter(data_dir, ros_domain, tmp_path):
+@pytest.mark.parametrize(
+    "body, key",
+    [
+        ("pi:\n      f_current_hz: -3.0", "pi.f_current_hz"),
+        ("pi:\n      f_current_hz: heavy", "pi.f_current_hz"),  # a string for a number
+    ],
+)
+@pytest.mark.parametrize("mode", ["ros", "inprocess"])
+def test_cli_bad_parameter_fails_before_any_node_naming_it(
+    data_dir, ros_domain, tmp_path, capsys, mode, body, key
+):
+    """A bad params-file value ends lrmpc-launch with exit code 2 before anything runs,
+    in both modes, naming the node and the key."""
     bad = tmp_path / "bad.yaml"
-    bad.write_text("/**/lrmpc:\n  ros__parameters:\n    pi:\n      f_current_hz: -3.0\n")
+    bad.write_text(f"/**/lrmpc:\n  ros__parameters:\n    {body}\n")
     out = tmp_path / "out"
     rc = cli.main(
         [
+            "--mode",
+            mode,
             "--scenario",
             str(data_dir / "ros-short.yaml"),
             "--controller",
@@ -142,11 +156,10 @@ def test_cli_bad_parameter_fails_naming_node_and_parameter(data_dir, ros_domain,
             "--quiet",
         ]
     )
-    assert rc == 1
-    s = json.loads((out / "summary.json").read_text())
-    assert s["status"] == "failed" and s["failure"]["node"] == "/dg1/lrmpc"
-    assert "exited with code 2 during start-up" in s["failure"]["message"]
-    assert "pi.f_current_hz" in s["failure"]["message"]
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert "/dg1/lrmpc" in err and key in err, err
+    assert "started" not in err and not (out / "logs").exists()  # no node ever started
 
 
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])

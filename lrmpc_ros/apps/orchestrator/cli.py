@@ -4,18 +4,34 @@
     lrmpc-launch --scenario single-dg-harmonic --controller lrmpc --mode inprocess
 
 Outputs go straight into --out (default results/<scenario>/<controller>/).
+
+Everything that can be checked is checked before anything runs, with exit code 2 in both
+modes: the scenario, the params files (every setting the run uses, named by node and
+key), the ROS options, and that --out can be written. A load beyond the rating of the DGs
+that supply it is a warning naming it. SIGTERM ends a run like Ctrl-C (status
+"interrupted", exit code 143 instead of 130) and still leaves summary.json.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import json
+import signal
 import sys
+import tempfile
 import time
 from pathlib import Path
 
+from lrmpc_ros.apps.orchestrator.context import Terminated
 from lrmpc_ros.apps.orchestrator.inprocess import run_inprocess
 from lrmpc_ros.apps.orchestrator.ros_cli import add_ros_arguments, main_ros
-from lrmpc_ros.apps.orchestrator.settings import dg_settings, droop_configs
+from lrmpc_ros.apps.orchestrator.settings import (
+    check_settings,
+    dg_settings,
+    droop_configs,
+    load_warnings,
+)
 from lrmpc_ros.apps.results.outputs import print_summary, write_outputs
 from lrmpc_ros.apps.results.summary import summarize
 from lrmpc_ros.common.config_paths import config_dir
@@ -66,21 +82,31 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    try:
-        scenario = load_scenario(args.scenario)
-        files = args.params_file or [
-            config_dir() / "lrmpc.yaml",
-            config_dir() / "gp_estimator.yaml",
-        ]
-        settings = {dg: dg_settings(files, dg, args.controller) for dg in scenario.dg_names}
-        droop_configs(scenario)  # a bad droop setting fails here, before any run
-    except (ValueError, FileNotFoundError) as exc:
-        print(f"lrmpc-launch: {exc}", file=sys.stderr)
-        return 2
-    out = args.out or Path("results") / scenario.name / args.controller
+    with _sigterm_as_interrupt():
+        try:
+            scenario = load_scenario(args.scenario)
+            files = args.params_file or [
+                config_dir() / "lrmpc.yaml",
+                config_dir() / "gp_estimator.yaml",
+            ]
+            settings = {dg: dg_settings(files, dg, args.controller) for dg in scenario.dg_names}
+            check_settings(settings, args.controller)
+            droop_configs(scenario)  # a bad droop setting fails here, before any run
+            out = args.out or Path("results") / scenario.name / args.controller
+            check_writable(out)
+        except (ValueError, FileNotFoundError) as exc:
+            print(f"lrmpc-launch: {exc}", file=sys.stderr)
+            return 2
+        for warning in load_warnings(scenario):
+            print(f"lrmpc-launch: warning: {warning}", file=sys.stderr)
+        if args.mode == "ros":
+            return main_ros(args, scenario, settings, out)
+        return main_inprocess(args, scenario, settings, out)
+
+
+def main_inprocess(args, scenario, settings, out: Path) -> int:
+    """The ``inprocess`` branch: run, write the outputs; an interrupt leaves a summary."""
     t0 = time.perf_counter()
-    if args.mode == "ros":
-        return main_ros(args, scenario, settings, out)
     try:
         rec, timing = run_inprocess(
             scenario, args.controller, args.seed, settings, progress=not args.quiet
@@ -88,6 +114,28 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:  # a parameter rejected by a core at construction
         print(f"lrmpc-launch: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt as exc:
+        signum = exc.signum if isinstance(exc, Terminated) else 2
+        name = "SIGTERM" if signum == signal.SIGTERM else "Ctrl-C"
+        summary = {
+            "scenario": scenario.name,
+            "controller": args.controller,
+            "mode": "inprocess",
+            "status": "interrupted",
+            "seed": int(args.seed),
+            "steps": 0,
+            "sim_time_s": 0.0,
+            "failure": {
+                "message": f"interrupted ({name}); the in-process run keeps no partial record"
+            },
+            "dgs": {},
+        }
+        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        print(
+            f"lrmpc-launch: run interrupted ({name}); summary in {out}/summary.json",
+            file=sys.stderr,
+        )
+        return 128 + signum
     summary = summarize(rec, status="ok", **timing)
     write_outputs(rec, summary, out, with_figures=not args.no_figures)
     print_summary(summary)
@@ -96,6 +144,32 @@ def main(argv: list[str] | None = None) -> int:
         f"total {time.perf_counter() - t0:.1f} s"
     )
     return 0
+
+
+def check_writable(out: Path) -> None:
+    """``out`` exists (created if need be) and a file can be written in it; ValueError
+    naming it otherwise, before anything runs."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=out, prefix=".lrmpc-write-check-"):
+            pass
+    except OSError as exc:
+        raise ValueError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """While a run is on, SIGTERM raises :class:`Terminated` (a KeyboardInterrupt) in the
+    main thread, as SIGINT raises KeyboardInterrupt; the previous handler afterwards."""
+
+    def handler(_signum, _frame):
+        raise Terminated()
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -6,8 +6,9 @@ Both modes read the same params files (config/lrmpc.yaml, config/gp_estimator.ya
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +19,9 @@ from lrmpc_ros.common.config_paths import config_dir
 from lrmpc_ros.common.params_file import node_parameters
 from lrmpc_ros.control.base import Controller
 from lrmpc_ros.control.factory import make_controller, make_estimator
+from lrmpc_ros.control.pi import PIConfig
+from lrmpc_ros.control.tube_controller import TubeControllerConfig
+from lrmpc_ros.gp import GPConfig
 
 
 def dg_settings(files: Iterable[str | Path], dg: str, controller: str) -> dict[str, dict[str, Any]]:
@@ -28,6 +32,79 @@ def dg_settings(files: Iterable[str | Path], dg: str, controller: str) -> dict[s
             out[node].update(node_parameters(f, node, f"/{dg}"))
     out["lrmpc"]["controller"] = controller
     return out
+
+
+def _type_error(default: Any, value: Any) -> str | None:
+    """Why ``value`` cannot stand for a setting whose default is ``default`` (None: it can)."""
+    if isinstance(default, bool):
+        return None if isinstance(value, bool) else f"must be true or false, got {value!r}"
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if isinstance(default, int):
+        return None if number and value == int(value) else f"must be an integer, got {value!r}"
+    if isinstance(default, float):
+        return None if number else f"must be a number, got {value!r}"
+    if isinstance(default, str):
+        return None if isinstance(value, str) else f"must be a string, got {value!r}"
+    return None
+
+
+def _check_types(settings: Mapping[str, Any], prefix: str, config) -> None:
+    """Every ``<prefix>.<field>`` of ``settings`` of the type of the field's default."""
+    defaults = {f.name: f.default for f in fields(config)}
+    for key, value in settings.items():
+        name = key[len(prefix) + 1 :]
+        if key.startswith(prefix + ".") and name in defaults:
+            reason = _type_error(defaults[name], value)
+            if reason:
+                raise ValueError(f"parameter '{key}' {reason}")
+
+
+def check_settings(settings: Mapping[str, Mapping[str, Any]], controller: str) -> None:
+    """The settings a run uses, checked before anything starts (both modes): the types of
+    the controller's (``mpc.*`` or ``pi.*``) and every GP setting, then the cores' own
+    checks of the values. ValueError naming the node and the key."""
+    for dg, nodes in settings.items():
+        ctrl = nodes.get("lrmpc", {})
+        try:
+            if controller == "pi":
+                _check_types(ctrl, "pi", PIConfig)
+                PIConfig.from_dict({k[3:]: v for k, v in ctrl.items() if k.startswith("pi.")})
+            else:
+                _check_types(ctrl, "mpc", TubeControllerConfig)
+                TubeControllerConfig.from_settings(ctrl)
+        except (ValueError, TypeError) as exc:
+            raise ValueError(f"/{dg}/lrmpc: {exc}") from None
+        try:
+            GPConfig.from_dict(nodes.get("gp_estimator", {}))
+        except (ValueError, TypeError) as exc:
+            raise ValueError(f"/{dg}/gp_estimator: {exc}") from None
+
+
+def load_warnings(scenario) -> list[str]:
+    """One line per load whose apparent power exceeds the rating that supplies it: its
+    DG's S_base (a load on a DG's bus), or all DGs' together (a network bus)."""
+    ratings = {dg: spec.nominal.S_base for dg, spec in scenario.dgs.items()}
+    total = sum(ratings.values())
+    out = []
+    for load in scenario.loads:
+        s = _apparent_power(load)
+        rating = ratings.get(load.bus, total)
+        if s > rating:
+            supply = load.bus if load.bus in ratings else f"the {len(ratings)} DGs together"
+            out.append(
+                f"load '{load.name}' ({s / 1e6:.3g} MVA) exceeds the rating of {supply} "
+                f"({rating / 1e6:.3g} MVA)"
+            )
+    return out
+
+
+def _apparent_power(load) -> float:
+    """[VA] of a load at rated voltage (a harmonic load: fundamental and harmonics)."""
+    if load.type == "constant_impedance":
+        return float(load.S)
+    if load.type == "harmonic":
+        return float(load.S1) * math.sqrt(1.0 + (float(load.thd) / 100.0) ** 2)
+    return math.hypot(float(load.P), float(load.Q))
 
 
 def default_settings(dgs: Iterable[str], controller: str) -> dict[str, dict[str, dict[str, Any]]]:
