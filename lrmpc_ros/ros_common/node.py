@@ -26,8 +26,10 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import math
 import signal
 import sys
+import time
 import traceback
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
@@ -270,6 +272,17 @@ def attach_reports(
     return NodeReports(readiness, health)
 
 
+def log_limited(node, key: str, text: str, level: str = "warn", period_s: float = 1.0) -> None:
+    """Log ``text`` unless a line of the same ``key`` was logged less than ``period_s``
+    ago. rclpy's own ``throttle_duration_sec`` costs ~0.9 ms a call here (it inspects the
+    caller's frame), too much on a path that refuses thousands of messages a second."""
+    last = node.__dict__.setdefault("_log_last", {})
+    now = time.monotonic()
+    if now - last.get(key, -math.inf) >= period_s:
+        last[key] = now
+        getattr(node.get_logger(), level)(text)
+
+
 def guarded(node, callback: Callable, what: str) -> Callable:
     """``callback`` (of a subscription or timer of ``node``) that never raises: an
     exception is counted in ``node.counts["callback_errors"]`` and logged (once a second
@@ -281,10 +294,8 @@ def guarded(node, callback: Callable, what: str) -> Callable:
             return callback(*args)
         except Exception as exc:  # noqa: BLE001 - nothing may escape into the executor
             node.counts["callback_errors"] = node.counts.get("callback_errors", 0) + 1
-            node.get_logger().error(
-                f"{what}: {type(exc).__name__}: {exc}\n{traceback.format_exc(limit=4)}",
-                throttle_duration_sec=1.0,
-            )
+            text = f"{what}: {type(exc).__name__}: {exc}\n{traceback.format_exc(limit=4)}"
+            log_limited(node, f"error {what}", text, "error")
 
     return safe
 
@@ -294,7 +305,7 @@ def count_rejected(node, what: str, exc: Exception) -> None:
     else ``bad_messages``) in ``node.counts`` and logged, once a second at most."""
     counter = exc.counter if isinstance(exc, Rejected) else BAD
     node.counts[counter] = node.counts.get(counter, 0) + 1
-    node.get_logger().warn(f"{what} refused ({counter}): {exc}", throttle_duration_sec=1.0)
+    log_limited(node, f"{what} {counter}", f"{what} refused ({counter}): {exc}")
 
 
 def guard_clock(node) -> None:

@@ -15,15 +15,20 @@
 * ``RECORD``: controller status rows and plant truth. The orchestrator records them and
   the plant never waits for it, so the writer's history is what absorbs a slow recorder:
   reliable, transient-local, keep-last 4000 (one second of simulated time at 4 kHz, a few
-  MB per writer). The orchestrator checks that every step arrived.
-* ``LATCHED``: start trigger, done signal: reliable, transient-local, depth 1, so a late
-  subscriber still sees the last value (like a latched topic in ROS 1).
+  MB per writer). The orchestrator checks that every step arrived; it subscribes with
+  ``RECORD_IN``, keep-all (a flood from elsewhere must not push a block out).
+* ``LATCHED``: start trigger, done signal, run announcement: reliable, transient-local,
+  depth 1, so a late subscriber still sees the last value (like a latched topic in ROS 1).
+  ``LATCHED_IN``, its subscriptions: keep-all, for the reason of ``LOCKSTEP_IN`` (one
+  message that counts among many refused ones must not be pushed out).
 * ``REFERENCE``: the controller's reference subscription: reliable, volatile, depth 10, so
   it matches any reliable publisher (a transient-local reader would refuse a volatile
   writer, e.g. ``ros2 topic pub`` with default QoS).
 * ``CLOCK``: /clock, the profile rclpy's TimeSource subscribes with (best effort, depth 1):
   only the newest time matters.
 * ``DIAGNOSTICS``: /diagnostics, reliable, volatile, depth 10 (diagnostic_updater's).
+  ``DIAGNOSTICS_IN``: the orchestrator's subscription, keep-all (its readiness and
+  heartbeat checks must see every node's report, however many others come).
 """
 
 from __future__ import annotations
@@ -53,9 +58,21 @@ RECORD = QoSProfile(
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 
+RECORD_IN = QoSProfile(
+    history=HistoryPolicy.KEEP_ALL,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
 LATCHED = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+LATCHED_IN = QoSProfile(
+    history=HistoryPolicy.KEEP_ALL,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
@@ -77,6 +94,12 @@ CLOCK = QoSProfile(
 DIAGNOSTICS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=10,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
+DIAGNOSTICS_IN = QoSProfile(
+    history=HistoryPolicy.KEEP_ALL,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
