@@ -199,7 +199,7 @@ class PlantSimNode(Node):
         self._clock_msg = Clock()
         self.pub_done = self.create_publisher(DiagnosticStatus, topics.DONE, qos.LATCHED)
         self.sub_start = self.create_subscription(
-            String, topics.START, guarded(self, self._on_start, "start"), qos.LATCHED
+            String, topics.START, guarded(self, self._on_start, "start"), qos.LATCHED_IN
         )
 
         self._steady = steady_clock()

@@ -359,24 +359,34 @@ def test_bag_tap_writes_what_lrmpc_report_reads(tmp_path):
     sc = load_scenario(str(ROOT / "test/data/ros-short.yaml"))
     tap = BagTap.for_run(tmp_path / "tap.bag", sc, "lrmpc", 3)
     assert tap.topics() == []  # /plant/done comes from the collector's own (latched) reader
+    from lrmpc_ros.common import codec
+
     w = wire.JointStateWriter("dg1/dq")
+    row_codec = codec.RowCodec()
     for k0 in range(0, 40, 10):
-        rows = {"k": np.arange(k0, k0 + 10.0), "status": np.zeros(10)}
-        names = [f"{key}[{j}]" for key in rows for j in range(10)]
-        values = np.concatenate(list(rows.values()))
-        tap.write(
-            "/dg1/controller_status",
-            "sensor_msgs/msg/JointState",
-            serialize_message(w.fill(k0 * T_S, values, names)),
-            1000 + k0,
-        )
-        tnames = [f"step[{j}]" for j in range(10)]
-        tap.write(
-            "/dg1/plant_truth",
-            "sensor_msgs/msg/JointState",
-            serialize_message(w.fill(k0 * T_S, np.arange(k0, k0 + 10.0), tnames)),
-            1000 + k0,
-        )
+        status = [
+            {"k": k, "t": k * T_S, "u": np.zeros(2), "status": 0.0} for k in range(k0, k0 + 10)
+        ]
+        truth = [
+            {
+                "step": k,
+                "t": k * T_S,
+                "x": np.zeros(4),
+                "u_applied": np.zeros(2),
+                "missed": 0.0,
+                "t_fine": np.zeros(10),
+                "v_abc": np.zeros((3, 10)),
+            }
+            for k in range(k0, k0 + 10)
+        ]
+        for topic, rows in (("/dg1/controller_status", status), ("/dg1/plant_truth", truth)):
+            names, values = row_codec.encode(codec.stack_rows(rows))
+            tap.write(
+                topic,
+                "sensor_msgs/msg/JointState",
+                serialize_message(w.fill(k0 * T_S, values, names)),
+                1000 + k0,
+            )
     done = DiagnosticStatus(
         name="/plant_sim", hardware_id="ros-short", values=[KeyValue(key="steps", value="40")]
     )

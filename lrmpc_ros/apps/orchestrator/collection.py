@@ -12,9 +12,11 @@ as they come, duck-typed (rclpy or rosbags objects alike): a JointState needs ``
 With a ``run_id`` (the live run) only that run's messages are taken: blocks whose frame
 is the run's (``<run_id>/<dg>/dq``, ``<run_id>/common/dq``), a /plant/done and
 /diagnostics statuses whose ``run_id`` value is the run's; the others are counted in
-``foreign``. A message that cannot be a block (no integer first step, no row) or a done
-message without a step count the run can have is counted in ``bad``. Nothing a message
-holds can stop the collection.
+``foreign``. A message that cannot be a block of the topic's rows (they decode into rows
+with the topic's keys, their steps are increasing integers within the run) or a done
+message whose step count is not the scenario's (the plant sends it after its last step;
+from a bag, any count within the run) is counted in ``bad``; the first block of a step
+stays. Nothing a message holds can stop the collection.
 
 Coverage (:meth:`steps_recorded`) counts, per DG, the steps with a truth row and the
 steps with a status row or that the plant's truth marks ``missed`` for that DG (the
@@ -33,6 +35,10 @@ from lrmpc_ros.common.inbound import run_frame
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 DIAGNOSTIC_STATUS = "diagnostic_msgs/msg/DiagnosticStatus"
+#: per recorded topic: the key of its rows' step, and the keys every block must have
+STATUS_KEYS = ("k", ("k", "t", "u", "status"))
+TRUTH_KEYS = ("step", ("step", "t", "x", "u_applied", "missed", "t_fine", "v_abc"))
+BUS_KEYS = ("step", ("step", "t"))
 
 
 class RunCollection:
@@ -69,19 +75,18 @@ class RunCollection:
         # the steps the blocks of each store hold (their first n values); missed steps per DG
         self._covered: dict[int, set[int]] = {}
         self._missed: dict[str, set[int]] = {dg: set() for dg in self.dgs}
-        self._by_topic: dict[str, tuple[dict[int, Any], str | None, str]] = {}
+        self._row_codec = codec.RowCodec()
+        self._by_topic: dict[str, tuple[dict[int, Any], str | None, str, tuple]] = {}
         for dg in self.dgs:
             frame = f"{dg}/dq"
-            self._by_topic[topics.dg_topic(dg, topics.TRUTH)] = (self.truth_msgs[dg], dg, frame)
+            truth = (self.truth_msgs[dg], dg, frame, TRUTH_KEYS)
+            self._by_topic[topics.dg_topic(dg, topics.TRUTH)] = truth
             if self.status:
-                self._by_topic[topics.dg_topic(dg, topics.STATUS)] = (
-                    self.status_msgs[dg],
-                    dg,
-                    frame,
-                )
+                status = (self.status_msgs[dg], dg, frame, STATUS_KEYS)
+                self._by_topic[topics.dg_topic(dg, topics.STATUS)] = status
         if self.bus_truth:
-            self._by_topic[topics.BUS_TRUTH] = (self.bus_msgs, None, "common/dq")
-        for store, _, _ in self._by_topic.values():
+            self._by_topic[topics.BUS_TRUTH] = (self.bus_msgs, None, "common/dq", BUS_KEYS)
+        for store, *_ in self._by_topic.values():
             self._covered[id(store)] = set()
 
     # ---- feeding ----------------------------------------------------------------------
@@ -116,11 +121,18 @@ class RunCollection:
             steps = int(values.get("steps", ""))
         except ValueError:
             steps = -1
-        if not (0 <= steps and (steps <= self.n_steps or self.n_steps <= 0)):
+        if not self._plausible_done(steps):
             self.bad += 1
             return False
         self.done = msg
         return True
+
+    def _plausible_done(self, steps: int) -> bool:
+        """A live run's plant sends /plant/done after its last step: with the scenario's
+        step count; read from a bag (no run id), any count within the run."""
+        if self.run_id is not None and self.n_steps > 0:
+            return steps == self.n_steps
+        return 0 <= steps and (self.n_steps <= 0 or steps <= self.n_steps)
 
     def _add_status(self, st) -> bool:
         values = _key_values(st)
@@ -133,26 +145,41 @@ class RunCollection:
         return True
 
     def _add_block(self, topic: str, msg) -> bool:
-        store, dg, frame = self._by_topic[topic]
+        store, dg, frame, (step_key, required) = self._by_topic[topic]
         if self.run_id is not None and msg.header.frame_id != run_frame(self.run_id, frame):
             self.foreign += 1
             return False
+        steps = self._block_steps(msg, step_key, required)
+        if steps is None:
+            self.bad += 1
+            return False
+        k0 = int(steps[0])
+        if k0 in store:  # the first block of a step stays
+            return True
+        store[k0] = msg
+        self._covered[id(store)].update(steps.tolist())
+        if dg is not None and store is self.truth_msgs[dg]:
+            self._missed[dg].update(_missed_steps(list(msg.name), msg.position, steps))
+        return True
+
+    def _block_steps(self, msg, step_key: str, required) -> np.ndarray | None:
+        """The steps of a block of rows (``step_key[j]``), None unless it decodes into
+        rows with every ``required`` key, steps increasing integers within the run."""
         try:
             names = list(msg.name)
             values = np.asarray(msg.position, dtype=np.float64)
-            n = codec.block_length(names)
-            steps = values[:n]
-            ok = 0 < n <= values.size == len(names) and _integer_steps(steps, self.n_steps)
-        except (ValueError, TypeError, IndexError):
-            ok = False
-        if not ok:
-            self.bad += 1
-            return False
-        store[int(steps[0])] = msg
-        self._covered[id(store)].update(steps.astype(np.int64).tolist())
-        if dg is not None and store is self.truth_msgs[dg]:
-            self._missed[dg].update(_missed_steps(names, values, steps))
-        return True
+            if values.shape != (len(names),):
+                return None
+            block = self._row_codec.decode(names, values)
+            steps = np.asarray(block[step_key], dtype=np.float64)
+            n = steps.size
+            ok = n > 0 and steps.shape == (n,) and all(k in block for k in required)
+            ok = ok and all(np.ndim(block[k]) >= 1 and len(block[k]) == n for k in required)
+        except (ValueError, TypeError, KeyError, IndexError):
+            return None
+        if not (ok and _integer_steps(steps, self.n_steps)):
+            return None
+        return steps.astype(np.int64)
 
     def add_diagnostic(self, name: str, message: str, values: dict[str, str]) -> None:
         self.diag[name] = dict(values, _message=message)
@@ -226,7 +253,7 @@ def _integer_steps(steps: np.ndarray, n_steps: int) -> bool:
     )
 
 
-def _missed_steps(names: list[str], values: np.ndarray, steps: np.ndarray) -> list[int]:
+def _missed_steps(names: list[str], values, steps: np.ndarray) -> list[int]:
     """The steps of a truth block whose ``missed[j]`` channel (RowCodec: one run of
     channels ``missed[0]`` .. ``missed[n-1]``) is set; none if the block has no such run."""
     n = steps.size
@@ -236,7 +263,8 @@ def _missed_steps(names: list[str], values: np.ndarray, steps: np.ndarray) -> li
         return []
     if names[i0 : i0 + n] != [f"missed[{j}]" for j in range(n)]:
         return []
-    return [int(k) for k, m in zip(steps, values[i0 : i0 + n], strict=True) if m != 0.0]
+    flags = np.asarray(values[i0 : i0 + n], dtype=np.float64)
+    return [int(k) for k, m in zip(steps, flags, strict=True) if m != 0.0]
 
 
 def _rows(blocks: dict[int, Any]) -> list[dict[str, Any]]:

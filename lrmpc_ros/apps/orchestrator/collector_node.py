@@ -37,19 +37,20 @@ class Tap(Protocol):
 
 
 def qos_for(topic: str):
-    """The QoS this project publishes ``topic`` with (to subscribe compatibly)."""
+    """The QoS to subscribe to ``topic`` with: compatible with what this project publishes
+    it with, keep-all where one message must not be lost among many (ros_common.qos)."""
     if topic == topics.CLOCK:
         return qos.CLOCK
     if topic == topics.DIAGNOSTICS:
-        return qos.DIAGNOSTICS
+        return qos.DIAGNOSTICS_IN
     if topic in (topics.START, topics.DONE, topics.RUN):
-        return qos.LATCHED
+        return qos.LATCHED_IN
     split = topics.split_dg_topic(topic)
     if split is not None and split[1] == topics.REFERENCE:
         return qos.REFERENCE
     if split is not None and split[1] in (topics.MEASUREMENT, topics.COMMAND, topics.ESTIMATE):
-        return qos.LOCKSTEP
-    return qos.RECORD
+        return qos.LOCKSTEP_IN
+    return qos.RECORD_IN
 
 
 class CollectorNode(Node):
@@ -81,7 +82,7 @@ class CollectorNode(Node):
             DiagnosticArray,
             topics.DIAGNOSTICS,
             lambda msg: collection.add(topics.DIAGNOSTICS, msg),
-            qos.DIAGNOSTICS,
+            qos.DIAGNOSTICS_IN,
         )
         self.pub_start = self.create_publisher(String, topics.START, qos.LATCHED)
         self.run_id = collection.run_id or ""

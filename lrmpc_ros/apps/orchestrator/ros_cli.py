@@ -10,6 +10,7 @@ import json
 import math
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -247,6 +248,11 @@ def failed_summary(result, scenario, controller: str, seed: int) -> dict[str, An
     rec = result.record
     failure = {"message": result.message, "node": result.failed_node}
     if rec is not None and rec.dgs and all(len(d.get("t", ())) for d in rec.dgs.values()):
+        steps = max(len(d["t"]) for d in rec.dgs.values())
+        t_end, window = steps * scenario.T_s, tuple(rec.meta["thd_window_s"])
+        reached = t_end >= window[1] - 1e-9
+        if not reached:  # without the waveforms summarize gives no THD (null)
+            rec = replace(rec, fine={k: v for k, v in rec.fine.items() if not k.endswith("_abc")})
         try:
             s = summarize(rec, status=result.status, **result.timing)
         except Exception as exc:  # noqa: BLE001 - partial data: fall back to the header only
@@ -254,7 +260,13 @@ def failed_summary(result, scenario, controller: str, seed: int) -> dict[str, An
             s = None
         if s is not None:
             s["failure"] = failure
-            _null_unreached_thd(s, scenario)
+            if not reached:
+                reason = (
+                    f"the run ended at {t_end:.6g} s, before the end of the THD window "
+                    f"[{window[0]:g}, {window[1]:g}] s"
+                )
+                for d in s["dgs"].values():
+                    d["thd_reason"] = reason
             return s
     meta = run_meta(scenario, controller, "ros", seed)
     return {
@@ -268,18 +280,3 @@ def failed_summary(result, scenario, controller: str, seed: int) -> dict[str, An
         "failure": failure,
         "dgs": {},
     }
-
-
-def _null_unreached_thd(summary: dict[str, Any], scenario) -> None:
-    """THD of a run that ended before the end of its window is not the THD of the
-    window: null, with the reason."""
-    t_end = summary["steps"] * scenario.T_s
-    for d in summary["dgs"].values():
-        t0, t1 = d["thd_window_s"]
-        if t_end < t1 - 1e-9:
-            d["thd_percent"] = None
-            d["thd_phases_percent"] = []
-            d["thd_reason"] = (
-                f"the run ended at {t_end:.6g} s, before the end of the THD window "
-                f"[{t0:g}, {t1:g}] s"
-            )

@@ -291,7 +291,7 @@ def run_dg(
         try:
             opt = replace(opt, run_id=opt.run_id or announced_run_id(run, opt))
             nodes = plan_nodes(scenario, scenario_arg, controller, seed, settings, opt)
-            done = RunCollection((), 0, run_id=opt.run_id)  # records /plant/done only
+            done = RunCollection((), scenario.n_steps, run_id=opt.run_id)  # /plant/done only
             run.start([n for n in nodes if dg_of(n) == dg])
             run.open_ros()
             run.add_node(CollectorNode(done, run.context, name=f"lrmpc_launch_{dg}"))
@@ -361,7 +361,7 @@ def print_run_ids(domain_id: int, timeout_s: float, settle_s: float = 1.0) -> No
     ids: set[str] = set()
     with ros_session(domain_id=domain_id):
         node = Node("lrmpc_launch_run_probe")
-        node.create_subscription(String, topics.RUN, lambda m: ids.add(m.data), qos.LATCHED)
+        node.create_subscription(String, topics.RUN, lambda m: ids.add(m.data), qos.LATCHED_IN)
         executor = make_executor()
         executor.add_node(node)
         end, first = time.monotonic() + timeout_s, None
