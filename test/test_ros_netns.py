@@ -1,7 +1,9 @@
 """A DG on "another machine": the nodes of dg2 (droop, lrmpc) in network namespace A, the
 plant, dg1's nodes and the orchestrator in namespace B, joined only by a veth pair
-(10.231.0.1/30 - 10.231.0.2/30; DDS forced onto UDP, discovery SUBNET inside the two
-namespaces only). The run completes and its summary equals an in-process run's.
+(10.231.0.1/30 - 10.231.0.2/30; ``--discovery subnet --interface <its veth address>``:
+the subnet DDS profile, UDP on that interface only, inside the two namespaces only). The
+launcher of A learns the run id from B's announcement; the run completes and its summary
+equals an in-process run's.
 
 Needs root and iproute2 (``ip netns``); skipped otherwise. Every process of the ROS run is
 inside one of the two namespaces, which are deleted at the end whatever happens.
@@ -91,13 +93,15 @@ def test_dg2_in_another_namespace_gives_the_same_run(data_dir, namespaces, ros_d
         "--discovery",
         "subnet",
     ]
-    # DDS forced onto UDP: shared memory would bypass the veth
-    env = dict(ros_env(ros_domain, "subnet"), FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
+    # the subnet profile has no shared memory, which would bypass the veth
+    env = ros_env(ros_domain)
     dg2 = subprocess.Popen(
         _in_ns(
             ns_a,
             *LAUNCH,
             *common,
+            "--interface",
+            ADDR_A.split("/")[0],
             "--only-dg",
             "dg2",
             "--out",
@@ -114,6 +118,8 @@ def test_dg2_in_another_namespace_gives_the_same_run(data_dir, namespaces, ros_d
                 ns_b,
                 *LAUNCH,
                 *common,
+                "--interface",
+                ADDR_B.split("/")[0],
                 "--external-dgs",
                 "dg2",
                 "--out",
