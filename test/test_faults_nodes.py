@@ -36,7 +36,7 @@ from lrmpc_ros.nodes.estimate_codec import EstimateEncoder  # noqa: E402
 from lrmpc_ros.ros_common import qos  # noqa: E402
 from plant_sim_node.scenario import load_scenario  # noqa: E402
 
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 T_S = 250e-6
 CONTROLLER = "pi"  # the GP node runs as well (single-DG scenario); pi is the fastest loop
@@ -372,3 +372,49 @@ def _ros_short():
     from conftest import DATA
 
     return DATA / "ros-short.yaml"
+
+
+def test_w_outside_and_invalid_outputs_are_counted_and_shown(ros_context):
+    """The controller core reports per step ControllerOutput.extra["w_inside"] (1.0, 0.0,
+    NaN; absent: not reported): the node counts the steps with 0.0 in ``w_outside``, which
+    /diagnostics shows as a WARN; a command that is not finite (or beyond the DG's bound)
+    is never sent and counted in ``invalid_outputs``."""
+    from conftest import _node_class
+    from rclpy.parameter import Parameter
+
+    from lrmpc_ros.common.signals import Measurement
+    from lrmpc_ros.control.base import ControllerOutput
+    from lrmpc_ros.nodes.step_join import ReadyStep
+    from lrmpc_ros.ros_common.diagnostics import WARN
+
+    node = _node_class("lrmpc")(
+        context=ros_context,
+        namespace="/dg1",
+        parameter_overrides=[Parameter("controller", value="pi")],
+    )
+    outputs = iter(
+        [
+            ControllerOutput(np.array([400.0, 0.0]), extra={"w_inside": 1.0}),
+            ControllerOutput(np.array([400.0, 0.0]), extra={"w_inside": 0.0}),
+            ControllerOutput(np.array([400.0, 0.0]), extra={"w_inside": math.nan}),
+            ControllerOutput(np.array([400.0, 0.0])),
+            ControllerOutput(np.array([400.0, 0.0]), extra={"w_inside": 0.0}),
+            ControllerOutput(np.array([math.nan, 0.0])),
+            ControllerOutput(np.array([1e7, 0.0])),
+        ]
+    )
+    node.controller = type("Stub", (), {"make_step": lambda self, inp: next(outputs)})()
+    sent = []
+    node.pub_cmd.publish = lambda msg: sent.append(list(msg.position))
+    z = np.zeros(2)
+    try:
+        for k in range(7):
+            m = Measurement(k, k * T_S, np.array([489.0, 0.0]), z, z, 0.0)
+            node._compute_step(ReadyStep(m, None, None, False, 0.0))
+        assert node.counts["w_outside"] == 2 and node.counts["invalid_outputs"] == 2
+        assert [c[0] for c in sent] == [0.0, 1.0, 2.0, 3.0, 4.0]  # steps 5 and 6 not sent
+        report = node.reports.health.evaluate()
+        assert report.level == WARN and "disturbance outside W-hat" in report.message
+        assert "invalid output" in report.message
+    finally:
+        node.destroy_node()

@@ -97,6 +97,16 @@ def test_killed_node_fails_the_run_naming_it(data_dir, ros_domain, tmp_path):
     assert "node /dg1/lrmpc" in res.message and "code -9" in res.message
     assert res.exit_codes["/dg1/lrmpc"] == -signal.SIGKILL
     assert wait_gone(res.pids, 2.0) == []
+    # the steps done are still summarised; the THD window [0.1, 0.2] s was not reached
+    from lrmpc_ros.apps.orchestrator.ros_cli import failed_summary
+
+    s = failed_summary(res, sc, "pi", 0)
+    assert s["status"] == "failed" and s["failure"]["node"] == "/dg1/lrmpc"
+    n = len(res.record.dgs["dg1"]["t"]) if res.record is not None else 0
+    assert s["steps"] == n
+    if n:  # (none only on a machine so loaded that no block came in 0.3 s)
+        d = s["dgs"]["dg1"]
+        assert d["thd_percent"] is None and "before the end of the THD window" in d["thd_reason"]
 
 
 def test_cli_ros_mode_writes_outputs(data_dir, ros_domain, tmp_path):
