@@ -33,7 +33,7 @@ from lrmpc_ros.apps.orchestrator.settings import (
     load_warnings,
 )
 from lrmpc_ros.apps.results.outputs import print_summary, write_outputs
-from lrmpc_ros.apps.results.summary import summarize
+from lrmpc_ros.apps.results.summary import exit_code, summarize
 from lrmpc_ros.common.config_paths import config_dir
 from lrmpc_ros.control.factory import CONTROLLERS
 from plant_sim_node.scenario import load_scenario
@@ -143,7 +143,7 @@ def main_inprocess(args, scenario, settings, out: Path) -> int:
         f"  results in {out}/ (summary.json, report.md, figures); "
         f"total {time.perf_counter() - t0:.1f} s"
     )
-    return 0
+    return exit_code(summary["status"])
 
 
 def check_writable(out: Path) -> None:

@@ -24,7 +24,7 @@ from lrmpc_ros.apps.orchestrator.planning import (
 from lrmpc_ros.apps.orchestrator.processes import default_interface_address
 from lrmpc_ros.apps.results.outputs import print_summary, write_outputs
 from lrmpc_ros.apps.results.record import run_meta
-from lrmpc_ros.apps.results.summary import summarize
+from lrmpc_ros.apps.results.summary import exit_code, summarize
 from lrmpc_ros.common.inbound import check_run_id
 
 
@@ -214,9 +214,10 @@ def main_ros(args, scenario, settings, out: Path) -> int:
             f"  results in {out}/ (summary.json, report.md, figures); "
             f"total {time.perf_counter() - t0:.1f} s"
         )
-        return 0
+        return exit_code(summary["status"])
     _write_failure(res, scenario, args, out)
-    return 128 + (res.signum or 2) if res.status == "interrupted" else 1
+    # a signal: 128 + its number (SIGINT 130, SIGTERM 143), as a shell reports it
+    return exit_code(res.status) if res.signum is None else 128 + res.signum
 
 
 def _bag_tap(bag: Path, scenario, args):
