@@ -97,6 +97,16 @@ def test_killed_node_fails_the_run_naming_it(data_dir, ros_domain, tmp_path):
     assert "node /dg1/lrmpc" in res.message and "code -9" in res.message
     assert res.exit_codes["/dg1/lrmpc"] == -signal.SIGKILL
     assert wait_gone(res.pids, 2.0) == []
+    # the steps done are still summarised; the THD window [0.1, 0.2] s was not reached
+    from lrmpc_ros.apps.orchestrator.ros_cli import failed_summary
+
+    s = failed_summary(res, sc, "pi", 0)
+    assert s["status"] == "failed" and s["failure"]["node"] == "/dg1/lrmpc"
+    n = len(res.record.dgs["dg1"]["t"]) if res.record is not None else 0
+    assert s["steps"] == n
+    if n:  # (none only on a machine so loaded that no block came in 0.3 s)
+        d = s["dgs"]["dg1"]
+        assert d["thd_percent"] is None and "before the end of the THD window" in d["thd_reason"]
 
 
 def test_cli_ros_mode_writes_outputs(data_dir, ros_domain, tmp_path):
@@ -123,12 +133,26 @@ def test_cli_ros_mode_writes_outputs(data_dir, ros_domain, tmp_path):
     assert s["ros"]["plant"]["steps"] == "200"
 
 
-def test_cli_bad_parameter_fails_naming_node_and_parameter(data_dir, ros_domain, tmp_path):
+@pytest.mark.parametrize(
+    "body, key",
+    [
+        ("pi:\n      f_current_hz: -3.0", "pi.f_current_hz"),
+        ("pi:\n      f_current_hz: heavy", "pi.f_current_hz"),  # a string for a number
+    ],
+)
+@pytest.mark.parametrize("mode", ["ros", "inprocess"])
+def test_cli_bad_parameter_fails_before_any_node_naming_it(
+    data_dir, ros_domain, tmp_path, capsys, mode, body, key
+):
+    """A bad params-file value ends lrmpc-launch with exit code 2 before anything runs,
+    in both modes, naming the node and the key."""
     bad = tmp_path / "bad.yaml"
-    bad.write_text("/**/lrmpc:\n  ros__parameters:\n    pi:\n      f_current_hz: -3.0\n")
+    bad.write_text(f"/**/lrmpc:\n  ros__parameters:\n    {body}\n")
     out = tmp_path / "out"
     rc = cli.main(
         [
+            "--mode",
+            mode,
             "--scenario",
             str(data_dir / "ros-short.yaml"),
             "--controller",
@@ -142,11 +166,10 @@ def test_cli_bad_parameter_fails_naming_node_and_parameter(data_dir, ros_domain,
             "--quiet",
         ]
     )
-    assert rc == 1
-    s = json.loads((out / "summary.json").read_text())
-    assert s["status"] == "failed" and s["failure"]["node"] == "/dg1/lrmpc"
-    assert "exited with code 2 during start-up" in s["failure"]["message"]
-    assert "pi.f_current_hz" in s["failure"]["message"]
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert "/dg1/lrmpc" in err and key in err, err
+    assert "started" not in err and not (out / "logs").exists()  # no node ever started
 
 
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])

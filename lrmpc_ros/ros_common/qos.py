@@ -6,18 +6,29 @@
   discovery order can never lose step 0), keep-last 100. In lockstep at most one or two
   samples per DG are outstanding, so 100 is ample; in free-running mode it lets a slow
   reader fall behind by 25 ms of simulated time before it loses data.
+* ``LOCKSTEP_IN``: the subscriptions of those topics. The same, but keep-all: a reader's
+  history is shared by every writer of the topic, so with keep-last a flood of messages
+  from anyone on the domain (refused one by one) would push a genuine sample out before
+  the node takes it. Keep-all with reliable delivery never drops a sample the reader has
+  accepted; when the reader's resource limit is reached the writers re-send later.
+  (History depth is not part of QoS matching: the writers keep their keep-last 100.)
 * ``RECORD``: controller status rows and plant truth. The orchestrator records them and
   the plant never waits for it, so the writer's history is what absorbs a slow recorder:
   reliable, transient-local, keep-last 4000 (one second of simulated time at 4 kHz, a few
-  MB per writer). The orchestrator checks that every step arrived.
-* ``LATCHED``: start trigger, done signal: reliable, transient-local, depth 1, so a late
-  subscriber still sees the last value (like a latched topic in ROS 1).
+  MB per writer). The orchestrator checks that every step arrived; it subscribes with
+  ``RECORD_IN``, keep-all (a flood from elsewhere must not push a block out).
+* ``LATCHED``: start trigger, done signal, run announcement: reliable, transient-local,
+  depth 1, so a late subscriber still sees the last value (like a latched topic in ROS 1).
+  ``LATCHED_IN``, its subscriptions: keep-all, for the reason of ``LOCKSTEP_IN`` (one
+  message that counts among many refused ones must not be pushed out).
 * ``REFERENCE``: the controller's reference subscription: reliable, volatile, depth 10, so
   it matches any reliable publisher (a transient-local reader would refuse a volatile
   writer, e.g. ``ros2 topic pub`` with default QoS).
 * ``CLOCK``: /clock, the profile rclpy's TimeSource subscribes with (best effort, depth 1):
   only the newest time matters.
 * ``DIAGNOSTICS``: /diagnostics, reliable, volatile, depth 10 (diagnostic_updater's).
+  ``DIAGNOSTICS_IN``: the orchestrator's subscription, keep-all (its readiness and
+  heartbeat checks must see every node's report, however many others come).
 """
 
 from __future__ import annotations
@@ -34,6 +45,12 @@ LOCKSTEP = QoSProfile(
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 
+LOCKSTEP_IN = QoSProfile(
+    history=HistoryPolicy.KEEP_ALL,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
 RECORD = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=RECORD_DEPTH,
@@ -41,9 +58,21 @@ RECORD = QoSProfile(
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 
+RECORD_IN = QoSProfile(
+    history=HistoryPolicy.KEEP_ALL,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
 LATCHED = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+LATCHED_IN = QoSProfile(
+    history=HistoryPolicy.KEEP_ALL,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
@@ -65,6 +94,12 @@ CLOCK = QoSProfile(
 DIAGNOSTICS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=10,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
+DIAGNOSTICS_IN = QoSProfile(
+    history=HistoryPolicy.KEEP_ALL,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
