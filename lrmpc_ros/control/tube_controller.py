@@ -15,12 +15,10 @@ Model. The delay-augmented discrete model z = [v_d, v_q, i_fd, i_fq, u_d(k-1), u
 of :func:`lrmpc_ros.model.delay_augmented_model` (exact for the 202 us delay), on the
 *nominal* filter; the true plant differs by dR, dL, dC.
 
-Disturbance mean over the horizon. The ZOH model holds i_o over a period, so the
-feed-forward of interval j is the mean of the load current over [k+j, k+j+1), taken as
-the average of the sample-point predictions p_j and p_{j+1} (trapezoid). For lrmpc,
-p_0 is the measured i_o(k) and p_1..p_N are the GP means (the estimate was computed from
-the samples up to k-1, its offsets 1..H are the steps k..k+H-1); for mpc and rmpc all
-p_j equal the measurement.
+Disturbance mean over the horizon. The ZOH model holds i_o over a period: for lrmpc the
+feed-forward w_bar_j of interval j is the zero-order-hold equivalent of the predicted
+load current over [k+j, k+j+1), and W-hat_1 is learned from the realised errors
+(control/preview.py, docs/preview.md); for mpc and rmpc w_bar_j is the measured i_o(k).
 
 Offset-free tracking. Penalising u~ - u_r (README item 2) removes the offset caused by
 the load, not the one caused by the parametric error: with dL = 20 % the nominal
@@ -58,7 +56,12 @@ from lrmpc_ros.control.base import (
     ControllerOutput,
     check_finite_vector,
 )
-from lrmpc_ros.model.lc_filter import delay_augmented_model, steady_state_operator
+from lrmpc_ros.control.preview import PREVIEW_MEANS, W1_MODES, Preview
+from lrmpc_ros.model.lc_filter import (
+    continuous_matrices,
+    delay_augmented_model,
+    steady_state_operator,
+)
 from lrmpc_ros.tube import (
     Box,
     BoxDisturbance,
@@ -95,6 +98,15 @@ class TubeControllerConfig:
     rmpc_w1_halfwidth_a: float = 60.0  # worst-case one-step load-current error [A]
     lrmpc_w1_floor_a: float = 2.0  # lower bound on the learned half-width [A]
     lrmpc_use_revision_dmu: bool = True  # dmu of the per-offset means (see docs/gp.md)
+    # lrmpc's preview (control/preview.py, docs/preview.md)
+    lrmpc_preview: str = "periodic"  # periodic | gp: the mean of the load current
+    lrmpc_w1: str = "calibrated"  # calibrated | gp: W-hat_1 from realised errors or the GP band
+    lrmpc_ripple_order: int = 6  # the dq current repeats at this multiple of f (6n +- 1)
+    lrmpc_change_sigma: float = 8.0  # a load change: innovation > this many rms errors
+    lrmpc_change_floor_a: float = 5.0  # ... and > this [A]
+    lrmpc_min_skill: float = 0.5  # periodic only if its rms error <= this x the hold's
+    lrmpc_w1_window: int = 400  # realised errors kept for W-hat_1 [steps]
+    lrmpc_w1_min_errors: int = 99  # before that many: the worst case (confidence 1 - 1/(n+1))
     # W_2 envelope (per unit of v_peak, i_peak)
     dR_rel: float = 0.1
     dL_rel: float = 0.2
@@ -115,6 +127,8 @@ class TubeControllerConfig:
             "cost": ("offset_free", "paper"),
             "initial_constraint": ("inner", "rpi", "measured"),
             "terminal": ("polytope", "equality", "none"),
+            "lrmpc_preview": PREVIEW_MEANS,
+            "lrmpc_w1": W1_MODES,
         }
         for f in fields(self):
             v = getattr(self, f.name)
@@ -258,40 +272,36 @@ class MicrogridTubeController:
             R=np.eye(2) * cfg.r_u,
             options=options,
         )
+        A_c, _, E_c = continuous_matrices(params.R_f, params.L_f, params.C_f, params.omega_0)
+        self._preview_args = (
+            A_c,
+            E_c,
+            params.T_s,
+            self.N,
+            cfg,
+        )
         self.reset()
 
     def reset(self) -> None:
         self.mpc.reset()
         self._u_prev: np.ndarray | None = None
         self._r_corr = np.zeros(2)
+        self._preview = Preview(*self._preview_args) if self.name == "lrmpc" else None
 
-    # -- disturbance mean and learned half-widths ---------------------------------------
-    def _sample_predictions(self, i_o: np.ndarray, estimate) -> tuple[np.ndarray, bool]:
-        """p_0..p_N: predicted load current at the sample instants k..k+N [A], and
-        whether they are the GP's (lrmpc with a valid estimate) or the held i_o(k)."""
-        N = self.N
-        p = np.empty((N + 1, 2))
-        p[0] = i_o
-        use_gp = (
-            self.name == "lrmpc"
-            and estimate is not None
-            and estimate.valid
-            and estimate.mean.shape[0] >= N + 1
-        )
-        if use_gp:
-            p[1:] = estimate.mean[1 : N + 1]
-        else:
-            p[1:] = i_o
-        return p, use_gp
-
-    def _learned_halfwidths(self, estimate) -> np.ndarray:
-        """Half-widths of W-hat_1(k), eq. (distsethat): chi-square radius + Delta mu."""
-        c = self.config
-        radius = np.max(estimate.radius[1 : self.N + 1], axis=0)
-        dmu = estimate.dmu_revision if c.lrmpc_use_revision_dmu else estimate.dmu
-        # W-hat_1 is never taken larger than the worst-case W_1 of rmpc (it is a learned
-        # subset of the same design envelope), nor smaller than the floor.
-        return np.clip(radius + dmu, c.lrmpc_w1_floor_a, c.rmpc_w1_halfwidth_a)
+    def _disturbance(self, inp: ControllerInput, i_o: np.ndarray):
+        """(w_bar (N, 2), W-hat_1 half-widths or None, recorded extras): lrmpc's preview
+        (control/preview.py), for mpc / rmpc the measured i_o(k) held over the horizon."""
+        if self._preview is None:
+            return np.tile(i_o, (self.N, 1)), None, {}
+        f_hz = (self.params.omega_0 if inp.omega is None else inp.omega) / (2 * math.pi)
+        step = self._preview.make_step(inp.k, i_o, f_hz, inp.estimate)
+        extra = {
+            "predicted": float(step.predicted),
+            "w1_halfwidth_d": float(step.halfwidths[0]),
+            "w1_halfwidth_q": float(step.halfwidths[1]),
+            "w1_inside": step.w1_inside,
+        }
+        return step.w_bar, step.halfwidths, extra
 
     def _reference(self, r: np.ndarray, v: np.ndarray) -> np.ndarray:
         """r_eff = r + g sum_j (r - v(j)): the slow integral correction (module docstring)."""
@@ -310,19 +320,12 @@ class MicrogridTubeController:
             self._u_prev = np.asarray(u0, dtype=float)
         z = np.concatenate([x, self._u_prev])
         r_eff = self._reference(r, x[:2])
-        p_s, used_gp = self._sample_predictions(i_o, inp.estimate)
-        w_seq = 0.5 * (p_s[:-1] + p_s[1:])  # mean over each interval (trapezoid)
-        halfwidths = self._learned_halfwidths(inp.estimate) if used_gp else None
+        w_seq, halfwidths, extra = self._disturbance(inp, i_o)
         res = self.mpc.make_step(z, r_eff, w_seq, halfwidths)
         u = np.asarray(res.u, dtype=float)
         self._u_prev = u
-        extra = {
-            "gp_used": float(used_gp),
-            "w1_halfwidth_d": float(halfwidths[0]) if halfwidths is not None else math.nan,
-            "w1_halfwidth_q": float(halfwidths[1]) if halfwidths is not None else math.nan,
-            "r_corr_d": float(self._r_corr[0]),
-            "r_corr_q": float(self._r_corr[1]),
-        }
+        extra["r_corr_d"] = float(self._r_corr[0])
+        extra["r_corr_q"] = float(self._r_corr[1])
         return ControllerOutput(
             u=u,
             status=res.status.value,

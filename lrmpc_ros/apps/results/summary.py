@@ -97,6 +97,8 @@ def summarize_dg(rec: RunRecord, dg: str) -> dict[str, Any]:
                     "max": float(np.max(a)),
                 }
     out["tube"] = tube
+    if "w1_inside" in d:  # lrmpc: share of steps whose load-current error lay inside W-hat_1
+        out["w1_coverage"] = _finite(float(np.nanmean(d["w1_inside"])))
     return out
 
 

@@ -1,0 +1,410 @@
+"""The load-current preview of the MPC: w_bar (N, 2) and the half-widths of W-hat_1(k).
+
+ROS-free; one :class:`Preview` per controller, ``make_step`` once per control step.
+
+**Samples to intervals.** The model's disturbance w_bar_j is held over the interval
+[t_{k+j}, t_{k+j+1}) (eq. (ModelDisc), the delay-augmented model of
+:func:`lrmpc_ros.model.delay_augmented_model`: the 202 us delay shifts only the command;
+the load current acts over the whole period, E = Gamma_E(T_s)). The preview gives
+samples s_{-1} = i_o(k-1), s_0 = i_o(k) and predictions s_1..s_{N+1}. Over interval j
+the current is the cubic through s_{j-1}..s_{j+2}, and w_bar_j is the constant current
+whose capacitor-voltage response over the interval is closest to the cubic's (L2 over
+the interval, :func:`voltage_matching_map`: exact, one matrix exponential): a ZOH
+current cannot reproduce the whole 4-state effect of a varying one, and the voltage
+over the interval is what the THD measures. Measured on single-dg-harmonic (lrmpc,
+periodic mean): trapezoid of the samples 2.32 %, exact time average of the cubic
+2.05 %, least squares on the end state 2.02 %, this map 1.94 % (docs/preview.md). The
+whole conversion is one precomputed linear map (:class:`ZOHInterpolation`).
+
+**The mean.** ``periodic`` (default): the dq load current of a three-phase load with the
+characteristic harmonics 6n +- 1 repeats with the period 1 / (6 f) of the frame
+frequency f; s_h = the cubic interpolation of the measured current one period earlier
+(:class:`PeriodicPredictor`). ``gp``: the GP mean mu* (eq. (posteriorfun)), computed from
+the samples up to k - 1 (offsets 2..N+2 are the instants k+1..k+N+1). Right after a
+load change (a sample further than ``lrmpc_change_sigma`` running rms errors from its
+prediction, and at least ``lrmpc_w1_floor_a``), the samples before the change are no
+longer used: an offset whose interpolation would need them is held at i_o(k).
+
+**W-hat_1** (eq. (distsethat)), ``lrmpc_w1``:
+
+* ``calibrated`` (default): the largest realised interval-0 error
+  |w_bar_0(true) - w_bar_0| of the last ``lrmpc_w1_window`` steps, per axis
+  (:class:`RealisedErrorBound`). For exchangeable errors the next one exceeds the largest
+  of n earlier ones with probability 1/(n+1): the set is used once n >= ``lrmpc_w1_min_errors``
+  errors of the current regime are in (confidence 1 - 1/(n+1)); before that, and while
+  any offset is held, it is the worst-case W_1 of rmpc. The GP's band is not used: it
+  measures the GP's own error, not the error of the mean the controller uses.
+* ``gp``: the paper's chi-square radius of the GP band plus Delta mu (or its revision,
+  ``lrmpc_use_revision_dmu``), for the GP mean.
+
+Both are clipped to [``lrmpc_w1_floor_a``, ``rmpc_w1_halfwidth_a``].
+
+**Coverage.** The realised error of interval 0 of step k needs i_o(k+1) and i_o(k+2):
+step k+2 scores it against the half-widths used at k (``w1_inside``: 1.0 inside, 0.0
+outside, nan when step k-2 had no learned set).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+#: the cubic's nodes on the interval [0, 1], in sampling periods
+CUBIC_NODES = (-1.0, 0.0, 1.0, 2.0)
+PREVIEW_MEANS = ("periodic", "gp")
+W1_MODES = ("calibrated", "gp")
+
+
+def cubic_weights(tau: float) -> np.ndarray:
+    """Lagrange weights of the cubic through the nodes -1, 0, 1, 2, evaluated at tau."""
+    w = np.ones(4)
+    for a, xa in enumerate(CUBIC_NODES):
+        for b, xb in enumerate(CUBIC_NODES):
+            if a != b:
+                w[a] *= (tau - xb) / (xa - xb)
+    return w
+
+
+def _interpolant_system(A_c: np.ndarray, E_c: np.ndarray, T_s: float):
+    """(M, X, L, Z): the filter driven by the cubic as one LTI system xi' = M xi.
+
+    xi = [x, y_0, y_1, y_2, y_3] with y_0 = const and y_p' = y_{p-1} / T_s, so that
+    y_3(0) = c gives the constant current c and x' = A_c x + E_c y_3 (Van Loan's chain
+    of integrators). X selects x from xi; L[m] (dim, q) is the initial xi of the Lagrange
+    polynomial of node m (CUBIC_NODES, in sampling periods), Z of a constant current.
+    """
+    A_c = np.asarray(A_c, dtype=float)
+    E_c = np.asarray(E_c, dtype=float)
+    n = A_c.shape[0]
+    if A_c.shape != (n, n) or E_c.ndim != 2 or E_c.shape[0] != n:
+        raise ValueError(f"A_c must be square and E_c have {n} rows; got {A_c.shape}, {E_c.shape}")
+    if not (math.isfinite(T_s) and T_s > 0):
+        raise ValueError(f"T_s must be finite and > 0, got {T_s!r}")
+    q = E_c.shape[1]
+    dim = n + 4 * q
+    M = np.zeros((dim, dim))
+    M[:n, :n] = A_c
+    M[:n, n + 3 * q :] = E_c
+    for p in range(1, 4):
+        M[n + p * q : n + (p + 1) * q, n + (p - 1) * q : n + p * q] = np.eye(q) / T_s
+    # y_{3-p}(0) = p! I gives y_3 = tau^p, tau = t / T_s
+    mono = []
+    for p in range(4):
+        xi = np.zeros((dim, q))
+        xi[n + (3 - p) * q : n + (4 - p) * q] = math.factorial(p) * np.eye(q)
+        mono.append(xi)
+    L = np.zeros((4, dim, q))
+    for m, xm in enumerate(CUBIC_NODES):
+        roots = [x for x in CUBIC_NODES if x != xm]
+        c = np.polynomial.polynomial.polyfromroots(roots) / np.prod([xm - x for x in roots])
+        L[m] = sum(c[p] * mono[p] for p in range(4))
+    X = np.hstack([np.eye(n), np.zeros((n, 4 * q))])
+    return M, X, L, mono[0]
+
+
+def interpolant_response(A_c: np.ndarray, E_c: np.ndarray, T_s: float) -> np.ndarray:
+    """G (4, n, q): the state at T_s of dx/dt = A_c x + E_c i(t), x(0) = 0, for i(t) the
+    cubic through the samples s_{-1}, s_0, s_1, s_2 (at t = -T_s, 0, T_s, 2 T_s) is
+    sum_m G[m] s_{m-1}. Exact: one matrix exponential."""
+    M, X, L, _ = _interpolant_system(A_c, E_c, T_s)
+    F = expm(M * T_s)
+    return np.stack([X @ F @ L[m] for m in range(4)])
+
+
+def voltage_matching_map(A_c: np.ndarray, E_c: np.ndarray, T_s: float) -> np.ndarray:
+    """H (4, q, q): w_bar = sum_m H[m] s_{m-1} is the constant current whose capacitor
+    voltage response over the interval is closest to the cubic's, in L2 over [0, T_s]:
+
+        w_bar = argmin_w int_0^T_s || v_w(t) - v_i(t) ||^2 dt    (x(0) = 0 for both)
+
+    The Gram matrix int_0^T e^{M' t} X' C' C X e^{M t} dt of the interpolant system is
+    one matrix exponential (Van Loan 1978). A constant current maps to itself.
+    """
+    M, X, L, Z = _interpolant_system(A_c, E_c, T_s)
+    dim = M.shape[0]
+    C = X[:2]  # v_d, v_q
+    vl = np.zeros((2 * dim, 2 * dim))
+    vl[:dim, :dim] = -M.T
+    vl[:dim, dim:] = C.T @ C
+    vl[dim:, dim:] = M
+    F = expm(vl * T_s)
+    gram = F[dim:, dim:].T @ F[:dim, dim:]
+    normal = Z.T @ gram @ Z
+    return np.stack([np.linalg.solve(normal, Z.T @ gram @ L[m]) for m in range(4)])
+
+
+class ZOHInterpolation:
+    """The linear map from the samples s_{-1}..s_{N+1} (N+3, q) to w_bar (N, q)."""
+
+    def __init__(self, H: np.ndarray, N: int):
+        q = H.shape[1]
+        self.N = N
+        self.H = H
+        M = np.zeros((N * q, (N + 3) * q))
+        for j in range(N):
+            for m in range(4):
+                M[j * q : (j + 1) * q, (j + m) * q : (j + m + 1) * q] = H[m]
+        self.matrix = M
+
+    def __call__(self, samples: np.ndarray) -> np.ndarray:
+        return (self.matrix @ samples.reshape(-1)).reshape(self.N, -1)
+
+    def interval(self, four_samples: np.ndarray) -> np.ndarray:
+        """w_bar of one interval from s_{-1}, s_0, s_1, s_2 (4, q)."""
+        return np.einsum("mab,mb->a", self.H, four_samples)
+
+
+class SampleHistory:
+    """The measured load current of the current regime: the samples since the last
+    change (or the start), at most ``length`` of them, by time index."""
+
+    def __init__(self, length: int, q: int = 2):
+        self.length = length
+        self._buf = np.zeros((length, q))
+        self.k_last: int | None = None
+        self.k_regime: int | None = None  # first sample of the current regime
+
+    def push(self, k: int, value: np.ndarray) -> None:
+        if self.k_last is None or k != self.k_last + 1:
+            self.k_regime = k  # the first sample, or a jump in the time index
+        self._buf[k % self.length] = value
+        self.k_last = k
+
+    def restart(self, k: int) -> None:
+        """A change at k: the samples before k no longer describe the load."""
+        self.k_regime = k
+
+    def has(self, first: int, last: int) -> bool:
+        """Whether the samples first..last are all of the current regime and stored."""
+        return (
+            self.k_last is not None
+            and first >= self.k_regime
+            and last <= self.k_last
+            and first > self.k_last - self.length
+        )
+
+    def span(self, first: int, count: int) -> np.ndarray:
+        return self._buf[np.arange(first, first + count) % self.length]
+
+
+class PeriodicPredictor:
+    """s_h = i_o(k + h - P) by the cubic through the neighbouring samples, P = 1 / (order
+    f T_s) samples (f: the frame frequency); the one-step innovation of each new sample
+    against its own periodic prediction detects load changes."""
+
+    def __init__(
+        self,
+        N: int,
+        T_s: float,
+        order: int,
+        change_sigma: float,
+        change_floor: float,
+        change_start: float,
+        min_skill: float,
+    ):
+        self.N = N
+        self.T_s = T_s
+        self.order = order
+        self.change_sigma = change_sigma
+        self.change_floor = change_floor
+        self.history = SampleHistory(64)
+        self.min_skill = min_skill
+        self._ms_start = np.full(2, (change_start / change_sigma) ** 2)
+        self._ms_innovation = self._ms_start  # running mean square of the innovation
+        self._ms_skill: np.ndarray | None = None  # mean squares (periodic, hold), ~10 steps
+
+    def lag(self, f_hz: float) -> float:
+        return 1.0 / (self.order * f_hz * self.T_s)
+
+    def _periodic(self, t: float) -> np.ndarray | None:
+        """The cubic interpolation of the stored samples at (fractional) index t."""
+        i0 = math.floor(t)
+        if not self.history.has(i0 - 1, i0 + 2):
+            return None
+        return cubic_weights(t - i0) @ self.history.span(i0 - 1, 4)
+
+    def _is_change(self, k: int, i_o: np.ndarray, lag: float) -> bool:
+        """Whether i_o(k) lies further than ``change_sigma`` running rms innovations
+        (and ``change_floor``) from its periodic prediction. The mean square starts each
+        regime at the worst case, (change_start / change_sigma)^2 (the first periods of a
+        regime still carry the transient and the hold's different voltage), and follows
+        the innovations with a memory of ~20 steps, each capped at 4 times the running
+        value, so that slow growth is followed while a jump stands out."""
+        predicted = self._periodic(k - lag)
+        if predicted is None:
+            return False
+        err2 = (i_o - predicted) ** 2
+        ms = self._ms_innovation
+        if bool(np.any(err2 > np.maximum(self.change_sigma**2 * ms, self.change_floor**2))):
+            self._ms_innovation = self._ms_start
+            self._ms_skill = None
+            return True
+        self._ms_innovation = ms + 0.05 * (np.minimum(err2, 4.0 * ms) - ms)
+        pair = np.stack([err2, (i_o - self.history.span(k - 1, 1)[0]) ** 2])
+        sk = self._ms_skill
+        self._ms_skill = pair if sk is None else sk + 0.1 * (pair - sk)
+        return False
+
+    def skilled(self) -> bool:
+        """Whether the periodic prediction is worth using: its running rms one-step error
+        at most ``min_skill`` times the hold's on both axes (a current that does not
+        repeat, e.g. a constant one or a network transient, is held: fed back one
+        period late, it can excite the network)."""
+        sk = self._ms_skill
+        return sk is not None and bool(np.all(sk[0] <= self.min_skill**2 * sk[1]))
+
+    def make_step(self, k: int, i_o: np.ndarray, f_hz: float) -> tuple[np.ndarray, bool, bool]:
+        """(s_{-1}..s_{N+1} (N+3, 2), whether any offset is held at i_o(k), change at k)."""
+        lag = self.lag(f_hz)
+        hist = self.history
+        change = self._is_change(k, i_o, lag) if hist.k_last == k - 1 else False
+        hist.push(k, i_o)
+        if change:
+            hist.restart(k)
+        N = self.N
+        s = np.empty((N + 3, 2))
+        s[0] = hist.span(k - 1, 1)[0] if hist.has(k - 1, k - 1) else i_o
+        s[1] = i_o
+        # offset h interpolates at k + h - lag: the same fraction for every h, so the
+        # predictions are one 4-tap filter over the samples first..first+N+3 (all <= k
+        # while lag > N + 2)
+        t1 = k + 1 - lag
+        first = math.floor(t1) - 1
+        if not (N + 3 <= lag <= hist.length - N - 5 and self.skilled()):
+            s[2:] = i_o
+            return s, True, change
+        n_held = min(max(hist.k_regime - first, 0), N + 1)  # offsets needing older samples
+        m = N + 1 - n_held
+        s[2 : 2 + n_held] = i_o
+        if m:
+            w = cubic_weights(t1 - math.floor(t1))
+            seg = hist.span(first + n_held, m + 3)
+            s[2 + n_held :] = (
+                w[0] * seg[:m] + w[1] * seg[1 : m + 1] + w[2] * seg[2 : m + 2] + w[3] * seg[3:]
+            )
+        return s, n_held > 0, change
+
+
+class RealisedErrorBound:
+    """The realised interval-0 errors of the current regime and the coverage of W-hat_1.
+
+    At step k the interval [k-2, k-1) is complete in the samples (its cubic needs k-3..k):
+    its realised ZOH current minus the w_bar_0 planned at k-2 is one error; whether it lay
+    inside the half-widths used at k-2 is ``w1_inside``.
+    """
+
+    def __init__(self, window: int, interval):
+        self.window = window
+        self._interval = interval
+        self._errors = np.zeros((window, 2))
+        self._n = 0
+        self._planned: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def restart(self) -> None:
+        self._n = 0
+
+    @property
+    def count(self) -> int:
+        return min(self._n, self.window)
+
+    def bound(self) -> np.ndarray:
+        """Per axis the largest realised error of the last ``window`` of this regime."""
+        return np.max(self._errors[: self.count], axis=0)
+
+    def make_step(self, k: int, history: SampleHistory, w_bar_0, halfwidths) -> float:
+        """Score step k-2, remember step k's plan; returns ``w1_inside`` of step k-2."""
+        planned = self._planned.pop(k - 2, None)
+        self._planned = {j: v for j, v in self._planned.items() if j > k - 2}
+        self._planned[k] = (w_bar_0, halfwidths)
+        if planned is None or not history.has(k - 3, k):
+            return math.nan
+        w_plan, hw = planned
+        err = np.abs(self._interval(history.span(k - 3, 4)) - w_plan)
+        self._errors[self._n % self.window] = err
+        self._n += 1
+        return float(bool(np.all(err <= hw)))
+
+
+@dataclass(frozen=True)
+class PreviewStep:
+    """What the preview gives the tube MPC at step k."""
+
+    w_bar: np.ndarray  # (N, 2) [A]: per-interval ZOH-equivalent load current
+    halfwidths: np.ndarray  # (2,) [A]: W-hat_1(k)
+    predicted: bool  # every offset from the predictor (False: some held at i_o(k))
+    w1_inside: float  # coverage of step k-2 (module docstring)
+
+
+class Preview:
+    """lrmpc's preview: ``make_step(k, i_o, f_hz, estimate) -> PreviewStep``.
+
+    A_c, E_c: the nominal filter of eq. (4) in the DG frame; cfg: the controller's
+    ``mpc.lrmpc_*`` settings (and ``rmpc_w1_halfwidth_a``, the worst case).
+    """
+
+    def __init__(self, A_c, E_c, T_s: float, N: int, cfg):
+        if cfg.lrmpc_preview not in PREVIEW_MEANS:
+            raise ValueError(f"mpc.lrmpc_preview must be one of {PREVIEW_MEANS}")
+        if cfg.lrmpc_w1 not in W1_MODES:
+            raise ValueError(f"mpc.lrmpc_w1 must be one of {W1_MODES}")
+        self.N = N
+        self.cfg = cfg
+        self.zoh = ZOHInterpolation(voltage_matching_map(A_c, E_c, T_s), N)
+        self.predictor = PeriodicPredictor(
+            N,
+            T_s,
+            int(cfg.lrmpc_ripple_order),
+            cfg.lrmpc_change_sigma,
+            cfg.lrmpc_change_floor_a,
+            cfg.rmpc_w1_halfwidth_a,
+            cfg.lrmpc_min_skill,
+        )
+        self.errors = RealisedErrorBound(int(cfg.lrmpc_w1_window), self.zoh.interval)
+        self.worst_case = np.full(2, float(cfg.rmpc_w1_halfwidth_a))
+
+    def _gp_mean(self, s: np.ndarray, k: int, f_hz: float, estimate) -> bool:
+        """Put the GP's mu*(k+1..k+N+1) into s; False (s unchanged, held) if it cannot be
+        used: no valid estimate, too short, or a change within the last period."""
+        N = self.N
+        regime_age = k - self.predictor.history.k_regime
+        if (
+            estimate is None
+            or not estimate.valid
+            or estimate.mean.shape[0] < N + 2
+            or regime_age < self.predictor.lag(f_hz) + 3
+        ):
+            return False
+        s[2:] = estimate.mean[1 : N + 2]
+        return True
+
+    def _halfwidths(self, predicted: bool, estimate) -> np.ndarray:
+        c = self.cfg
+        if c.lrmpc_w1 == "gp":
+            if not predicted or estimate is None or not estimate.valid:
+                return self.worst_case
+            radius = np.max(estimate.radius[1 : self.N + 2], axis=0)
+            hw = radius + (estimate.dmu_revision if c.lrmpc_use_revision_dmu else estimate.dmu)
+        elif self.errors.count < c.lrmpc_w1_min_errors:
+            return self.worst_case
+        else:
+            hw = self.errors.bound()
+        # never larger than the worst-case W_1 of rmpc (a learned subset of the same
+        # design envelope), nor smaller than the floor
+        return np.clip(hw, c.lrmpc_w1_floor_a, c.rmpc_w1_halfwidth_a)
+
+    def make_step(self, k: int, i_o: np.ndarray, f_hz: float, estimate=None) -> PreviewStep:
+        s, held, change = self.predictor.make_step(k, i_o, f_hz)
+        if change:
+            self.errors.restart()
+        predicted = not held
+        if self.cfg.lrmpc_preview == "gp":
+            predicted = self._gp_mean(s, k, f_hz, estimate)
+            if not predicted:
+                s[2:] = i_o
+        w_bar = self.zoh(s)
+        hw = self._halfwidths(predicted, estimate)
+        inside = self.errors.make_step(k, self.predictor.history, w_bar[0], hw)
+        return PreviewStep(w_bar, hw, predicted, inside)
