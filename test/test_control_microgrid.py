@@ -157,7 +157,7 @@ def test_lrmpc_without_estimate_uses_worst_case_set_and_says_so():
     p = DGParameters()
     c = MicrogridTubeController("lrmpc", p)
     out = c.make_step(_inp(0, p, estimate=None))
-    assert out.extra["gp_used"] == 0.0
+    assert out.extra["predicted"] == 0.0  # the first step: held, the worst-case W_1
     r = MicrogridTubeController("rmpc", p).make_step(_inp(0, p))
     assert out.margins["v_d"] == pytest.approx(r.margins["v_d"])
 
