@@ -12,7 +12,8 @@
   ros__parameters:
     kernel: harmonic
     window: 48                 # samples in the sliding training window (12 ms)
-    horizon: 6                 # offsets predicted: N + 1 for the MPC horizon N = 5
+    horizon: 7                 # offsets predicted: N + 2 for the MPC horizon N = 5 (the estimate
+                               # is from k-1; the preview's cubic needs one sample past k+N)
     refit_interval: 100        # steps between hyperparameter fits (25 ms)
     refit_latency: 50          # a fit started at k is adopted at k + 50 (deterministic)
     fit_window: 96             # samples used by a fit (24 ms)

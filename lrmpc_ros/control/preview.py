@@ -54,7 +54,8 @@ from scipy.linalg import expm
 
 #: the cubic's nodes on the interval [0, 1], in sampling periods
 CUBIC_NODES = (-1.0, 0.0, 1.0, 2.0)
-PREVIEW_MEANS = ("periodic", "gp")
+PREVIEW_MEANS = ("auto", "periodic", "gp", "hold")
+CANDIDATES = ("periodic", "gp", "hold")
 W1_MODES = ("calibrated", "gp")
 
 
@@ -203,7 +204,6 @@ class PeriodicPredictor:
         change_sigma: float,
         change_floor: float,
         change_start: float,
-        min_skill: float,
     ):
         self.N = N
         self.T_s = T_s
@@ -211,10 +211,8 @@ class PeriodicPredictor:
         self.change_sigma = change_sigma
         self.change_floor = change_floor
         self.history = SampleHistory(64)
-        self.min_skill = min_skill
         self._ms_start = np.full(2, (change_start / change_sigma) ** 2)
         self._ms_innovation = self._ms_start  # running mean square of the innovation
-        self._ms_skill: np.ndarray | None = None  # mean squares (periodic, hold), ~10 steps
 
     def lag(self, f_hz: float) -> float:
         return 1.0 / (self.order * f_hz * self.T_s)
@@ -240,21 +238,9 @@ class PeriodicPredictor:
         ms = self._ms_innovation
         if bool(np.any(err2 > np.maximum(self.change_sigma**2 * ms, self.change_floor**2))):
             self._ms_innovation = self._ms_start
-            self._ms_skill = None
             return True
         self._ms_innovation = ms + 0.05 * (np.minimum(err2, 4.0 * ms) - ms)
-        pair = np.stack([err2, (i_o - self.history.span(k - 1, 1)[0]) ** 2])
-        sk = self._ms_skill
-        self._ms_skill = pair if sk is None else sk + 0.1 * (pair - sk)
         return False
-
-    def skilled(self) -> bool:
-        """Whether the periodic prediction is worth using: its running rms one-step error
-        at most ``min_skill`` times the hold's on both axes (a current that does not
-        repeat, e.g. a constant one or a network transient, is held: fed back one
-        period late, it can excite the network)."""
-        sk = self._ms_skill
-        return sk is not None and bool(np.all(sk[0] <= self.min_skill**2 * sk[1]))
 
     def make_step(self, k: int, i_o: np.ndarray, f_hz: float) -> tuple[np.ndarray, bool, bool]:
         """(s_{-1}..s_{N+1} (N+3, 2), whether any offset is held at i_o(k), change at k)."""
@@ -273,7 +259,7 @@ class PeriodicPredictor:
         # while lag > N + 2)
         t1 = k + 1 - lag
         first = math.floor(t1) - 1
-        if not (N + 3 <= lag <= hist.length - N - 5 and self.skilled()):
+        if not N + 3 <= lag <= hist.length - N - 5:
             s[2:] = i_o
             return s, True, change
         n_held = min(max(hist.k_regime - first, 0), N + 1)  # offsets needing older samples
@@ -328,13 +314,54 @@ class RealisedErrorBound:
         return float(bool(np.all(err <= hw)))
 
 
+class MeanSelector:
+    """Chooses the mean the MPC uses among candidate predictions (``PREVIEW_MEANS``
+    order: periodic, gp, hold) by their realised errors: per candidate the running mean
+    square (memory ~20 steps, d and q, offsets 1..N+1) of the error of what it predicted
+    h steps ago for the sample just measured. A candidate other than hold is used only
+    when its rms is at most ``min_skill`` times the hold's: a current that does not
+    repeat (a constant one, a network transient) is held, since fed back one period
+    late it can excite the network. Restarted at every load change (hold until every
+    candidate has errors of the new regime)."""
+
+    def __init__(self, N: int, names: tuple[str, ...], min_skill: float):
+        self.N = N
+        self.names = names
+        self.min_skill = min_skill
+        self._past = np.zeros((len(names), N + 1, N + 1, 2))  # [c, k mod N+1, offset-1]
+        self._ms = np.zeros(len(names))
+        self._n = 0  # steps of this regime
+
+    def restart(self) -> None:
+        self._n = 0
+
+    def make_step(self, k: int, i_o: np.ndarray, predictions: np.ndarray) -> int:
+        """predictions (C, N+1, 2): each candidate's s_1..s_{N+1} made now; returns the
+        index of the candidate to use."""
+        N = self.N
+        if self._n > N:
+            # sample k was offset h of the prediction made at k - h
+            rows = (k - np.arange(1, N + 2)) % (N + 1)
+            err = i_o - self._past[:, rows, np.arange(N + 1)]
+            ms = np.sum(err**2, axis=(1, 2))
+            self._ms = ms if self._n == N + 1 else self._ms + 0.05 * (ms - self._ms)
+        self._past[:, k % (N + 1)] = predictions
+        self._n += 1
+        hold = len(self.names) - 1
+        if self._n <= N + 1:
+            return hold
+        best = int(np.argmin(self._ms[:hold]))
+        return best if self._ms[best] <= self.min_skill**2 * self._ms[hold] else hold
+
+
 @dataclass(frozen=True)
 class PreviewStep:
     """What the preview gives the tube MPC at step k."""
 
     w_bar: np.ndarray  # (N, 2) [A]: per-interval ZOH-equivalent load current
     halfwidths: np.ndarray  # (2,) [A]: W-hat_1(k)
-    predicted: bool  # every offset from the predictor (False: some held at i_o(k))
+    mean: str  # the candidate used: periodic | gp | hold
+    predicted: bool  # every offset predicted (False: hold, or some offsets held)
     w1_inside: float  # coverage of step k-2 (module docstring)
 
 
@@ -360,14 +387,16 @@ class Preview:
             cfg.lrmpc_change_sigma,
             cfg.lrmpc_change_floor_a,
             cfg.rmpc_w1_halfwidth_a,
-            cfg.lrmpc_min_skill,
         )
         self.errors = RealisedErrorBound(int(cfg.lrmpc_w1_window), self.zoh.interval)
+        self.selector = MeanSelector(N, CANDIDATES, cfg.lrmpc_min_skill)
+        self._candidates = np.empty((len(CANDIDATES), N + 1, 2))
+        self._fixed = CANDIDATES.index(cfg.lrmpc_preview) if cfg.lrmpc_preview != "auto" else -1
         self.worst_case = np.full(2, float(cfg.rmpc_w1_halfwidth_a))
 
-    def _gp_mean(self, s: np.ndarray, k: int, f_hz: float, estimate) -> bool:
-        """Put the GP's mu*(k+1..k+N+1) into s; False (s unchanged, held) if it cannot be
-        used: no valid estimate, too short, or a change within the last period."""
+    def _gp_mean(self, out: np.ndarray, k: int, f_hz: float, i_o, estimate) -> bool:
+        """out (N+1, 2) = the GP's mu*(k+1..k+N+1), True; or i_o(k) held, False: no valid
+        estimate, too short, or a change within the last period (the estimate predates it)."""
         N = self.N
         regime_age = k - self.predictor.history.k_regime
         if (
@@ -376,8 +405,9 @@ class Preview:
             or estimate.mean.shape[0] < N + 2
             or regime_age < self.predictor.lag(f_hz) + 3
         ):
+            out[:] = i_o
             return False
-        s[2:] = estimate.mean[1 : N + 2]
+        out[:] = estimate.mean[1 : N + 2]
         return True
 
     def _halfwidths(self, predicted: bool, estimate) -> np.ndarray:
@@ -396,15 +426,19 @@ class Preview:
         return np.clip(hw, c.lrmpc_w1_floor_a, c.rmpc_w1_halfwidth_a)
 
     def make_step(self, k: int, i_o: np.ndarray, f_hz: float, estimate=None) -> PreviewStep:
-        s, held, change = self.predictor.make_step(k, i_o, f_hz)
+        s, periodic_held, change = self.predictor.make_step(k, i_o, f_hz)
         if change:
             self.errors.restart()
-        predicted = not held
-        if self.cfg.lrmpc_preview == "gp":
-            predicted = self._gp_mean(s, k, f_hz, estimate)
-            if not predicted:
-                s[2:] = i_o
+            self.selector.restart()
+        candidates = self._candidates
+        candidates[0] = s[2:]
+        gp_valid = self._gp_mean(candidates[1], k, f_hz, i_o, estimate)
+        candidates[2] = i_o
+        mode = self.cfg.lrmpc_preview
+        used = self.selector.make_step(k, i_o, candidates) if mode == "auto" else self._fixed
+        s[2:] = candidates[used]
+        predicted = (used == 0 and not periodic_held) or (used == 1 and gp_valid)
         w_bar = self.zoh(s)
         hw = self._halfwidths(predicted, estimate)
         inside = self.errors.make_step(k, self.predictor.history, w_bar[0], hw)
-        return PreviewStep(w_bar, hw, predicted, inside)
+        return PreviewStep(w_bar, hw, CANDIDATES[used], predicted, inside)

@@ -56,7 +56,7 @@ from lrmpc_ros.control.base import (
     ControllerOutput,
     check_finite_vector,
 )
-from lrmpc_ros.control.preview import PREVIEW_MEANS, W1_MODES, Preview
+from lrmpc_ros.control.preview import CANDIDATES, PREVIEW_MEANS, W1_MODES, Preview
 from lrmpc_ros.model.lc_filter import (
     continuous_matrices,
     delay_augmented_model,
@@ -99,12 +99,12 @@ class TubeControllerConfig:
     lrmpc_w1_floor_a: float = 2.0  # lower bound on the learned half-width [A]
     lrmpc_use_revision_dmu: bool = True  # dmu of the per-offset means (see docs/gp.md)
     # lrmpc's preview (control/preview.py, docs/preview.md)
-    lrmpc_preview: str = "periodic"  # periodic | gp: the mean of the load current
+    lrmpc_preview: str = "auto"  # auto | periodic | gp | hold: the mean of the load current
     lrmpc_w1: str = "calibrated"  # calibrated | gp: W-hat_1 from realised errors or the GP band
     lrmpc_ripple_order: int = 6  # the dq current repeats at this multiple of f (6n +- 1)
     lrmpc_change_sigma: float = 8.0  # a load change: innovation > this many rms errors
     lrmpc_change_floor_a: float = 5.0  # ... and > this [A]
-    lrmpc_min_skill: float = 0.5  # periodic only if its rms error <= this x the hold's
+    lrmpc_min_skill: float = 0.5  # auto: a prediction only if its rms error <= this x hold's
     lrmpc_w1_window: int = 400  # realised errors kept for W-hat_1 [steps]
     lrmpc_w1_min_errors: int = 99  # before that many: the worst case (confidence 1 - 1/(n+1))
     # W_2 envelope (per unit of v_peak, i_peak)
@@ -297,6 +297,7 @@ class MicrogridTubeController:
         step = self._preview.make_step(inp.k, i_o, f_hz, inp.estimate)
         extra = {
             "predicted": float(step.predicted),
+            "preview_mean": float(CANDIDATES.index(step.mean)),
             "w1_halfwidth_d": float(step.halfwidths[0]),
             "w1_halfwidth_q": float(step.halfwidths[1]),
             "w1_inside": step.w1_inside,
