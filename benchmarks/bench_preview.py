@@ -11,7 +11,8 @@
    not shipped), ``gp`` (the shipped GP estimator with config/gp_estimator.yaml, refit
    ``sync``: same numbers as in the loop).
 2. THD, W-hat_1 coverage and the mean v_d tube margin of lrmpc per ``mpc.lrmpc_preview``
-   (auto, periodic, gp, hold) on every shipped scenario, beside the golden run of main.
+   (auto, ar, periodic, gp, hold) on every shipped scenario, beside the golden run of
+   main (test/golden/runs: main's GP mean with the trapezoid conversion).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-MEANS = ("auto", "periodic", "gp", "hold")
+MEANS = ("auto", "ar", "periodic", "gp", "hold")
 N = 5
 
 
@@ -137,30 +138,33 @@ def main(argv=None) -> int:
     names = [s for s in scenarios() if fnmatch.fnmatch(s, a.only)]
     with ProcessPoolExecutor(a.jobs) as pool:
         if not a.skip_errors:
-            print(f"rms error of offsets h = 1, 3, {N + 1} [A, d / q], THD window, dg1")
+            print("rms prediction error of offset h [A, d / q] over the THD window, dg1\n")
             print(
-                f"{'scenario':<26}"
-                + "".join(f"{p:>24}" for p in ("hold", "periodic", "ar12", "gp"))
+                "| scenario | predictor | " + " | ".join(f"h={h}" for h in range(1, N + 2)) + " |"
             )
+            print("|---|---|" + "---:|" * (N + 1))
             for name, errs in zip(names, pool.map(prediction_errors, names), strict=True):
-                cells = []
                 for p in ("hold", "periodic", "ar12", "gp"):
                     e = errs[p]
-                    cells.append(" ".join(f"{e[h, 0]:.2f}/{e[h, 1]:.2f}" for h in (0, 2, N)))
-                print(f"{name:<26}" + "".join(f"{c:>24}" for c in cells), flush=True)
+                    cells = " | ".join(f"{e[h, 0]:.2f} / {e[h, 1]:.2f}" for h in range(N + 1))
+                    print(f"| {name} | {p} | {cells} |", flush=True)
         if not a.skip_thd:
             jobs = [(s, m) for s in names for m in MEANS]
             res = {(s, m): r for s, m, r in pool.map(closed_loop, jobs)}
-            print("\nlrmpc THD [%] (w1_coverage, mean v_d margin [V]) per mpc.lrmpc_preview, dg1")
-            print(f"{'scenario':<26}{'main':>8}" + "".join(f"{m:>24}" for m in MEANS))
+            print(
+                "\nlrmpc THD [%] / w1_coverage / mean v_d margin [V] per mpc.lrmpc_preview, dg1\n"
+            )
+            print("| scenario | main | " + " | ".join(MEANS) + " |")
+            print("|---|---:|" + "---:|" * len(MEANS))
             for s in names:
                 g = _golden_thd(s)
-                row = f"{s:<26}{g if g is None else round(g, 3):>8}"
+                cells = []
                 for m in MEANS:
                     r = res[(s, m)]
                     cov = "-" if r["coverage"] is None else f"{r['coverage']:.3f}"
-                    row += f"{r['thd']:>9.3f} ({cov}, {r['margin_v_d']:.0f})".rjust(24)
-                print(row, flush=True)
+                    cells.append(f"{r['thd']:.3f} / {cov} / {r['margin_v_d']:.0f}")
+                main_thd = "-" if g is None else f"{g:.3f}"
+                print(f"| {s} | {main_thd} | " + " | ".join(cells) + " |", flush=True)
     return 0
 
 

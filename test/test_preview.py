@@ -16,10 +16,10 @@ from lrmpc_ros.common.dg import DGParameters
 from lrmpc_ros.control.base import ControllerInput
 from lrmpc_ros.control.preview import (
     CANDIDATES,
+    ARPredictor,
     MeanSelector,
     PeriodicPredictor,
     Preview,
-    RealisedErrorBound,
     SampleHistory,
     ZOHInterpolation,
     cubic_weights,
@@ -159,13 +159,13 @@ def _selected(current, n=200):
     """The candidate the selector ends on for a current(k), with the periodic predictor
     and a GP stand-in that predicts 20 A too high."""
     pred, sel = _predictor(), MeanSelector(5, CANDIDATES, 0.5)
-    cand = np.empty((3, 6, 2))
+    cand = np.empty((4, 6, 2))
     for k in range(n):
         i_o = current(k)
         s, _, _ = pred.make_step(k, i_o, 60.0)
-        cand[0], cand[2] = s[2:], i_o
-        cand[1] = current(np.arange(k + 1, k + 7)) + 20.0
-        used = sel.make_step(k, i_o, cand)
+        cand[0], cand[1], cand[3] = i_o, s[2:], i_o  # no AR here
+        cand[2] = current(np.arange(k + 1, k + 7)) + 20.0
+        used = sel.make_step(k, i_o, cand, (False, True, True, True))
     return CANDIDATES[used]
 
 
@@ -182,26 +182,26 @@ def test_the_selector_uses_the_prediction_that_pays_and_holds_a_current_that_doe
 
 
 def test_coverage_is_scored_against_the_set_used_two_steps_earlier():
-    z = ZOHInterpolation(voltage_matching_map(A_C, E_C, T), 5)
-    hist = SampleHistory(64)
-    bound = RealisedErrorBound(400, z.interval)
+    """w1_inside of step k: the realised interval-0 current of step k-2 (the map applied
+    to the measured samples k-3..k) minus the w_bar_0 planned at k-2, inside the
+    half-widths used at k-2; the bound of the mean used is the largest such error."""
+    cfg = _cfg(lrmpc_preview="hold", lrmpc_w1_min_errors=10)
+    pv = Preview(A_C, E_C, T, 5, cfg)
     rng = np.random.default_rng(5)
-    x = rng.normal(0.0, 1.0, (50, 2))
-    plans = rng.normal(0.0, 0.3, (50, 2))
-    hw = np.array([0.4, 0.6])
-    got, want = [], []
-    for k in range(50):
-        hist.push(k, x[k])
-        got.append(bound.make_step(k, hist, plans[k], hw))
-        if k >= 3:
-            err = np.abs(z.interval(x[k - 3 : k + 1]) - plans[k - 2])
-            want.append(float(np.all(err <= hw)))
-        else:
-            want.append(math.nan)
-    np.testing.assert_array_equal(got, want)
-    assert bound.count == 47
-    errs = [np.abs(z.interval(x[k - 3 : k + 1]) - plans[k - 2]) for k in range(3, 50)]
-    np.testing.assert_array_equal(bound.bound(), np.max(errs, axis=0))
+    x = np.array([300.0, -50.0]) + rng.normal(0.0, 1.0, (60, 2))
+    steps = [pv.make_step(k, x[k], 60.0) for k in range(60)]
+    z = pv.zoh
+    for k in range(3, 60):
+        err = np.abs(z.interval(x[k - 3 : k + 1]) - steps[k - 2].w_bar[0])
+        assert steps[k].w1_inside == float(np.all(err <= steps[k - 2].halfwidths)), k
+    assert math.isnan(steps[2].w1_inside)
+    errs = [np.abs(z.interval(x[k - 3 : k + 1]) - steps[k - 2].w_bar[0]) for k in range(3, 60)]
+    hold = pv.bounds[CANDIDATES.index("hold")]
+    assert hold.count == 57
+    np.testing.assert_allclose(hold.bound(), np.max(errs, axis=0), rtol=1e-12)
+    np.testing.assert_array_equal(
+        steps[-1].halfwidths, np.maximum(hold.bound(), cfg.lrmpc_w1_floor_a)
+    )
 
 
 def _cfg(**kw):
@@ -209,7 +209,7 @@ def _cfg(**kw):
 
 
 def test_preview_w1_is_the_worst_case_until_enough_errors_then_the_largest_realised():
-    cfg = _cfg(lrmpc_w1_min_errors=20, lrmpc_w1_window=50)
+    cfg = _cfg(lrmpc_preview="periodic", lrmpc_w1_min_errors=20, lrmpc_w1_window=50)
     pv = Preview(A_C, E_C, T, 5, cfg)
     rng = np.random.default_rng(6)
     steps = [pv.make_step(k, _ripple(k) + rng.normal(0, 0.1, 2), 60.0) for k in range(120)]
@@ -254,7 +254,28 @@ def test_mpc_and_rmpc_hold_the_measurement_and_record_no_coverage():
         assert hw is None and "w1_inside" not in extra
 
 
-@pytest.mark.parametrize("key,value", [("lrmpc_preview", "ar"), ("lrmpc_w1", "chi2")])
+@pytest.mark.parametrize("key,value", [("lrmpc_preview", "arma"), ("lrmpc_w1", "chi2")])
 def test_preview_settings_are_validated(key, value):
     with pytest.raises(ValueError, match=key):
         TubeControllerConfig(**{key: value})
+
+
+def test_ar_forecasts_a_sum_of_sinusoids_exactly():
+    """Two sinusoids plus a constant obey a linear recursion of order 4: the least-squares
+    AR(12) forecasts them to rounding (the shipped order has room for six)."""
+    hist = SampleHistory(128)
+    ar = ARPredictor(5)
+    for k in range(120):
+        hist.push(k, _ripple(k))
+    forecast = ar.make_step(119, hist)
+    np.testing.assert_allclose(forecast, _ripple(np.arange(120, 126)), atol=1e-6)
+
+
+def test_ar_waits_for_a_full_fit_window_of_the_regime():
+    hist = SampleHistory(128)
+    ar = ARPredictor(5)
+    for k in range(107):
+        hist.push(k, _ripple(k))
+        assert ar.make_step(k, hist) is None
+    hist.push(107, _ripple(107))
+    assert ar.make_step(107, hist) is not None

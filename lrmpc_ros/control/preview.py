@@ -54,8 +54,8 @@ from scipy.linalg import expm
 
 #: the cubic's nodes on the interval [0, 1], in sampling periods
 CUBIC_NODES = (-1.0, 0.0, 1.0, 2.0)
-PREVIEW_MEANS = ("auto", "periodic", "gp", "hold")
-CANDIDATES = ("periodic", "gp", "hold")
+PREVIEW_MEANS = ("auto", "ar", "periodic", "gp", "hold")
+CANDIDATES = ("ar", "periodic", "gp", "hold")
 W1_MODES = ("calibrated", "gp")
 
 
@@ -210,7 +210,7 @@ class PeriodicPredictor:
         self.order = order
         self.change_sigma = change_sigma
         self.change_floor = change_floor
-        self.history = SampleHistory(64)
+        self.history = SampleHistory(128)
         self._ms_start = np.full(2, (change_start / change_sigma) ** 2)
         self._ms_innovation = self._ms_start  # running mean square of the innovation
 
@@ -274,84 +274,122 @@ class PeriodicPredictor:
         return s, n_held > 0, change
 
 
+class ARPredictor:
+    """s_h by an autoregressive model of the current regime: per axis
+    y(t) = c + sum_i phi_i y(t-i), i = 1..order, fitted by least squares to the last
+    ``n_fit`` samples every ``refit`` steps; the forecasts of offsets 1..N+1 are one
+    precomputed matrix (rows of the companion matrix's powers) applied to the last
+    ``order`` samples, so a step costs one small product and a refit two least squares."""
+
+    def __init__(self, N: int, order: int = 12, n_fit: int = 96, refit: int = 48):
+        self.N = N
+        self.order = order
+        self.n_fit = n_fit
+        self.refit = refit
+        self._F: np.ndarray | None = None  # (2, N+1, order+1)
+        self._fitted_k: int | None = None
+
+    def restart(self) -> None:
+        self._F = None
+
+    def _fit(self, k: int, history: SampleHistory) -> np.ndarray:
+        p, n = self.order, self.n_fit
+        y = history.span(k - n - p + 1, n + p)
+        F = np.zeros((2, self.N + 1, p + 1))
+        for a in range(2):
+            X = np.column_stack([y[p - 1 - i : n + p - 1 - i, a] for i in range(p)] + [np.ones(n)])
+            # minimum-norm least squares: a current of fewer than order/2 sinusoids (or a
+            # constant one) leaves X rank-deficient, and any solution forecasts it
+            coef = np.linalg.lstsq(X, y[p:, a], rcond=None)[0]
+            comp = np.zeros((p + 1, p + 1))
+            comp[0] = coef
+            comp[1:p, : p - 1] = np.eye(p - 1)
+            comp[p, p] = 1.0
+            power = np.eye(p + 1)
+            for h in range(self.N + 1):
+                power = comp @ power
+                F[a, h] = power[0]
+        return F
+
+    def make_step(self, k: int, history: SampleHistory) -> np.ndarray | None:
+        """(N+1, 2) forecasts of k+1..k+N+1 from the samples up to k, or None."""
+        p = self.order
+        if not history.has(k - self.n_fit - p + 1, k):
+            return None
+        if self._F is None or k - self._fitted_k >= self.refit:
+            self._F = self._fit(k, history)
+            self._fitted_k = k
+        z = np.ones((p + 1, 2))
+        z[:p] = history.span(k - p + 1, p)[::-1]
+        return np.einsum("ahj,ja->ha", self._F, z)
+
+
 class RealisedErrorBound:
-    """The realised interval-0 errors of the current regime and the coverage of W-hat_1.
+    """The largest realised interval-0 errors |w_bar_0(true) - w_bar_0| of one mean over
+    the last ``window`` steps of the current regime, per axis."""
 
-    At step k the interval [k-2, k-1) is complete in the samples (its cubic needs k-3..k):
-    its realised ZOH current minus the w_bar_0 planned at k-2 is one error; whether it lay
-    inside the half-widths used at k-2 is ``w1_inside``.
-    """
-
-    def __init__(self, window: int, interval):
+    def __init__(self, window: int):
         self.window = window
-        self._interval = interval
         self._errors = np.zeros((window, 2))
         self._n = 0
-        self._planned: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     def restart(self) -> None:
         self._n = 0
+
+    def add(self, error: np.ndarray) -> None:
+        self._errors[self._n % self.window] = error
+        self._n += 1
 
     @property
     def count(self) -> int:
         return min(self._n, self.window)
 
     def bound(self) -> np.ndarray:
-        """Per axis the largest realised error of the last ``window`` of this regime."""
         return np.max(self._errors[: self.count], axis=0)
-
-    def make_step(self, k: int, history: SampleHistory, w_bar_0, halfwidths) -> float:
-        """Score step k-2, remember step k's plan; returns ``w1_inside`` of step k-2."""
-        planned = self._planned.pop(k - 2, None)
-        self._planned = {j: v for j, v in self._planned.items() if j > k - 2}
-        self._planned[k] = (w_bar_0, halfwidths)
-        if planned is None or not history.has(k - 3, k):
-            return math.nan
-        w_plan, hw = planned
-        err = np.abs(self._interval(history.span(k - 3, 4)) - w_plan)
-        self._errors[self._n % self.window] = err
-        self._n += 1
-        return float(bool(np.all(err <= hw)))
 
 
 class MeanSelector:
-    """Chooses the mean the MPC uses among candidate predictions (``PREVIEW_MEANS``
-    order: periodic, gp, hold) by their realised errors: per candidate the running mean
-    square (memory ~20 steps, d and q, offsets 1..N+1) of the error of what it predicted
-    h steps ago for the sample just measured. A candidate other than hold is used only
-    when its rms is at most ``min_skill`` times the hold's: a current that does not
-    repeat (a constant one, a network transient) is held, since fed back one period
-    late it can excite the network. Restarted at every load change (hold until every
-    candidate has errors of the new regime)."""
+    """Chooses the mean the MPC uses among candidate predictions (``CANDIDATES`` order,
+    hold last) by their realised errors: per candidate the running mean square (memory
+    ~20 steps; d and q, offsets 1..N+1) of the error of what it predicted h steps ago for
+    the sample just measured, scored once it has predicted for N+1 steps in a row. A
+    candidate other than hold is used only when its rms is at most ``min_skill`` times
+    the hold's: a current that does not repeat (a constant one, a network transient) is
+    held, since fed back late it can excite the network. Restarted at every load change."""
 
     def __init__(self, N: int, names: tuple[str, ...], min_skill: float):
         self.N = N
         self.names = names
         self.min_skill = min_skill
         self._past = np.zeros((len(names), N + 1, N + 1, 2))  # [c, k mod N+1, offset-1]
-        self._ms = np.zeros(len(names))
-        self._n = 0  # steps of this regime
+        self._ms = np.full(len(names), np.nan)
+        self._run = np.zeros(len(names), dtype=int)  # steps in a row with a prediction
 
     def restart(self) -> None:
-        self._n = 0
+        self._ms[:] = np.nan
+        self._run[:] = 0
 
-    def make_step(self, k: int, i_o: np.ndarray, predictions: np.ndarray) -> int:
-        """predictions (C, N+1, 2): each candidate's s_1..s_{N+1} made now; returns the
-        index of the candidate to use."""
+    def make_step(self, k: int, i_o: np.ndarray, predictions: np.ndarray, available) -> int:
+        """predictions (C, N+1, 2): each candidate's s_1..s_{N+1} made now, available (C,)
+        whether it predicted (the hold always does); returns the candidate to use."""
         N = self.N
-        if self._n > N:
+        self._run = np.where(available, self._run + 1, 0)
+        scored = self._run > N + 1
+        if scored.any():
             # sample k was offset h of the prediction made at k - h
             rows = (k - np.arange(1, N + 2)) % (N + 1)
             err = i_o - self._past[:, rows, np.arange(N + 1)]
             ms = np.sum(err**2, axis=(1, 2))
-            self._ms = ms if self._n == N + 1 else self._ms + 0.05 * (ms - self._ms)
+            new = scored & np.isnan(self._ms)
+            self._ms = np.where(new, ms, self._ms + 0.05 * (ms - self._ms))
+        self._ms[~scored] = np.nan
         self._past[:, k % (N + 1)] = predictions
-        self._n += 1
         hold = len(self.names) - 1
-        if self._n <= N + 1:
+        ms_pred = self._ms[:hold]
+        if not scored[hold] or np.all(np.isnan(ms_pred)):
             return hold
-        best = int(np.argmin(self._ms[:hold]))
-        return best if self._ms[best] <= self.min_skill**2 * self._ms[hold] else hold
+        best = int(np.nanargmin(ms_pred))
+        return best if ms_pred[best] <= self.min_skill**2 * self._ms[hold] else hold
 
 
 @dataclass(frozen=True)
@@ -388,7 +426,10 @@ class Preview:
             cfg.lrmpc_change_floor_a,
             cfg.rmpc_w1_halfwidth_a,
         )
-        self.errors = RealisedErrorBound(int(cfg.lrmpc_w1_window), self.zoh.interval)
+        self.bounds = [RealisedErrorBound(int(cfg.lrmpc_w1_window)) for _ in CANDIDATES]
+        # step -> (w_bar_0 of every candidate, which predicted, w_bar_0 used, W-hat_1 used)
+        self._planned: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+        self.ar = ARPredictor(N)
         self.selector = MeanSelector(N, CANDIDATES, cfg.lrmpc_min_skill)
         self._candidates = np.empty((len(CANDIDATES), N + 1, 2))
         self._fixed = CANDIDATES.index(cfg.lrmpc_preview) if cfg.lrmpc_preview != "auto" else -1
@@ -410,17 +451,17 @@ class Preview:
         out[:] = estimate.mean[1 : N + 2]
         return True
 
-    def _halfwidths(self, predicted: bool, estimate) -> np.ndarray:
+    def _halfwidths(self, used: int, predicted: bool, estimate) -> np.ndarray:
         c = self.cfg
         if c.lrmpc_w1 == "gp":
             if not predicted or estimate is None or not estimate.valid:
                 return self.worst_case
             radius = np.max(estimate.radius[1 : self.N + 2], axis=0)
             hw = radius + (estimate.dmu_revision if c.lrmpc_use_revision_dmu else estimate.dmu)
-        elif self.errors.count < c.lrmpc_w1_min_errors:
+        elif self.bounds[used].count < c.lrmpc_w1_min_errors:
             return self.worst_case
         else:
-            hw = self.errors.bound()
+            hw = self.bounds[used].bound()
         # never larger than the worst-case W_1 of rmpc (a learned subset of the same
         # design envelope), nor smaller than the floor
         return np.clip(hw, c.lrmpc_w1_floor_a, c.rmpc_w1_halfwidth_a)
@@ -428,17 +469,50 @@ class Preview:
     def make_step(self, k: int, i_o: np.ndarray, f_hz: float, estimate=None) -> PreviewStep:
         s, periodic_held, change = self.predictor.make_step(k, i_o, f_hz)
         if change:
-            self.errors.restart()
+            for b in self.bounds:
+                b.restart()
             self.selector.restart()
+            self.ar.restart()
         candidates = self._candidates
-        candidates[0] = s[2:]
-        gp_valid = self._gp_mean(candidates[1], k, f_hz, i_o, estimate)
-        candidates[2] = i_o
+        ar = self.ar.make_step(k, self.predictor.history)
+        candidates[0] = i_o if ar is None else ar
+        candidates[1] = s[2:]
+        gp_valid = self._gp_mean(candidates[2], k, f_hz, i_o, estimate)
+        candidates[3] = i_o
         mode = self.cfg.lrmpc_preview
-        used = self.selector.make_step(k, i_o, candidates) if mode == "auto" else self._fixed
+        available = (ar is not None, not periodic_held, gp_valid, True)
+        used = (
+            self.selector.make_step(k, i_o, candidates, available)
+            if mode == "auto"
+            else self._fixed
+        )
         s[2:] = candidates[used]
-        predicted = (used == 0 and not periodic_held) or (used == 1 and gp_valid)
+        predicted = (
+            (used == 0 and ar is not None)
+            or (used == 1 and not periodic_held)
+            or (used == 2 and gp_valid)
+        )
         w_bar = self.zoh(s)
-        hw = self._halfwidths(predicted, estimate)
-        inside = self.errors.make_step(k, self.predictor.history, w_bar[0], hw)
+        hw = self._halfwidths(used, predicted, estimate)
+        inside = self._score(k, s, candidates, np.array(available), w_bar[0], hw)
         return PreviewStep(w_bar, hw, CANDIDATES[used], predicted, inside)
+
+    def _score(self, k, s, candidates, available, w_bar_0, hw) -> float:
+        """Remember step k's interval-0 plans; score step k-2's, whose interval is now
+        complete in the samples (its cubic needs k-3..k): each predicting candidate's
+        error enters its bound, ``w1_inside`` says whether the error of the mean used lay
+        inside the W-hat_1 used."""
+        H = self.zoh.H
+        common = H[0] @ s[0] + H[1] @ s[1]
+        w0_all = common + candidates[:, 0] @ H[2].T + candidates[:, 1] @ H[3].T
+        planned = self._planned.pop(k - 2, None)
+        self._planned = {j: v for j, v in self._planned.items() if j > k - 2}
+        self._planned[k] = (w0_all, available, w_bar_0, hw)
+        history = self.predictor.history
+        if planned is None or not history.has(k - 3, k):
+            return math.nan
+        realised = self.zoh.interval(history.span(k - 3, 4))
+        w0_all, was_available, w0_used, hw_used = planned
+        for c in np.flatnonzero(was_available):
+            self.bounds[c].add(np.abs(realised - w0_all[c]))
+        return float(bool(np.all(np.abs(realised - w0_used) <= hw_used)))
