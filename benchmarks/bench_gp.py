@@ -9,7 +9,10 @@ Cases (synthetic 460 A, 37.8 % THD dq load current with a switching event):
 * paced runs at the real 4 kHz rate (sleep to the next 250 us tick) with refits every
   400 steps in a worker thread / process: what the control loop sees while a fit runs
   (GIL contention in thread mode, joins if a fit is not done after 400 steps);
-* refit: ``run_fit_job`` (REML, 8 chunks of the window, warm start + 2 restarts, d and q).
+* refit: ``run_fit_job`` (REML, 8 chunks of the window, warm start + 2 restarts, d and q);
+* the shipped settings (config/gp_estimator.yaml): CPU time of one fit (``process_time``,
+  insensitive to other jobs on the machine) and its share of one core at real time
+  (fit / (refit_interval T_s)).
 
 Prints a markdown table (microseconds unless stated).
 """
@@ -81,6 +84,28 @@ def time_fit(kernel: str, y: np.ndarray, repeats: int) -> np.ndarray:
     return np.array(out) * 1e3
 
 
+def shipped_fit_cost(y: np.ndarray, repeats: int) -> tuple[GPConfig, np.ndarray]:
+    """(settings, CPU ms per fit) of config/gp_estimator.yaml, warm-started from the
+    previous fit's hyperparameters as the scheduler does."""
+    from lrmpc_ros.common.config_paths import config_dir
+    from lrmpc_ros.common.params_file import node_parameters
+
+    settings = node_parameters(config_dir() / "gp_estimator.yaml", "gp_estimator", "/dg1")
+    cfg = GPConfig.from_dict({**settings, "T_s": TS})
+    q = float(chi2.ppf(cfg.confidence, cfg.chi2_dof))
+    theta = (cfg.theta0(), cfg.theta0())
+    m = cfg.n_fit
+    out = []
+    for r in range(repeats):
+        s = 300 + cfg.refit_interval * r
+        job = FitJob(cfg, q, y[s : s + m].copy(), np.ones((m, 2), bool), theta, r)
+        t0 = time.process_time()
+        res = run_fit_job(job)
+        out.append(time.process_time() - t0)
+        theta = res.tables.thetas if res.tables is not None else theta
+    return cfg, np.array(out) * 1e3
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=20000)
@@ -128,6 +153,14 @@ def main() -> None:
             f"| refit (ms), {kernel} | {np.median(ms):.1f} | - | {ms.max():.1f} | "
             f"{a.fits} fits, 384 samples, 2 axes, 3 starts |"
         )
+    cfg, ms = shipped_fit_cost(y, a.fits)
+    share = 100 * np.median(ms) * 1e-3 / (cfg.refit_interval * TS)
+    print(
+        f"| refit (CPU ms), shipped settings | {np.median(ms):.1f} | - | {ms.max():.1f} | "
+        f"{cfg.kernel}, fit_window {cfg.n_fit}, {cfg.n_restarts} restarts, max_iter "
+        f"{cfg.max_iter}, every {cfg.refit_interval} steps: {share:.1f} % of a core at real "
+        f"time, in a {cfg.refit_mode} worker |"
+    )
     for mode in ("thread", "process"):
         for kernel in ("se", "harmonic"):
             cfg = GPConfig(kernel=kernel, refit_mode=mode)

@@ -196,11 +196,11 @@ def test_coverage_is_scored_against_the_set_used_two_steps_earlier():
         assert steps[k].w1_inside == float(np.all(err <= steps[k - 2].halfwidths)), k
     assert math.isnan(steps[2].w1_inside)
     errs = [np.abs(z.interval(x[k - 3 : k + 1]) - steps[k - 2].w_bar[0]) for k in range(3, 60)]
-    hold = pv.bounds[CANDIDATES.index("hold")]
-    assert hold.count == 57
-    np.testing.assert_allclose(hold.bound(), np.max(errs, axis=0), rtol=1e-12)
+    hold = CANDIDATES.index("hold")
+    assert pv.bounds.count(hold) == 57
+    np.testing.assert_allclose(pv.bounds.bound(hold), np.max(errs, axis=0), rtol=1e-12)
     np.testing.assert_array_equal(
-        steps[-1].halfwidths, np.maximum(hold.bound(), cfg.lrmpc_w1_floor_a)
+        steps[-1].halfwidths, np.maximum(pv.bounds.bound(hold), cfg.lrmpc_w1_floor_a)
     )
 
 

@@ -60,13 +60,10 @@ W1_MODES = ("calibrated", "gp")
 
 
 def cubic_weights(tau: float) -> np.ndarray:
-    """Lagrange weights of the cubic through the nodes -1, 0, 1, 2, evaluated at tau."""
-    w = np.ones(4)
-    for a, xa in enumerate(CUBIC_NODES):
-        for b, xb in enumerate(CUBIC_NODES):
-            if a != b:
-                w[a] *= (tau - xb) / (xa - xb)
-    return w
+    """Lagrange weights of the cubic through the nodes -1, 0, 1, 2 (CUBIC_NODES),
+    evaluated at tau."""
+    a, b, c, d = tau + 1.0, tau, tau - 1.0, tau - 2.0
+    return np.array([-b * c * d / 6.0, a * c * d / 2.0, -a * b * d / 2.0, a * b * c / 6.0])
 
 
 def _interpolant_system(A_c: np.ndarray, E_c: np.ndarray, T_s: float):
@@ -164,14 +161,16 @@ class SampleHistory:
 
     def __init__(self, length: int, q: int = 2):
         self.length = length
-        self._buf = np.zeros((length, q))
+        self._buf = np.zeros((2 * length, q))  # each sample twice: every span is a slice
         self.k_last: int | None = None
         self.k_regime: int | None = None  # first sample of the current regime
 
     def push(self, k: int, value: np.ndarray) -> None:
         if self.k_last is None or k != self.k_last + 1:
             self.k_regime = k  # the first sample, or a jump in the time index
-        self._buf[k % self.length] = value
+        i = k % self.length
+        self._buf[i] = value
+        self._buf[i + self.length] = value
         self.k_last = k
 
     def restart(self, k: int) -> None:
@@ -188,7 +187,9 @@ class SampleHistory:
         )
 
     def span(self, first: int, count: int) -> np.ndarray:
-        return self._buf[np.arange(first, first + count) % self.length]
+        """The samples first..first+count-1 (a view; count <= length)."""
+        i = first % self.length
+        return self._buf[i : i + count]
 
 
 class PeriodicPredictor:
@@ -325,27 +326,28 @@ class ARPredictor:
 
 
 class RealisedErrorBound:
-    """The largest realised interval-0 errors |w_bar_0(true) - w_bar_0| of one mean over
-    the last ``window`` steps of the current regime, per axis."""
+    """Per candidate mean, the largest realised interval-0 errors |w_bar_0(true) - w_bar_0|
+    over its last ``window`` errors in the current regime, per axis."""
 
-    def __init__(self, window: int):
+    def __init__(self, n_candidates: int, window: int):
         self.window = window
-        self._errors = np.zeros((window, 2))
-        self._n = 0
+        self._errors = np.zeros((n_candidates, window, 2))
+        self._n = np.zeros(n_candidates, dtype=int)
 
     def restart(self) -> None:
-        self._n = 0
+        self._n[:] = 0
 
-    def add(self, error: np.ndarray) -> None:
-        self._errors[self._n % self.window] = error
-        self._n += 1
+    def add(self, errors: np.ndarray, which: np.ndarray) -> None:
+        """errors (C, 2) of this step; which (C,) bool: the candidates that predicted."""
+        idx = np.flatnonzero(which)
+        self._errors[idx, self._n[idx] % self.window] = errors[idx]
+        self._n[idx] += 1
 
-    @property
-    def count(self) -> int:
-        return min(self._n, self.window)
+    def count(self, c: int) -> int:
+        return min(int(self._n[c]), self.window)
 
-    def bound(self) -> np.ndarray:
-        return np.max(self._errors[: self.count], axis=0)
+    def bound(self, c: int) -> np.ndarray:
+        return self._errors[c, : self.count(c)].max(axis=0)
 
 
 class MeanSelector:
@@ -361,35 +363,44 @@ class MeanSelector:
         self.N = N
         self.names = names
         self.min_skill = min_skill
-        self._past = np.zeros((len(names), N + 1, N + 1, 2))  # [c, k mod N+1, offset-1]
-        self._ms = np.full(len(names), np.nan)
-        self._run = np.zeros(len(names), dtype=int)  # steps in a row with a prediction
+        m = N + 2  # ring of target instants: slot k mod m holds the predictions for k
+        self._by_target = np.zeros((len(names), m, N + 1, 2))  # [c, slot, offset h-1]
+        self._write = [
+            ((k + np.arange(1, N + 2)) % m, np.arange(N + 1)) for k in range(m)
+        ]  # per k mod m: the slots and offsets of the predictions made at k
+        self._ms = [math.nan] * len(names)
+        self._run = [0] * len(names)  # steps in a row with a prediction
 
     def restart(self) -> None:
-        self._ms[:] = np.nan
-        self._run[:] = 0
+        self._ms = [math.nan] * len(self.names)
+        self._run = [0] * len(self.names)
 
     def make_step(self, k: int, i_o: np.ndarray, predictions: np.ndarray, available) -> int:
         """predictions (C, N+1, 2): each candidate's s_1..s_{N+1} made now, available (C,)
         whether it predicted (the hold always does); returns the candidate to use."""
-        N = self.N
-        self._run = np.where(available, self._run + 1, 0)
-        scored = self._run > N + 1
-        if scored.any():
-            # sample k was offset h of the prediction made at k - h
-            rows = (k - np.arange(1, N + 2)) % (N + 1)
-            err = i_o - self._past[:, rows, np.arange(N + 1)]
-            ms = np.sum(err**2, axis=(1, 2))
-            new = scored & np.isnan(self._ms)
-            self._ms = np.where(new, ms, self._ms + 0.05 * (ms - self._ms))
-        self._ms[~scored] = np.nan
-        self._past[:, k % (N + 1)] = predictions
+        N, m = self.N, self.N + 2
+        err = self._by_target[:, k % m] - i_o  # what each predicted h steps ago for k
+        ms_now = np.einsum("chq,chq->c", err, err)
+        for c, avail in enumerate(available):
+            run = self._run[c] + 1 if avail else 0
+            self._run[c] = run
+            if run <= N + 1:
+                self._ms[c] = math.nan
+            elif math.isnan(self._ms[c]):
+                self._ms[c] = float(ms_now[c])
+            else:
+                self._ms[c] += 0.05 * (float(ms_now[c]) - self._ms[c])
+        slots, offsets = self._write[k % m]
+        self._by_target[:, slots, offsets] = predictions
         hold = len(self.names) - 1
-        ms_pred = self._ms[:hold]
-        if not scored[hold] or np.all(np.isnan(ms_pred)):
+        ms_hold = self._ms[hold]
+        best, best_ms = hold, math.inf
+        for c in range(hold):
+            if self._ms[c] < best_ms:  # nan compares False
+                best, best_ms = c, self._ms[c]
+        if math.isnan(ms_hold) or best == hold:
             return hold
-        best = int(np.nanargmin(ms_pred))
-        return best if ms_pred[best] <= self.min_skill**2 * self._ms[hold] else hold
+        return best if best_ms <= self.min_skill**2 * ms_hold else hold
 
 
 @dataclass(frozen=True)
@@ -426,9 +437,14 @@ class Preview:
             cfg.lrmpc_change_floor_a,
             cfg.rmpc_w1_halfwidth_a,
         )
-        self.bounds = [RealisedErrorBound(int(cfg.lrmpc_w1_window)) for _ in CANDIDATES]
-        # step -> (w_bar_0 of every candidate, which predicted, w_bar_0 used, W-hat_1 used)
-        self._planned: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+        self.bounds = RealisedErrorBound(len(CANDIDATES), int(cfg.lrmpc_w1_window))
+        self._clip = (float(cfg.lrmpc_w1_floor_a), float(cfg.rmpc_w1_halfwidth_a))
+        # ring of the last 3 steps: (k, w_bar_0 of every candidate, which predicted,
+        # w_bar_0 used, W-hat_1 used)
+        self._planned: list[tuple | None] = [None] * 3
+        self._four = np.empty((len(CANDIDATES), 4, 2))  # s_{-1}, s_0, s_1, s_2 per candidate
+        # w_bar_0 = [s_{-1}, s_0, s_1, s_2] (flattened) @ _interval_rows
+        self._interval_rows = np.concatenate([h.T for h in self.zoh.H])
         self.ar = ARPredictor(N)
         self.selector = MeanSelector(N, CANDIDATES, cfg.lrmpc_min_skill)
         self._candidates = np.empty((len(CANDIDATES), N + 1, 2))
@@ -458,19 +474,19 @@ class Preview:
                 return self.worst_case
             radius = np.max(estimate.radius[1 : self.N + 2], axis=0)
             hw = radius + (estimate.dmu_revision if c.lrmpc_use_revision_dmu else estimate.dmu)
-        elif self.bounds[used].count < c.lrmpc_w1_min_errors:
+        elif self.bounds.count(used) < c.lrmpc_w1_min_errors:
             return self.worst_case
         else:
-            hw = self.bounds[used].bound()
+            hw = self.bounds.bound(used)
         # never larger than the worst-case W_1 of rmpc (a learned subset of the same
         # design envelope), nor smaller than the floor
-        return np.clip(hw, c.lrmpc_w1_floor_a, c.rmpc_w1_halfwidth_a)
+        lo, hi = self._clip
+        return np.array([min(max(float(v), lo), hi) for v in hw])
 
     def make_step(self, k: int, i_o: np.ndarray, f_hz: float, estimate=None) -> PreviewStep:
         s, periodic_held, change = self.predictor.make_step(k, i_o, f_hz)
         if change:
-            for b in self.bounds:
-                b.restart()
+            self.bounds.restart()
             self.selector.restart()
             self.ar.restart()
         candidates = self._candidates
@@ -502,17 +518,17 @@ class Preview:
         complete in the samples (its cubic needs k-3..k): each predicting candidate's
         error enters its bound, ``w1_inside`` says whether the error of the mean used lay
         inside the W-hat_1 used."""
-        H = self.zoh.H
-        common = H[0] @ s[0] + H[1] @ s[1]
-        w0_all = common + candidates[:, 0] @ H[2].T + candidates[:, 1] @ H[3].T
-        planned = self._planned.pop(k - 2, None)
-        self._planned = {j: v for j, v in self._planned.items() if j > k - 2}
-        self._planned[k] = (w0_all, available, w_bar_0, hw)
+        four = self._four
+        four[:, 0] = s[0]
+        four[:, 1] = s[1]
+        four[:, 2:] = candidates[:, :2]
+        w0_all = four.reshape(len(four), -1) @ self._interval_rows
+        planned = self._planned[(k - 2) % 3]
+        self._planned[k % 3] = (k, w0_all, available, w_bar_0, hw)
         history = self.predictor.history
-        if planned is None or not history.has(k - 3, k):
+        if planned is None or planned[0] != k - 2 or not history.has(k - 3, k):
             return math.nan
-        realised = self.zoh.interval(history.span(k - 3, 4))
-        w0_all, was_available, w0_used, hw_used = planned
-        for c in np.flatnonzero(was_available):
-            self.bounds[c].add(np.abs(realised - w0_all[c]))
+        realised = self._interval_rows.T @ history.span(k - 3, 4).reshape(-1)
+        _, w0_all, was_available, w0_used, hw_used = planned
+        self.bounds.add(np.abs(realised - w0_all), was_available)
         return float(bool(np.all(np.abs(realised - w0_used) <= hw_used)))
