@@ -113,3 +113,17 @@ def test_harmonic_kernel_frequencies_follow_f_0_and_T_s():
     default = GPConfig(kernel="harmonic").build_kernel()  # 60 Hz, 250 us
     assert default.freqs == pytest.approx((0.09, 0.18), rel=1e-15)
     assert GPConfig().build_kernel().name == "se"
+
+
+def test_shipped_settings_fit_in_a_worker_process_and_cover_the_preview():
+    """config/gp_estimator.yaml: fits never in a thread of the estimator's (in-process:
+    the controller's) process, and the horizon reaches k+N+1 from an estimate of k-1."""
+    from lrmpc_ros.common.config_paths import config_dir
+    from lrmpc_ros.common.params_file import node_parameters
+    from lrmpc_ros.control.tube_controller import TubeControllerConfig
+
+    settings = node_parameters(config_dir() / "gp_estimator.yaml", "gp_estimator", "/dg1")
+    cfg = GPConfig.from_dict(settings)
+    assert cfg.refit_mode == "process"
+    assert cfg.horizon == TubeControllerConfig().horizon + 2
+    assert cfg.n_restarts == 0 and cfg.refit_latency < cfg.refit_interval

@@ -165,7 +165,7 @@ def _selected(current, n=200):
         s, _, _ = pred.make_step(k, i_o, 60.0)
         cand[0], cand[1], cand[3] = i_o, s[2:], i_o  # no AR here
         cand[2] = current(np.arange(k + 1, k + 7)) + 20.0
-        used = sel.make_step(k, i_o, cand, (False, True, True, True))
+        used = sel.make_step(k, i_o, cand, (False, True, True, True), [True] * 4)
     return CANDIDATES[used]
 
 
@@ -279,3 +279,32 @@ def test_ar_waits_for_a_full_fit_window_of_the_regime():
         assert ar.make_step(k, hist) is None
     hist.push(107, _ripple(107))
     assert ar.make_step(107, hist) is not None
+
+
+@pytest.fixture(scope="module")
+def harmonic_lrmpc_and_mpc():
+    from lrmpc_ros.apps.orchestrator.inprocess import run_inprocess
+    from lrmpc_ros.apps.results.summary import summarize
+    from plant_sim_node.scenario import load_scenario
+
+    sc = load_scenario("single-dg-harmonic")
+    out = {}
+    for kind in ("lrmpc", "mpc"):
+        rec, timing = run_inprocess(sc, kind, 0, None, progress=False)
+        out[kind] = (rec, summarize(rec, **timing))
+    return out
+
+
+def test_closed_loop_coverage_is_recorded_and_the_preview_pays(harmonic_lrmpc_and_mpc):
+    rec, s = harmonic_lrmpc_and_mpc["lrmpc"]
+    d = s["dgs"]["dg1"]
+    inside = rec.dgs["dg1"]["w1_inside"]
+    # scored from k = 3 on (the interval of k-2 needs the samples k-3..k), except the
+    # steps whose interval straddles a detected load change
+    assert np.isnan(inside[:3]).all() and np.mean(np.isfinite(inside[3:])) > 0.98
+    assert d["w1_coverage"] == pytest.approx(float(np.nanmean(inside)))
+    assert d["w1_coverage"] >= 0.99
+    rec_m, s_m = harmonic_lrmpc_and_mpc["mpc"]
+    assert "w1_inside" not in rec_m.dgs["dg1"] and "w1_coverage" not in s_m["dgs"]["dg1"]
+    # the preview is worth most of a point of THD over the held measurement (3.2 %)
+    assert d["thd_percent"] < s_m["dgs"]["dg1"]["thd_percent"] - 0.8

@@ -357,7 +357,8 @@ class MeanSelector:
     the sample just measured, scored once it has predicted for N+1 steps in a row. A
     candidate other than hold is used only when its rms is at most ``min_skill`` times
     the hold's: a current that does not repeat (a constant one, a network transient) is
-    held, since fed back late it can excite the network. Restarted at every load change."""
+    held, since fed back late it can excite the network. Candidates whose W-hat_1 is
+    established come first. Restarted at every load change."""
 
     def __init__(self, N: int, names: tuple[str, ...], min_skill: float):
         self.N = N
@@ -375,9 +376,13 @@ class MeanSelector:
         self._ms = [math.nan] * len(self.names)
         self._run = [0] * len(self.names)
 
-    def make_step(self, k: int, i_o: np.ndarray, predictions: np.ndarray, available) -> int:
-        """predictions (C, N+1, 2): each candidate's s_1..s_{N+1} made now, available (C,)
-        whether it predicted (the hold always does); returns the candidate to use."""
+    def make_step(
+        self, k: int, i_o: np.ndarray, predictions: np.ndarray, available, established
+    ) -> int:
+        """predictions (C, N+1, 2): each candidate's s_1..s_{N+1} made now; available (C,):
+        whether it predicted (the hold always does); established (C,): whether its W-hat_1
+        is learned (preferred: a candidate that is not yet costs the worst-case set);
+        returns the candidate to use."""
         N, m = self.N, self.N + 2
         err = self._by_target[:, k % m] - i_o  # what each predicted h steps ago for k
         ms_now = np.einsum("chq,chq->c", err, err)
@@ -394,13 +399,18 @@ class MeanSelector:
         self._by_target[:, slots, offsets] = predictions
         hold = len(self.names) - 1
         ms_hold = self._ms[hold]
-        best, best_ms = hold, math.inf
-        for c in range(hold):
-            if self._ms[c] < best_ms:  # nan compares False
-                best, best_ms = c, self._ms[c]
-        if math.isnan(ms_hold) or best == hold:
+        if math.isnan(ms_hold):
             return hold
-        return best if best_ms <= self.min_skill**2 * ms_hold else hold
+        limit = self.min_skill**2 * ms_hold
+        # first among the candidates whose W-hat_1 is established, then among all
+        for group in (established, None):
+            best, best_ms = hold, limit
+            for c in range(hold):
+                if (group is None or group[c]) and self._ms[c] <= best_ms:  # nan: False
+                    best, best_ms = c, self._ms[c]
+            if best != hold:
+                return best
+        return hold
 
 
 @dataclass(frozen=True)
@@ -467,6 +477,13 @@ class Preview:
         out[:] = estimate.mean[1 : N + 2]
         return True
 
+    def _established(self) -> list[bool]:
+        """Per candidate whether its W-hat_1 is learned (always, with the GP's band)."""
+        if self.cfg.lrmpc_w1 == "gp":
+            return [True] * len(CANDIDATES)
+        n = self.cfg.lrmpc_w1_min_errors
+        return [self.bounds.count(c) >= n for c in range(len(CANDIDATES))]
+
     def _halfwidths(self, used: int, predicted: bool, estimate) -> np.ndarray:
         c = self.cfg
         if c.lrmpc_w1 == "gp":
@@ -498,7 +515,7 @@ class Preview:
         mode = self.cfg.lrmpc_preview
         available = (ar is not None, not periodic_held, gp_valid, True)
         used = (
-            self.selector.make_step(k, i_o, candidates, available)
+            self.selector.make_step(k, i_o, candidates, available, self._established())
             if mode == "auto"
             else self._fixed
         )
