@@ -9,3 +9,17 @@
     pi:
       f_current_hz: 1500.0       # inner current-loop crossover (on the delay-compensated state)
       f_voltage_hz: 450.0        # outer voltage-loop crossover
+    mpc:
+      # lrmpc's load-current preview (lrmpc_ros/control/preview.py, docs/preview.md)
+      lrmpc_preview: auto          # auto | ar | periodic | gp | hold: the mean of i_o; auto
+                                   # picks by realised 1..N+1-step errors, else the hold
+      lrmpc_w1: calibrated         # calibrated: W-hat_1 from the realised errors of the mean
+                                   # used | gp: the paper's chi-square radius + Delta mu
+      lrmpc_w1_floor_a: 2.0        # A: smallest W-hat_1 half-width
+      lrmpc_w1_window: 400         # steps of realised errors kept
+      lrmpc_w1_min_errors: 99      # errors before the learned set is used (99 % confidence)
+      lrmpc_use_revision_dmu: true # lrmpc_w1 gp: Delta mu of the per-offset means
+      lrmpc_ripple_order: 6        # the dq current repeats at 6 f (harmonics 6n +- 1)
+      lrmpc_change_sigma: 8.0      # a load change: innovation beyond 8 running rms ...
+      lrmpc_change_floor_a: 5.0    # ... and beyond 5 A
+      lrmpc_min_skill: 0.5         # auto: a prediction only if its rms error <= 0.5 x hold's
