@@ -133,6 +133,8 @@ def summarize_dg(rec: RunRecord, dg: str) -> dict[str, Any]:
                 }
     out["tube"] = tube
     out["w_coverage"] = _coverage(d.get("w_inside"))
+    if "w1_inside" in d:  # lrmpc: share of steps whose load-current error lay inside W-hat_1
+        out["w1_coverage"] = _coverage(d["w1_inside"])
     return out
 
 
