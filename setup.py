@@ -33,6 +33,7 @@ setup(
             "lrmpc-launch = lrmpc_ros.apps.orchestrator.cli:main",
             "lrmpc-monitor = lrmpc_ros.apps.monitor.cli:main",
             "lrmpc-report = lrmpc_ros.apps.report.cli:main",
+            "lrmpc-reproduce = lrmpc_ros.apps.reproduce.cli:main",
             "plant_sim = plant_sim_node.node:main",
             "gp_estimator = lrmpc_ros.nodes.gp_node:main",
             "lrmpc = lrmpc_ros.nodes.lrmpc_node:main",

@@ -1,0 +1,34 @@
+"""The job list of ``lrmpc-reproduce``: every section's runs, each run once, longest first.
+
+Sections (:mod:`paper_tables`, :mod:`droop`, :mod:`robustness`, :mod:`rating`,
+:mod:`departures`) each say which runs they need; a run two sections need (the shipped
+single-dg-harmonic runs are a table row, a robustness grid point, a rating point and the
+departures' reference) is run once (:func:`~lrmpc_ros.apps.reproduce.runs.unique_jobs`).
+Network scenarios (several DGs, 1.2 s simulated) go first so that the pool's last
+minutes are not spent waiting on one long run.
+"""
+
+from __future__ import annotations
+
+from lrmpc_ros.apps.orchestrator.planning import is_network
+from lrmpc_ros.apps.reproduce import departures, droop, paper_tables, rating, robustness
+from lrmpc_ros.apps.reproduce.jobs import Job, shipped_scenario
+from lrmpc_ros.apps.reproduce.runs import unique_jobs
+
+
+def expected_cost(job: Job) -> float:
+    """Simulated DG-steps of ``job``: the order of its run time."""
+    sc = shipped_scenario(job.scenario)
+    return sc.n_steps * len(sc.dg_names) * (2.0 if is_network(sc) else 1.0)
+
+
+def plan(quick: bool) -> list[Job]:
+    """Every run of the report (``quick``: the short list the tests use)."""
+    wanted = (
+        paper_tables.jobs(quick)
+        + droop.jobs(quick)
+        + robustness.jobs(quick)
+        + rating.jobs(quick)
+        + departures.jobs(quick)
+    )
+    return sorted(unique_jobs(wanted), key=expected_cost, reverse=True)
