@@ -88,6 +88,10 @@ def test_a_variation_equal_to_the_shipped_value_is_the_shipped_run():
     assert canonical(Job("single-dg-harmonic", "lrmpc", s1_kva=100.0)) == shipped
     assert canonical(Job("single-dg-harmonic", "lrmpc", uncertainty=(0.1, 0.2, 0.1))) == shipped
     assert canonical(Job("single-dg-harmonic", "lrmpc", estimator=True)) == shipped
+    assert canonical(Job("single-dg-harmonic", "rmpc", estimator=False)) == Job(
+        "single-dg-harmonic", "rmpc"
+    )
+    assert shipped.runs_estimator and not Job("single-dg-harmonic", "pi").runs_estimator
     assert canonical(Job("single-dg-harmonic", "lrmpc", s1_kva=25.0)) != shipped
     merged = unique_jobs([shipped, Job("single-dg-harmonic", "lrmpc", s1_kva=100.0, series=True)])
     assert merged == [shipped] and merged[0].series
@@ -242,6 +246,8 @@ def test_report_numbers_are_the_runs_numbers(quick):
 
 
 def test_the_rating_sweep_reports_the_varied_run(quick, tmp_path):
+    """The varied run, redone from a scenario file of its own with the GP estimator on
+    (run_inprocess's default; the reproduction runs rmpc without it)."""
     _, report, results = quick
     raw = yaml.safe_load(scenario_path("table2-5-7-11-thd30.83").read_text())
     for ld in raw["loads"]:

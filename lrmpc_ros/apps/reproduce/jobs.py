@@ -8,6 +8,12 @@ S1 of the nonlinear load(s) (the rating sweep), the true filter's deviation
 (dR, dL, dC) of every DG (the robustness sweep), parameters of the lrmpc node over the
 shipped config/lrmpc.yaml (the paper preset and the departures), and whether the GP
 estimator runs (the held preview).
+
+The GP estimator runs for lrmpc only, the one controller that reads its estimate (as
+``lrmpc-launch`` does on network scenarios): on a single-DG scenario the other
+controllers' summaries are the same with it on or off but for the wall-clock fields, and
+it is most of their run time (rmpc on single-dg-harmonic: 1.2 s of CPU with it, 0.3 s
+without).
 """
 
 from __future__ import annotations
@@ -20,12 +26,13 @@ from typing import Any
 
 import yaml
 
-from lrmpc_ros.apps.orchestrator.planning import uses_estimator
 from lrmpc_ros.apps.orchestrator.settings import default_settings
 from lrmpc_ros.common.config_paths import scenario_path
 from plant_sim_node.scenario import Scenario, load_scenario, parse_scenario
 
 UNCERTAINTY_KEYS = ("dR_rel", "dL_rel", "dC_rel")
+#: the controller that reads the GP estimate (control/tube_controller.py)
+ESTIMATOR_CONTROLLER = "lrmpc"
 
 
 @dataclass(frozen=True)
@@ -35,7 +42,7 @@ class Job:
     s1_kva: fundamental rating [kVA] of every harmonic load (None: as shipped).
     uncertainty: (dR_rel, dL_rel, dC_rel) of the true filter of every DG (None: as shipped).
     overrides: lrmpc node parameters ((key, value), sorted) over the shipped params files.
-    estimator: whether the GP estimator runs (None: the in-process run's default).
+    estimator: whether the GP estimator runs (None: for :data:`ESTIMATOR_CONTROLLER` only).
     series: keep the run's per-step arrays for the figures (not part of its identity).
     """
 
@@ -74,6 +81,11 @@ class Job:
             parts.append(f"estimator={'on' if self.estimator else 'off'}")
         return " ".join(parts)
 
+    @property
+    def runs_estimator(self) -> bool:
+        """Whether the run steps the GP estimator."""
+        return self.controller == ESTIMATOR_CONTROLLER if self.estimator is None else self.estimator
+
 
 @functools.cache
 def shipped_scenario(name: str) -> Scenario:
@@ -95,7 +107,7 @@ def canonical(job: Job) -> Job:
     if unc is not None and shipped_unc == {tuple(float(v) for v in unc)}:
         unc = None
     est = job.estimator
-    if est is not None and est == uses_estimator(sc, job.controller):
+    if est is not None and est == (job.controller == ESTIMATOR_CONTROLLER):
         est = None
     return replace(job, s1_kva=s1, uncertainty=unc, estimator=est)
 

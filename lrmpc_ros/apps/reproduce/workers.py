@@ -2,7 +2,8 @@
 progress bar.
 
 A worker runs one :class:`~lrmpc_ros.apps.reproduce.jobs.Job` through the in-process
-loop of ``lrmpc-launch --mode inprocess`` (:func:`run_inprocess`, seed 0) and returns a
+loop of ``lrmpc-launch --mode inprocess`` (:func:`run_inprocess`, seed 0; the GP
+estimator for lrmpc only, see :mod:`~lrmpc_ros.apps.reproduce.jobs`) and returns a
 picklable result: the run's summary.json (:func:`summarize`, unchanged), the dq ripple
 per DG, the per-step arrays the figures need (``job.series``) and its wall time. A run
 that raises is reported with its error instead of stopping the reproduction.
@@ -63,7 +64,7 @@ def run_job(job: Job) -> dict[str, Any]:
             SEED,
             job_settings(job, scenario),
             progress=False,
-            run_estimator=job.estimator,
+            run_estimator=job.runs_estimator,
         )
         summary = summarize(rec, **timing)
     except Exception as exc:  # noqa: BLE001 - a failed run is a result of the reproduction
