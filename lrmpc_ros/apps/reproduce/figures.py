@@ -20,6 +20,8 @@ from lrmpc_ros.apps.reproduce.jobs import Job
 from lrmpc_ros.apps.reproduce.runs import Runs
 
 MS = 1e3
+#: the fundamental whose last two cycles the dq zoom shows [Hz]
+ZOOM_CYCLES_HZ = 60.0
 
 
 def _pyplot():
@@ -45,7 +47,8 @@ def _events(ax, events) -> None:
 
 
 def dq_voltages(runs: Runs, out: Path) -> str | None:
-    """v_d, v_q (true) of every controller on the figure scenario, overlaid."""
+    """v_d, v_q (true) of every controller on the figure scenario, overlaid: the whole run
+    (left) and its last two fundamental cycles (right, where the controllers differ)."""
     series = {
         c: runs.series(Job(paper_tables.FIGURE_SCENARIO, c)) for c in paper_tables.CONTROLLERS
     }
@@ -53,33 +56,40 @@ def dq_voltages(runs: Runs, out: Path) -> str | None:
     if not series:
         return None
     plt = _pyplot()
-    fig, axs = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    fig, axs = plt.subplots(2, 2, figsize=(12, 6), sharex="col", width_ratios=(2, 1))
+    first = next(iter(series.values()))["dgs"]["dg1"]
+    t_end = float(first["t"][-1])
+    zoom = first["t"] >= t_end - 2.0 / ZOOM_CYCLES_HZ
     for c, s in series.items():
         d = s["dgs"]["dg1"]
-        for i, ax in enumerate(axs):
-            ax.plot(d["t"] * MS, d["x_true"][:, i], lw=0.8, label=c)
-    first = next(iter(series.values()))
-    for i, (ax, name) in enumerate(zip(axs, ("v_d", "v_q"), strict=True)):
-        ax.plot(
-            first["dgs"]["dg1"]["t"] * MS,
-            first["dgs"]["dg1"]["r"][:, i],
-            "k--",
-            lw=0.7,
-            label="reference",
-        )
-        _events(ax, first["events"])
-        ax.set_ylabel(f"{name} [V]")
-        ax.grid(alpha=0.3)
-        ax.legend(loc="lower right", ncol=5, fontsize=8)
-    axs[0].set_title(f"{paper_tables.FIGURE_SCENARIO}: capacitor voltage in dq, four controllers")
-    axs[1].set_xlabel("t [ms]")
+        for i in range(2):
+            axs[i][0].plot(d["t"] * MS, d["x_true"][:, i], lw=0.8, color=_colour(c), label=c)
+            axs[i][1].plot(d["t"][zoom] * MS, d["x_true"][zoom, i], lw=1.0, color=_colour(c))
+    for i, name in enumerate(("v_d", "v_q")):
+        axs[i][0].plot(first["t"] * MS, first["r"][:, i], "k--", lw=0.7, label="reference")
+        axs[i][1].plot(first["t"][zoom] * MS, first["r"][zoom, i], "k--", lw=0.7)
+        _events(axs[i][0], next(iter(series.values()))["events"])
+        axs[i][0].set_ylabel(f"{name} [V]")
+        for ax in axs[i]:
+            ax.grid(alpha=0.3)
+    axs[0][0].legend(loc="lower right", ncol=5, fontsize=8)
+    axs[0][0].set_title(f"{paper_tables.FIGURE_SCENARIO}: capacitor voltage in dq")
+    axs[0][1].set_title("last two cycles")
+    for ax in axs[1]:
+        ax.set_xlabel("t [ms]")
     return _save(fig, out, "dq_voltages.png")
 
 
+def _colour(controller: str) -> str:
+    """One colour per controller in every figure."""
+    return f"C{paper_tables.CONTROLLERS.index(controller)}"
+
+
 def thd_bars(tables: list[dict[str, Any]], out: Path) -> str:
-    """Per table and case, our THD beside the paper's, one group of bars per controller."""
+    """Per table and case, our THD (solid) beside the paper's (hatched), one colour per
+    controller throughout."""
     plt = _pyplot()
-    fig, axs = plt.subplots(1, len(tables), figsize=(4.2 * len(tables), 4), squeeze=False)
+    fig, axs = plt.subplots(1, len(tables), figsize=(4.2 * len(tables), 4.4), squeeze=False)
     for ax, table in zip(axs[0], tables, strict=True):
         rows = table["rows"]
         cases = list(dict.fromkeys(r["scenario"] for r in rows))
@@ -89,9 +99,9 @@ def thd_bars(tables: list[dict[str, Any]], out: Path) -> str:
             ours = [_value(rows, case, c, "thd_percent") for case in cases]
             paper = [_value(rows, case, c, "paper_thd_percent") for case in cases]
             x = np.arange(len(cases)) + (2 * j - len(controllers) + 0.5) * width
-            ax.bar(x, ours, width, color=f"C{j}", label=f"{c} ours")
+            ax.bar(x, ours, width, color=_colour(c), label=f"{c} ours")
             ax.bar(
-                x + width, paper, width, color=f"C{j}", alpha=0.4, hatch="//", label=f"{c} paper"
+                x + width, paper, width, color=_colour(c), alpha=0.4, hatch="//", label=f"{c} paper"
             )
         ax.set_xticks(np.arange(len(cases)))
         ax.set_xticklabels(
@@ -100,8 +110,12 @@ def thd_bars(tables: list[dict[str, Any]], out: Path) -> str:
         ax.set_ylabel("voltage THD [%]")
         ax.set_title(table["name"])
         ax.grid(alpha=0.3, axis="y")
-    axs[0][0].legend(fontsize=6, ncol=2)
-    return _save(fig, out, "thd_bars.png")
+    handles, labels = axs[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=7)
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
+    fig.savefig(out / "thd_bars.png", dpi=110)
+    plt.close(fig)
+    return "thd_bars.png"
 
 
 def _value(rows, case: str, controller: str, key: str) -> float:
@@ -143,11 +157,11 @@ def tube_margins(runs: Runs, out: Path) -> str | None:
         return None
     plt = _pyplot()
     fig, axs = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
-    for j, (c, s) in enumerate(series.items()):
+    for c, s in series.items():
         d = s["dgs"]["dg1"]
         for ax, row in zip(axs, ("v_d", "v_q"), strict=True):
             if f"margin.{row}" in d:
-                ax.plot(d["t"] * MS, d[f"margin.{row}"], lw=0.9, color=f"C{j}", label=c)
+                ax.plot(d["t"] * MS, d[f"margin.{row}"], lw=0.9, color=_colour(c), label=c)
     for ax, row in zip(axs, ("v_d", "v_q"), strict=True):
         _events(ax, series["lrmpc"]["events"])
         ax.set_ylabel(f"{row} margin [V]")
@@ -194,11 +208,11 @@ def rating_sweep(rating: dict[str, Any], out: Path) -> str:
     rows = math.ceil(len(cases) / cols)
     fig, axs = plt.subplots(rows, cols, figsize=(4.3 * cols, 3.6 * rows), squeeze=False)
     for ax, case in zip(axs.flat, cases, strict=False):
-        for j, (c, curve) in enumerate(case["controllers"].items()):
+        for c, curve in case["controllers"].items():
             y = [math.nan if v is None else v for v in curve["thd_percent"]]
-            ax.plot(rating["ratings_kva"], y, "o-", color=f"C{j}", ms=3, label=c)
+            ax.plot(rating["ratings_kva"], y, "o-", color=_colour(c), ms=3, label=c)
             if curve["paper_thd_percent"] is not None:
-                ax.axhline(curve["paper_thd_percent"], color=f"C{j}", ls=":", lw=1)
+                ax.axhline(curve["paper_thd_percent"], color=_colour(c), ls=":", lw=1)
         ax.set_title(case["scenario"], fontsize=9)
         ax.set_xlabel("nonlinear load S1 [kVA]")
         ax.set_ylabel("voltage THD [%]")
@@ -210,22 +224,25 @@ def rating_sweep(rating: dict[str, Any], out: Path) -> str:
 
 
 def robustness_heatmap(robust: dict[str, Any], out: Path) -> str:
-    """THD over (dL, dC) per controller (rows) and dR level (columns); a cross marks a
-    point with constraint violations, the dashed square the design box."""
+    """THD over (dL, dC) per controller (rows) and dR level (columns); a red frame marks
+    a point with constraint violations, the dashed square the design box."""
     plt = _pyplot()
-    _, l_levels, c_levels = robust["levels"]
-    r_levels = robust["levels"][0]
+    from matplotlib.patches import Rectangle
+
+    r_levels, l_levels, c_levels = robust["levels"]
     controllers = list(robust["per_controller"])
     fig, axs = plt.subplots(
         len(controllers),
         len(r_levels),
-        figsize=(3.6 * len(r_levels), 2.9 * len(controllers)),
+        figsize=(3.8 * len(r_levels) + 1.2, 3.0 * len(controllers)),
         squeeze=False,
+        layout="constrained",
     )
+    dR, dL, dC = (100 * b for b in robustness.BOX)
     for i, c in enumerate(controllers):
         for j, sr in enumerate(r_levels):
-            grid = np.full((len(c_levels), len(l_levels)), np.nan)
             ax = axs[i][j]
+            grid = np.full((len(c_levels), len(l_levels)), np.nan)
             for r in robust["rows"]:
                 if r["controller"] != c or r["levels"][0] != sr:
                     continue
@@ -233,14 +250,16 @@ def robustness_heatmap(robust: dict[str, Any], out: Path) -> str:
                 if r["thd_percent"] is not None:
                     grid[ci, li] = r["thd_percent"]
                 if r["violations"]:
-                    ax.plot(li, ci, "wx", ms=9, mew=2)
+                    ax.add_patch(
+                        Rectangle((li - 0.45, ci - 0.45), 0.9, 0.9, fill=False, ec="r", lw=2)
+                    )
             img = ax.imshow(
                 np.log10(grid), origin="lower", cmap="viridis", vmin=0, vmax=3, aspect="auto"
             )
             for (ci, li), v in np.ndenumerate(grid):
                 if np.isfinite(v):
-                    ax.text(li, ci, f"{v:.3g}", ha="center", va="center", fontsize=6, color="w")
-            dR, dL, dC = (100 * b for b in robustness.BOX)
+                    ink = "k" if np.log10(v) > 1.8 else "w"
+                    ax.text(li, ci, f"{v:.3g}", ha="center", va="center", fontsize=6, color=ink)
             ax.set_xticks(range(len(l_levels)), [f"{s * dL:+.0f}" for s in l_levels], fontsize=7)
             ax.set_yticks(range(len(c_levels)), [f"{s * dC:+.0f}" for s in c_levels], fontsize=7)
             ax.set_xlabel("dL [% of L_f]", fontsize=8)

@@ -63,7 +63,18 @@ def results(runs: Runs, quick: bool) -> dict[str, Any]:
                 "paper_side": _side([v for v in thd if v is not None], paper),
             }
         cases.append({"scenario": case, "controllers": curves})
-    return {"ratings_kva": ratings, "cases": cases}
+    return {"ratings_kva": ratings, "cases": cases, "reading_span_kva": _spans(cases)}
+
+
+def _spans(cases: list[dict[str, Any]]) -> dict[str, dict[str, float | None]]:
+    """Per controller the smallest and largest rating reading over the cases: one rating
+    reproduces the paper's column only if they agree."""
+    out = {}
+    for c in CONTROLLERS:
+        read = [k["controllers"][c]["paper_rating_kva"] for k in cases]
+        read = [v for v in read if v is not None]
+        out[c] = {"min": min(read) if read else None, "max": max(read) if read else None}
+    return out
 
 
 def _side(thd: list[float], paper: float | None) -> str | None:

@@ -190,17 +190,16 @@ def robustness_lines(robust: dict[str, Any]) -> list[str]:
     )
     for c in robust["per_controller"]:
         for sr in r_levels:
+            mine = [r for r in robust["rows"] if r["controller"] == c and r["levels"][0] == sr]
+            cells = {(r["levels"][1], r["levels"][2]): _grid_cell(r) for r in mine}
+            l_used = [s for s in l_levels if any(k[0] == s for k in cells)]
+            c_used = [s for s in c_levels if any(k[1] == s for k in cells)]
             lines += ["", f"{c}, dR = {sr * box['dR_rel']:+.2f} R_f (rows dC, columns dL):", ""]
-            cells = {
-                (r["levels"][1], r["levels"][2]): _grid_cell(r)
-                for r in robust["rows"]
-                if r["controller"] == c and r["levels"][0] == sr
-            }
             lines += _table(
-                ["dC \\ dL"] + [f"{s * box['dL_rel']:+.2f}" for s in l_levels],
+                ["dC \\ dL"] + [f"{s * box['dL_rel']:+.2f}" for s in l_used],
                 [
-                    [f"{sc * box['dC_rel']:+.2f}"] + [cells.get((sl, sc), "-") for sl in l_levels]
-                    for sc in c_levels
+                    [f"{sc * box['dC_rel']:+.2f}"] + [cells.get((sl, sc), "-") for sl in l_used]
+                    for sc in c_used
                 ],
             )
     return lines + [""]
@@ -242,6 +241,13 @@ def rating_lines(rating: dict[str, Any]) -> list[str]:
                 reading = f"none: the paper's value is {v['paper_side']} our curve"
             rows.append([case["scenario"], c, _f(v["paper_thd_percent"]), reading])
     lines += _table(["scenario", "controller", "THD paper %", "rating reading"], rows)
+    spans = [
+        f"{c} {v['min']:.1f}-{v['max']:.1f} kVA"
+        for c, v in rating["reading_span_kva"].items()
+        if v["min"] is not None
+    ]
+    if spans:
+        lines += ["", "Span of the readings over the cases: " + "; ".join(spans) + "."]
     return lines + [""]
 
 
