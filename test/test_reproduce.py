@@ -163,6 +163,10 @@ def test_ripple_tells_the_loads_harmonic_from_an_oscillation():
 
 
 # -- the --quick reproduction against independent runs ----------------------------------
+# about 30 s of CPU; the timeouts leave room for a machine shared with other runs
+QUICK_TIMEOUT_S = 840
+
+
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
     out = tmp_path_factory.mktemp("reproduce")
@@ -171,7 +175,7 @@ def quick(tmp_path_factory):
         cmd + ["--quick", "--jobs", "2", "--out", str(out), "--no-progress"],
         capture_output=True,
         text=True,
-        timeout=280,
+        timeout=QUICK_TIMEOUT_S,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     return out, (out / "report.md").read_text(), json.loads((out / "results.json").read_text())
@@ -206,6 +210,8 @@ def _thd_from_waveform(rec: RunRecord) -> float:
     )
 
 
+@pytest.mark.slow
+@pytest.mark.timeout(QUICK_TIMEOUT_S + 60)
 def test_quick_writes_every_section_and_figure(quick):
     out, report, results = quick
     for heading in SECTIONS:
@@ -217,6 +223,8 @@ def test_quick_writes_every_section_and_figure(quick):
     assert set(results) >= {"paper_tables", "droop", "robustness", "rating", "departures", "runs"}
 
 
+@pytest.mark.slow
+@pytest.mark.timeout(QUICK_TIMEOUT_S + 60)
 def test_the_papers_values_in_the_report_are_the_papers(quick):
     _, report, results = quick
     rows = {
@@ -231,6 +239,8 @@ def test_the_papers_values_in_the_report_are_the_papers(quick):
     assert reported == set(PAPER)
 
 
+@pytest.mark.slow
+@pytest.mark.timeout(QUICK_TIMEOUT_S + 60)
 def test_report_numbers_are_the_runs_numbers(quick):
     _, report, results = quick
     rec, timing = run_inprocess(
@@ -245,6 +255,8 @@ def test_report_numbers_are_the_runs_numbers(quick):
     assert cells[3:6] == [f"{thd:.2f}", "2.01", f"{thd - 2.01:+.2f}"]
 
 
+@pytest.mark.slow
+@pytest.mark.timeout(QUICK_TIMEOUT_S + 60)
 def test_the_rating_sweep_reports_the_varied_run(quick, tmp_path):
     """The varied run, redone from a scenario file of its own with the GP estimator on
     (run_inprocess's default; the reproduction runs rmpc without it)."""
@@ -264,6 +276,8 @@ def test_the_rating_sweep_reports_the_varied_run(quick, tmp_path):
     assert cells[2] == f"{thd:.3f}"  # columns: S1, lrmpc, rmpc, mpc, pi
 
 
+@pytest.mark.slow
+@pytest.mark.timeout(QUICK_TIMEOUT_S + 60)
 def test_the_paper_preset_is_the_literal_formulation(quick):
     _, report, results = quick
     preset = results["departures"]["paper_preset"]

@@ -11,6 +11,8 @@ summary.json). docs/reproduce.md describes each section.
 from __future__ import annotations
 
 import argparse
+import os
+import resource
 import sys
 import time
 from pathlib import Path
@@ -48,12 +50,21 @@ def sections_of(runs: Runs, quick: bool) -> dict[str, Any]:
     }
 
 
+def _cpu_time_s() -> float:
+    """CPU time of this process and its finished children (the workers) [s]."""
+    own, children = (
+        resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)
+    )
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.jobs < 1:
         print("lrmpc-reproduce: --jobs must be >= 1", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
+    load_at_start = os.getloadavg()[0]
     jobs = plan(args.quick)
     runs = Runs(run_jobs(jobs, args.jobs, progress=not args.no_progress))
     sections = sections_of(runs, args.quick)
@@ -66,6 +77,10 @@ def main(argv: list[str] | None = None) -> int:
         "runs": len(jobs),
         "failed_runs": len(failed),
         "wall_time_s": time.perf_counter() - t0,
+        "cpu_time_s": _cpu_time_s(),
+        # the wall time depends on what else the machine runs: the one-minute load
+        # average when the reproduction started says how much that was
+        "load_average_at_start": load_at_start,
     }
     write_results(args.out, sections, runs, meta)
     report = write_report(args.out, sections, figures, meta)

@@ -93,17 +93,30 @@ DEPARTURES = (
 )
 
 
-def _controllers(controllers: tuple[str, ...], quick: bool) -> tuple[str, ...]:
-    """--quick: the lrmpc rows only."""
-    return tuple(c for c in controllers if c == "lrmpc") if quick else controllers
+#: --quick: the departures of one row each (lrmpc), besides the paper preset's lrmpc row
+QUICK_DEPARTURES = ("preview",)
+
+
+def _rows(quick: bool) -> list[tuple[Departure, str]]:
+    """(departure, controller) of every departure row run."""
+    return [
+        (dep, c)
+        for dep in DEPARTURES
+        if not quick or dep.name in QUICK_DEPARTURES
+        for c in dep.controllers
+        if not quick or c == "lrmpc"
+    ]
+
+
+def _preset_controllers(quick: bool) -> tuple[str, ...]:
+    return ("lrmpc",) if quick else PRESET_CONTROLLERS
 
 
 def jobs(quick: bool) -> list[Job]:
     out = []
-    for dep in DEPARTURES:
-        for c in _controllers(dep.controllers, quick):
-            out += [dep.reference_job(c), dep.paper_job(c)]
-    for c in _controllers(PRESET_CONTROLLERS, quick):
+    for dep, c in _rows(quick):
+        out += [dep.reference_job(c), dep.paper_job(c)]
+    for c in _preset_controllers(quick):
         out += [Job(SCENARIO, c), Job(SCENARIO, c, overrides=PAPER_PRESET)]
     return out
 

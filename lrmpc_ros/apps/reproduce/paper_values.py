@@ -4,8 +4,8 @@ Voltage THD [%] per scenario file and controller, as printed in the paper: Table
 (5/7/11 and 5/11/13 harmonic loads at six current THDs, LRMPC / RMPC / MPC), Table III
 (5/7/11 at 38 %, with PI), Table IV (constant-power load, LRMPC / RMPC / PI) and the text
 of Sec. V-A (LRMPC on the 5/7 harmonic case). A controller the paper does not report on
-a case is absent. Nothing in the package reads these values except to print them beside
-a computed one and their difference.
+a case is absent. The package reads these values only to print them beside a computed
+one with the difference, and to read where they lie on the rating sweep's curves.
 """
 
 from __future__ import annotations

@@ -370,7 +370,8 @@ def acceptance_lines(sections: dict[str, Any], meta: dict[str, Any]) -> list[str
         ),
         (
             f"wall time <= {TARGET_WALL_S:.0f} s with --jobs {meta['jobs']}",
-            f"{wall:.0f} s",
+            f"{wall:.0f} s ({meta['cpu_time_s']:.0f} s of CPU; load average "
+            f"{meta['load_average_at_start']:.1f} at the start)",
             None if meta["quick"] else wall <= TARGET_WALL_S,
         ),
     ]
@@ -393,7 +394,8 @@ def write_report(
         "",
         f"{meta['runs']} closed-loop runs (in-process, seed 0, shipped config; "
         f"{'--quick: a short list, not the full tables' if meta['quick'] else 'full list'}), "
-        f"{meta['jobs']} worker processes, {meta['wall_time_s']:.0f} s wall time, "
+        f"{meta['jobs']} worker processes, {meta['wall_time_s']:.0f} s wall time "
+        f"({meta['cpu_time_s']:.0f} s of CPU), "
         f"{meta['failed_runs']} failed runs. The paper's values are printed beside ours; they "
         "are never a target of any setting. results.json holds every number below and each "
         "run's summary.json.",
