@@ -93,7 +93,7 @@ DEPARTURES = (
 )
 
 
-#: --quick: the departures of one row each (lrmpc), besides the paper preset's lrmpc row
+#: --quick: the departures run (their lrmpc row), besides the paper preset's lrmpc row
 QUICK_DEPARTURES = ("preview",)
 
 
