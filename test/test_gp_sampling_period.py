@@ -43,7 +43,7 @@ def test_ros_plan_gives_the_gp_node_the_dg_sampling_period(scenario):
     settings = default_settings(scenario.dg_names, "lrmpc")
     nodes = plan_nodes(scenario, "single-dg-harmonic", "lrmpc", 0, settings, RosOptions())
     (gp,) = [n for n in nodes if n.name == "/dg1/gp_estimator"]
-    assert gp.params["T_s"] == T_S and gp.params["kernel"] == "harmonic"
+    assert gp.params["model.T_s"] == T_S and gp.params["kernel"] == "harmonic"
 
 
 @pytest.mark.ros
@@ -52,7 +52,11 @@ def test_gp_node_passes_its_sampling_period_to_the_estimator(ros_context):
 
     from lrmpc_ros.nodes.gp_node import GPEstimatorNode
 
-    overrides = [Parameter("T_s", value=T_S), Parameter("kernel", value="harmonic")]
+    overrides = [
+        Parameter("model.T_s", value=T_S),
+        Parameter("model.delay", value=0.5 * T_S),  # the delay must stay below T_s
+        Parameter("kernel", value="harmonic"),
+    ]
     node = GPEstimatorNode(context=ros_context, namespace="/dg1", parameter_overrides=overrides)
     try:
         cfg = node.estimator.config

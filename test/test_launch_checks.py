@@ -9,11 +9,14 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
+import yaml
 
 from lrmpc_ros.apps.orchestrator import cli
 from lrmpc_ros.apps.orchestrator.settings import check_settings, default_settings, load_warnings
+from lrmpc_ros.common.config_paths import scenario_path
 from plant_sim_node.scenario import load_scenario
 
 
@@ -93,12 +96,21 @@ def test_a_load_beyond_the_dgs_rating_is_named(tmp_path, data_dir, capsys):
         "--out",
         str(tmp_path / "out"),
     )
-    assert rc == 0 and "warning: load 'z1' (100 MVA) exceeds the rating of dg1" in err
+    assert "warning: load 'z1' (100 MVA) exceeds the rating of dg1" in err
+    # the run itself is not healthy: degraded (3) or unstable (4), never ok
+    assert rc in (3, 4)
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert s["status"] != "ok" and s["status_reasons"]
 
 
 @pytest.mark.slow
 def test_sigterm_ends_an_inprocess_run_with_an_interrupted_summary(tmp_path):
     out = tmp_path / "out"
+    # 4 s of simulated time: tens of seconds of wall time, whatever the machine's load
+    data = yaml.safe_load(Path(scenario_path("table2-5-7-11-thd30.83")).read_text())
+    data["duration"] = 4.0
+    scenario = tmp_path / "long.yaml"
+    scenario.write_text(yaml.safe_dump(data))
     p = subprocess.Popen(
         [
             sys.executable,
@@ -107,7 +119,7 @@ def test_sigterm_ends_an_inprocess_run_with_an_interrupted_summary(tmp_path):
             "--mode",
             "inprocess",
             "--scenario",
-            "table2-5-7-11-thd30.83",
+            str(scenario),
             "--controller",
             "lrmpc",
             "--out",
@@ -120,7 +132,7 @@ def test_sigterm_ends_an_inprocess_run_with_an_interrupted_summary(tmp_path):
         text=True,
     )
     try:
-        time.sleep(4.0)  # within the run (tens of seconds)
+        time.sleep(4.0)  # within the run
         assert p.poll() is None
         p.send_signal(signal.SIGTERM)
         rc = p.wait(timeout=60)
