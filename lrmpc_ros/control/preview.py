@@ -212,8 +212,8 @@ class PeriodicPredictor:
         self.change_sigma = change_sigma
         self.change_floor = change_floor
         self.history = SampleHistory(128)
-        self._ms_start = np.full(2, (change_start / change_sigma) ** 2)
-        self._ms_innovation = self._ms_start  # running mean square of the innovation
+        self._ms_start = [(change_start / change_sigma) ** 2] * 2
+        self._ms_innovation = self._ms_start  # running mean square of the innovation, d / q
 
     def lag(self, f_hz: float) -> float:
         return 1.0 / (self.order * f_hz * self.T_s)
@@ -235,12 +235,17 @@ class PeriodicPredictor:
         predicted = self._periodic(k - lag)
         if predicted is None:
             return False
-        err2 = (i_o - predicted) ** 2
+        # two axes as Python floats: cheaper than numpy on 2-vectors, every step
         ms = self._ms_innovation
-        if bool(np.any(err2 > np.maximum(self.change_sigma**2 * ms, self.change_floor**2))):
+        err2 = [(float(a) - float(b)) ** 2 for a, b in zip(i_o, predicted, strict=True)]
+        floor2 = self.change_floor**2
+        sigma2 = self.change_sigma**2
+        if any(e > max(sigma2 * m, floor2) for e, m in zip(err2, ms, strict=True)):
             self._ms_innovation = self._ms_start
             return True
-        self._ms_innovation = ms + 0.05 * (np.minimum(err2, 4.0 * ms) - ms)
+        self._ms_innovation = [
+            m + 0.05 * (min(e, 4.0 * m) - m) for e, m in zip(err2, ms, strict=True)
+        ]
         return False
 
     def make_step(self, k: int, i_o: np.ndarray, f_hz: float) -> tuple[np.ndarray, bool, bool]:
@@ -297,19 +302,28 @@ class ARPredictor:
         p, n = self.order, self.n_fit
         y = history.span(k - n - p + 1, n + p)
         F = np.zeros((2, self.N + 1, p + 1))
-        for a in range(2):
-            X = np.column_stack([y[p - 1 - i : n + p - 1 - i, a] for i in range(p)] + [np.ones(n)])
-            # minimum-norm least squares: a current of fewer than order/2 sinusoids (or a
-            # constant one) leaves X rank-deficient, and any solution forecasts it
-            coef = np.linalg.lstsq(X, y[p:, a], rcond=None)[0]
-            comp = np.zeros((p + 1, p + 1))
-            comp[0] = coef
-            comp[1:p, : p - 1] = np.eye(p - 1)
-            comp[p, p] = 1.0
-            power = np.eye(p + 1)
-            for h in range(self.N + 1):
-                power = comp @ power
-                F[a, h] = power[0]
+        # the regressors of both axes at once: lags[a, t, i] = y(t - 1 - i) on axis a
+        lags = np.stack([y[p - 1 - i : n + p - 1 - i] for i in range(p)], axis=-1).transpose(
+            1, 0, 2
+        )
+        X = np.concatenate([lags, np.ones((2, n, 1))], axis=2)  # (2, n, p + 1)
+        G = X.transpose(0, 2, 1) @ X
+        b = np.einsum("ati,ta->ai", X, y[p:])
+        # normal equations with a relative ridge of 1e-9: a current of fewer than order/2
+        # sinusoids (or a constant one) leaves X rank-deficient, and then any solution
+        # forecasts it; this one is the minimum-norm solution to within the ridge, at a
+        # tenth of the cost of an SVD least squares (a refit is a p99 spike of the step)
+        scale = np.trace(G, axis1=1, axis2=2) / (p + 1)
+        G = G + (1e-9 * scale)[:, None, None] * np.eye(p + 1)
+        coef = np.linalg.solve(G, b[..., None])[..., 0]  # (2, p + 1)
+        comp = np.zeros((2, p + 1, p + 1))
+        comp[:, 0] = coef
+        comp[:, 1:p, : p - 1] = np.eye(p - 1)
+        comp[:, p, p] = 1.0
+        power = comp
+        for h in range(self.N + 1):
+            F[:, h] = power[:, 0]
+            power = power @ comp
         return F
 
     def make_step(self, k: int, history: SampleHistory) -> np.ndarray | None:
@@ -332,19 +346,20 @@ class RealisedErrorBound:
     def __init__(self, n_candidates: int, window: int):
         self.window = window
         self._errors = np.zeros((n_candidates, window, 2))
-        self._n = np.zeros(n_candidates, dtype=int)
+        self._n = [0] * n_candidates  # errors added since the restart, per candidate
 
     def restart(self) -> None:
-        self._n[:] = 0
+        self._n = [0] * len(self._n)
 
-    def add(self, errors: np.ndarray, which: np.ndarray) -> None:
+    def add(self, errors: np.ndarray, which) -> None:
         """errors (C, 2) of this step; which (C,) bool: the candidates that predicted."""
-        idx = np.flatnonzero(which)
-        self._errors[idx, self._n[idx] % self.window] = errors[idx]
-        self._n[idx] += 1
+        for c, predicted in enumerate(which):
+            if predicted:
+                self._errors[c, self._n[c] % self.window] = errors[c]
+                self._n[c] += 1
 
     def count(self, c: int) -> int:
-        return min(int(self._n[c]), self.window)
+        return min(self._n[c], self.window)
 
     def bound(self, c: int) -> np.ndarray:
         return self._errors[c, : self.count(c)].max(axis=0)
@@ -385,16 +400,16 @@ class MeanSelector:
         returns the candidate to use."""
         N, m = self.N, self.N + 2
         err = self._by_target[:, k % m] - i_o  # what each predicted h steps ago for k
-        ms_now = np.einsum("chq,chq->c", err, err)
+        ms_now = np.einsum("chq,chq->c", err, err).tolist()
         for c, avail in enumerate(available):
             run = self._run[c] + 1 if avail else 0
             self._run[c] = run
             if run <= N + 1:
                 self._ms[c] = math.nan
             elif math.isnan(self._ms[c]):
-                self._ms[c] = float(ms_now[c])
+                self._ms[c] = ms_now[c]
             else:
-                self._ms[c] += 0.05 * (float(ms_now[c]) - self._ms[c])
+                self._ms[c] += 0.05 * (ms_now[c] - self._ms[c])
         slots, offsets = self._write[k % m]
         self._by_target[:, slots, offsets] = predictions
         hold = len(self.names) - 1
@@ -527,7 +542,7 @@ class Preview:
         )
         w_bar = self.zoh(s)
         hw = self._halfwidths(used, predicted, estimate)
-        inside = self._score(k, s, candidates, np.array(available), w_bar[0], hw)
+        inside = self._score(k, s, candidates, available, w_bar[0], hw)
         return PreviewStep(w_bar, hw, CANDIDATES[used], predicted, inside)
 
     def _score(self, k, s, candidates, available, w_bar_0, hw) -> float:
