@@ -113,3 +113,24 @@ def test_rms_tracking_error_and_violations():
     assert np.allclose(v.max_excess, [1.0, 1.0])
     with pytest.raises(ValueError, match="no samples"):
         metrics.rms_tracking_error(t, y, [0, 0], window=(1.0, 2.0))
+
+
+def test_passive_filter_thd_of_a_known_harmonic_current():
+    """A fundamental voltage of 400 V and a 5th-harmonic current of 20 A: the bare
+    filter's THD is |Z(300 Hz)| 20 A / 400 V, Z = (R + j w L) || 1 / (j w C) by hand."""
+    from lrmpc_ros.common.metrics import passive_filter_thd
+
+    R, L, C = 1.5e-3, 100e-6, 100e-6
+    h, f0 = 1 / 40e3, 60.0
+    t = np.arange(int(0.1 / h)) * h
+    shift = np.array([0.0, -2 * np.pi / 3, 2 * np.pi / 3])[:, None]
+    v = 400 * np.sin(2 * np.pi * f0 * t + shift)
+    i = 50 * np.sin(2 * np.pi * f0 * t + shift) + 20 * np.sin(5 * (2 * np.pi * f0 * t + shift))
+    w = 2 * np.pi * 5 * f0
+    z_l, z_c = R + 1j * w * L, 1 / (1j * w * C)
+    expected = 100 * abs(z_l * z_c / (z_l + z_c)) * 20 / 400
+    r = passive_filter_thd(v, i, h, f0, (0.0, 0.1), (R, L, C))
+    assert r.mean == pytest.approx(expected, rel=1e-9)
+    assert r.per_phase == pytest.approx((expected,) * 3, rel=1e-9)
+    with pytest.raises(ValueError, match="v_abc and i_o_abc"):
+        passive_filter_thd(v[:2], i[:2], h, f0, (0.0, 0.1), (R, L, C))

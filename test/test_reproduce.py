@@ -191,9 +191,9 @@ def _report_rows(report: str) -> list[list[str]]:
 
 def _thd_row(report: str, scenario: str, controller: str) -> list[str]:
     """The cells of the paper-table row of ``scenario`` and ``controller``: scenario, load,
-    controller, THD ours, THD paper, ours - paper, fallbacks, violations."""
+    controller, THD ours, THD paper, ours - paper, bare LC filter, fallbacks, violations."""
     found = [
-        r for r in _report_rows(report) if len(r) == 8 and r[0] == scenario and r[2] == controller
+        r for r in _report_rows(report) if len(r) == 9 and r[0] == scenario and r[2] == controller
     ]
     assert len(found) == 1, f"{scenario}, {controller}: {len(found)} rows"
     return found[0]
@@ -253,6 +253,29 @@ def test_report_numbers_are_the_runs_numbers(quick):
     cells = _thd_row(report, "single-dg-harmonic", "lrmpc")
     assert cells[1] == "5/7 at 38 % (100 kVA)"
     assert cells[3:6] == [f"{thd:.2f}", "2.01", f"{thd - 2.01:+.2f}"]
+    assert cells[6] == f"{_bare_filter_thd(rec, load_scenario('single-dg-harmonic')):.2f}"
+
+
+def _bare_filter_thd(rec, scenario) -> float:
+    """The bare LC filter's THD with the run's load current, computed here on its own:
+    per phase, DFT over the window, |V_h| = |Z(j h w_0)| |I_h| for h >= 2 with
+    Z = (R + j w L) || 1 / (j w C), V_1 the measured fundamental."""
+    p = scenario.dgs["dg1"].true_params
+    t = rec.fine["t"]
+    m = (t >= 0.1 - 1e-12) & (t < 0.2 - 1e-12)
+    n, cycles = int(m.sum()), 6
+    out = []
+    for ph in range(3):
+        V = np.fft.rfft(rec.fine["dg1.v_abc"][ph, m])
+        current = np.fft.rfft(rec.fine["dg1.i_o_abc"][ph, m])
+        harm = 0.0
+        for h in range(2, 51):
+            w = 2 * np.pi * 60.0 * h
+            z_l, z_c = p.R_f + 1j * w * p.L_f, 1 / (1j * w * p.C_f)
+            harm += abs(z_l * z_c / (z_l + z_c) * current[h * cycles]) ** 2
+        out.append(100 * np.sqrt(harm) / abs(V[cycles]))
+    assert n == 4000
+    return float(np.mean(out))
 
 
 @pytest.mark.slow

@@ -144,6 +144,43 @@ def current_thd(log, dg: str = "dg1", window=None, max_order: int = 50) -> THDRe
     return waveform_thd(log.i_o_abc[dg], log.h_fine, log.f_0, window, max_order)
 
 
+def lc_output_impedance(R_f: float, L_f: float, C_f: float, f_hz) -> np.ndarray:
+    """Z(j w) = (R_f + j w L_f) / (1 - w^2 L_f C_f + j w R_f C_f): the terminal impedance
+    of the LC filter fed by an ideal (stiff) voltage source, per phase."""
+    w = 2.0 * np.pi * np.asarray(f_hz, dtype=float)
+    return (R_f + 1j * w * L_f) / (1.0 - w**2 * L_f * C_f + 1j * w * R_f * C_f)
+
+
+def passive_filter_thd(
+    v_abc, i_o_abc, h: float, f_0: float, window, filt: tuple[float, float, float], max_order=50
+) -> THDResult:
+    """The voltage THD the bare LC filter would give with the same load current: an
+    inverter producing a pure fundamental (the measured fundamental of ``v_abc``), so each
+    harmonic h >= 2 of the terminal voltage is Z(h f_0) I_o,h (Z: :func:`lc_output_impedance`
+    of ``filt`` = (R_f, L_f, C_f), I_o,h the load current's harmonic over ``window``). For
+    a load that is a harmonic current source this is exact; a linear load in parallel
+    would damp it slightly further."""
+    v = np.asarray(v_abc, dtype=float)
+    i = np.asarray(i_o_abc, dtype=float)
+    if v.shape != i.shape or v.ndim != 2 or v.shape[0] != 3:
+        raise ValueError(f"v_abc and i_o_abc must both be (3, n), got {v.shape}, {i.shape}")
+    i0, i1 = window_indices(float(window[0]), float(window[1]), h, v.shape[-1])
+    a_v = harmonic_spectrum(v[:, i0:i1], 1.0 / h, f_0, max_order)
+    a_i = harmonic_spectrum(i[:, i0:i1], 1.0 / h, f_0, max_order)
+    z = np.abs(lc_output_impedance(*filt, f_0 * np.arange(max_order + 1)))
+    amp = a_i * z
+    amp[:, 1] = a_v[:, 1]
+    per = thd_from_spectrum(amp)
+    return THDResult(
+        per_phase=tuple(float(x) for x in per),
+        mean=float(np.mean(per)),
+        window=(float(window[0]), float(window[1])),
+        n_cycles=whole_cycles(i1 - i0, 1.0 / h, f_0),
+        n_samples=i1 - i0,
+        spectrum=amp,
+    )
+
+
 def rms_tracking_error(t, y, ref, window=None) -> np.ndarray:
     """Root-mean-square of y - ref per channel over samples with t in [t0, t1).
 

@@ -77,6 +77,38 @@ class DroopReference:
         )
 
 
+def _loop(sim, stacks, references, progress: bool):
+    """The control loop over the whole scenario: (recorders per DG, wall time [s])."""
+    dgs = sim.dg_names
+    recorders = {dg: DGRecorder() for dg in dgs}
+    estimates: dict[str, Any] = dict.fromkeys(dgs)
+    bar = Progress(sim.n_steps, sim.scenario.T_s, enabled=progress)
+    t0 = time.perf_counter()
+    for k in range(sim.n_steps):
+        meas = sim.measure()
+        commands, freqs = {}, {}
+        for dg in dgs:
+            m, st = meas[dg], stacks[dg]
+            ref = references[dg].make_step(m)
+            est = estimates[dg]
+            out = st.controller.make_step(
+                ControllerInput(k, m.t, m.x, m.i_o_dq, ref.r, est, omega=ref.omega)
+            )
+            commands[dg] = out.u
+            if ref.f_hz is not None:
+                freqs[dg] = ref.f_hz
+            if st.estimator is not None:
+                estimates[dg] = st.estimator.make_step(k, m.i_o_dq)
+            row = controller_row(k, m.t, m, ref.r, out, est)
+            row.update(ref.recorded)
+            recorders[dg].add(**row)
+        sim.make_step(commands, frequencies=freqs or None)
+        bar.update(k + 1)
+    wall = time.perf_counter() - t0
+    bar.close(sim.n_steps)
+    return recorders, wall
+
+
 def run_inprocess(
     scenario: Scenario,
     controller: str,
@@ -99,40 +131,23 @@ def run_inprocess(
     dgs = sim.dg_names
     if settings is None:
         settings = default_settings(dgs, controller)
-    stacks = {dg: build_dg_stack(controller, scenario, dg, settings.get(dg, {})) for dg in dgs}
-    droops = {dg: DroopController(c) for dg, c in droop_configs(scenario, droop_files).items()}
-    references = {
-        dg: DroopReference(droops[dg]) if droops else ScenarioReference(stacks[dg]) for dg in dgs
-    }
     use_gp = uses_estimator(scenario, controller) if run_estimator is None else bool(run_estimator)
-    recorders = {dg: DGRecorder() for dg in dgs}
-    estimates: dict[str, Any] = dict.fromkeys(dgs)
-    startup_s = time.perf_counter() - t_start
-
-    bar = Progress(sim.n_steps, scenario.T_s, enabled=progress)
-    t0 = time.perf_counter()
-    for k in range(sim.n_steps):
-        meas = sim.measure()
-        commands, freqs = {}, {}
-        for dg in dgs:
-            m, st = meas[dg], stacks[dg]
-            ref = references[dg].make_step(m)
-            est = estimates[dg]
-            out = st.controller.make_step(
-                ControllerInput(k, m.t, m.x, m.i_o_dq, ref.r, est, omega=ref.omega)
-            )
-            commands[dg] = out.u
-            if ref.f_hz is not None:
-                freqs[dg] = ref.f_hz
-            if use_gp:
-                estimates[dg] = st.estimator.make_step(k, m.i_o_dq)
-            row = controller_row(k, m.t, m, ref.r, out, est)
-            row.update(ref.recorded)
-            recorders[dg].add(**row)
-        sim.make_step(commands, frequencies=freqs or None)
-        bar.update(k + 1)
-    wall = time.perf_counter() - t0
-    bar.close(sim.n_steps)
+    stacks = {
+        dg: build_dg_stack(controller, scenario, dg, settings.get(dg, {}), with_estimator=use_gp)
+        for dg in dgs
+    }
+    try:
+        droops = {dg: DroopController(c) for dg, c in droop_configs(scenario, droop_files).items()}
+        references = {
+            dg: DroopReference(droops[dg]) if droops else ScenarioReference(stacks[dg])
+            for dg in dgs
+        }
+        startup_s = time.perf_counter() - t_start
+        recorders, wall = _loop(sim, stacks, references, progress)
+    finally:  # the GP's refit worker processes: never left behind, also on Ctrl-C
+        for st in stacks.values():
+            if st.estimator is not None:
+                st.estimator.close()
 
     meta = run_meta(scenario, controller, "inprocess", seed)
     if droops:

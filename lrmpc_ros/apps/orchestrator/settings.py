@@ -123,9 +123,15 @@ class DGStack:
 
 
 def build_dg_stack(
-    kind: str, scenario, dg: str, settings: Mapping[str, Mapping[str, Any]]
+    kind: str,
+    scenario,
+    dg: str,
+    settings: Mapping[str, Mapping[str, Any]],
+    with_estimator: bool = True,
 ) -> DGStack:
-    """Controller, estimator and (constant) reference of ``dg`` in ``scenario``."""
+    """Controller, estimator (None without ``with_estimator``: a GP in process mode
+    spawns a worker process; close it with ``estimator.close()``) and (constant)
+    reference of ``dg`` in ``scenario``."""
     spec = scenario.dgs[dg]
     ctrl_settings = dict(settings.get("lrmpc", {}))
     ctrl_settings.pop("controller", None)
@@ -134,7 +140,11 @@ def build_dg_stack(
     r = np.array([float(spec.v_ref[0]), float(spec.v_ref[1])])
     controller = make_controller(kind, spec.nominal, ctrl_settings)
     # the DG's sampling period is the GP's (GPConfig.T_s), as the ROS planning passes it
-    estimator = make_estimator({**settings.get("gp_estimator", {}), "T_s": spec.nominal.T_s})
+    estimator = (
+        make_estimator({**settings.get("gp_estimator", {}), "T_s": spec.nominal.T_s})
+        if with_estimator
+        else None
+    )
     return DGStack(controller=controller, estimator=estimator, reference=lambda t, r=r: r)
 
 

@@ -14,9 +14,34 @@ from typing import Any
 import numpy as np
 
 from lrmpc_ros.apps.results.record import RunRecord
+from lrmpc_ros.common.metrics import passive_filter_thd
 
 #: an offset or ripple below this is tracking, not a failure [V]
 OFFSET_NOTICE_V = 1.0
+
+
+def passive_thd(rec: RunRecord, dg: str, filt: tuple[float, float, float]) -> float | None:
+    """THD [%] of the bare LC filter ``filt`` = (R_f, L_f, C_f) (the true one) with this
+    run's load current, over the THD window (:func:`passive_filter_thd`); None without
+    the fine waveforms or a whole window."""
+    f = rec.fine
+    v, i = f.get(f"{dg}.v_abc"), f.get(f"{dg}.i_o_abc")
+    if v is None or i is None:
+        return None
+    meta = rec.meta
+    try:
+        r = passive_filter_thd(
+            v,
+            i,
+            float(meta["fine_dt"]),
+            float(meta["f0"]),
+            tuple(meta["thd_window_s"]),
+            filt,
+            int(meta["thd_max_order"]),
+        )
+    except ValueError:
+        return None
+    return r.mean if math.isfinite(r.mean) else None
 
 
 def dq_ripple(rec: RunRecord, dg: str) -> dict[str, float | None]:

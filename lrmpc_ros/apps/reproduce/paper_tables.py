@@ -105,6 +105,7 @@ def _row(runs: Runs, table: PaperTable, case: str, controller: str) -> dict[str,
         "thd_percent": ours,
         "paper_thd_percent": paper,
         "difference": ours - paper if ours is not None and paper is not None else None,
+        "passive_thd_percent": runs.passive_thd(job),
         "fallbacks": d["fallbacks"] if d else None,
         "violations": d["constraint_violations"] if d else None,
         "v_d_margin_mean": margin_mean(d),
@@ -128,8 +129,17 @@ def _ranking(rows: list[dict[str, Any]]) -> dict[str, Any]:
             "ours": [r["controller"] for r in ours],
             "paper": [r["controller"] for r in paper],
             "lrmpc_lowest": ours[0]["controller"] == "lrmpc" if ours else None,
+            "lrmpc_at_or_below_passive": _at_or_below_passive(mine),
         }
     return out
+
+
+def _at_or_below_passive(rows: list[dict[str, Any]]) -> bool | None:
+    """Whether lrmpc's THD is at most the bare filter's with lrmpc's own load current."""
+    lr = [r for r in rows if r["controller"] == "lrmpc" and r["thd_percent"] is not None]
+    if not lr or lr[0]["passive_thd_percent"] is None:
+        return None
+    return lr[0]["thd_percent"] <= lr[0]["passive_thd_percent"]
 
 
 def _tube(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:

@@ -48,6 +48,7 @@ def paper_table_lines(table: dict[str, Any]) -> list[str]:
             _f(r["thd_percent"]) if r["run"] else "not run (--quick)",
             _f(r["paper_thd_percent"]),
             _d(r["difference"]),
+            _f(r.get("passive_thd_percent")),
             str(r["fallbacks"]) if r["fallbacks"] is not None else "-",
             str(r["violations"]) if r["violations"] is not None else "-",
         ]
@@ -61,6 +62,7 @@ def paper_table_lines(table: dict[str, Any]) -> list[str]:
             "THD ours %",
             "THD paper %",
             "ours - paper",
+            "bare LC filter %",
             "fallbacks",
             "violations",
         ],
@@ -70,7 +72,13 @@ def paper_table_lines(table: dict[str, Any]) -> list[str]:
         f"{case}: ours {' < '.join(v['ours']) or '-'}; paper {' < '.join(v['paper']) or '-'}"
         for case, v in table["ranking"].items()
     ]
-    return lines + ["", "Ranking (lowest THD first):", ""] + [f"- {o}" for o in order] + [""]
+    note = (
+        "bare LC filter: the THD the passive filter alone (true R_f, L_f, C_f, a stiff "
+        "sinusoidal inverter voltage) would give with the run's own load current, "
+        "|Z(h f_0)| I_o,h per harmonic."
+    )
+    ranking = ["", "Ranking (lowest THD first):", ""] + [f"- {o}" for o in order]
+    return lines + ["", note] + ranking + [""]
 
 
 def tube_lines(tube: list[dict[str, Any]]) -> list[str]:
@@ -336,6 +344,12 @@ def acceptance_lines(sections: dict[str, Any], meta: dict[str, Any]) -> list[str
         for v in tables[name]["ranking"].values()
         if v["lrmpc_lowest"] is not None
     ]
+    passive = [
+        v["lrmpc_at_or_below_passive"]
+        for name in ("Table II", "Table III")
+        for v in tables[name]["ranking"].values()
+        if v["lrmpc_at_or_below_passive"] is not None
+    ]
     tube = {t["scenario"]: t for t in sections["paper_tables"]["tube"]}.get(va["scenario"], {})
     ratio, cov = tube.get("ratio"), tube.get("lrmpc_w_coverage")
     lr = sections["robustness"]["per_controller"]["lrmpc"]
@@ -350,6 +364,11 @@ def acceptance_lines(sections: dict[str, Any], meta: dict[str, Any]) -> list[str
             "lrmpc lowest on every Table II / III row run",
             f"{sum(lowest)} of {len(lowest)}",
             all(lowest) if lowest else None,
+        ),
+        (
+            "lrmpc at or below the bare LC filter on every Table II / III row run",
+            f"{sum(passive)} of {len(passive)}",
+            all(passive) if passive else None,
         ),
         (
             f"mean v_d margin lrmpc / rmpc <= {TARGET_MARGIN_RATIO}",
@@ -379,9 +398,6 @@ def acceptance_lines(sections: dict[str, Any], meta: dict[str, Any]) -> list[str
         "## Issue 11: done when",
         "",
         *_table(["target", "measured", "met"], [[a, b, _check(c)] for a, b, c in items]),
-        "",
-        "The passive filter's distortion (the other Table II / III target) is not part of "
-        "this reproduction.",
         "",
     ]
 

@@ -60,6 +60,11 @@ class Runs:
         d = self.dg(job, dg)
         return number(d["thd_percent"]) if d else None
 
+    def passive_thd(self, job: Job, dg: str = "dg1") -> float | None:
+        """THD [%] of the bare LC filter with this run's load current (diagnosis.passive_thd)."""
+        r = self.result(job)
+        return number(r.get("passive_thd", {}).get(dg)) if r else None
+
     def ripple(self, job: Job, dg: str = "dg1") -> dict[str, Any]:
         r = self.result(job)
         return r.get("ripple", {}).get(dg, {}) if r else {}

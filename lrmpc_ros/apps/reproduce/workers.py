@@ -20,7 +20,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any
 
 from lrmpc_ros.apps.orchestrator.inprocess import run_inprocess
-from lrmpc_ros.apps.reproduce.diagnosis import dq_ripple
+from lrmpc_ros.apps.reproduce.diagnosis import dq_ripple, passive_thd
 from lrmpc_ros.apps.reproduce.jobs import Job, build_scenario, job_settings
 from lrmpc_ros.apps.results.record import RunRecord
 from lrmpc_ros.apps.results.summary import summarize
@@ -53,6 +53,11 @@ def series_of(rec: RunRecord) -> dict[str, Any]:
     return {"dgs": dgs, "bus": bus, "events": list(rec.events)}
 
 
+def _true_filter(scenario, dg: str) -> tuple[float, float, float]:
+    p = scenario.dgs[dg].true_params
+    return (p.R_f, p.L_f, p.C_f)
+
+
 def run_job(job: Job) -> dict[str, Any]:
     """Run ``job`` to the end of its scenario (in the calling process)."""
     t0 = time.perf_counter()
@@ -74,6 +79,7 @@ def run_job(job: Job) -> dict[str, Any]:
         "error": None,
         "summary": summary,
         "ripple": {dg: dq_ripple(rec, dg) for dg in rec.dgs},
+        "passive_thd": {dg: passive_thd(rec, dg, _true_filter(scenario, dg)) for dg in rec.dgs},
         "series": series_of(rec) if job.series else None,
         "wall_s": time.perf_counter() - t0,
     }
