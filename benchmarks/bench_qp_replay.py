@@ -74,8 +74,8 @@ def reference_inputs(mpc, D, every: int):
     ds, qp, data = mpc.design, mpc.qp, mpc.step_data
     out = {}
     for k in range(0, D.shape[0], every):
-        x, r, W, h1 = data.split(D[k])
-        q, lo, up, _ = qp.sparse_vectors(x, r, W, h1)
+        x, *rest = data.split(D[k])
+        q, lo, up, _ = qp.sparse_vectors(x, *rest)
         try:
             z = exact_solution(qp.P, q, qp.A, lo, up)
         except NotSolved:
@@ -87,7 +87,7 @@ def reference_inputs(mpc, D, every: int):
 
 def replay(mpc, D, options):
     ds = mpc.design
-    data = StepData(ds.n, ds.p, ds.q, ds.N, ds.hw_ref[: ds.q])
+    data = StepData(ds.n, ds.p, ds.q, ds.N, ds.hw_ref)
     qp = TubeQP(ds, data, options)
     solve_us, wall_us, iters, U = [], [], [], []
     rejected = 0

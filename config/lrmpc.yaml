@@ -23,3 +23,9 @@
       lrmpc_change_sigma: 8.0      # a load change: innovation beyond 8 running rms ...
       lrmpc_change_floor_a: 5.0    # ... and beyond 5 A
       lrmpc_min_skill: 0.5         # auto: a prediction only if its rms error <= 0.5 x hold's
+      # lrmpc's learned W_2 (lrmpc_ros/control/model_error.py, docs/preview.md section 4)
+      lrmpc_w2: learned            # learned: L2 from the realised model error | design: rmpc's
+      lrmpc_w2_window: 400         # steps of realised model errors kept
+      lrmpc_w2_min_errors: 99      # errors before the learned L2 is used (99 % confidence)
+      lrmpc_w2_floor: 0.02         # smallest learned L2, as a fraction of the design L2
+      lrmpc_w2_cap: 2.0            # largest learned L2, as a multiple of the design L2

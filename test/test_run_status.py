@@ -120,6 +120,8 @@ def test_membership_equals_the_lp_reference():
         ref = d.zonotope(m.E, h1).contains(w)
         assert test.contains(w, h1) == ref
         inside += ref
+        h2 = rng.uniform(0.0, 1.0, 6) * d.L2_vector(6)  # a learned L2 (0 where the design is)
+        assert test.contains(w, h1, h2) == d.zonotope(m.E, h1, h2).contains(w)
     assert 30 < inside < 270  # both outcomes exercised
 
 

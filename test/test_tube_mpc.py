@@ -145,14 +145,15 @@ def test_fast_path_equals_reference_vectors(solver, formulation):
     """The tabulated y = y0 + M_y d (and theta) equals the readable definition, with the
     condensing folded into the map as much as without."""
     ctrl = _ctrl(solver=solver, formulation=formulation)
-    data = StepData(2, 1, 2, 9, ctrl.design.hw_ref[:2])
+    data = StepData(2, 1, 2, 9, ctrl.design.hw_ref)
     rng = np.random.default_rng(0)
     for _ in range(5):
         x, r = rng.normal(size=2), rng.normal(size=1) * 0.1
         wbar = rng.normal(size=(9, 2)) * 0.01
         h1 = rng.uniform(0.0, 0.2, 2)
-        q_ref, l_ref, u_ref, th_ref = ctrl.qp_vectors(x, r, wbar, h1)
-        data.load(x, r, wbar, h1)
+        h2 = rng.uniform(0.0, 1.0) * ctrl.design.hw_ref[2:]  # a learned L2
+        q_ref, l_ref, u_ref, th_ref = ctrl.qp_vectors(x, r, wbar, h1, h2)
+        data.load(x, r, wbar, h1, h2)
         ctrl.qp.update(data.d)
         q, lo, up, th = ctrl.qp.current_vectors()
         np.testing.assert_allclose(q, q_ref, rtol=1e-12, atol=1e-12)

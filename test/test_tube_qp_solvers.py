@@ -55,15 +55,15 @@ def captured():
 
 def _fresh_qp(mpc: TubeMPC, **choice) -> TubeQP:
     ds = mpc.design
-    data = StepData(ds.n, ds.p, ds.q, ds.N, ds.hw_ref[: ds.q])
+    data = StepData(ds.n, ds.p, ds.q, ds.N, ds.hw_ref)
     return TubeQP(ds, data, dataclasses.replace(mpc.options, **choice))
 
 
 def _exact_input(mpc: TubeMPC, d):
     """u = u~*_0 + K (x_t - x~*_0) of the exact solution of the sparse QP (or None)."""
     qp, ds = mpc.qp, mpc.design
-    x, r, W, h1 = mpc.step_data.split(d)
-    q, lo, up, _ = qp.sparse_vectors(x, r, W, h1)
+    x, *rest = mpc.step_data.split(d)
+    q, lo, up, _ = qp.sparse_vectors(x, *rest)
     try:
         z = exact_solution(qp.P, q, qp.A, lo, up)
     except NotSolved:
@@ -114,11 +114,12 @@ def test_random_qps_near_the_captured_ones(captured):
     rng = np.random.default_rng(0)
     feasible = infeasible = 0
     for k in rng.choice(D.shape[0], 120, replace=False):
-        x, r, W, h1 = (a.copy() for a in data.split(D[k]))
+        x, r, W, h1, h2 = (a.copy() for a in data.split(D[k]))
         x += rng.normal(0.0, [8, 8, 40, 40, 8, 8])
         W += rng.normal(0.0, 15.0, W.shape)
         h1 = rng.uniform(2.0, 60.0, h1.shape)
-        d = np.concatenate([x, r, W.ravel(), h1])
+        h2 *= rng.uniform(0.1, 1.0)  # a learned L2, at most the design one
+        d = np.concatenate([x, r, W.ravel(), h1, h2])
         u_ref = _exact_input(mpc, d)
         qp.update(d)
         sol = qp.solve()
@@ -164,9 +165,10 @@ def test_random_generic_systems_in_every_mode(initial, terminal):
     for _ in range(30):
         x, r = rng.uniform(-2, 2, n), rng.uniform(-0.5, 0.5, m)
         W, h1 = rng.uniform(-0.1, 0.1, (5, 2)), rng.uniform(0.0, 0.05, 2)
-        d = np.concatenate([x, r, W.ravel(), h1])
+        h2 = rng.uniform(0.0, 0.01, n)  # a learned L2 within the design's 0.01
+        d = np.concatenate([x, r, W.ravel(), h1, h2])
         u_ref = _exact_input(mpc, d)
-        data.load(x, r, W, h1)
+        data.load(x, r, W, h1, h2)
         qp.update(data.d)
         sol = qp.solve()
         if u_ref is None:
@@ -211,17 +213,18 @@ def test_double_integrator_with_a_large_state_box_never_falls_back(name):
     assert mpc.status_counts["optimal"] == 10_000
 
 
-def test_osqp_with_a_larger_tie_breaker_has_no_steady_state_spikes(captured):
-    """At aux_regularisation 1e-4 OSQP needs 60-145 iterations on about half of the
-    steps after 500 (a bound of mu toggles; the tie-breaker is its only curvature in the
-    null space of G); at 1e-3 hardly any (measured 0-1 of 300), and the input of the
+def test_osqp_with_a_larger_tie_breaker_has_fewer_steady_state_spikes(captured):
+    """At aux_regularisation 1e-4 OSQP needs 60-145 iterations on 30 % of the steps
+    after 500 (48 % before lrmpc learned its L2; a bound of mu toggles, the tie-breaker
+    is its only curvature in the null space of G); at 1e-3 on 5 % (0-1 of 300 before the
+    learned L2: the tighter tube makes more bounds active), and the input of the
     exact solution moves by about 1e-12 V here (0.2 V at one degenerate step of
     table2-5-7-11-thd51.39: a larger tie-breaker is a slightly different QP)."""
     mpc, D = captured
     U_default, it_default = _replay(_fresh_qp(mpc, **SOLVERS["osqp condensed"]), mpc, D)
     U, it = _replay(_fresh_qp(mpc, aux_regularisation=1e-3, **SOLVERS["osqp condensed"]), mpc, D)
-    assert np.mean(it_default[500:] >= 60) > 0.3
-    assert np.mean(it[500:] >= 60) < 0.01
+    spikes_default, spikes = np.mean(it_default[500:] >= 60), np.mean(it[500:] >= 60)
+    assert spikes_default > 0.2 and spikes < 0.1 and spikes < spikes_default / 4
     U_exact, _ = _replay(_fresh_qp(mpc, aux_regularisation=1e-3, **SOLVERS["daqp"]), mpc, D)
     U_exact_default, _ = _replay(_fresh_qp(mpc, **SOLVERS["daqp"]), mpc, D)
     assert np.abs(U_exact - U_exact_default).max() < 1e-9

@@ -437,6 +437,8 @@ class PreviewStep:
     mean: str  # the candidate used: periodic | gp | hold
     predicted: bool  # every offset predicted (False: hold, or some offsets held)
     w1_inside: float  # coverage of step k-2 (module docstring)
+    change: bool  # a load change detected at k (the regime restarts)
+    w_bar_true_km2: np.ndarray | None  # (2,) [A]: the realised w_bar_0 of step k-2, or None
 
 
 class Preview:
@@ -542,14 +544,14 @@ class Preview:
         )
         w_bar = self.zoh(s)
         hw = self._halfwidths(used, predicted, estimate)
-        inside = self._score(k, s, candidates, available, w_bar[0], hw)
-        return PreviewStep(w_bar, hw, CANDIDATES[used], predicted, inside)
+        inside, realised = self._score(k, s, candidates, available, w_bar[0], hw)
+        return PreviewStep(w_bar, hw, CANDIDATES[used], predicted, inside, change, realised)
 
-    def _score(self, k, s, candidates, available, w_bar_0, hw) -> float:
+    def _score(self, k, s, candidates, available, w_bar_0, hw):
         """Remember step k's interval-0 plans; score step k-2's, whose interval is now
         complete in the samples (its cubic needs k-3..k): each predicting candidate's
-        error enters its bound, ``w1_inside`` says whether the error of the mean used lay
-        inside the W-hat_1 used."""
+        error enters its bound. (``w1_inside``: whether the error of the mean used lay
+        inside the W-hat_1 used; the realised w_bar_0 of k-2), (nan, None) before."""
         four = self._four
         four[:, 0] = s[0]
         four[:, 1] = s[1]
@@ -559,8 +561,8 @@ class Preview:
         self._planned[k % 3] = (k, w0_all, available, w_bar_0, hw)
         history = self.predictor.history
         if planned is None or planned[0] != k - 2 or not history.has(k - 3, k):
-            return math.nan
+            return math.nan, None
         realised = self._interval_rows.T @ history.span(k - 3, 4).reshape(-1)
         _, w0_all, was_available, w0_used, hw_used = planned
         self.bounds.add(np.abs(realised - w0_all), was_available)
-        return float(bool(np.all(np.abs(realised - w0_used) <= hw_used)))
+        return float(bool(np.all(np.abs(realised - w0_used) <= hw_used))), realised

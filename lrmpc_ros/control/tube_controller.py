@@ -56,6 +56,7 @@ from lrmpc_ros.control.base import (
     ControllerOutput,
     check_finite_vector,
 )
+from lrmpc_ros.control.model_error import RealisedModelErrorBound
 from lrmpc_ros.control.preview import CANDIDATES, PREVIEW_MEANS, W1_MODES, Preview
 from lrmpc_ros.model.lc_filter import (
     continuous_matrices,
@@ -107,6 +108,12 @@ class TubeControllerConfig:
     lrmpc_min_skill: float = 0.5  # auto: a prediction only if its rms error <= this x hold's
     lrmpc_w1_window: int = 400  # realised errors kept for W-hat_1 [steps]
     lrmpc_w1_min_errors: int = 99  # before that many: the worst case (confidence 1 - 1/(n+1))
+    # lrmpc's learned W_2 (control/model_error.py): L2 from the realised model error
+    lrmpc_w2: str = "learned"  # learned | design (the parametric L2 of rmpc)
+    lrmpc_w2_window: int = 400  # realised model errors kept [steps]
+    lrmpc_w2_min_errors: int = 99  # before that many: the design L2 (confidence 1 - 1/(n+1))
+    lrmpc_w2_floor: float = 0.02  # smallest learned L2, as a fraction of the design L2
+    lrmpc_w2_cap: float = 2.0  # largest learned L2, as a multiple of the design L2
     # W_2 envelope (per unit of v_peak, i_peak)
     dR_rel: float = 0.1
     dL_rel: float = 0.2
@@ -129,6 +136,7 @@ class TubeControllerConfig:
             "terminal": ("polytope", "equality", "none"),
             "lrmpc_preview": PREVIEW_MEANS,
             "lrmpc_w1": W1_MODES,
+            "lrmpc_w2": ("learned", "design"),
         }
         for f in fields(self):
             v = getattr(self, f.name)
@@ -292,6 +300,24 @@ class MicrogridTubeController:
         self._r_corr = np.zeros(2)
         self._last_step: tuple | None = None  # (z, u, w_bar_0, W_1 half-widths) of k-1
         self._preview = Preview(*self._preview_args) if self.name == "lrmpc" else None
+        self._model_error = self._learned_w2() if self.name == "lrmpc" else None
+
+    def _learned_w2(self) -> RealisedModelErrorBound | None:
+        """lrmpc's learned L2 (control/model_error.py), None with ``lrmpc_w2: design``."""
+        c = self.config
+        if c.lrmpc_w2 != "learned":
+            return None
+        m = self.model
+        return RealisedModelErrorBound(
+            m.A,
+            m.B,
+            m.E,
+            self.L2,
+            int(c.lrmpc_w2_window),
+            int(c.lrmpc_w2_min_errors),
+            float(c.lrmpc_w2_floor),
+            float(c.lrmpc_w2_cap),
+        )
 
     def _disturbance(self, inp: ControllerInput, i_o: np.ndarray):
         """(w_bar (N, 2), W-hat_1 half-widths or None, recorded extras): lrmpc's preview
@@ -300,6 +326,7 @@ class MicrogridTubeController:
             return np.tile(i_o, (self.N, 1)), None, {}
         f_hz = (self.params.omega_0 if inp.omega is None else inp.omega) / (2 * math.pi)
         step = self._preview.make_step(inp.k, i_o, f_hz, inp.estimate)
+        self._last_preview = step
         extra = {
             "predicted": float(step.predicted),
             "preview_mean": float(CANDIDATES.index(step.mean)),
@@ -328,10 +355,13 @@ class MicrogridTubeController:
         w_inside = self._w_inside(z)
         r_eff = self._reference(r, x[:2])
         w_seq, halfwidths, extra = self._disturbance(inp, i_o)
-        res = self.mpc.make_step(z, r_eff, w_seq, halfwidths)
+        l2 = self._learned_l2(inp.k, z, extra)
+        res = self.mpc.make_step(z, r_eff, w_seq, halfwidths, l2)
         u = np.asarray(res.u, dtype=float)
         self._u_prev = u
-        self._last_step = (z, u, w_seq[0].copy(), halfwidths)
+        if self._model_error is not None:
+            self._model_error.applied(inp.k, u)
+        self._last_step = (z, u, w_seq[0].copy(), halfwidths, l2)
         extra["w_inside"] = w_inside
         extra["r_corr_d"] = float(self._r_corr[0])
         extra["r_corr_q"] = float(self._r_corr[1])
@@ -345,6 +375,15 @@ class MicrogridTubeController:
             extra=extra,
         )
 
+    def _learned_l2(self, k: int, z: np.ndarray, extra: dict) -> np.ndarray | None:
+        """The learned L2 of step k (None: the design one), recorded in ``extra``."""
+        if self._model_error is None:
+            return None
+        step = self._last_preview
+        l2 = self._model_error.make_step(k, z, step.w_bar_true_km2, step.change)
+        extra["w2_halfwidth_v_d"] = float(self.L2[0] if l2 is None else l2[0])
+        return l2
+
     def _w_inside(self, z: np.ndarray) -> float:
         """1.0 if the disturbance realised over the last period,
         w = z(k) - (A z(k-1) + B u(k-1) + E w_bar_0(k-1)) in the controller's model, lies
@@ -353,10 +392,10 @@ class MicrogridTubeController:
         rows of w are exactly 0."""
         if self._last_step is None:
             return math.nan
-        z0, u0, w_bar, halfwidths = self._last_step
+        z0, u0, w_bar, halfwidths, l2 = self._last_step
         m = self.model
         w = z - (m.A @ z0 + m.B @ u0 + m.E @ w_bar)
-        return float(self._w_test.contains(w, halfwidths))
+        return float(self._w_test.contains(w, halfwidths, l2))
 
     def _margins(self, res) -> dict[str, float]:
         """Tightening per state row (v_d, v_q, i_fd, i_fq) and the largest of the input

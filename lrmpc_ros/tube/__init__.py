@@ -18,7 +18,7 @@ concept per module, bottom to top:
 * :mod:`.design` - :class:`TubeDesign`, the frozen design (scaling, K, P, S, tightening,
   Omega_0, X_f, steady-state maps) built from (model, constraints, W, N, Q, R);
   :class:`LTIModel`, :class:`Constraints`.
-* :mod:`.step_data` - :class:`StepData`, the data d = [x_t; r; w_bar; w1_halfwidths].
+* :mod:`.step_data` - :class:`StepData`, the data d = [x_t; r; w_bar; w1_halfwidths; L2].
 * :mod:`.osqp_solver` - :class:`OSQPSolver`, OSQP set-up, call and acceptance.
 * :mod:`.qp` - :class:`TubeQP`, eq. (OptimFinal) as a sparse QP re-tightened by one
   mat-vec per step (y = y0 + M_y d), forced failures; :class:`QPSolution`.

@@ -229,22 +229,25 @@ class TubeDesign:
         """rho(A_K) of the error dynamics e+ = A_K e + w (< 1)."""
         return spectral_radius(self.A_K)
 
-    def halfwidths(self, w1_halfwidths=None) -> np.ndarray:
-        """hw = [w1_halfwidths; L2] (the design value where w1_halfwidths is None)."""
+    def halfwidths(self, w1_halfwidths=None, w2_halfwidths=None) -> np.ndarray:
+        """hw = [w1_halfwidths; L2] (the design value of each part given as None)."""
         hw = self.hw_ref.copy()
         if w1_halfwidths is not None:
             hw[: self.q] = as_array(w1_halfwidths, "w1_halfwidths", (self.q,))
+        if w2_halfwidths is not None:
+            hw[self.q :] = as_array(w2_halfwidths, "w2_halfwidths", hw[self.q :].shape)
         return hw
 
-    def margins(self, w1_halfwidths=None):
+    def margins(self, w1_halfwidths=None, w2_halfwidths=None):
         """(margins_x, margins_u): h_S(F_i) - F_i c_S of every state / input row (and with
         F K for the inputs), original units, for the given (or the design) half-widths."""
-        hw = self.halfwidths(w1_halfwidths)
+        hw = self.halfwidths(w1_halfwidths, w2_halfwidths)
         return self.tightening.margin_map_x @ hw, self.tightening.margin_map_u @ hw
 
-    def tightened_sets(self, w1_halfwidths=None):
+    def tightened_sets(self, w1_halfwidths=None, w2_halfwidths=None):
         """(X-bar, U-bar) as Polytopes in original units for the given half-widths."""
-        return self.tightening.sets(self.halfwidths(w1_halfwidths), self.sx, self.su)
+        hw = self.halfwidths(w1_halfwidths, w2_halfwidths)
+        return self.tightening.sets(hw, self.sx, self.su)
 
     def steady_state(self, r, w_bar=None):
         """(x_r, u_r) with x_r = A x_r + B u_r + E w_bar, C x_r = r (Lemma 1)."""
@@ -402,7 +405,7 @@ def _initial_set(mode, mrpi, tightening: Tightening, K, sx, su, hw_ref, q, o) ->
         offset[-mrpi.m_tail * n :] = gamma * np.tile(mrpi.v, mrpi.m_tail)
     varying = np.zeros(q + n, dtype=bool)
     varying[:q] = True  # the w1 half-widths may change every step
-    varying[q:] = hw_ref[q:] > 0  # L2 is fixed
+    varying[q:] = hw_ref[q:] > 0  # L2 may be learned below the design where it is > 0
     keep = (np.abs(G).max(axis=0) > 0) & (((L[:, varying] > 0).any(axis=1)) | (offset > 0))
     return InitialSet(mode, G[:, keep], L[keep], offset[keep], gamma)
 

@@ -91,12 +91,14 @@ class BoxDisturbance:
         G0, hw, c = self.directions(E)
         return MembershipTest(G0, c, hw, self.q, tol)
 
-    def zonotope(self, E, w1_halfwidths=None) -> Zonotope:
-        """W as a zonotope (for checks and plots)."""
+    def zonotope(self, E, w1_halfwidths=None, w2_halfwidths=None) -> Zonotope:
+        """W as a zonotope (for checks and plots), optionally with other half-widths."""
         G0, hw, c = self.directions(E)
+        hw = hw.copy()
         if w1_halfwidths is not None:
-            hw = hw.copy()
             hw[: self.q] = as_array(w1_halfwidths, "w1_halfwidths", (self.q,))
+        if w2_halfwidths is not None:
+            hw[self.q :] = as_array(w2_halfwidths, "w2_halfwidths", hw[self.q :].shape)
         return Zonotope(c, G0 * hw[None, :]).drop_zero_generators()
 
 
@@ -110,8 +112,8 @@ class MembershipTest:
     not on hw). With N those normals (both signs), w is in W iff
     ``N (w - c) <= |N G0| hw``: exact whenever the generators with hw_j > 0 span the d
     reached rows (else the test is only necessary). ``tol`` is relative to the scale of
-    the design set. hw_ref: the design half-widths; the first q entries (W_1) can be
-    replaced per call (the others are fixed).
+    the design set. hw_ref: the design half-widths; the first q entries (W_1) and the
+    L2 entries that are > 0 in the design can be replaced per call (a learned L2).
     """
 
     def __init__(self, G0, centre, hw_ref, q: int, tol: float = 1e-9):
@@ -131,18 +133,26 @@ class MembershipTest:
         NG = np.abs(self._N @ G)
         # h_W(N) = |N G_1| h_1 + |N G_2| L2: the fixed part once, the W_1 part per call
         self._NG1 = NG[:, : self.q]
-        self._h_fixed = NG[:, self.q :] @ self.hw_ref[self._cols][self.q :]
+        self._NG2 = NG[:, self.q :]
+        self._l2_cols = self._cols[self.q :]  # the L2 entries with a generator
+        self._h_fixed = self._NG2 @ self.hw_ref[self._cols][self.q :]
         self._h1_ref = self._NG1 @ self.hw_ref[: self.q]
         self._unreached = np.flatnonzero(~self._reached)
         self._atol = self.tol * max(float(np.max(self._h_fixed + self._h1_ref)), 1.0)
 
-    def contains(self, w, w1_halfwidths=None) -> bool:
-        """Whether w is in W(hw), hw = [w1_halfwidths; L2] (the design W_1 if None)."""
+    def contains(self, w, w1_halfwidths=None, w2_halfwidths=None) -> bool:
+        """Whether w is in W(hw), hw = [w1_halfwidths; L2] (the design values if None;
+        w2_halfwidths must be 0 where the design L2 is 0)."""
         r = np.asarray(w, dtype=float) - self.centre
         if self._unreached.size and np.abs(r[self._unreached]).max() > self._atol:
             return False
         h1 = self._h1_ref if w1_halfwidths is None else self._NG1 @ w1_halfwidths
-        return bool((self._N @ r[self._reached] <= self._h_fixed + h1 + self._atol).all())
+        h2 = (
+            self._h_fixed
+            if w2_halfwidths is None
+            else self._NG2 @ np.asarray(w2_halfwidths, dtype=float)[self._l2_cols]
+        )
+        return bool((self._N @ r[self._reached] <= h2 + h1 + self._atol).all())
 
 
 def _facet_normals(G) -> np.ndarray:

@@ -34,16 +34,17 @@ class Fallbacks:
         U = design.constraints.u
         self._u_set = U
         self._u_interior = U.chebyshev_centre()[0] if isinstance(U, Polytope) else None
-        self._h1 = None
+        self._hw = None
         self._w_last = None
         self.forget()
 
-    def remember(self, solution: QPSolution, w_bar_last, w1_halfwidths) -> None:
-        """Store an accepted plan with the w_bar_{N-1} and the W_1 half-widths it used."""
+    def remember(self, solution: QPSolution, w_bar_last, halfwidths) -> None:
+        """Store an accepted plan with the w_bar_{N-1} and the half-widths hw = [W_1; L2]
+        it used."""
         self._solution = solution
         self._shifted = None
         self._w_last = w_bar_last
-        self._h1 = w1_halfwidths
+        self._hw = halfwidths
 
     def forget(self) -> None:
         """Drop the stored plan (the next fallback is the ancillary law)."""
@@ -77,9 +78,7 @@ class Fallbacks:
         e = x - Xc[0]
         ok = bool(np.isfinite(Xc).all() and np.isfinite(Uc).all())
         if ok and ds.tube:
-            hw = ds.hw_ref.copy()
-            hw[: ds.q] = self._h1
-            half = ds.hull_map @ hw
+            half = ds.hull_map @ self._hw
             ok = bool((np.abs(e - ds.hull_centre) <= half + self._tol).all())
         if not ok:
             return None

@@ -346,17 +346,16 @@ class TubeQP:
         return OSQPSolver(P, y0[ys["q"]].copy(), A, lower, upper, options, prim_res_ok)
 
     # ------------------------------------------------------------------ per-step data
-    def _vectors(self, x, r, W, h1) -> np.ndarray:
+    def _vectors(self, x, r, W, h1, h2) -> np.ndarray:
         """y = [l; u; q; b; z_ref; margins_x; margins_u] for the data, without theta.
 
         The readable definition of the per-step QP data; :meth:`_tabulate` turns it into
         y0 + M_y d. b: the terminal slack b(t); z_ref: [x^_r,0..x^_r,N, u^_r,0..u^_r,N-1].
         """
         ds = self._design
-        N, n, q = ds.N, ds.n, ds.q
+        N, n = ds.N, ds.n
         tg, rows = ds.tightening, self._rows
-        hw = ds.hw_ref.copy()
-        hw[:q] = h1
+        hw = np.concatenate([h1, h2])  # [W_1 half-widths; L2]
         lo = np.zeros(self._n_rows)
         up = np.zeros(self._n_rows)
         qv = np.zeros(self._nz)
@@ -411,9 +410,9 @@ class TubeQP:
         margins = (tg.margin_map_x @ hw, tg.margin_map_u @ hw)
         return np.concatenate([lo, up, qv, b, zref, *margins])
 
-    def sparse_vectors(self, x, r, W, h1):
+    def sparse_vectors(self, x, r, W, h1, h2):
         """(q, l, u, theta) of the sparse QP (P, A) for validated data, readable path."""
-        y = self._vectors(x, r, W, h1)
+        y = self._vectors(x, r, W, h1, h2)
         rows, n_rows = self._rows, self._n_rows
         q, lo, up = y[2 * n_rows : 2 * n_rows + self._nz], y[:n_rows], y[n_rows : 2 * n_rows]
         theta = math.nan
@@ -424,10 +423,10 @@ class TubeQP:
             up[rows["term"]] += theta
         return q, lo, up, theta
 
-    def vectors(self, x, r, W, h1):
+    def vectors(self, x, r, W, h1, h2):
         """(q, l, u, theta) of the solver's QP (sparse or condensed) for validated data,
         by the readable path: the condensing applied to :meth:`sparse_vectors`."""
-        q, lo, up, theta = self.sparse_vectors(x, r, W, h1)
+        q, lo, up, theta = self.sparse_vectors(x, r, W, h1, h2)
         c = self.condensing
         if c is not None:
             inf_lo, inf_up = c.infinite_bounds(lo, up, INFINITY)

@@ -106,7 +106,7 @@ class TubeMPC:
             raise ValueError("options must be a TubeMPCOptions")
         self.options = options
         self.design = ds = TubeDesign.build(model, constraints, disturbance, N, Q, R, options)
-        self._data = StepData(ds.n, ds.p, ds.q, ds.N, ds.hw_ref[: ds.q])
+        self._data = StepData(ds.n, ds.p, ds.q, ds.N, ds.hw_ref)
         self.qp = TubeQP(ds, self._data, options)
         self._fallbacks = Fallbacks(ds, options.candidate_tol)
         self.status_counts = {s.value: 0 for s in StepStatus}
@@ -139,21 +139,24 @@ class TubeMPC:
         return self.design.terminal
 
     # ------------------------------------------------------------------ Algorithm 1
-    def make_step(self, x_t, r, w_mean_seq=None, w1_halfwidths=None) -> StepResult:
+    def make_step(
+        self, x_t, r, w_mean_seq=None, w1_halfwidths=None, w2_halfwidths=None
+    ) -> StepResult:
         """One control step (Algorithm 1, steps 2-7).
 
         x_t (n,): measured state. r (p,): reference for C x. w_mean_seq (N, q) or (q,):
         predicted disturbance mean w_bar_0..w_bar_{N-1} (feed-forward; None = 0). Beyond
         the horizon the mean is held at w_bar_{N-1} (terminal steady state).
-        w1_halfwidths (q,): current half-widths of W_1 (LRMPC: GP radius + Delta mu);
-        None = the design value.
+        w1_halfwidths (q,): current half-widths of W_1 (LRMPC: W-hat_1); w2_halfwidths
+        (n,): current half-widths L2 of the W_2 box (LRMPC: learned from the realised model
+        error); None = the design value.
 
         Returns a :class:`StepResult`. If the solver does not return a finite solution
         it accepts, the Theorem 1 candidate is applied if it exists and the measured
         state is inside its tube; otherwise the ancillary law, saturated to U.
         """
         t0 = time.perf_counter()
-        x = self._data.load(x_t, r, w_mean_seq, w1_halfwidths)
+        x = self._data.load(x_t, r, w_mean_seq, w1_halfwidths, w2_halfwidths)
         self.qp.update(self._data.d)  # X (-) S, U (-) K S for the current W-hat
         solution = self.qp.solve()
         if solution.forced == "no_candidate":
@@ -163,7 +166,8 @@ class TubeMPC:
         applied = solution if u is not None else None
         if applied is not None:
             state, x0, u0 = StepStatus.OPTIMAL, solution.x_nom_0, solution.u_nom_0
-            self._fallbacks.remember(solution, self._data.W[-1].copy(), self._data.h1.copy())
+            hw = np.concatenate([self._data.h1, self._data.h2])
+            self._fallbacks.remember(solution, self._data.W[-1].copy(), hw)
         else:
             if solution.accepted and solution.forced is None:
                 solver_status += "_NON_FINITE"
@@ -221,13 +225,14 @@ class TubeMPC:
         return self._fallbacks.plan()
 
     # ------------------------------------------------------------------ conveniences
-    def qp_vectors(self, x_t, r, w_mean_seq=None, w1_halfwidths=None):
+    def qp_vectors(self, x_t, r, w_mean_seq=None, w1_halfwidths=None, w2_halfwidths=None):
         """(q, l, u, theta) of the QP for the given data, by the readable reference path."""
-        return self.qp.vectors(*self._data.parse(x_t, r, w_mean_seq, w1_halfwidths))
+        data = self._data.parse(x_t, r, w_mean_seq, w1_halfwidths, w2_halfwidths)
+        return self.qp.vectors(*data)
 
-    def tightened_sets(self, w1_halfwidths=None):
+    def tightened_sets(self, w1_halfwidths=None, w2_halfwidths=None):
         """(X-bar, U-bar) as Polytopes in original units for the given half-widths (checks)."""
-        return self.design.tightened_sets(w1_halfwidths)
+        return self.design.tightened_sets(w1_halfwidths, w2_halfwidths)
 
     def steady_state(self, r, w_bar=None):
         """(x_r, u_r) with x_r = A x_r + B u_r + E w_bar, C x_r = r."""

@@ -109,6 +109,7 @@ def _row(runs: Runs, table: PaperTable, case: str, controller: str) -> dict[str,
         "fallbacks": d["fallbacks"] if d else None,
         "violations": d["constraint_violations"] if d else None,
         "v_d_margin_mean": margin_mean(d),
+        "v_d_margin_steady": margin_mean(d, stat="mean_thd_window"),
         "w_coverage": w_coverage(d),
     }
 
@@ -149,6 +150,8 @@ def _tube(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
         by = {r["controller"]: r for r in rows if r["scenario"] == case}
         a = by.get("lrmpc", {}).get("v_d_margin_mean")
         b = by.get("rmpc", {}).get("v_d_margin_mean")
+        a_s = by.get("lrmpc", {}).get("v_d_margin_steady")
+        b_s = by.get("rmpc", {}).get("v_d_margin_steady")
         if a is None or b is None:
             continue
         out.append(
@@ -157,6 +160,7 @@ def _tube(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 "lrmpc_v_d_margin_mean": a,
                 "rmpc_v_d_margin_mean": b,
                 "ratio": a / b if b else None,
+                "ratio_thd_window": a_s / b_s if a_s is not None and b_s else None,
                 "lrmpc_w_coverage": by["lrmpc"]["w_coverage"],
                 "rmpc_w_coverage": by["rmpc"]["w_coverage"],
             }

@@ -88,6 +88,7 @@ def tube_lines(tube: list[dict[str, Any]]) -> list[str]:
             _f(t["lrmpc_v_d_margin_mean"], 1),
             _f(t["rmpc_v_d_margin_mean"], 1),
             _f(t["ratio"], 3),
+            _f(t.get("ratio_thd_window"), 3),
             _f(t["lrmpc_w_coverage"], 4),
             _f(t["rmpc_w_coverage"], 4),
         ]
@@ -96,8 +97,11 @@ def tube_lines(tube: list[dict[str, Any]]) -> list[str]:
     return [
         "### Tube margins: the learned set against the worst case",
         "",
-        "Mean tightening of the v_d constraint over the run; `w_coverage` is the fraction of "
-        'steps whose realised disturbance lay inside the set used ("-": not in the summary).',
+        "Mean tightening of the v_d constraint over the run, and the same ratio over the THD "
+        "window (steady state: the learned sets need 99 realised errors of a regime, 25 ms, "
+        "before they replace the design sets after a start or a load change); `w_coverage` "
+        "is the fraction of steps whose realised disturbance lay inside the set used "
+        '("-": not in the summary).',
         "",
         *_table(
             [
@@ -105,6 +109,7 @@ def tube_lines(tube: list[dict[str, Any]]) -> list[str]:
                 "lrmpc v_d margin [V]",
                 "rmpc v_d margin [V]",
                 "lrmpc / rmpc",
+                "lrmpc / rmpc, THD window",
                 "lrmpc w_coverage",
                 "rmpc w_coverage",
             ],
@@ -352,6 +357,7 @@ def acceptance_lines(sections: dict[str, Any], meta: dict[str, Any]) -> list[str
     ]
     tube = {t["scenario"]: t for t in sections["paper_tables"]["tube"]}.get(va["scenario"], {})
     ratio, cov = tube.get("ratio"), tube.get("lrmpc_w_coverage")
+    ratio_steady = tube.get("ratio_thd_window")
     lr = sections["robustness"]["per_controller"]["lrmpc"]
     wall = meta["wall_time_s"]
     items = [
@@ -372,7 +378,7 @@ def acceptance_lines(sections: dict[str, Any], meta: dict[str, Any]) -> list[str
         ),
         (
             f"mean v_d margin lrmpc / rmpc <= {TARGET_MARGIN_RATIO}",
-            _f(ratio, 3),
+            f"{_f(ratio, 3)} over the run, {_f(ratio_steady, 3)} over the THD window",
             None if ratio is None else ratio <= TARGET_MARGIN_RATIO,
         ),
         (

@@ -90,9 +90,12 @@ def w_coverage(dg_summary: Mapping[str, Any] | None) -> float | None:
     return number(v)
 
 
-def margin_mean(dg_summary: Mapping[str, Any] | None, row: str = "v_d") -> float | None:
-    """The mean tightening of constraint ``row`` over the run [V or A]; None without a tube."""
+def margin_mean(
+    dg_summary: Mapping[str, Any] | None, row: str = "v_d", stat: str = "mean"
+) -> float | None:
+    """The mean tightening of constraint ``row`` [V or A] over the run (``stat`` "mean")
+    or over the THD window ("mean_thd_window"); None without a tube."""
     if not dg_summary:
         return None
     stats = dg_summary.get("tube", {}).get(row)
-    return number(stats.get("mean")) if isinstance(stats, Mapping) else None
+    return number(stats.get(stat)) if isinstance(stats, Mapping) else None

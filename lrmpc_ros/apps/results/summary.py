@@ -125,11 +125,13 @@ def summarize_dg(rec: RunRecord, dg: str) -> dict[str, Any]:
     for k in sorted(d):
         if k.startswith("margin."):
             a = d[k][np.isfinite(d[k])]
+            steady = d[k][m][np.isfinite(d[k][m])]  # over the THD window (steady state)
             if a.size:
                 tube[k[len("margin.") :]] = {
                     "mean": float(np.mean(a)),
                     "min": float(np.min(a)),
                     "max": float(np.max(a)),
+                    "mean_thd_window": float(np.mean(steady)) if steady.size else None,
                 }
     out["tube"] = tube
     out["w_coverage"] = _coverage(d.get("w_inside"))

@@ -1,0 +1,79 @@
+"""lrmpc's learned W_2: the half-widths L2 of the model-error box from its realised values.
+
+Beyond the paper (its W_2 is "predetermined"; ours is the parametric bound of
+``parametric_envelope_bound``, the design value). Over the period [t_j, t_{j+1}) the
+nominal model z(j+1) = A z(j) + B u(j) + E w_bar(j) + w_2(j) is wrong by
+
+    w_2(j) = z(j+1) - A z(j) - B u(j) - E w_bar_true(j),
+
+with w_bar_true(j) the realised per-interval load current (the preview's map of the
+measured samples j-1..j+2, known at step j+2). Per state the largest |w_2| of the last
+``window`` periods of the current regime bounds the next one: for exchangeable errors the
+next exceeds the largest of n earlier ones with probability 1 / (n + 1), so the learned
+L2 is used once n >= ``min_errors`` (confidence 1 - 1/(n+1)); before that, and after every
+load change (the preview's change detection), the design L2. The learned value is clipped
+to [floor x design, cap x design]: 0 wherever the design is 0 (the stored-input rows of
+the delay-augmented state are exact), and allowed above the design where the realised
+error is larger (measured: v_q on single-dg-cpl, 39.8 V against the design's 34.2 V), up
+to ``cap`` times it, so that one outlier cannot blow the tube up.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["RealisedModelErrorBound"]
+
+
+class RealisedModelErrorBound:
+    """``make_step(k, z, w_bar_true_km2, change) -> L2 (n,) or None`` (None: design)
+    before the step's solve, ``applied(k, u)`` after it.
+
+    A, B, E: the nominal delay-augmented model; L2_design (n,): the design half-widths.
+    """
+
+    def __init__(self, A, B, E, L2_design, window: int, min_errors: int, floor: float, cap: float):
+        self.A, self.B, self.E = (np.asarray(M, dtype=float) for M in (A, B, E))
+        n = self.A.shape[0]
+        self.L2_design = np.asarray(L2_design, dtype=float)
+        if self.L2_design.shape != (n,) or (self.L2_design < 0).any():
+            raise ValueError(f"L2_design must be (n,) = ({n},) and >= 0")
+        if window < 1 or min_errors < 1 or min_errors > window:
+            raise ValueError("need 1 <= min_errors <= window")
+        if not 0.0 <= floor <= 1.0 <= cap:
+            raise ValueError(f"need 0 <= floor <= 1 <= cap, got floor {floor!r}, cap {cap!r}")
+        self.window, self.min_errors = int(window), int(min_errors)
+        self._lo, self._hi = floor * self.L2_design, cap * self.L2_design
+        self._errors = np.zeros((self.window, n))
+        self._n = 0
+        self._past: list[list | None] = [None] * 3  # [k, z, u] of the last 3 steps
+        self.last_error: np.ndarray | None = None  # w_2 of the period scored last
+
+    def restart(self) -> None:
+        self._n = 0
+
+    def make_step(self, k: int, z, w_bar_true_km2, change: bool) -> np.ndarray | None:
+        """Record z(k); score the period k-2 -> k-1 when w_bar_true(k-2) is given; the
+        L2 to use at k (None: the design one)."""
+        if change:
+            self.restart()
+        self._past[k % 3] = [k, np.array(z, dtype=float), None]
+        a, b = self._past[(k - 2) % 3], self._past[(k - 1) % 3]
+        self.last_error = None
+        scorable = a is not None and b is not None and a[0] == k - 2 and b[0] == k - 1
+        if w_bar_true_km2 is not None and scorable and a[2] is not None:
+            w2 = b[1] - (self.A @ a[1] + self.B @ a[2] + self.E @ w_bar_true_km2)
+            if np.isfinite(w2).all():
+                self.last_error = w2
+                self._errors[self._n % self.window] = np.abs(w2)
+                self._n += 1
+        if self._n < self.min_errors:
+            return None
+        bound = self._errors[: min(self._n, self.window)].max(axis=0)
+        return np.minimum(np.maximum(bound, self._lo), self._hi)
+
+    def applied(self, k: int, u) -> None:
+        """The input u(k) applied at step k (after its solve)."""
+        entry = self._past[k % 3]
+        if entry is not None and entry[0] == k:
+            entry[2] = np.array(u, dtype=float)
