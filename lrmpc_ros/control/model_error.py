@@ -46,34 +46,45 @@ class RealisedModelErrorBound:
         self._lo, self._hi = floor * self.L2_design, cap * self.L2_design
         self._errors = np.zeros((self.window, n))
         self._n = 0
+        self._max = np.zeros(n)  # the running window maximum (kept, not recomputed)
         self._past: list[list | None] = [None] * 3  # [k, z, u] of the last 3 steps
         self.last_error: np.ndarray | None = None  # w_2 of the period scored last
 
     def restart(self) -> None:
         self._n = 0
+        self._max[:] = 0.0
+
+    def _add(self, abs_error: np.ndarray) -> None:
+        """Into the ring; the window maximum recomputed only when the value that leaves
+        it may have been the maximum (a 400 x 6 reduction every step costs ~5 us)."""
+        i = self._n % self.window
+        leaving = self._errors[i].copy() if self._n >= self.window else None
+        self._errors[i] = abs_error
+        self._n += 1
+        if leaving is not None and (leaving >= self._max).any():
+            self._max = self._errors.max(axis=0)
+        else:
+            np.maximum(self._max, abs_error, out=self._max)
 
     def make_step(self, k: int, z, w_bar_true_km2, change: bool) -> np.ndarray | None:
         """Record z(k); score the period k-2 -> k-1 when w_bar_true(k-2) is given; the
         L2 to use at k (None: the design one)."""
         if change:
             self.restart()
-        self._past[k % 3] = [k, np.array(z, dtype=float), None]
+        self._past[k % 3] = [k, z, None]  # z: the caller's fresh array, not modified
         a, b = self._past[(k - 2) % 3], self._past[(k - 1) % 3]
         self.last_error = None
         scorable = a is not None and b is not None and a[0] == k - 2 and b[0] == k - 1
         if w_bar_true_km2 is not None and scorable and a[2] is not None:
             w2 = b[1] - (self.A @ a[1] + self.B @ a[2] + self.E @ w_bar_true_km2)
-            if np.isfinite(w2).all():
-                self.last_error = w2
-                self._errors[self._n % self.window] = np.abs(w2)
-                self._n += 1
+            self.last_error = w2
+            self._add(np.abs(w2))  # finite: z, u and w_bar_true were checked finite
         if self._n < self.min_errors:
             return None
-        bound = self._errors[: min(self._n, self.window)].max(axis=0)
-        return np.minimum(np.maximum(bound, self._lo), self._hi)
+        return np.minimum(np.maximum(self._max, self._lo), self._hi)
 
     def applied(self, k: int, u) -> None:
         """The input u(k) applied at step k (after its solve)."""
         entry = self._past[k % 3]
         if entry is not None and entry[0] == k:
-            entry[2] = np.array(u, dtype=float)
+            entry[2] = u

@@ -347,22 +347,33 @@ class RealisedErrorBound:
         self.window = window
         self._errors = np.zeros((n_candidates, window, 2))
         self._n = [0] * n_candidates  # errors added since the restart, per candidate
+        self._max = np.zeros((n_candidates, 2))  # running window maxima (kept, see add)
 
     def restart(self) -> None:
         self._n = [0] * len(self._n)
+        self._max[:] = 0.0
 
     def add(self, errors: np.ndarray, which) -> None:
-        """errors (C, 2) of this step; which (C,) bool: the candidates that predicted."""
+        """errors (C, 2) of this step; which (C,) bool: the candidates that predicted. A
+        window maximum is recomputed only when the value leaving it may have been it."""
         for c, predicted in enumerate(which):
-            if predicted:
-                self._errors[c, self._n[c] % self.window] = errors[c]
-                self._n[c] += 1
+            if not predicted:
+                continue
+            n, i = self._n[c], self._n[c] % self.window
+            row = self._errors[c, i]
+            leaving_max = n >= self.window and (row >= self._max[c]).any()
+            row[:] = errors[c]
+            self._n[c] = n + 1
+            if leaving_max:
+                self._max[c] = self._errors[c].max(axis=0)
+            else:
+                np.maximum(self._max[c], row, out=self._max[c])
 
     def count(self, c: int) -> int:
         return min(self._n[c], self.window)
 
     def bound(self, c: int) -> np.ndarray:
-        return self._errors[c, : self.count(c)].max(axis=0)
+        return self._max[c]
 
 
 class MeanSelector:
