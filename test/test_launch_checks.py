@@ -142,3 +142,28 @@ def test_sigterm_ends_an_inprocess_run_with_an_interrupted_summary(tmp_path):
     assert rc == 143, p.stderr.read()
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] == "interrupted" and "SIGTERM" in s["failure"]["message"]
+
+
+def test_a_plant_outside_the_design_box_is_named(tmp_path, data_dir, capsys):
+    """The run goes on (exit 0 here: a short, unloaded scenario) with a warning that names
+    the DG, its plant and the box."""
+    text = (data_dir / "ros-short.yaml").read_text()
+    raw = yaml.safe_load(text)
+    raw["dgs"]["dg1"]["uncertainty"] = {"dR_rel": 0.1, "dL_rel": -0.6, "dC_rel": 0.1}
+    path = tmp_path / "outside.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    rc, err = _main(
+        capsys, "--mode", "inprocess", "--scenario", str(path), "--out", str(tmp_path / "o")
+    )
+    assert "warning: dg1: plant dR/dL/dC = +0.1/-0.6/+0.1 lies outside the design box" in err
+    assert "|dL| <= 0.2" in err
+    _, err = _main(
+        capsys,
+        "--mode",
+        "inprocess",
+        "--scenario",
+        str(data_dir / "ros-short.yaml"),
+        "--out",
+        str(tmp_path / "in"),
+    )
+    assert "design box" not in err

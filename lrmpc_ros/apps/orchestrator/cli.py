@@ -28,6 +28,7 @@ from lrmpc_ros.apps.orchestrator.inprocess import run_inprocess
 from lrmpc_ros.apps.orchestrator.ros_cli import add_ros_arguments, main_ros
 from lrmpc_ros.apps.orchestrator.settings import (
     check_settings,
+    design_box_warnings,
     dg_settings,
     droop_configs,
     load_warnings,
@@ -97,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
         except (ValueError, FileNotFoundError) as exc:
             print(f"lrmpc-launch: {exc}", file=sys.stderr)
             return 2
-        for warning in load_warnings(scenario):
+        for warning in load_warnings(scenario) + design_box_warnings(scenario, settings):
             print(f"lrmpc-launch: warning: {warning}", file=sys.stderr)
         if args.mode == "ros":
             return main_ros(args, scenario, settings, out)

@@ -20,6 +20,7 @@ from lrmpc_ros.common.params_file import node_parameters
 from lrmpc_ros.control.base import Controller
 from lrmpc_ros.control.factory import make_controller, make_estimator
 from lrmpc_ros.control.pi import PIConfig
+from lrmpc_ros.control.robustness import design_box_warning
 from lrmpc_ros.control.tube_controller import TubeControllerConfig
 from lrmpc_ros.gp import GPConfig
 
@@ -78,6 +79,18 @@ def check_settings(settings: Mapping[str, Mapping[str, Any]], controller: str) -
             GPConfig.from_dict(nodes.get("gp_estimator", {}))
         except (ValueError, TypeError) as exc:
             raise ValueError(f"/{dg}/gp_estimator: {exc}") from None
+
+
+def design_box_warnings(scenario, settings) -> list[str]:
+    """One line per DG whose true plant lies outside its controller's design box
+    (control.robustness.design_box_warning): the run goes on, without the guarantee."""
+    out = []
+    for dg, spec in scenario.dgs.items():
+        cfg = TubeControllerConfig.from_settings(settings.get(dg, {}).get("lrmpc", {}))
+        warning = design_box_warning(spec.uncertainty, cfg)
+        if warning is not None:
+            out.append(f"{dg}: {warning}")
+    return out
 
 
 def load_warnings(scenario) -> list[str]:
