@@ -154,6 +154,39 @@ def plant_specs() -> list[ParamSpec]:
     ]
 
 
+class CommandLatency:
+    """Per DG the wall time from measurement k handed to DDS to that DG's command of step
+    k received here (both ends on this process's clock): two DDS hops, the controller's
+    wait and compute. The first command of a step counts; other steps' are ignored."""
+
+    def __init__(self, dgs, n_steps: int):
+        self.sent = {dg: np.full(max(n_steps, 1), np.nan) for dg in dgs}
+        self.latency = {dg: np.full(max(n_steps, 1), np.nan) for dg in dgs}
+
+    def measurement_out(self, dg: str, k: int, now: float) -> None:
+        self.sent[dg][k] = now
+
+    def command_in(self, dg: str, k: int, now: float) -> None:
+        lat = self.latency[dg]
+        if 0 <= k < len(lat) and lat[k] != lat[k]:  # NaN: the first command of step k
+            lat[k] = now - self.sent[dg][k]
+
+    def done_values(self) -> dict[str, str]:
+        """``latency.<dg>.{median,p99,max}_us`` and ``latency.<dg>.n`` of the steps timed."""
+        out = {}
+        for dg, lat in self.latency.items():
+            got = 1e6 * lat[np.isfinite(lat)]
+            out[f"latency.{dg}.n"] = str(got.size)
+            if got.size:
+                for key, v in (
+                    ("median", np.median(got)),
+                    ("p99", np.percentile(got, 99)),
+                    ("max", got.max()),
+                ):
+                    out[f"latency.{dg}.{key}_us"] = f"{v:.1f}"
+        return out
+
+
 class PlantSimNode(Node):
     def __init__(self, **kwargs):
         super().__init__("plant_sim", **kwargs)
@@ -193,6 +226,8 @@ class PlantSimNode(Node):
         # wall time [s] summed over steps: commands' round trip (measurement published ->
         # last command in), plant step until the next measurement is out, whole advance
         self._timing = [0.0, 0.0, 0.0]
+        # per DG and step: measurement k handed to DDS -> that DG's command k in [s]
+        self._latency = CommandLatency(self.sim.dg_names, self.sim.n_steps)
 
         self._create_dg_endpoints()
         self.pub_clock = self.create_publisher(Clock, topics.CLOCK, qos.CLOCK)
@@ -342,6 +377,7 @@ class PlantSimNode(Node):
         except ValueError as exc:
             count_rejected(self, f"command of {dg}", exc)
             return
+        self._latency.command_in(dg, step, time.perf_counter())
         if self.barrier.command(dg, step, u, f):
             self._timing[0] += time.monotonic() - self.barrier.opened_at
             self._advance()
@@ -387,7 +423,9 @@ class PlantSimNode(Node):
         self.barrier.open(time.monotonic())
         for dg in self.dgs:
             m = meas[dg]
-            self.pub_meas[dg].publish(self._meas_w[dg].fill(m.t, m.values()))
+            msg = self._meas_w[dg].fill(m.t, m.values())
+            self._latency.measurement_out(dg, self.sim.k, time.perf_counter())
+            self.pub_meas[dg].publish(msg)
 
     def _publish_truth(self, k: int, missed_now: tuple[bool, ...]) -> None:
         """Note step k's missed flags; every truth_every steps (and at the end) publish
@@ -458,6 +496,7 @@ class PlantSimNode(Node):
             ("round_trip_us", "step_critical_us", "advance_us"), self._timing, strict=True
         ):
             values[f"timing.{key}"] = f"{1e6 * v / n:.1f}"
+        values.update(self._latency.done_values())
         for j, (t, text) in enumerate(sim.log.events):
             values[f"event.{j}.t"] = repr(float(t))
             values[f"event.{j}.text"] = str(text)

@@ -1,8 +1,10 @@
 """What every node of the project shares around its own callbacks (rclpy).
 
 * :func:`run_node`: the ``main()`` of a node: init, build, spin, exit code (2 and one line
-  naming the parameter for a bad one), with :func:`ros_session`, :func:`make_executor`,
-  :func:`spin` and :class:`StopFlag` (SIGINT/SIGTERM end the spin between callbacks);
+  naming the parameter for a bad one); :func:`run_nodes`, the same for several nodes in
+  one process and one executor (``lrmpc-launch --compose``); with :func:`ros_session`,
+  :func:`make_executor`, :func:`spin` and :class:`StopFlag` (SIGINT/SIGTERM end the spin
+  between callbacks);
 * :func:`attach_reports`: the set-up call after a node's publishers and subscriptions:
   the readiness report (:class:`Readiness`), the health report
   (:mod:`lrmpc_ros.ros_common.diagnostics`) and the run-time parameter checks;
@@ -130,31 +132,40 @@ def steady_clock() -> Clock:
 
 
 def run_node(factory: Callable[[], object], args=None, name: str = "node") -> int:
-    """main() of a node: init, build, spin an EventsExecutor, exit code.
+    """main() of a node: init, build, spin an EventsExecutor, exit code (:func:`run_nodes`
+    with one node)."""
+    return run_nodes([(name, factory)], args=args)
+
+
+def run_nodes(factories: Iterable[tuple[str, Callable[[], object]]], args=None) -> int:
+    """main() of a process of one or more nodes: init, build each ``(name, factory)`` in
+    order, spin them all in one EventsExecutor, exit code.
 
     A bad parameter at start-up (ParameterError, or the core's ValueError naming a
-    setting) logs one clear line and returns 2; Ctrl-C and an external shutdown are a
-    normal end.
+    setting) logs one clear line naming the node and returns 2 (the nodes built so far
+    are destroyed); Ctrl-C and an external shutdown are a normal end.
     """
     from rclpy.signals import SignalHandlerOptions
 
-    node = None
+    nodes: list = []
     stop = StopFlag()
     stop.install()
     try:
         with ros_session(args=args, signal_handler_options=SignalHandlerOptions.NO):
-            try:
-                node = factory()
-            except (ParameterError, ValueError) as exc:
-                print(f"[{name}] invalid parameter: {exc}", file=sys.stderr, flush=True)
-                return EXIT_BAD_PARAMETER
             executor = make_executor()
-            executor.add_node(node)
             try:
+                for name, factory in factories:
+                    try:
+                        nodes.append(factory())
+                    except (ParameterError, ValueError) as exc:
+                        print(f"[{name}] invalid parameter: {exc}", file=sys.stderr, flush=True)
+                        return EXIT_BAD_PARAMETER
+                    executor.add_node(nodes[-1])
                 spin(executor, rclpy.get_default_context(), stop)
             finally:
                 executor.shutdown()
-                node.destroy_node()
+                for node in nodes:
+                    node.destroy_node()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     return EXIT_OK

@@ -54,6 +54,9 @@ class RosOptions:
     #: DGs whose nodes run elsewhere (another machine: ``lrmpc-launch --only-dg``); the
     #: orchestrator does not start them but waits for them like for its own
     external_dgs: tuple[str, ...] = ()
+    #: processes: '' one per node (default, isolation), 'dg' one per DG (the plant on its
+    #: own), 'all' every node in one; each process spins its nodes in one executor
+    compose: str = ""
 
 
 def new_run_id() -> str:
@@ -216,3 +219,37 @@ def plan_nodes(
 def dg_of(launch: NodeLaunch) -> str:
     """The DG a node belongs to ('' for the plant)."""
     return launch.namespace.strip("/")
+
+
+COMPOSE = ("", "dg", "all")
+CONTAINER_MODULE = "lrmpc_ros.apps.orchestrator.container"
+
+
+def group_processes(nodes: list[NodeLaunch], compose: str) -> list[NodeLaunch]:
+    """The processes that run ``nodes``: each node its own (``compose`` ''), one process
+    per DG with the plant alone ('dg'), or one for all ('all'). A composed process is a
+    NodeLaunch of the container module whose ``members`` are its nodes, named
+    ``/<dg>/composed`` or ``/composed``."""
+    if compose not in COMPOSE:
+        raise ValueError(f"compose must be one of {COMPOSE}, got {compose!r}")
+    if not compose:
+        return list(nodes)
+    groups: dict[str, list[NodeLaunch]] = {}
+    for n in nodes:
+        groups.setdefault("" if compose == "all" else dg_of(n), []).append(n)
+    out = []
+    for dg, members in groups.items():
+        if dg == "" and compose == "dg":  # the plant, on its own
+            out.extend(members)
+            continue
+        name = f"/{dg}/composed" if dg else "/composed"
+        out.append(
+            NodeLaunch(
+                name=name,
+                executable="",
+                module=CONTAINER_MODULE,
+                namespace=f"/{dg}" if dg else "/",
+                members=tuple(members),
+            )
+        )
+    return out

@@ -57,6 +57,9 @@ class NodeLaunch:
     namespace: str = "/"
     node_name: str = ""
     params: dict[str, Any] = field(default_factory=dict)
+    #: a composed process (``--compose``): the nodes it runs, in one executor; ``name``,
+    #: ``module`` are then the container's, ``params`` unused
+    members: tuple[NodeLaunch, ...] = ()
 
     @property
     def label(self) -> str:
@@ -77,14 +80,31 @@ def _nest(flat: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def write_params_file(path: Path, node_fqn: str, params: dict[str, Any]) -> Path:
-    """A ROS 2 params file for one node (floats keep their exact repr)."""
-    path.write_text(
-        yaml.safe_dump(
-            {node_fqn: {"ros__parameters": _nest(params)}}, default_flow_style=False, sort_keys=True
-        )
-    )
+def write_params_file(path: Path, params: dict[str, dict[str, Any]]) -> Path:
+    """A ROS 2 params file, one section per node (``params[node_fqn]``: its flat
+    parameters; floats keep their exact repr)."""
+    sections = {fqn: {"ros__parameters": _nest(p)} for fqn, p in params.items()}
+    path.write_text(yaml.safe_dump(sections, default_flow_style=False, sort_keys=True))
     return path
+
+
+def node_command(launch: NodeLaunch, params_path: Path) -> list[str]:
+    """The command line of a node process: its console script (else ``python -m``) with
+    its namespace and name; of a composed process, the container module with its
+    members as ``executable@namespace`` (each node finds its section of the params file
+    by its fully qualified name)."""
+    if launch.members:
+        cmd = [sys.executable, "-m", launch.module]
+        cmd += [f"{m.executable}@{m.namespace}" for m in launch.members]
+        return cmd + ["--ros-args", "--params-file", str(params_path)]
+    exe = find_executable(launch.executable)
+    cmd = [exe] if exe else [sys.executable, "-m", launch.module]
+    cmd += ["--ros-args"]
+    if launch.namespace not in ("", "/"):
+        cmd += ["-r", f"__ns:={launch.namespace}"]
+    if launch.node_name:
+        cmd += ["-r", f"__node:={launch.node_name}"]
+    return cmd + ["--params-file", str(params_path)]
 
 
 def executable_dirs() -> list[Path]:
@@ -221,17 +241,11 @@ class ProcessSet:
     def start(self, launch: NodeLaunch) -> Running:
         self.params_dir.mkdir(parents=True, exist_ok=True)
         self.log_dir.mkdir(parents=True, exist_ok=True)
+        members = launch.members or (launch,)
         params_path = write_params_file(
-            self.params_dir / f"{launch.label}.yaml", launch.name, launch.params
+            self.params_dir / f"{launch.label}.yaml", {m.name: m.params for m in members}
         )
-        exe = find_executable(launch.executable)
-        cmd = [exe] if exe else [sys.executable, "-m", launch.module]
-        cmd += ["--ros-args"]
-        if launch.namespace not in ("", "/"):
-            cmd += ["-r", f"__ns:={launch.namespace}"]
-        if launch.node_name:
-            cmd += ["-r", f"__node:={launch.node_name}"]
-        cmd += ["--params-file", str(params_path)]
+        cmd = node_command(launch, params_path)
         log_path = self.log_dir / f"{launch.label}.log"
         parent = os.getpid()
         with open(log_path, "wb") as log:

@@ -116,6 +116,17 @@ def add_ros_arguments(p) -> None:
         "the run ends",
     )
     g.add_argument(
+        "--compose",
+        nargs="?",
+        const="all",
+        default=None,
+        choices=("dg", "all"),
+        help="run nodes together in one process each, still separate nodes on their "
+        "topics with one EventsExecutor per process: 'dg' the nodes of each DG (the plant "
+        "on its own), 'all' (the default of a bare --compose) every node in one process. "
+        "Without it every node has its own process (isolation: a crash takes one node)",
+    )
+    g.add_argument(
         "--clock-every",
         type=int,
         default=4,
@@ -155,6 +166,7 @@ def options_from_args(args) -> RosOptions:
         clock_every_steps=args.clock_every,
         progress=not args.quiet,
         external_dgs=tuple(d.strip() for d in args.external_dgs.split(",") if d.strip()),
+        compose=args.compose or "",
     )
 
 
@@ -187,7 +199,9 @@ def main_ros(args, scenario, settings, out: Path) -> int:
     t0 = time.perf_counter()
     print(
         f"lrmpc-launch: ROS mode, domain {opt.domain_id}, run {opt.run_id}, discovery "
-        f"{network}, plant {opt.plant_mode}; node logs in {opt.log_dir}/",
+        f"{network}, plant {opt.plant_mode}"
+        + (f", composed ({opt.compose})" if opt.compose else "")
+        + f"; node logs in {opt.log_dir}/",
         file=sys.stderr,
     )
     tap = None
@@ -208,8 +222,10 @@ def main_ros(args, scenario, settings, out: Path) -> int:
     if res.status == "ok" and res.record is not None:
         summary = summarize(res.record, status="ok", **res.timing)
         summary["ros"] = res.ros
+        add_command_latency(summary, res.ros)
         write_outputs(res.record, summary, out, with_figures=not args.no_figures)
         print_summary(summary)
+        print_command_latency(summary)
         print(
             f"  results in {out}/ (summary.json, report.md, figures); "
             f"total {time.perf_counter() - t0:.1f} s"
@@ -218,6 +234,33 @@ def main_ros(args, scenario, settings, out: Path) -> int:
     _write_failure(res, scenario, args, out)
     # a signal: 128 + its number (SIGINT 130, SIGTERM 143), as a shell reports it
     return exit_code(res.status) if res.signum is None else 128 + res.signum
+
+
+def add_command_latency(summary: dict[str, Any], ros: dict[str, Any]) -> None:
+    """Per DG ``command_latency_us`` {median, p99, max} [us] and ``command_latency_steps``
+    (steps timed): measurement k handed to DDS -> that DG's command k at the plant, as
+    the plant timed it (its /plant/done values ``latency.<dg>.*``). Wall-clock figures,
+    like ``step_time_us``: not part of the ROS-equals-in-process comparison."""
+    done = ros.get("plant", {})
+    for dg, d in summary.get("dgs", {}).items():
+        stats = {
+            key: float(done[f"latency.{dg}.{key}_us"])
+            for key in ("median", "p99", "max")
+            if f"latency.{dg}.{key}_us" in done
+        }
+        if stats:
+            d["command_latency_us"] = stats
+            d["command_latency_steps"] = int(done.get(f"latency.{dg}.n", 0))
+
+
+def print_command_latency(summary: dict[str, Any]) -> None:
+    for dg, d in summary.get("dgs", {}).items():
+        lat = d.get("command_latency_us")
+        if lat:
+            print(
+                f"  {dg}: command latency {lat['median']:.1f}/{lat['p99']:.1f} us "
+                f"(median/p99; max {lat['max']:.1f}): measurement published -> command at the plant"
+            )
 
 
 def _bag_tap(bag: Path, scenario, args):

@@ -40,6 +40,7 @@ from lrmpc_ros.apps.orchestrator.context import (
 from lrmpc_ros.apps.orchestrator.planning import (
     RosOptions,
     dg_of,
+    group_processes,
     is_network,
     new_run_id,
     plan_nodes,
@@ -105,7 +106,7 @@ def run_ros(
     with RunContext(opt.domain_id, opt.discovery, opt.log_dir, interface=opt.interface) as run:
         result.tmp_dir = str(run.tmp)
         try:
-            run.start([n for n in planned if n.name not in external])
+            run.start(group_processes([n for n in planned if n.name not in external], opt.compose))
             result.pids = run.procs.pids()
             run.open_ros()
             collector = CollectorNode(collection, run.context, opt.taps, announce=True)
@@ -292,7 +293,7 @@ def run_dg(
             opt = replace(opt, run_id=opt.run_id or announced_run_id(run, opt))
             nodes = plan_nodes(scenario, scenario_arg, controller, seed, settings, opt)
             done = RunCollection((), scenario.n_steps, run_id=opt.run_id)  # /plant/done only
-            run.start([n for n in nodes if dg_of(n) == dg])
+            run.start(group_processes([n for n in nodes if dg_of(n) == dg], opt.compose))
             run.open_ros()
             run.add_node(CollectorNode(done, run.context, name=f"lrmpc_launch_{dg}"))
             print(
