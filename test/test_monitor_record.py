@@ -358,7 +358,7 @@ def test_bag_tap_writes_what_lrmpc_report_reads(tmp_path):
 
     sc = load_scenario(str(ROOT / "test/data/ros-short.yaml"))
     tap = BagTap.for_run(tmp_path / "tap.bag", sc, "lrmpc", 3)
-    assert tap.topics() == []  # /plant/done comes from the collector's own (latched) reader
+    assert tap.topics() == []  # none given: the collector subscribes none for it
     from lrmpc_ros.common import codec
 
     w = wire.JointStateWriter("dg1/dq")

@@ -233,10 +233,37 @@ def test_launcher_killed_or_interrupted_leaves_no_orphans(ros_domain, tmp_path, 
                 pass
 
 
+def read_bag_strictly(bag: Path) -> tuple[dict[str, int], dict[str, list], set[str]]:
+    """(messages per topic, offered QoS per topic, chunk compressions) of a bag, every
+    message decoded by rosbags' AnyReader and again by mcap-ros2-support: any error of
+    either raises (rosbags refuses more than 3 trailing bytes: no re-serialized padding)."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    counts: dict[str, int] = {}
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        offered = {c.topic: c.ext.offered_qos_profiles for c in reader.connections}
+        for conn, _t, raw in reader.messages():
+            reader.deserialize(raw, conn.msgtype)
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+    decoded: dict[str, int] = {}
+    with open(next(bag.glob("*.mcap")), "rb") as f:
+        mcap = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _schema, channel, _message, _msg in mcap.iter_decoded_messages():
+            decoded[channel.topic] = decoded.get(channel.topic, 0) + 1
+        compressions = {c.compression for c in mcap.get_summary().chunk_indexes}
+    assert decoded == counts
+    return counts, offered, compressions
+
+
 def test_cli_record_writes_a_bag_that_reproduces_the_summary(data_dir, ros_domain, tmp_path):
-    """lrmpc-launch --record: the rosbag2 (MCAP) reopens with rosbags and lrmpc-report
-    recomputes the live run's THD, errors and tube margins exactly."""
-    from rosbags.rosbag2 import Reader
+    """lrmpc-launch --record: the rosbag2 (MCAP, zstd chunks) holds every topic of the run
+    as it came off the wire, with its publishers' QoS, reads with zero errors through
+    rosbags and mcap-ros2-support, and lrmpc-report recomputes the live run's THD, errors
+    and tube margins exactly."""
+    from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
     from lrmpc_ros.apps.report import cli as report_cli
 
@@ -257,9 +284,19 @@ def test_cli_record_writes_a_bag_that_reproduces_the_summary(data_dir, ros_domai
         ]
     )
     assert rc == 0
-    with Reader(out / "bag") as reader:
-        topics = {c.topic for c in reader.connections}
-        assert {"/dg1/controller_status", "/dg1/plant_truth", "/plant/done"} <= topics
+    counts, offered, compressions = read_bag_strictly(out / "bag")
+    n = load_scenario(data_dir / "ros-short.yaml").n_steps
+    for topic in ("measurement", "gp_estimate", "command"):  # estimates FOR steps 1 .. n
+        assert counts[f"/dg1/{topic}"] == n, topic
+    assert counts["/dg1/controller_status"] == counts["/dg1/plant_truth"] == n // 10
+    for topic in ("/clock", "/plant/start", "/plant/done", "/plant/run", "/diagnostics"):
+        assert counts[topic] >= 1, topic
+    assert compressions == {"zstd"}
+    (lockstep,) = offered["/dg1/measurement"]  # one publisher, the plant: what it offers
+    assert lockstep.reliability.value == ReliabilityPolicy.RELIABLE.value
+    assert lockstep.durability.value == DurabilityPolicy.TRANSIENT_LOCAL.value
+    (clock,) = offered["/clock"]
+    assert clock.reliability.value == ReliabilityPolicy.BEST_EFFORT.value
     assert report_cli.main([str(out / "bag")]) == 0
     live = json.loads((out / "summary.json").read_text())["dgs"]["dg1"]
     again = json.loads((out / "bag-report" / "summary.json").read_text())

@@ -25,7 +25,10 @@
   it matches any reliable publisher (a transient-local reader would refuse a volatile
   writer, e.g. ``ros2 topic pub`` with default QoS).
 * ``CLOCK``: /clock, the profile rclpy's TimeSource subscribes with (best effort, depth 1):
-  only the newest time matters.
+  only the newest time matters. ``CLOCK_RECORD``: the recorder's (``--record``), best
+  effort as it is published but keep-all, so a busy recorder does not drop ticks itself.
+* ``ROSOUT_IN``: the recorder's /rosout subscription: reliable, volatile (the nodes' log
+  from the moment it subscribes, not their history), keep-all.
 * ``DIAGNOSTICS``: /diagnostics, reliable, volatile, depth 10 (diagnostic_updater's).
   ``DIAGNOSTICS_IN``: the orchestrator's subscription, keep-all (its readiness and
   heartbeat checks must see every node's report, however many others come).
@@ -88,6 +91,18 @@ CLOCK = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=1,
     reliability=ReliabilityPolicy.BEST_EFFORT,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
+CLOCK_RECORD = QoSProfile(
+    history=HistoryPolicy.KEEP_ALL,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
+ROSOUT_IN = QoSProfile(
+    history=HistoryPolicy.KEEP_ALL,
+    reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
 

@@ -163,11 +163,14 @@ class BagWriter:
     """A rosbag2 (MCAP) being written: topics added lazily, closed exactly once."""
 
     def __init__(self, path: str | Path, typestore=None):
-        from rosbags.rosbag2 import StoragePlugin, Writer
+        from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 
         self.path = Path(path)
         self.typestore = typestore or jazzy_typestore()
         self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        # zstd per MCAP chunk (as ros2 bag's mcap plugin with its zstd presets): the file
+        # stays indexed and seekable, any MCAP reader decompresses it
+        self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         self._writer.open()
         self._conns: dict[tuple[str, str], Any] = {}
         self.counts: Counter = Counter()
@@ -414,23 +417,35 @@ class BagTap:
     stores one serialized message; ``set_run_meta(...)`` the RunRecord meta and timing.
     """
 
-    def __init__(self, path: str | Path, **run_meta: Any):
+    def __init__(self, path: str | Path, topics: Iterable[tuple[str, str]] = (), **run_meta: Any):
         self.writer = BagWriter(path)
+        self._topics = list(topics)
         if run_meta:
             self.writer.set_run_meta(**run_meta)
 
     @classmethod
-    def for_run(cls, path: str | Path, scenario, controller: str, seed: int) -> BagTap:
-        """A tap whose bag carries what lrmpc-report needs (scenario metrics, controller,
-        seed); add the timing before closing: ``tap.set_run_meta(timing=result.timing)``."""
+    def for_run(
+        cls, path: str | Path, scenario, controller: str, seed: int, topics=(), run_id: str = ""
+    ) -> BagTap:
+        """A tap recording ``topics`` ((topic, type): every topic of the run) whose bag
+        carries what lrmpc-report needs (scenario metrics, controller, seed, the run id);
+        add the timing before closing: ``tap.set_run_meta(timing=result.timing)``."""
         return cls(
-            path, **scenario_meta(scenario), controller=str(controller), seed=int(seed), mode="ros"
+            path,
+            topics,
+            **scenario_meta(scenario),
+            controller=str(controller),
+            seed=int(seed),
+            mode="ros",
+            run_id=str(run_id),
         )
 
     def topics(self) -> list[tuple[str, str]]:
-        # /plant/done, which lrmpc-report needs too, is handed over by the collector's own
-        # (latched) reader
-        return []
+        return list(self._topics)
+
+    def add_topic(self, topic: str, msgtype: str, offered_qos: list) -> None:
+        """Register ``topic`` with the QoS profiles (rclpy) its publishers offer."""
+        self.writer.add_topic(topic, msgtype, [rosbags_qos(q) for q in offered_qos])
 
     def write(self, topic: str, msgtype: str, data: bytes, t_ns: int) -> None:
         self.writer.write(topic, msgtype, data, t_ns if t_ns else time.time_ns())

@@ -22,7 +22,9 @@ from pathlib import Path
 from typing import Any
 
 from droop_node.config import droop_config
+from lrmpc_ros.apps.orchestrator.collection import DIAGNOSTIC_STATUS, JOINT_STATE
 from lrmpc_ros.apps.orchestrator.processes import NodeLaunch
+from lrmpc_ros.common import topics
 
 DEFAULT_DOMAIN_ID = 42
 
@@ -253,3 +255,33 @@ def group_processes(nodes: list[NodeLaunch], compose: str) -> list[NodeLaunch]:
             )
         )
     return out
+
+
+#: message types of the run's topics (package/msg/Type), besides the collection's
+STRING = "std_msgs/msg/String"
+DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
+ROSOUT = "/rosout"  # every node's log (rcl_interfaces/msg/Log)
+
+
+def run_topics(scenario, controller: str) -> list[tuple[str, str]]:
+    """(topic, type) of every topic the nodes of a run publish (what ``--record``
+    records): per DG measurement, GP estimate (where the GP runs), droop reference
+    (network scenarios), command, controller status and plant truth; the bus truth
+    (network), /clock, /plant/run, /plant/start, /plant/done, /diagnostics and /rosout."""
+    per_dg = [topics.MEASUREMENT]
+    if uses_estimator(scenario, controller):
+        per_dg.append(topics.ESTIMATE)
+    if is_network(scenario):
+        per_dg.append(topics.REFERENCE)
+    per_dg += [topics.COMMAND, topics.STATUS, topics.TRUTH]
+    out = [(topics.dg_topic(dg, t), JOINT_STATE) for dg in scenario.dg_names for t in per_dg]
+    if is_network(scenario):
+        out.append((topics.BUS_TRUTH, JOINT_STATE))
+    return out + [
+        (topics.CLOCK, "rosgraph_msgs/msg/Clock"),
+        (topics.RUN, STRING),
+        (topics.START, STRING),
+        (topics.DONE, DIAGNOSTIC_STATUS),
+        (topics.DIAGNOSTICS, DIAGNOSTIC_ARRAY),
+        (ROSOUT, "rcl_interfaces/msg/Log"),
+    ]

@@ -15,11 +15,13 @@ from pathlib import Path
 from typing import Any
 
 from lrmpc_ros.apps.monitor.record import BagTap
+from lrmpc_ros.apps.orchestrator.latency import add_command_latency, print_command_latency
 from lrmpc_ros.apps.orchestrator.planning import (
     DEFAULT_DOMAIN_ID,
     RosOptions,
     default_domain_id,
     new_run_id,
+    run_topics,
 )
 from lrmpc_ros.apps.orchestrator.processes import default_interface_address
 from lrmpc_ros.apps.results.outputs import print_summary, write_outputs
@@ -96,9 +98,10 @@ def add_ros_arguments(p) -> None:
         const="",
         default=None,
         metavar="BAG",
-        help="also write a rosbag2 (MCAP, rosbags library) of every topic of the "
-        "run, readable by ros2 bag, Foxglove, PlotJuggler and lrmpc-report "
-        "(default path: OUT/bag)",
+        help="also write a rosbag2 (MCAP, zstd chunks) of every topic of the run: the "
+        "bytes as they came off the wire, each topic with the QoS its publishers offer; "
+        "readable by ros2 bag, Foxglove, PlotJuggler, rosbags, mcap-ros2-support and "
+        "lrmpc-report (default path: OUT/bag)",
     )
     g.add_argument(
         "--external-dgs",
@@ -207,7 +210,7 @@ def main_ros(args, scenario, settings, out: Path) -> int:
     tap = None
     if args.record is not None:
         bag = Path(args.record) if args.record else Path(out) / "bag"
-        tap = _bag_tap(bag, scenario, args)
+        tap = _bag_tap(bag, scenario, args, opt.run_id)
         if tap is None:
             return 2
         opt.taps = [tap]
@@ -222,7 +225,7 @@ def main_ros(args, scenario, settings, out: Path) -> int:
     if res.status == "ok" and res.record is not None:
         summary = summarize(res.record, status="ok", **res.timing)
         summary["ros"] = res.ros
-        add_command_latency(summary, res.ros)
+        add_command_latency(summary, res.ros.get("plant", {}))
         write_outputs(res.record, summary, out, with_figures=not args.no_figures)
         print_summary(summary)
         print_command_latency(summary)
@@ -236,40 +239,15 @@ def main_ros(args, scenario, settings, out: Path) -> int:
     return exit_code(res.status) if res.signum is None else 128 + res.signum
 
 
-def add_command_latency(summary: dict[str, Any], ros: dict[str, Any]) -> None:
-    """Per DG ``command_latency_us`` {median, p99, max} [us] and ``command_latency_steps``
-    (steps timed): measurement k handed to DDS -> that DG's command k at the plant, as
-    the plant timed it (its /plant/done values ``latency.<dg>.*``). Wall-clock figures,
-    like ``step_time_us``: not part of the ROS-equals-in-process comparison."""
-    done = ros.get("plant", {})
-    for dg, d in summary.get("dgs", {}).items():
-        stats = {
-            key: float(done[f"latency.{dg}.{key}_us"])
-            for key in ("median", "p99", "max")
-            if f"latency.{dg}.{key}_us" in done
-        }
-        if stats:
-            d["command_latency_us"] = stats
-            d["command_latency_steps"] = int(done.get(f"latency.{dg}.n", 0))
-
-
-def print_command_latency(summary: dict[str, Any]) -> None:
-    for dg, d in summary.get("dgs", {}).items():
-        lat = d.get("command_latency_us")
-        if lat:
-            print(
-                f"  {dg}: command latency {lat['median']:.1f}/{lat['p99']:.1f} us "
-                f"(median/p99; max {lat['max']:.1f}): measurement published -> command at the plant"
-            )
-
-
-def _bag_tap(bag: Path, scenario, args):
-    """The rosbag2 writer of ``--record`` (None, with a message, if ``bag`` exists)."""
+def _bag_tap(bag: Path, scenario, args, run_id: str):
+    """The rosbag2 writer of ``--record``, of every topic of the run (None, with a
+    message, if ``bag`` exists)."""
     if bag.exists():
         print(f"lrmpc-launch: --record: {bag} exists; choose another path", file=sys.stderr)
         return None
     bag.parent.mkdir(parents=True, exist_ok=True)
-    return BagTap.for_run(bag, scenario, args.controller, args.seed)
+    topics = run_topics(scenario, args.controller)
+    return BagTap.for_run(bag, scenario, args.controller, args.seed, topics, run_id)
 
 
 def _write_failure(res, scenario, args, out: Path) -> None:

@@ -24,6 +24,7 @@ from types import SimpleNamespace
 from typing import Any
 
 from lrmpc_ros.apps.monitor.record import scenario_meta
+from lrmpc_ros.apps.orchestrator.latency import add_command_latency
 from lrmpc_ros.apps.orchestrator.rebuild import build_record
 from lrmpc_ros.apps.report.bag import read_bag
 from lrmpc_ros.apps.results.outputs import print_summary, write_outputs
@@ -76,6 +77,7 @@ def record_from_bag(
     status = "ok" if col.complete() else "incomplete"
     timing = {k: float(v) for k, v in (meta.get("timing") or {}).items()}
     summary = summarize(rec, status=status, **timing)
+    add_command_latency(summary, col.done_values())
     summary["bag"] = {
         "path": str(path),
         "messages": counts,
