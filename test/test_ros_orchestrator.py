@@ -286,8 +286,10 @@ def test_cli_record_writes_a_bag_that_reproduces_the_summary(data_dir, ros_domai
     assert rc == 0
     counts, offered, compressions = read_bag_strictly(out / "bag")
     n = load_scenario(data_dir / "ros-short.yaml").n_steps
-    for topic in ("measurement", "gp_estimate", "command"):  # estimates FOR steps 1 .. n
-        assert counts[f"/dg1/{topic}"] == n, topic
+    assert counts["/dg1/measurement"] == counts["/dg1/command"] == n
+    # the estimates FOR steps 1 .. n-1 (the controller used them); the one FOR step n may
+    # come after the run's last block, when the recording has ended
+    assert counts["/dg1/gp_estimate"] in (n - 1, n)
     assert counts["/dg1/controller_status"] == counts["/dg1/plant_truth"] == n // 10
     for topic in ("/clock", "/plant/start", "/plant/done", "/plant/run", "/diagnostics"):
         assert counts[topic] >= 1, topic

@@ -14,9 +14,14 @@
   (History depth is not part of QoS matching: the writers keep their keep-last 100.)
 * ``RECORD``: controller status rows and plant truth. The orchestrator records them and
   the plant never waits for it, so the writer's history is what absorbs a slow recorder:
-  reliable, transient-local, keep-last 4000 (one second of simulated time at 4 kHz, a few
-  MB per writer). The orchestrator checks that every step arrived; it subscribes with
-  ``RECORD_IN``, keep-all (a flood from elsewhere must not push a block out).
+  reliable, transient-local, keep-last 400 blocks (of 10 steps: one second of simulated
+  time; at the fastest loop measured here, 0.17 x real time, about 6 s of wall time a
+  recorder may stall). A transient-local writer keeps its last ``depth`` samples whether
+  or not they are acknowledged, so the depth is memory: measured blocks of 22.8 kB
+  (plant_truth) and 8.8 kB (controller_status) take 9 + 3.5 MB per DG at 400 (the former
+  4000, 10 s of simulated time, took 91 + 35 MB per DG, 1 GB with eight DGs). The
+  orchestrator checks that every step arrived; it subscribes with ``RECORD_IN``, keep-all
+  (a flood from elsewhere must not push a block out).
 * ``LATCHED``: start trigger, done signal, run announcement: reliable, transient-local,
   depth 1, so a late subscriber still sees the last value (like a latched topic in ROS 1).
   ``LATCHED_IN``, its subscriptions: keep-all, for the reason of ``LOCKSTEP_IN`` (one
@@ -39,7 +44,7 @@ from __future__ import annotations
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 LOCKSTEP_DEPTH = 100
-RECORD_DEPTH = 4000
+RECORD_DEPTH = 400
 
 LOCKSTEP = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
