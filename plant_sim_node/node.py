@@ -171,6 +171,18 @@ class CommandLatency:
         if 0 <= k < len(lat) and lat[k] != lat[k]:  # NaN: the first command of step k
             lat[k] = now - self.sent[dg][k]
 
+    def recent(self, k: int, window: int = 1000) -> dict[str, float]:
+        """``latency.<dg>.{median,p99}_us`` of the last ``window`` steps before step ``k``
+        timed (the health report's values: the dashboard shows them while running)."""
+        out = {}
+        for dg, lat in self.latency.items():
+            got = lat[max(0, k - window) : k]
+            got = 1e6 * got[np.isfinite(got)]
+            if got.size:
+                out[f"latency.{dg}.median_us"] = round(float(np.median(got)), 1)
+                out[f"latency.{dg}.p99_us"] = round(float(np.percentile(got, 99)), 1)
+        return out
+
     def done_values(self) -> dict[str, str]:
         """``latency.<dg>.{median,p99,max}_us`` and ``latency.<dg>.n`` of the steps timed."""
         out = {}
@@ -251,7 +263,11 @@ class PlantSimNode(Node):
             counters=self._counters,
             apply=self._apply_param,
             active=lambda: self.started and not self.finished,
-            values=lambda: {"sim_time_s": float(self.sim.t), "mode": self.mode},
+            values=lambda: {
+                "sim_time_s": float(self.sim.t),
+                "mode": self.mode,
+                **self._latency.recent(self.sim.k),
+            },
             extra_ready=lambda: (True, "running" if self.started else "ready"),
             run_id=self.run_id,
         )

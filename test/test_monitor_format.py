@@ -250,6 +250,12 @@ def test_dashboard_frame_from_state():
     st.on_diagnostics(
         [
             ("/dg1/lrmpc: health", 1, "stale input: measurement (2.5 s)", {}),
+            (
+                "/plant_sim: health",
+                0,
+                "running",
+                {"latency.dg1.median_us": "812.4", "latency.dg1.p99_us": "2400.0"},
+            ),
             ("/plant_sim", 0, "running", {"ready": "true"}),
         ],
         wall=99.5,
@@ -274,7 +280,8 @@ def test_dashboard_frame_from_state():
     solve = [40.0 + j for j in range(10)] * 20
     assert ctl[:3] == ["dg1", "ancillary", f"{np.median(solve):.1f}"]
     assert ctl[3] == f"{np.percentile(solve, 99):.1f}"
-    assert ctl[4:] == ["10", "0", "200"]  # fallbacks, missed, steps
+    # fallbacks, missed, steps, then the plant's command latency (median, p99)
+    assert ctl[4:] == ["10", "0", "200", "812", "2400"]
     marg = lines[lines.index(next(ln for ln in lines if ln.startswith("MARGINS")))]
     assert "v_d [V]" in marg and "u [V]" in marg
     assert lines[lines.index(marg) + 1].split() == ["dg1", "1.250", "3.500"]

@@ -213,9 +213,13 @@ def test_record_subprocess_closes_cleanly_on_signal(tmp_path, sig):
     from rosbags.rosbag2 import Reader
     from std_msgs.msg import Float64
 
+    from lrmpc_ros.ros_common import qos
+
     domain = next_ros_domain()
     bag = tmp_path / "sig.bag"
-    n = 400
+    # published before the recorder: within the writer's history, with room for the live
+    # ones that follow while it is still being delivered (keep-last drops the oldest)
+    n = qos.RECORD_DEPTH - 100
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain)
     proc = None

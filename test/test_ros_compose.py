@@ -87,6 +87,9 @@ def test_command_latency_counts_the_first_command_of_each_step():
     assert float(v["latency.dg1.median_us"]) == pytest.approx(2000.0, abs=0.1)
     assert float(v["latency.dg1.max_us"]) == pytest.approx(3000.0, abs=0.1)
     assert "latency.dg2.median_us" not in v
+    # the health report's running figures: the steps before step k (here: 0 only)
+    assert lat.recent(1) == {"latency.dg1.median_us": 1000.0, "latency.dg1.p99_us": 1000.0}
+    assert lat.recent(0) == {}
 
 
 @pytest.mark.ros

@@ -453,12 +453,13 @@ def _gp(state: DashboardState, dgs: list[DGState], color: bool) -> list[str]:
 
 
 def _control(state: DashboardState, dgs: list[DGState], color: bool) -> list[str]:
-    """The controller's last status, step time, fallbacks, missed steps, steps seen."""
+    """The controller's last status, step time, fallbacks, missed steps, steps seen, and
+    the command latency the plant measures."""
     lines = [
         "",
         _paint(
             f"{'CONTROL':<8}{'status':>10}{'step us':>10}{'p99 us':>10}"
-            f"{'fallbacks':>10}{'missed':>8}{'steps':>9}",
+            f"{'fallbacks':>10}{'missed':>8}{'steps':>9}{'latency us':>12}{'p99 us':>10}",
             "bold",
             color,
         ),
@@ -472,11 +473,26 @@ def _control(state: DashboardState, dgs: list[DGState], color: bool) -> list[str
         if d.status is not None and is_fallback_code(d.status):
             st = _paint(st, "WARN", color)
         fbt = _paint(f"{fb:>10}", "WARN", color) if fb else f"{fb:>10}"
+        lat, lat_p99 = command_latency(state, d.name)
         lines.append(
             f"{d.name:<8}{st}{_f(med, '{:.1f}', 10)}{_f(p99, '{:.1f}', 10)}"
-            f"{fbt}{missed:>8}{d.steps:>9}"
+            f"{fbt}{missed:>8}{d.steps:>9}{_f(lat, '{:.0f}', 12)}{_f(lat_p99, '{:.0f}', 10)}"
         )
     return lines
+
+
+def command_latency(state: DashboardState, dg: str) -> tuple[float | None, float | None]:
+    """(median, p99) [us] of ``dg``'s command latency over the plant's last 1000 steps
+    (measurement published -> command at the plant), from the plant's health report on
+    /diagnostics; (None, None) before it reports one."""
+    for st in state.nodes.values():
+        med = st.values.get(f"latency.{dg}.median_us")
+        if med is not None:
+            try:
+                return float(med), float(st.values.get(f"latency.{dg}.p99_us", "nan"))
+            except ValueError:
+                return None, None
+    return None, None
 
 
 def _margins(state: DashboardState, dgs: list[DGState], color: bool) -> list[str]:

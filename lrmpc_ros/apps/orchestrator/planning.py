@@ -51,7 +51,7 @@ class RosOptions:
     interface: str | None = None
     log_dir: Path | None = None  # node logs (default: the temp dir, removed)
     progress: bool = True
-    #: taps (collector_node.Tap) that get every recorded message, serialized
+    #: taps (collector_node.Tap) that get the raw wire bytes of the topics they ask for
     taps: list = field(default_factory=list)
     #: DGs whose nodes run elsewhere (another machine: ``lrmpc-launch --only-dg``); the
     #: orchestrator does not start them but waits for them like for its own

@@ -1,8 +1,10 @@
-"""``lrmpc-launch --mode ros``: every node its own process, the data collected over DDS.
+"""``lrmpc-launch --mode ros``: every node its own process (or, ``opt.compose``, the nodes
+of a DG or all of them in one), the data collected over DDS.
 
 Sequence of :func:`run_ros`: plan the nodes (planning.py; ``external_dgs`` are left to
 :func:`run_dg` on another machine), start them (one params file each, in the run
-context's temp dir), create the collector node, wait until every node reports on
+context's temp dir; grouped into processes by :func:`planning.group_processes`), create
+the collector node, wait until every node reports on
 /diagnostics that its subscriptions have matched publishers (and the collector's have
 too), publish /plant/start, record /<dg>/controller_status and /<dg>/plant_truth until
 /plant/done and every step has arrived, stop the processes, and rebuild a RunRecord
@@ -11,8 +13,9 @@ a node dies, the run ends with status "failed" naming it (exit code, last log li
 with ``external_dgs`` a node of such a DG that falls silent on /diagnostics for
 ``opt.heartbeat_timeout_s`` ends it the same way, naming the DG. Ctrl-C and SIGTERM end it
 "interrupted". However it ends, the steps recorded so far become its record.
-``opt.taps`` (collector_node.Tap) get every recorded message, serialized, as it arrives:
-``lrmpc-launch --record`` writes a rosbag2 through one.
+``opt.taps`` (collector_node.Tap) get the raw wire bytes of the topics they ask for as
+they arrive: ``lrmpc-launch --record`` writes a rosbag2 of every topic of the run through
+one.
 
 Every run has an id (``opt.run_id``, else a new random one) that all its nodes get and
 their messages carry; the collection takes only that run's messages, so several runs can
