@@ -125,3 +125,14 @@ def test_composed_run_equals_inprocess(data_dir, ros_domain, scenario, controlle
     expected = ["/plant_sim"] if compose == "dg" else []
     expected += [f"/{dg}/composed" for dg in sc.dg_names] if compose == "dg" else ["/composed"]
     assert res.exit_codes == dict.fromkeys(expected, 0)
+
+
+@pytest.mark.parametrize(
+    "argv, compose", [([], ""), (["--compose"], "all"), (["--compose", "dg"], "dg")]
+)
+def test_compose_option(argv, compose):
+    from lrmpc_ros.apps.orchestrator.cli import build_parser
+    from lrmpc_ros.apps.orchestrator.ros_cli import options_from_args
+
+    args = build_parser().parse_args(["--quiet", *argv])
+    assert options_from_args(args).compose == compose

@@ -118,6 +118,11 @@ def add_ros_arguments(p) -> None:
         "whose orchestrator runs elsewhere with --external-dgs DG; they stop when "
         "the run ends",
     )
+    add_process_arguments(g)
+
+
+def add_process_arguments(g) -> None:
+    """How the nodes run: --compose, --clock-every."""
     g.add_argument(
         "--compose",
         nargs="?",
