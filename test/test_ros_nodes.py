@@ -182,33 +182,49 @@ class ListTap:
     """A stand-in for a rosbag2 writer on the orchestrator's hook."""
 
     def __init__(self):
-        self.seen: list[tuple[str, str, int]] = []
+        self.seen: list[tuple[str, str, bytes]] = []
+        self.offered: dict[str, list] = {}
         self.closed = False
 
     def topics(self):
         return [
             ("/dg1/measurement", "sensor_msgs/msg/JointState"),
+            ("/dg1/controller_status", "sensor_msgs/msg/JointState"),
+            ("/dg1/plant_truth", "sensor_msgs/msg/JointState"),
             ("/clock", "rosgraph_msgs/msg/Clock"),
         ]
 
+    def add_topic(self, topic, msgtype, offered_qos):
+        assert topic not in self.offered and not any(t == topic for t, _, _ in self.seen)
+        self.offered[topic] = list(offered_qos)
+
     def write(self, topic, msgtype, data, t_ns):
         assert isinstance(data, bytes) and t_ns > 0
-        self.seen.append((topic, msgtype, len(data)))
-
-    def close(self):
-        self.closed = True
+        self.seen.append((topic, msgtype, data))
 
 
-def test_recording_hook_gets_serialized_messages(ros_spin, data_dir):
-    from rclpy.serialization import deserialize_message
-    from sensor_msgs.msg import JointState
+def test_recording_hook_gets_the_wire_bytes_with_the_offered_qos(ros_spin, data_dir):
+    """The taps get what they ask for as it came off the wire (rosbags' strict decoder
+    takes every message: no re-serialized padding), each topic announced first with its
+    publishers' QoS; the collection's own blocks only once it took them."""
+    from rclpy.qos import ReliabilityPolicy
+    from rosbags.typesys import Stores, get_typestore
 
     tap = ListTap()
-    ros_spin(data_dir / "ros-short.yaml", "pi", taps=[tap])
-    topics = {t for t, _, _ in tap.seen}
-    assert {"/dg1/measurement", "/dg1/controller_status", "/dg1/plant_truth"} <= topics
-    assert sum(t == "/dg1/measurement" for t, _, _ in tap.seen) == 200
-    assert JointState is not None and deserialize_message is not None
+    run = ros_spin(data_dir / "ros-short.yaml", "pi", taps=[tap])
+    count = {t: sum(t == s for s, _, _ in tap.seen) for t, _ in tap.topics()}
+    assert count["/dg1/measurement"] == 200
+    assert count["/dg1/controller_status"] == count["/dg1/plant_truth"] == 20
+    assert count["/clock"] >= 1  # best effort: some may be dropped
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    for topic, msgtype, data in tap.seen:
+        msg = ts.deserialize_cdr(data, msgtype)
+        if topic == "/dg1/measurement":
+            assert msg.header.frame_id == f"{run.run_id}/dg1/dq"
+    (meas,) = tap.offered["/dg1/measurement"]  # the plant, its one publisher
+    assert meas.reliability == ReliabilityPolicy.RELIABLE
+    (clock,) = tap.offered["/clock"]
+    assert clock.reliability == ReliabilityPolicy.BEST_EFFORT
 
 
 def test_free_running_mode_completes(ros_spin, data_dir):

@@ -77,15 +77,18 @@ class CollectorNode(Node):
     ):
         super().__init__(name, context=context)
         self.collection = collection
-        self.taps = list(taps)
-        tapped = {t: m for tap in self.taps for t, m in tap.topics()}
+        taps = list(taps)
+        self.taps = [(tap, {t for t, _ in tap.topics()}) for tap in taps]
+        tapped = {t: m for tap in taps for t, m in tap.topics()}
         self._offered: set[tuple[int, str]] = set()  # (tap, topic) told its publishers' QoS
-        own = [*collection.topics(), (topics.DIAGNOSTICS, DIAGNOSTIC_ARRAY)]
-        self.subs = [self._subscribe(t, m, record=True, raw=t in tapped) for t, m in own]
+        self.subs = [
+            self._subscribe(t, m, record=True, raw=t in tapped) for t, m in collection.topics()
+        ]
+        diag = (topics.DIAGNOSTICS, DIAGNOSTIC_ARRAY)
+        self.diag_sub = self._subscribe(*diag, record=True, raw=topics.DIAGNOSTICS in tapped)
+        own = {t for t, _ in [*collection.topics(), diag]}
         self.tap_subs = [
-            self._subscribe(t, m, record=False, raw=True)
-            for t, m in tapped.items()
-            if t not in dict(own)
+            self._subscribe(t, m, record=False, raw=True) for t, m in tapped.items() if t not in own
         ]
         self.pub_start = self.create_publisher(String, topics.START, qos.LATCHED)
         self.run_id = collection.run_id or ""
@@ -112,8 +115,8 @@ class CollectorNode(Node):
 
     def _tap(self, topic: str, msgtype: str, data: bytes) -> None:
         t_ns = time.time_ns()  # receive time, like ros2 bag record
-        for tap in self.taps:
-            if not any(t == topic for t, _ in tap.topics()):
+        for tap, wanted in self.taps:
+            if topic not in wanted:
                 continue
             if (id(tap), topic) not in self._offered:
                 self._offered.add((id(tap), topic))
