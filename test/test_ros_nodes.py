@@ -227,6 +227,27 @@ def test_recording_hook_gets_the_wire_bytes_with_the_offered_qos(ros_spin, data_
     assert clock.reliability == ReliabilityPolicy.BEST_EFFORT
 
 
+def test_recording_survives_bytes_that_are_no_message(ros_spin, data_dir):
+    """With a tap the recorded topics are subscribed raw and decoded by the collector: bytes
+    that decode into no JointState are refused and counted, never raised into the run."""
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+
+    from lrmpc_ros.ros_common import qos
+
+    def garbage(ctx, run_id):
+        node = Node("garbage_source", context=ctx)
+        pub = node.create_publisher(JointState, "/dg1/plant_truth", qos.RECORD)
+        node.create_timer(0.01, lambda: pub.publish(b"\x00\x01\x00\x00garbage"))
+        return [node]
+
+    tap = ListTap()
+    run = ros_spin(data_dir / "ros-short.yaml", "pi", taps=[tap], extra_nodes=garbage)
+    assert run.collector.bad >= 1
+    truth = [data for t, _, data in tap.seen if t == "/dg1/plant_truth"]
+    assert len(truth) == 20 and all(b"garbage" not in d for d in truth)
+
+
 def test_free_running_mode_completes(ros_spin, data_dir):
     """Free-running plant on a wall timer: the run completes at the set real-time factor;
     a command that is late is held (counted), never waited for."""

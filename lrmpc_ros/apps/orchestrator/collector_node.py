@@ -107,7 +107,12 @@ class CollectorNode(Node):
         elif record:
 
             def callback(data: bytes) -> None:
-                if add(topic, deserialize_message(data, cls)):
+                try:
+                    msg = deserialize_message(data, cls)
+                except Exception:  # noqa: BLE001 - bytes that are no message: refused
+                    self.collection.bad += 1
+                    return
+                if add(topic, msg):
                     self._tap(topic, msgtype, data)
         else:
             callback = lambda data: self._tap(topic, msgtype, data)  # noqa: E731
