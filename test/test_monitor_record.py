@@ -213,9 +213,13 @@ def test_record_subprocess_closes_cleanly_on_signal(tmp_path, sig):
     from rosbags.rosbag2 import Reader
     from std_msgs.msg import Float64
 
+    from lrmpc_ros.ros_common import qos
+
     domain = next_ros_domain()
     bag = tmp_path / "sig.bag"
-    n = 400
+    # published before the recorder: within the writer's history, with room for the live
+    # ones that follow while it is still being delivered (keep-last drops the oldest)
+    n = qos.RECORD_DEPTH - 100
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain)
     proc = None
@@ -358,7 +362,7 @@ def test_bag_tap_writes_what_lrmpc_report_reads(tmp_path):
 
     sc = load_scenario(str(ROOT / "test/data/ros-short.yaml"))
     tap = BagTap.for_run(tmp_path / "tap.bag", sc, "lrmpc", 3)
-    assert tap.topics() == []  # /plant/done comes from the collector's own (latched) reader
+    assert tap.topics() == []  # none given: the collector subscribes none for it
     from lrmpc_ros.common import codec
 
     w = wire.JointStateWriter("dg1/dq")

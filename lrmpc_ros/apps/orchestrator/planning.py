@@ -22,7 +22,9 @@ from pathlib import Path
 from typing import Any
 
 from droop_node.config import droop_config
+from lrmpc_ros.apps.orchestrator.collection import DIAGNOSTIC_STATUS, JOINT_STATE
 from lrmpc_ros.apps.orchestrator.processes import NodeLaunch
+from lrmpc_ros.common import topics
 
 DEFAULT_DOMAIN_ID = 42
 
@@ -49,11 +51,14 @@ class RosOptions:
     interface: str | None = None
     log_dir: Path | None = None  # node logs (default: the temp dir, removed)
     progress: bool = True
-    #: taps (collector_node.Tap) that get every recorded message, serialized
+    #: taps (collector_node.Tap) that get the raw wire bytes of the topics they ask for
     taps: list = field(default_factory=list)
     #: DGs whose nodes run elsewhere (another machine: ``lrmpc-launch --only-dg``); the
     #: orchestrator does not start them but waits for them like for its own
     external_dgs: tuple[str, ...] = ()
+    #: processes: '' one per node (default, isolation), 'dg' one per DG (the plant on its
+    #: own), 'all' every node in one; each process spins its nodes in one executor
+    compose: str = ""
 
 
 def new_run_id() -> str:
@@ -216,3 +221,67 @@ def plan_nodes(
 def dg_of(launch: NodeLaunch) -> str:
     """The DG a node belongs to ('' for the plant)."""
     return launch.namespace.strip("/")
+
+
+COMPOSE = ("", "dg", "all")
+CONTAINER_MODULE = "lrmpc_ros.apps.orchestrator.container"
+
+
+def group_processes(nodes: list[NodeLaunch], compose: str) -> list[NodeLaunch]:
+    """The processes that run ``nodes``: each node its own (``compose`` ''), one process
+    per DG with the plant alone ('dg'), or one for all ('all'). A composed process is a
+    NodeLaunch of the container module whose ``members`` are its nodes, named
+    ``/<dg>/composed`` or ``/composed``."""
+    if compose not in COMPOSE:
+        raise ValueError(f"compose must be one of {COMPOSE}, got {compose!r}")
+    if not compose:
+        return list(nodes)
+    groups: dict[str, list[NodeLaunch]] = {}
+    for n in nodes:
+        groups.setdefault("" if compose == "all" else dg_of(n), []).append(n)
+    out = []
+    for dg, members in groups.items():
+        if dg == "" and compose == "dg":  # the plant, on its own
+            out.extend(members)
+            continue
+        name = f"/{dg}/composed" if dg else "/composed"
+        out.append(
+            NodeLaunch(
+                name=name,
+                executable="",
+                module=CONTAINER_MODULE,
+                namespace=f"/{dg}" if dg else "/",
+                members=tuple(members),
+            )
+        )
+    return out
+
+
+#: message types of the run's topics (package/msg/Type), besides the collection's
+STRING = "std_msgs/msg/String"
+DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
+ROSOUT = "/rosout"  # every node's log (rcl_interfaces/msg/Log)
+
+
+def run_topics(scenario, controller: str) -> list[tuple[str, str]]:
+    """(topic, type) of every topic the nodes of a run publish (what ``--record``
+    records): per DG measurement, GP estimate (where the GP runs), droop reference
+    (network scenarios), command, controller status and plant truth; the bus truth
+    (network), /clock, /plant/run, /plant/start, /plant/done, /diagnostics and /rosout."""
+    per_dg = [topics.MEASUREMENT]
+    if uses_estimator(scenario, controller):
+        per_dg.append(topics.ESTIMATE)
+    if is_network(scenario):
+        per_dg.append(topics.REFERENCE)
+    per_dg += [topics.COMMAND, topics.STATUS, topics.TRUTH]
+    out = [(topics.dg_topic(dg, t), JOINT_STATE) for dg in scenario.dg_names for t in per_dg]
+    if is_network(scenario):
+        out.append((topics.BUS_TRUTH, JOINT_STATE))
+    return out + [
+        (topics.CLOCK, "rosgraph_msgs/msg/Clock"),
+        (topics.RUN, STRING),
+        (topics.START, STRING),
+        (topics.DONE, DIAGNOSTIC_STATUS),
+        (topics.DIAGNOSTICS, DIAGNOSTIC_ARRAY),
+        (ROSOUT, "rcl_interfaces/msg/Log"),
+    ]

@@ -15,11 +15,13 @@ from pathlib import Path
 from typing import Any
 
 from lrmpc_ros.apps.monitor.record import BagTap
+from lrmpc_ros.apps.orchestrator.latency import add_command_latency, print_command_latency
 from lrmpc_ros.apps.orchestrator.planning import (
     DEFAULT_DOMAIN_ID,
     RosOptions,
     default_domain_id,
     new_run_id,
+    run_topics,
 )
 from lrmpc_ros.apps.orchestrator.processes import default_interface_address
 from lrmpc_ros.apps.results.outputs import print_summary, write_outputs
@@ -96,9 +98,10 @@ def add_ros_arguments(p) -> None:
         const="",
         default=None,
         metavar="BAG",
-        help="also write a rosbag2 (MCAP, rosbags library) of every topic of the "
-        "run, readable by ros2 bag, Foxglove, PlotJuggler and lrmpc-report "
-        "(default path: OUT/bag)",
+        help="also write a rosbag2 (MCAP, zstd chunks) of every topic of the run: the "
+        "bytes as they came off the wire, each topic with the QoS its publishers offer; "
+        "readable by ros2 bag, Foxglove, PlotJuggler, rosbags, mcap-ros2-support and "
+        "lrmpc-report (default path: OUT/bag)",
     )
     g.add_argument(
         "--external-dgs",
@@ -114,6 +117,22 @@ def add_ros_arguments(p) -> None:
         help="start only the nodes of this DG (droop, gp_estimator, lrmpc) for a run "
         "whose orchestrator runs elsewhere with --external-dgs DG; they stop when "
         "the run ends",
+    )
+    add_process_arguments(g)
+
+
+def add_process_arguments(g) -> None:
+    """How the nodes run: --compose, --clock-every."""
+    g.add_argument(
+        "--compose",
+        nargs="?",
+        const="all",
+        default=None,
+        choices=("dg", "all"),
+        help="run nodes together in one process each, still separate nodes on their "
+        "topics with one EventsExecutor per process: 'dg' the nodes of each DG (the plant "
+        "on its own), 'all' (the default of a bare --compose) every node in one process. "
+        "Without it every node has its own process (isolation: a crash takes one node)",
     )
     g.add_argument(
         "--clock-every",
@@ -155,6 +174,7 @@ def options_from_args(args) -> RosOptions:
         clock_every_steps=args.clock_every,
         progress=not args.quiet,
         external_dgs=tuple(d.strip() for d in args.external_dgs.split(",") if d.strip()),
+        compose=args.compose or "",
     )
 
 
@@ -187,13 +207,15 @@ def main_ros(args, scenario, settings, out: Path) -> int:
     t0 = time.perf_counter()
     print(
         f"lrmpc-launch: ROS mode, domain {opt.domain_id}, run {opt.run_id}, discovery "
-        f"{network}, plant {opt.plant_mode}; node logs in {opt.log_dir}/",
+        f"{network}, plant {opt.plant_mode}"
+        + (f", composed ({opt.compose})" if opt.compose else "")
+        + f"; node logs in {opt.log_dir}/",
         file=sys.stderr,
     )
     tap = None
     if args.record is not None:
         bag = Path(args.record) if args.record else Path(out) / "bag"
-        tap = _bag_tap(bag, scenario, args)
+        tap = _bag_tap(bag, scenario, args, opt.run_id)
         if tap is None:
             return 2
         opt.taps = [tap]
@@ -208,8 +230,10 @@ def main_ros(args, scenario, settings, out: Path) -> int:
     if res.status == "ok" and res.record is not None:
         summary = summarize(res.record, status="ok", **res.timing)
         summary["ros"] = res.ros
+        add_command_latency(summary, res.ros.get("plant", {}))
         write_outputs(res.record, summary, out, with_figures=not args.no_figures)
         print_summary(summary)
+        print_command_latency(summary)
         print(
             f"  results in {out}/ (summary.json, report.md, figures); "
             f"total {time.perf_counter() - t0:.1f} s"
@@ -220,13 +244,15 @@ def main_ros(args, scenario, settings, out: Path) -> int:
     return exit_code(res.status) if res.signum is None else 128 + res.signum
 
 
-def _bag_tap(bag: Path, scenario, args):
-    """The rosbag2 writer of ``--record`` (None, with a message, if ``bag`` exists)."""
+def _bag_tap(bag: Path, scenario, args, run_id: str):
+    """The rosbag2 writer of ``--record``, of every topic of the run (None, with a
+    message, if ``bag`` exists)."""
     if bag.exists():
         print(f"lrmpc-launch: --record: {bag} exists; choose another path", file=sys.stderr)
         return None
     bag.parent.mkdir(parents=True, exist_ok=True)
-    return BagTap.for_run(bag, scenario, args.controller, args.seed)
+    topics = run_topics(scenario, args.controller)
+    return BagTap.for_run(bag, scenario, args.controller, args.seed, topics, run_id)
 
 
 def _write_failure(res, scenario, args, out: Path) -> None:
