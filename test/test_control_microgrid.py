@@ -65,12 +65,31 @@ def test_learned_tube_is_tighter_than_worst_case(harmonic_runs):
         assert m_r[row]["max"] - m_r[row]["min"] < 1e-9
 
 
-def test_tube_and_nominal_mpc_agree_when_no_constraint_is_active(harmonic_runs):
-    """With the ancillary K = LQR(Q, R) and P from the DARE, a tube MPC whose constraints
-    are inactive applies u = u_r + K (x - x_r) like the nominal MPC: same trajectory."""
-    a = harmonic_runs["mpc"][0].dgs["dg1"]["u"]
-    b = harmonic_runs["rmpc"][0].dgs["dg1"]["u"]
-    assert np.max(np.abs(a - b)) < 0.05  # V, of ~490 V: solver tolerance level
+def test_rmpc_applies_the_robust_ancillary_law_inside_its_tube():
+    """With x~_0 free in S ('rpi'), a deviation x - x_r inside the tube costs the nominal
+    plan nothing: x~_0 = x_r and the applied input is u_r + K (z - x_r), K the robust
+    ancillary gain (not the LQR gain of the stage weights)."""
+    params = DGParameters()
+    cfg = TubeControllerConfig(reference_integral_gain=0.0)
+    ctrl = MicrogridTubeController("rmpc", params, cfg)
+    r, i_o = np.array([params.v_peak, 0.0]), np.array([300.0, -120.0])
+    x_r, u_r = ctrl.mpc.steady_state(r, i_o)
+    ctrl.make_step(ControllerInput(0, 0.0, x_r[:4], i_o, r))  # u(k-1) := u_r
+    rng = np.random.default_rng(5)
+    K = ctrl.mpc.design.K
+    K_lqr = make_controller("mpc", params, {}).mpc.design.K
+    u_prev = u_r
+    for k in range(1, 6):
+        x = x_r[:4] + rng.normal(0.0, [8.0, 8.0, 20.0, 20.0])
+        out = ctrl.make_step(ControllerInput(k, k * params.T_s, x, i_o, r))
+        dz = np.concatenate([x, u_prev]) - x_r
+        feedback = K @ dz
+        # within 20 % of the feedback term (the QP's tie-breaker on mu moves x~_0 a
+        # little off x_r), and far from the LQR law of the stage weights
+        error = np.linalg.norm(out.u - u_r - feedback)
+        assert error < 0.2 * np.linalg.norm(feedback)
+        assert np.linalg.norm(out.u - u_r - K_lqr @ dz) > 2 * error
+        u_prev = out.u
 
 
 @pytest.mark.parametrize("kind", ["pi", "rmpc", "lrmpc"])

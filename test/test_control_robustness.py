@@ -10,15 +10,14 @@ from scipy.linalg import solve_discrete_are
 from lrmpc_ros.common.dg import DGParameters, Uncertainty
 from lrmpc_ros.control.base import ControllerInput
 from lrmpc_ros.control.factory import make_controller
+from lrmpc_ros.control.robust_design import box_vertices_rel, true_model
 from lrmpc_ros.control.robustness import (
-    box_vertices_rel,
     closed_loop_matrix,
     design_box_warning,
-    implicit_gain,
     spectral_radius_at,
-    true_model,
 )
 from lrmpc_ros.control.tube_controller import TubeControllerConfig
+from lrmpc_ros.tube.lqr import finite_horizon_gain
 
 P = DGParameters()
 
@@ -30,7 +29,7 @@ def test_vertices_are_the_eight_sign_combinations():
     assert got == {(a, b, c) for a in (-0.1, 0.1) for b in (-0.2, 0.2) for c in (-0.1, 0.1)}
 
 
-def test_implicit_gain_from_the_dare_solution_is_the_lqr_gain():
+def test_finite_horizon_gain_from_the_dare_solution_is_the_lqr_gain():
     m = true_model(P, Uncertainty(0, 0, 0))
     S = np.diag([P.v_peak] * 2 + [P.i_peak] * 2 + [P.v_peak] * 2)
     A = np.linalg.solve(S, m.A @ S)
@@ -38,7 +37,7 @@ def test_implicit_gain_from_the_dare_solution_is_the_lqr_gain():
     Q, R = np.eye(6), np.eye(2) * 0.1
     X = solve_discrete_are(A, B, Q, R)
     K_lqr = -np.linalg.solve(R + B.T @ X @ B, B.T @ X @ A)
-    assert np.allclose(implicit_gain(A, B, Q, R, X, 5), K_lqr, atol=1e-9)
+    assert np.allclose(finite_horizon_gain(A, B, Q, R, X, 5), K_lqr, atol=1e-9)
 
 
 def test_tube_controller_closed_loop_is_a_plus_b_k_of_the_true_plant():

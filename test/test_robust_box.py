@@ -3,12 +3,9 @@
 single-dg-cpl: stable, THD < 5 %, no step outside X, status ok, w_coverage reported
 (issue 14, "Done when"). And the two-DG droop scenario with the box applied per DG.
 
-The shipped designs do not meet this yet (docs/robustness.md): the dL = -20 % vertices
-diverge for mpc / rmpc / lrmpc (their common K: rho 0.996 to 1.081), the PI diverges
-at the nominal plant and most vertices, and under the CPL the tube QP of rmpc / lrmpc
-falls back too often at two plants. Those cases are marked expected failures and
-not run (to be removed from the list as the designs get robust); every other case must
-pass. Up to 72 + 2 runs: slow.
+mpc, rmpc and lrmpc hold everywhere (the robust design of docs/robustness.md). The PI
+baseline still diverges at the nominal plant and most vertices: those cases are marked
+expected failures and not run; every other case must pass. Up to 72 + 2 runs: slow.
 """
 
 from __future__ import annotations
@@ -33,17 +30,10 @@ CONTROLLERS = ("pi", "mpc", "rmpc", "lrmpc")
 PI_HOLDS = {(-0.1, 0.2, 0.1), (0.1, 0.2, 0.1)}
 
 
-#: the tube QP of rmpc / lrmpc falls back on more than 2 % of the steps under the CPL at
-#: these plants (21 to 61 of 800: "degraded"; no step outside X, THD below 5 %)
-CPL_FALLBACKS = {(0.0, 0.0, 0.0), (-0.1, 0.2, -0.1)}
-
-
 def _known_to_fail(scenario: str, controller: str, unc) -> bool:
     if controller == "pi":
         return tuple(unc) not in PI_HOLDS
-    if unc[1] < 0:  # dL = -20 %: the shipped K is not robust there
-        return True
-    return scenario == "single-dg-cpl" and controller != "mpc" and tuple(unc) in CPL_FALLBACKS
+    return False
 
 
 def _scenario(name: str, unc):
@@ -71,10 +61,7 @@ def test_controller_holds_on_the_box(scenario, controller, unc):
 
 @pytest.mark.parametrize("unc", [(0.1, 0.2, 0.1), (0.1, -0.2, 0.1)], ids=["+20%L", "-20%L"])
 def test_two_dg_droop_with_the_box_applied_per_dg(unc):
-    """Both DGs at the same vertex, lrmpc: ok at +20 % L_f; -20 % L_f is outside what the
-    shipped K stabilises."""
-    if unc[1] < 0:
-        pytest.xfail("not robust over the box yet (docs/robustness.md)")
+    """Both DGs at the same vertex, lrmpc: ok at +20 % and at -20 % L_f."""
     rec, timing = run_inprocess(_scenario("two-dg-droop", unc), "lrmpc", 0, progress=False)
     s = summarize(rec, **timing)
     assert s["status"] == "ok", s["status_reasons"]

@@ -20,39 +20,21 @@ reference integrator of the tube controllers is left out: its gain is small).
 
 from __future__ import annotations
 
-import itertools
-
 import numpy as np
 
 from lrmpc_ros.common.dg import DGParameters, Uncertainty
 from lrmpc_ros.control.base import ControllerInput
 from lrmpc_ros.control.pi import PIController
+from lrmpc_ros.control.robust_design import true_model
 from lrmpc_ros.control.tube_controller import MicrogridTubeController, TubeControllerConfig
-from lrmpc_ros.model.lc_filter import delay_augmented_model
+from lrmpc_ros.tube.lqr import finite_horizon_gain
 
 __all__ = [
-    "box_vertices_rel",
     "closed_loop_matrix",
     "design_box_warning",
-    "implicit_gain",
     "pi_closed_loop",
     "spectral_radius_at",
-    "true_model",
 ]
-
-
-def true_model(nominal: DGParameters, unc: Uncertainty):
-    """The delay-augmented model of the true filter (nominal scaled by 1 + d*)."""
-    t = unc.apply(nominal)
-    return delay_augmented_model(t.R_f, t.L_f, t.C_f, t.omega_0, t.T_s, t.delay)
-
-
-def box_vertices_rel(box=(0.1, 0.2, 0.1)) -> list[Uncertainty]:
-    """The 8 vertices (dR, dL, dC) of the box |dR| <= box[0], |dL| <= box[1], |dC| <= box[2]."""
-    return [
-        Uncertainty(sR * box[0], sL * box[1], sC * box[2])
-        for sR, sL, sC in itertools.product((-1.0, 1.0), repeat=3)
-    ]
 
 
 def design_box_warning(unc: Uncertainty, cfg: TubeControllerConfig) -> str | None:
@@ -71,18 +53,6 @@ def design_box_warning(unc: Uncertainty, cfg: TubeControllerConfig) -> str | Non
         f"box |dR| <= {box[0]:g}, |dL| <= {box[1]:g}, |dC| <= {box[2]:g} (mpc.dR_rel, "
         "mpc.dL_rel, mpc.dC_rel): no robustness guarantee"
     )
-
-
-def implicit_gain(A, B, Q, R, P, N: int) -> np.ndarray:
-    """First-stage gain of the unconstrained horizon-N LQ problem with terminal weight P
-    (u = K x, Riccati recursion from P): the nominal MPC's law away from constraints."""
-    P = np.asarray(P, dtype=float)
-    K = np.zeros((B.shape[1], A.shape[0]))
-    for _ in range(int(N)):
-        K = -np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
-        P = Q + A.T @ P @ A + A.T @ P @ B @ K
-        P = 0.5 * (P + P.T)
-    return K
 
 
 def pi_closed_loop(ctrl: PIController, A_t, B_t) -> np.ndarray:
@@ -117,7 +87,7 @@ def closed_loop_matrix(ctrl, A_t, B_t) -> np.ndarray:
         raise ValueError(f"no linear law known for {type(ctrl).__name__}")
     ds = ctrl.mpc.design
     if ctrl.name == "mpc":
-        K = implicit_gain(ds.A, ds.B, ds.Q, ds.R, ds.P, ds.N)
+        K = finite_horizon_gain(ds.A, ds.B, ds.Q, ds.R, ds.P, ds.N)
     else:
         K = ds.K
     return A_t + B_t @ K

@@ -57,6 +57,7 @@ from lrmpc_ros.control.base import (
     check_finite_vector,
 )
 from lrmpc_ros.control.preview import CANDIDATES, PREVIEW_MEANS, W1_MODES, Preview
+from lrmpc_ros.control.robust_design import robust_ancillary_gain
 from lrmpc_ros.model.lc_filter import (
     continuous_matrices,
     delay_augmented_model,
@@ -83,15 +84,24 @@ class TubeControllerConfig:
     """
 
     horizon: int = 5
+    # stage weights, chosen over the box (docs/robustness.md): the implicit law of the
+    # nominal plan stays Schur at every vertex, for mpc (P = DARE) and for the tube
+    # controllers (P = Lyapunov of the robust K)
     q_v: float = 1.0  # weight on (v - v_r)^2 per V^2
-    q_i: float = 1e-3  # weight on (i_f - i_r)^2 per A^2: damps the LC resonance
+    q_i: float = 0.1  # weight on (i_f - i_r)^2 per A^2: damps the LC resonance
     q_u_prev: float = 0.0
-    r_u: float = 1e-4  # weight on (u~ - u_r)^2 per V^2 (offset-free cost, README item 2)
+    r_u: float = 400.0  # weight on (u~ - u_r)^2 per V^2 (offset-free cost, README item 2)
     cost: str = "offset_free"  # offset_free | paper (the literal ||u~||_R)
-    initial_constraint: str = "inner"  # inner | rpi | measured (Algorithm 1 step 4)
+    initial_constraint: str = "rpi"  # rpi | inner | measured (Algorithm 1 step 4): rpi
+    # lets x~_0 stay at x_r for any x - x_r in S, so the law there is the robust K
+    # (docs/robustness.md)
     terminal: str = "polytope"  # polytope | equality | none
+    # rmpc / lrmpc's ancillary gain K (control/robust_design.py)
+    ancillary_rho_max: float = 0.95  # max spectral radius of A_i + B_i K at the vertices
+    ancillary_harmonic_current_a: float = 100.0  # weight of |v / i_o| at 6 f_0 [A]
     # true constraints X, U
-    v_max_pu: float = 1.5  # |v_d|, |v_q| <= v_max_pu * v_peak
+    v_max_pu: float = 1.75  # |v_d|, |v_q| <= v_max_pu * v_peak: the robust tube fits
+    # (docs/robustness.md "The constraint set X")
     i_max_pu: float = 1.5  # |i_fd|, |i_fq| <= i_max_pu * i_peak
     u_polygon_sides: int = 8  # U: regular polygon inscribed in |u| <= V_dc / sqrt(3)
     # disturbance set W_1
@@ -146,6 +156,8 @@ class TubeControllerConfig:
             raise ValueError("mpc.r_u must be > 0")
         if self.u_polygon_sides < 4:
             raise ValueError("mpc.u_polygon_sides must be >= 4")
+        if not 0 < self.ancillary_rho_max < 1:
+            raise ValueError("mpc.ancillary_rho_max must be in (0, 1)")
         if not 0 <= self.reference_integral_gain < 1:
             raise ValueError("mpc.reference_integral_gain must be in [0, 1)")
 
@@ -258,8 +270,24 @@ class MicrogridTubeController:
         #: compared with it too (same model and feed-forward), without a tube
         self.disturbance = BoxDisturbance(w1_halfwidths=w1, L2=self.L2)
         self._w_test = self.disturbance.membership(self.model.E)
+        Q_diag = [cfg.q_v] * 2 + [cfg.q_i] * 2 + [cfg.q_u_prev] * 2
+        R_diag = [cfg.r_u] * 2
+        #: rmpc / lrmpc: the robust ancillary gain (P = Lyapunov of K); mpc: None (LQR)
+        self.ancillary = None
+        if kind != "mpc":
+            self.ancillary = robust_ancillary_gain(
+                params,
+                (cfg.dR_rel, cfg.dL_rel, cfg.dC_rel),
+                self.L2,
+                cfg.rmpc_w1_halfwidth_a,
+                cfg.ancillary_harmonic_current_a,
+                cfg.ancillary_rho_max,
+                Q_diag,
+                R_diag,
+            )
         options = TubeMPCOptions(
             tube=kind != "mpc",
+            K=None if self.ancillary is None else self.ancillary.K,
             initial_constraint=cfg.initial_constraint,
             terminal=cfg.terminal,
             cost=cfg.cost,
@@ -272,8 +300,8 @@ class MicrogridTubeController:
             Constraints(x=state_box(params, cfg), u=self.u_set),
             self.disturbance if kind != "mpc" else None,
             N=self.N,
-            Q=np.diag([cfg.q_v] * 2 + [cfg.q_i] * 2 + [cfg.q_u_prev] * 2),
-            R=np.eye(2) * cfg.r_u,
+            Q=np.diag(Q_diag),
+            R=np.diag(R_diag),
             options=options,
         )
         A_c, _, E_c = continuous_matrices(params.R_f, params.L_f, params.C_f, params.omega_0)

@@ -5,7 +5,10 @@ constraints and a box description of the disturbance (``W = E W_1 (+) W_2``). On
 concept per module, bottom to top:
 
 * :mod:`.sets` - Box, Polytope, Zonotope, support functions, Minkowski / Pontryagin.
-* :mod:`.lqr` - ancillary gain K (u = u~ + K (x - x~), eq. (FeedPol)), P (DARE), Schur.
+* :mod:`.lqr` - ancillary gain K (u = u~ + K (x - x~), eq. (FeedPol)), P (DARE), Schur,
+  the finite-horizon gain of a nominal MPC.
+* :mod:`.robust_gain` - :func:`robust_gain`, a structured K robustly stabilising a set of
+  vertex models with the smallest tube support (:func:`tube_support`).
 * :mod:`.disturbance` - :class:`BoxDisturbance` (W), :func:`parametric_bound` (L_2) and
   :class:`MembershipTest` (w in W, one mat-vec).
 * :mod:`.mrpi` - :class:`ParametricMRPI`, the tube S: an RPI outer approximation of
@@ -41,6 +44,7 @@ from lrmpc_ros.tube.disturbance import (
 from lrmpc_ros.tube.lqr import (
     LQRResult,
     check_schur,
+    finite_horizon_gain,
     lqr,
     lyapunov_terminal_weight,
     spectral_radius,
@@ -70,6 +74,7 @@ __all__ = [
     "Zonotope",
     "box_vertices",
     "check_schur",
+    "finite_horizon_gain",
     "lqr",
     "lyapunov_terminal_weight",
     "maximal_invariant_set",

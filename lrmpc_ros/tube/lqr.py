@@ -25,7 +25,14 @@ from scipy.linalg import solve_discrete_are, solve_discrete_lyapunov
 
 from lrmpc_ros.tube.sets import as_array
 
-__all__ = ["LQRResult", "check_schur", "lqr", "lyapunov_terminal_weight", "spectral_radius"]
+__all__ = [
+    "LQRResult",
+    "check_schur",
+    "finite_horizon_gain",
+    "lqr",
+    "lyapunov_terminal_weight",
+    "spectral_radius",
+]
 
 
 @dataclass(frozen=True)
@@ -126,3 +133,22 @@ def lyapunov_terminal_weight(A, B, K, Q, R) -> np.ndarray:
     check_schur(A_K)
     P = solve_discrete_lyapunov(A_K.T, Q + K.T @ R @ K)
     return 0.5 * (P + P.T)
+
+
+def finite_horizon_gain(A, B, Q, R, P, N: int) -> np.ndarray:
+    """First-stage gain of the unconstrained horizon-N LQ problem with terminal weight P
+    (u = K x, Riccati recursion from P): a nominal MPC's law away from its constraints.
+    Equal to the LQR gain of (Q, R) when P is their DARE solution."""
+    A = as_array(A, "A", (None, None))
+    n = A.shape[0]
+    B = as_array(B, "B", (n, None))
+    Q, R = _check_weights(Q, R, n, B.shape[1])
+    P = as_array(P, "P", (n, n))
+    if not isinstance(N, (int, np.integer)) or N < 1:
+        raise ValueError(f"N must be an integer >= 1, got {N!r}")
+    K = np.zeros((B.shape[1], n))
+    for _ in range(int(N)):
+        K = -np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+        P = Q + A.T @ P @ A + A.T @ P @ B @ K
+        P = 0.5 * (P + P.T)
+    return K
