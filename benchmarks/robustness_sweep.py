@@ -2,11 +2,15 @@
 
 For each grid point and controller: voltage THD, constraint violations, run status,
 w_coverage (summary.json) and the spectral radius of the controller's linear closed
-loop with that plant (lrmpc_ros.control.robustness). Writes a markdown table and a
-heat map (status over dL x dC, one panel per controller, dR fixed) to --out.
+loop with that plant, without load and (tube controllers) with the design loads
+(lrmpc_ros.control.robustness). Writes a markdown table and a heat map (status over
+dL x dC, one panel per controller, dR fixed) to --out.
 
     .venv/bin/python benchmarks/robustness_sweep.py --scenario single-dg-harmonic \
         --dL -0.3 -0.2 -0.1 0 0.1 0.2 0.3 --dC -0.2 -0.1 0 0.1 0.2 --dR 0.1 --jobs 2
+
+``--stage-weights`` prints instead the search that chose the stage weights q_i, r_u
+(lrmpc_ros.control.robust_design.stage_weight_search) as a markdown table.
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ def _run(args):
     from lrmpc_ros.common.config_paths import config_dir
     from lrmpc_ros.common.dg import Uncertainty
     from lrmpc_ros.control.factory import make_controller
-    from lrmpc_ros.control.robustness import spectral_radius_at
+    from lrmpc_ros.control.robustness import loaded_spectral_radius_at, spectral_radius_at
     from plant_sim_node.scenario import parse_scenario
 
     scenario_name, controller, unc = args
@@ -48,6 +52,10 @@ def _run(args):
     nominal = sc.dgs[dg].nominal
     ctrl = make_controller(controller, nominal, {})
     rho = spectral_radius_at(ctrl, nominal, Uncertainty(*unc))
+    rho_load = None
+    if controller != "pi":
+        load = ctrl.config.w2_load_current_pu
+        rho_load = loaded_spectral_radius_at(ctrl, nominal, Uncertainty(*unc), load)
     sd = s["dgs"][dg]
     return (
         controller,
@@ -58,6 +66,7 @@ def _run(args):
             "violations": sd["constraint_violations"],
             "w_coverage": sd["w_coverage"],
             "rho": rho,
+            "rho_load": rho_load,
         },
     )
 
@@ -73,7 +82,10 @@ def _table(results, grid) -> str:
             r = results[(c, unc)]
             thd = "n/a" if r["thd_percent"] is None else f"{r['thd_percent']:.2f} %"
             cov = "" if r["w_coverage"] is None else f", W {100 * r['w_coverage']:.0f} %"
-            cells.append(f"{r['status']} {thd}, {r['violations']} viol, rho {r['rho']:.3f}{cov}")
+            rho = f"rho {r['rho']:.3f}"
+            if r.get("rho_load") is not None:
+                rho += f" / {r['rho_load']:.3f}"
+            cells.append(f"{r['status']} {thd}, {r['violations']} viol, {rho}{cov}")
         lines.append(
             f"| {unc[0]:+.2f} | {unc[1]:+.2f} | {unc[2]:+.2f} | " + " | ".join(cells) + " |"
         )
@@ -112,6 +124,38 @@ def _heatmap(results, dRs, dLs, dCs, path: Path) -> None:
     fig.savefig(path, dpi=110)
 
 
+def _stage_weight_table(q_i_grid, r_u_grid) -> str:
+    from lrmpc_ros.common.dg import DGParameters
+    from lrmpc_ros.control.factory import make_controller
+    from lrmpc_ros.control.robust_design import stage_weight_search
+
+    params = DGParameters()
+    rmpc = make_controller("rmpc", params, {})
+    cfg = rmpc.config
+    rows = stage_weight_search(
+        params,
+        (cfg.dR_rel, cfg.dL_rel, cfg.dC_rel),
+        cfg.w2_load_current_pu,
+        rmpc.mpc.design.K,
+        q_i_grid,
+        r_u_grid,
+        cfg.horizon,
+        cfg.q_v,
+        cfg.q_u_prev,
+    )
+    lines = [
+        "| q_i | r_u | mpc law: nominal rho | mpc law: worst rho (box, loads) "
+        "| tube plan law: worst rho |",
+        "|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['q_i']:g} | {r['r_u']:g} | {r['mpc_nominal']:.3f} | {r['mpc']:.3f} "
+            f"| {r['tube']:.3f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--scenario", default="single-dg-harmonic")
@@ -120,7 +164,13 @@ def main(argv=None) -> int:
     p.add_argument("--dC", type=float, nargs="+", default=[-0.2, -0.1, 0.0, 0.1, 0.2])
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--out", type=Path, default=Path("results/robustness_sweep"))
+    p.add_argument("--stage-weights", action="store_true")
+    p.add_argument("--q-i", type=float, nargs="+", default=[0.01, 0.1, 1.0])
+    p.add_argument("--r-u", type=float, nargs="+", default=[1e-4, 1.0, 30, 100, 200, 400, 1000])
     a = p.parse_args(argv)
+    if a.stage_weights:
+        print(_stage_weight_table(a.q_i, a.r_u))
+        return 0
     grid = [(dR, dL, dC) for dR in a.dR for dL in a.dL for dC in a.dC]
     work = [(a.scenario, c, unc) for unc in grid for c in CONTROLLERS]
     with ProcessPoolExecutor(max_workers=a.jobs) as pool:

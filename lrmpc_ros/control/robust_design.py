@@ -62,6 +62,7 @@ __all__ = [
     "design_vertices",
     "dq_symmetric_gain",
     "harmonic_gain",
+    "plant_models",
     "robust_ancillary_gain",
     "stage_weight_search",
     "true_model",
@@ -89,12 +90,18 @@ DESIGN_LOAD_PF = (0.8, 0.9, 0.99)
 
 
 def design_vertices(params: DGParameters, box, load_max_pu: float) -> list[VertexModels]:
-    """The plants the robust design is checked on: the 8 vertices of the box without load,
-    and each vertex with every design load (loaded_filter.py), closed by the law
+    """The plants the robust design is checked on: :func:`plant_models` of the 8 vertices
+    of the box."""
+    return plant_models(params, box_vertices_rel(box), load_max_pu)
+
+
+def plant_models(params: DGParameters, plants, load_max_pu: float) -> list[VertexModels]:
+    """The true plants ``plants`` (Uncertainty) without load, and each with every design
+    load (loaded_filter.py; none if load_max_pu <= 0), closed by the law
     u = u_r + K (z - x_r) whose steady state (x_r, u_r) follows the measured i_o:
     u = K (z - G_xw i_o) + G_uw i_o at zero reference."""
-    vertices = box_vertices_rel(box)
-    plain = VertexModels.plain([(m.A, m.B) for m in (true_model(params, u) for u in vertices)])
+    plants = list(plants)
+    plain = VertexModels.plain([(m.A, m.B) for m in (true_model(params, u) for u in plants)])
     if load_max_pu <= 0:
         return [plain]
     nominal = delay_augmented_model(
@@ -106,7 +113,7 @@ def design_vertices(params: DGParameters, box, load_max_pu: float) -> list[Verte
     C = select - Gxw @ load
     D = Guw @ load
     A_s, B_s = [], []
-    for u in vertices:
+    for u in plants:
         t = u.apply(params)
         for frac in DESIGN_LOAD_FRACTIONS:
             for pf in DESIGN_LOAD_PF:

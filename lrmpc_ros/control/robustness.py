@@ -6,8 +6,9 @@ the controllers use the nominal delay-augmented model z = [v, i_f, u(k-1)]. Away
 the constraints each controller is a linear law, and its closed loop with a true plant
 (A_t, B_t) is linear:
 
-* rmpc / lrmpc: the ancillary gain K (with x~_0 free the tube MPC applies
-  u ~ u_r + K (x - x_r), docs/robustness.md), closed loop A_t + B_t K;
+* rmpc / lrmpc: the ancillary gain K (with x~_0 free in S the tube MPC applies
+  u ~ u_r + K (x - x_r) while x - x_r is inside S, docs/robustness.md), closed loop
+  A_t + B_t K;
 * mpc: its implicit gain, the first-stage gain of the unconstrained horizon-N problem
   from the terminal weight P (Riccati recursion), closed loop A_t + B_t K_N;
 * pi: the cascaded PI with its one-step predictor and four integrators, a linear map
@@ -16,6 +17,8 @@ the constraints each controller is a linear law, and its closed loop with a true
 :func:`closed_loop_matrix` gives that matrix, :func:`spectral_radius_at` its spectral
 radius for a true plant; a radius >= 1 means the loop diverges on that plant (the
 reference integrator of the tube controllers is left out: its gain is small).
+:func:`loaded_spectral_radius_at` closes the same law on the plant carrying the design
+R-L loads (the load's own feedback through the voltage and the feed-forward of i_o).
 """
 
 from __future__ import annotations
@@ -25,13 +28,16 @@ import numpy as np
 from lrmpc_ros.common.dg import DGParameters, Uncertainty
 from lrmpc_ros.control.base import ControllerInput
 from lrmpc_ros.control.pi import PIController
-from lrmpc_ros.control.robust_design import true_model
+from lrmpc_ros.control.robust_design import plant_models, true_model
 from lrmpc_ros.control.tube_controller import MicrogridTubeController, TubeControllerConfig
 from lrmpc_ros.tube.lqr import finite_horizon_gain
+from lrmpc_ros.tube.robust_gain import worst_spectral_radius
 
 __all__ = [
     "closed_loop_matrix",
     "design_box_warning",
+    "linear_gain",
+    "loaded_spectral_radius_at",
     "pi_closed_loop",
     "spectral_radius_at",
 ]
@@ -85,12 +91,7 @@ def closed_loop_matrix(ctrl, A_t, B_t) -> np.ndarray:
         return pi_closed_loop(ctrl, A_t, B_t)
     if not isinstance(ctrl, MicrogridTubeController):
         raise ValueError(f"no linear law known for {type(ctrl).__name__}")
-    ds = ctrl.mpc.design
-    if ctrl.name == "mpc":
-        K = finite_horizon_gain(ds.A, ds.B, ds.Q, ds.R, ds.P, ds.N)
-    else:
-        K = ds.K
-    return A_t + B_t @ K
+    return A_t + B_t @ linear_gain(ctrl)
 
 
 def spectral_radius_at(ctrl, nominal: DGParameters, unc: Uncertainty) -> float:
@@ -98,3 +99,21 @@ def spectral_radius_at(ctrl, nominal: DGParameters, unc: Uncertainty) -> float:
     m = true_model(nominal, unc)
     M = closed_loop_matrix(ctrl, m.A, m.B)
     return float(np.max(np.abs(np.linalg.eigvals(M))))
+
+
+def linear_gain(ctrl) -> np.ndarray:
+    """The state-feedback gain of a tube controller's linear law (mpc: its implicit
+    horizon-N gain; rmpc / lrmpc: the ancillary K)."""
+    if not isinstance(ctrl, MicrogridTubeController):
+        raise ValueError(f"no state-feedback gain known for {type(ctrl).__name__}")
+    ds = ctrl.mpc.design
+    if ctrl.name == "mpc":
+        return finite_horizon_gain(ds.A, ds.B, ds.Q, ds.R, ds.P, ds.N)
+    return ds.K
+
+
+def loaded_spectral_radius_at(ctrl, nominal: DGParameters, unc: Uncertainty, load_max_pu) -> float:
+    """The largest rho of the loop of a tube controller's linear law with the true plant
+    ``unc`` carrying each design load up to ``load_max_pu`` (control/robust_design.py)."""
+    K = linear_gain(ctrl)
+    return worst_spectral_radius(K, plant_models(nominal, [unc], load_max_pu))
