@@ -104,13 +104,13 @@ def test_tube_support_is_exact_and_fits_x_with_the_stated_margin(rmpc):
     ds = rmpc.mpc.design
     G0, hw, _ = rmpc.disturbance.directions(ds.E)
     A_K = ds.A + ds.B @ ds.K
-    # independent: explicit powers, 600 terms (rho 0.39: the tail is below 1e-200)
+    # independent: explicit powers, 600 terms (nominal rho about 0.6: tail below 1e-130)
     expect, power = 0.0, np.eye(6)
     for _ in range(600):
         expect += np.abs(power[0] @ G0) @ hw
         power = A_K @ power
     got = tube_support(A_K, G0, hw, np.eye(6)[0])
-    assert got == pytest.approx(expect, rel=1e-9)
+    assert got == pytest.approx(expect, rel=1e-8)  # the sum stops at terms of 1e-9
     assert got == pytest.approx(rmpc.ancillary.support, rel=1e-12)
     margin_vd = ds.margins()[0][0]  # the parametric mRPI: an outer approximation
     assert got <= margin_vd <= 1.01 * got

@@ -10,14 +10,15 @@ gains: each of the three 2 x 2 blocks of K (on v, i_f, u(k-1)) is [[a, b], [-b, 
 (the dq frame rotates; the same law in every direction of the plane), 6 parameters.
 The search minimises
 
-    h_{S_K(inf)}(e_vd)  +  i_h |v_d / i_od|(6 f_0)
+    h_{S_K(inf)}(e_vd)  +  i_h (|v / i_o|(6 f_0) + |v / i_o|(12 f_0))
 
 * the support of the tube S_K(inf) of W = E W_1 (+) W_2 (the rmpc design W: W_1 of
   ``rmpc_w1_halfwidth_a``, W_2 bounded by L_2) in v_d: the room the tube takes between
   the reference and X (nominal A_K = A + B K);
-* the gain from the load current to the voltage of the nominal closed loop at 6 f_0 (the
-  dq image of the 5th and 7th harmonics, the loads' largest), times
-  i_h = ``ancillary_harmonic_current_a``: the voltage that harmonic current would leave;
+* the gain from the load current to the voltage of the nominal closed loop at 6 f_0 and
+  12 f_0 (the dq images of the 5th / 7th and the 11th / 13th harmonics, the loads'
+  largest), times i_h = ``ancillary_harmonic_current_a``: the voltage that harmonic
+  current would leave;
 
 subject to max_i rho(A_i + B_i K) <= ``ancillary_rho_max`` at the 8 vertices, from the
 LQR gain of the controller's own (Q, R) (robust at the vertices, but slow: its tube is
@@ -173,7 +174,7 @@ def _cached_design(params: DGParameters, box, L2, w1_halfwidth, harmonic_a, rho_
         nominal.E
     )
     start = lqr(nominal.A, nominal.B, np.diag(Q), np.diag(R)).K
-    f_h = 6.0 * params.f_0
+    f_h = (6.0 * params.f_0, 12.0 * params.f_0)
     return robust_gain(
         nominal.A,
         nominal.B,
@@ -184,7 +185,7 @@ def _cached_design(params: DGParameters, box, L2, w1_halfwidth, harmonic_a, rho_
         dq_symmetric_gain,
         _theta_of(start),
         rho_max,
-        extra_cost=lambda K: harmonic_a * harmonic_gain(nominal, K, f_h),
+        extra_cost=lambda K: harmonic_a * sum(harmonic_gain(nominal, K, f) for f in f_h),
     )
 
 

@@ -98,9 +98,9 @@ class TubeControllerConfig:
     terminal: str = "polytope"  # polytope | equality | none
     # rmpc / lrmpc's ancillary gain K (control/robust_design.py)
     ancillary_rho_max: float = 0.95  # max spectral radius of A_i + B_i K at the vertices
-    ancillary_harmonic_current_a: float = 100.0  # weight of |v / i_o| at 6 f_0 [A]
+    ancillary_harmonic_current_a: float = 100.0  # weight of |v / i_o| at 6 and 12 f_0 [A]
     # true constraints X, U
-    v_max_pu: float = 1.75  # |v_d|, |v_q| <= v_max_pu * v_peak: the robust tube fits
+    v_max_pu: float = 1.85  # |v_d|, |v_q| <= v_max_pu * v_peak: the robust tube fits
     # (docs/robustness.md "The constraint set X")
     i_max_pu: float = 1.5  # |i_fd|, |i_fq| <= i_max_pu * i_peak
     u_polygon_sides: int = 8  # U: regular polygon inscribed in |u| <= V_dc / sqrt(3)
