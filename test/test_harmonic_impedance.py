@@ -3,9 +3,10 @@ at 660 and 780 Hz, measured on the simulated plant (abc waveforms of the fine gr
 table2-5-11-13-thd52.71, against the bare LC filter's impedance
 |(R + j w L) / (1 - w^2 L C + j w R C)| of the same (true) filter with a stiff inverter.
 
-Today every controller amplifies them (mpc / rmpc: 1.02 and 1.48 ohm against 0.64 and
-0.86 ohm of the bare filter, docs/robustness.md): the feedback design that damps them is
-open, so the comparison is an expected failure until then.
+Today every controller amplifies them: mpc (robust stage weights) 0.69 and 0.92 ohm
+against 0.64 and 0.86 ohm of the bare filter (7 % above), rmpc / lrmpc with the robust
+ancillary K more (docs/robustness.md): the feedback design that damps them is open, so
+the comparison is an expected failure until then.
 """
 
 from __future__ import annotations
