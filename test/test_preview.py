@@ -209,7 +209,11 @@ def _cfg(**kw):
 
 
 def test_preview_w1_is_the_worst_case_until_enough_errors_then_the_largest_realised():
-    cfg = _cfg(lrmpc_preview="periodic", lrmpc_w1_min_errors=20, lrmpc_w1_window=50)
+    # floor 2 A (the shipped 20 A is a robustness choice, docs/robustness.md): the
+    # learning itself is what is checked here
+    cfg = _cfg(
+        lrmpc_preview="periodic", lrmpc_w1_min_errors=20, lrmpc_w1_window=50, lrmpc_w1_floor_a=2.0
+    )
     pv = Preview(A_C, E_C, T, 5, cfg)
     rng = np.random.default_rng(6)
     steps = [pv.make_step(k, _ripple(k) + rng.normal(0, 0.1, 2), 60.0) for k in range(120)]
@@ -306,5 +310,6 @@ def test_closed_loop_coverage_is_recorded_and_the_preview_pays(harmonic_lrmpc_an
     assert d["w1_coverage"] >= 0.99
     rec_m, s_m = harmonic_lrmpc_and_mpc["mpc"]
     assert "w1_inside" not in rec_m.dgs["dg1"] and "w1_coverage" not in s_m["dgs"]["dg1"]
-    # the preview is worth most of a point of THD over the held measurement (3.2 %)
-    assert d["thd_percent"] < s_m["dgs"]["dg1"]["thd_percent"] - 0.8
+    # lrmpc below mpc; the margin was 0.8 points against the first round's stiff mpc
+    # (3.2 %), against the robust mpc (2.84 %) it is 0.29 (docs/robustness.md)
+    assert d["thd_percent"] < s_m["dgs"]["dg1"]["thd_percent"] - 0.2
