@@ -341,7 +341,7 @@ def test_outsiders_parameter_changes_that_would_break_the_loop_are_refused(ros_c
         to_plant = AsyncParameterClient(outsider, "/plant_sim")
         refused = [
             (to_lrmpc, Parameter("reference.v_d", value=5000.0)),
-            (to_lrmpc, Parameter("reference.v_q", value=-735.0)),
+            (to_lrmpc, Parameter("reference.v_q", value=-1000.0)),  # X: 1.85 pu = 906 V
             (to_lrmpc, Parameter("estimate_timeout_s", value=0.0)),
             (to_lrmpc, Parameter("wait_for_estimate", value=False)),
             (to_lrmpc, Parameter("use_sim_time", value=False)),
