@@ -6,8 +6,9 @@ the controllers use the nominal delay-augmented model z = [v, i_f, u(k-1)]. Away
 the constraints each controller is a linear law, and its closed loop with a true plant
 (A_t, B_t) is linear:
 
-* rmpc / lrmpc: the ancillary gain K (with x~_0 free the tube MPC applies
-  u ~ u_r + K (x - x_r), docs/robustness.md), closed loop A_t + B_t K;
+* rmpc / lrmpc: the ancillary gain K (with x~_0 free in S the tube MPC applies
+  u ~ u_r + K (x - x_r) while x - x_r is inside S, docs/robustness.md), closed loop
+  A_t + B_t K;
 * mpc: its implicit gain, the first-stage gain of the unconstrained horizon-N problem
   from the terminal weight P (Riccati recursion), closed loop A_t + B_t K_N;
 * pi: the cascaded PI with its one-step predictor and four integrators, a linear map
@@ -16,43 +17,30 @@ the constraints each controller is a linear law, and its closed loop with a true
 :func:`closed_loop_matrix` gives that matrix, :func:`spectral_radius_at` its spectral
 radius for a true plant; a radius >= 1 means the loop diverges on that plant (the
 reference integrator of the tube controllers is left out: its gain is small).
+:func:`loaded_spectral_radius_at` closes the same law on the plant carrying the design
+R-L loads (the load's own feedback through the voltage and the feed-forward of i_o).
 """
 
 from __future__ import annotations
-
-import itertools
 
 import numpy as np
 
 from lrmpc_ros.common.dg import DGParameters, Uncertainty
 from lrmpc_ros.control.base import ControllerInput
 from lrmpc_ros.control.pi import PIController
+from lrmpc_ros.control.robust_design import plant_models, true_model
 from lrmpc_ros.control.tube_controller import MicrogridTubeController, TubeControllerConfig
-from lrmpc_ros.model.lc_filter import delay_augmented_model
+from lrmpc_ros.tube.lqr import finite_horizon_gain
+from lrmpc_ros.tube.robust_gain import worst_spectral_radius
 
 __all__ = [
-    "box_vertices_rel",
     "closed_loop_matrix",
     "design_box_warning",
-    "implicit_gain",
+    "linear_gain",
+    "loaded_spectral_radius_at",
     "pi_closed_loop",
     "spectral_radius_at",
-    "true_model",
 ]
-
-
-def true_model(nominal: DGParameters, unc: Uncertainty):
-    """The delay-augmented model of the true filter (nominal scaled by 1 + d*)."""
-    t = unc.apply(nominal)
-    return delay_augmented_model(t.R_f, t.L_f, t.C_f, t.omega_0, t.T_s, t.delay)
-
-
-def box_vertices_rel(box=(0.1, 0.2, 0.1)) -> list[Uncertainty]:
-    """The 8 vertices (dR, dL, dC) of the box |dR| <= box[0], |dL| <= box[1], |dC| <= box[2]."""
-    return [
-        Uncertainty(sR * box[0], sL * box[1], sC * box[2])
-        for sR, sL, sC in itertools.product((-1.0, 1.0), repeat=3)
-    ]
 
 
 def design_box_warning(unc: Uncertainty, cfg: TubeControllerConfig) -> str | None:
@@ -71,18 +59,6 @@ def design_box_warning(unc: Uncertainty, cfg: TubeControllerConfig) -> str | Non
         f"box |dR| <= {box[0]:g}, |dL| <= {box[1]:g}, |dC| <= {box[2]:g} (mpc.dR_rel, "
         "mpc.dL_rel, mpc.dC_rel): no robustness guarantee"
     )
-
-
-def implicit_gain(A, B, Q, R, P, N: int) -> np.ndarray:
-    """First-stage gain of the unconstrained horizon-N LQ problem with terminal weight P
-    (u = K x, Riccati recursion from P): the nominal MPC's law away from constraints."""
-    P = np.asarray(P, dtype=float)
-    K = np.zeros((B.shape[1], A.shape[0]))
-    for _ in range(int(N)):
-        K = -np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
-        P = Q + A.T @ P @ A + A.T @ P @ B @ K
-        P = 0.5 * (P + P.T)
-    return K
 
 
 def pi_closed_loop(ctrl: PIController, A_t, B_t) -> np.ndarray:
@@ -115,12 +91,7 @@ def closed_loop_matrix(ctrl, A_t, B_t) -> np.ndarray:
         return pi_closed_loop(ctrl, A_t, B_t)
     if not isinstance(ctrl, MicrogridTubeController):
         raise ValueError(f"no linear law known for {type(ctrl).__name__}")
-    ds = ctrl.mpc.design
-    if ctrl.name == "mpc":
-        K = implicit_gain(ds.A, ds.B, ds.Q, ds.R, ds.P, ds.N)
-    else:
-        K = ds.K
-    return A_t + B_t @ K
+    return A_t + B_t @ linear_gain(ctrl)
 
 
 def spectral_radius_at(ctrl, nominal: DGParameters, unc: Uncertainty) -> float:
@@ -128,3 +99,21 @@ def spectral_radius_at(ctrl, nominal: DGParameters, unc: Uncertainty) -> float:
     m = true_model(nominal, unc)
     M = closed_loop_matrix(ctrl, m.A, m.B)
     return float(np.max(np.abs(np.linalg.eigvals(M))))
+
+
+def linear_gain(ctrl) -> np.ndarray:
+    """The state-feedback gain of a tube controller's linear law (mpc: its implicit
+    horizon-N gain; rmpc / lrmpc: the ancillary K)."""
+    if not isinstance(ctrl, MicrogridTubeController):
+        raise ValueError(f"no state-feedback gain known for {type(ctrl).__name__}")
+    ds = ctrl.mpc.design
+    if ctrl.name == "mpc":
+        return finite_horizon_gain(ds.A, ds.B, ds.Q, ds.R, ds.P, ds.N)
+    return ds.K
+
+
+def loaded_spectral_radius_at(ctrl, nominal: DGParameters, unc: Uncertainty, load_max_pu) -> float:
+    """The largest rho of the loop of a tube controller's linear law with the true plant
+    ``unc`` carrying each design load up to ``load_max_pu`` (control/robust_design.py)."""
+    K = linear_gain(ctrl)
+    return worst_spectral_radius(K, plant_models(nominal, [unc], load_max_pu))
