@@ -12,6 +12,7 @@
     mpc:
       # lrmpc's load-current preview (lrmpc_ros/control/preview.py, docs/preview.md)
       lrmpc_preview: auto          # auto | ar | periodic | gp | hold: the mean of i_o; auto
+                                   # (periodic, gp, hold; the AR only when chosen)
                                    # picks by realised 1..N+1-step errors, else the hold
       lrmpc_w1: calibrated         # calibrated: W-hat_1 from the realised errors of the mean
                                    # used | gp: the paper's chi-square radius + Delta mu

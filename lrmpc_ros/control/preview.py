@@ -484,6 +484,10 @@ class Preview:
         # w_bar_0 = [s_{-1}, s_0, s_1, s_2] (flattened) @ _interval_rows
         self._interval_rows = np.concatenate([h.T for h in self.zoh.H])
         self.ar = ARPredictor(N)
+        # the AR only when chosen: under auto it destabilised four-dg-droop with the robust
+        # K (its forecast of a network transient, fed back, excites the network) and gave
+        # no THD on the single-DG scenarios (docs/preview.md)
+        self._use_ar = cfg.lrmpc_preview == "ar"
         self.selector = MeanSelector(N, CANDIDATES, cfg.lrmpc_min_skill)
         self._candidates = np.empty((len(CANDIDATES), N + 1, 2))
         self._fixed = CANDIDATES.index(cfg.lrmpc_preview) if cfg.lrmpc_preview != "auto" else -1
@@ -535,7 +539,7 @@ class Preview:
             self.selector.restart()
             self.ar.restart()
         candidates = self._candidates
-        ar = self.ar.make_step(k, self.predictor.history)
+        ar = self.ar.make_step(k, self.predictor.history) if self._use_ar else None
         candidates[0] = i_o if ar is None else ar
         candidates[1] = s[2:]
         gp_valid = self._gp_mean(candidates[2], k, f_hz, i_o, estimate)
