@@ -349,3 +349,19 @@ def test_shared_hyperparameters(scenario):
     p = _run(cfg, scenario[:500])[-1]
     assert p.fitted and p.hyperparameters[0].values == p.hyperparameters[1].values
     assert math.isfinite(p.mean.sum())
+
+
+def test_closing_a_process_refit_leaves_no_worker_within_seconds(scenario):
+    """close() returns and the refit worker process is gone (idle or mid-fit), never a
+    hung shutdown (ProcessPoolExecutor.shutdown(wait=True) could wait forever)."""
+    import multiprocessing
+    import time
+
+    for n in (5, 130):  # before any fit, and with a fit submitted
+        est = GPLoadEstimator(GPConfig(refit_mode="process", **DET_CFG))
+        for k, i_o in enumerate(scenario[:n]):
+            est.make_step(k, i_o)
+        t0 = time.monotonic()
+        est.close()
+        assert time.monotonic() - t0 < 10.0
+        assert multiprocessing.active_children() == []

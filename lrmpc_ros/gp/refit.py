@@ -22,6 +22,7 @@ from .config import GPConfig
 from .refit_job import FitJob, FitResult, run_fit_job
 from .tables import PredictionTables
 from .window import SampleWindow
+from .workers import shutdown_executor
 
 __all__ = ["RefitScheduler"]
 
@@ -80,7 +81,7 @@ class RefitScheduler:
         """Shut the executor down (a pending fit is discarded; no fit starts after)."""
         self._discard_pending()
         if self._executor is not None:
-            self._executor.shutdown(wait=True, cancel_futures=True)
+            shutdown_executor(self._executor)
             self._executor = None
 
     def poll(self, k: int, window: SampleWindow) -> str | None:

@@ -13,7 +13,10 @@ from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPool
 
 from .config import REFIT_MODES
 
-__all__ = ["InlineExecutor", "make_executor"]
+__all__ = ["InlineExecutor", "make_executor", "shutdown_executor"]
+
+#: how long a refit worker process may take to exit before it is terminated [s]
+WORKER_EXIT_S = 5.0
 
 
 class InlineExecutor(Executor):
@@ -56,6 +59,27 @@ def _start_process_worker() -> ProcessPoolExecutor:
             "`if __name__ == '__main__':` guard); use refit_mode='thread' otherwise"
         ) from exc
     return executor
+
+
+def shutdown_executor(executor: Executor) -> None:
+    """Stop ``executor``; a worker process that has not exited after WORKER_EXIT_S is
+    terminated (then killed). Measured: ``ProcessPoolExecutor.shutdown(wait=True)`` of an
+    idle one-worker pool can wait forever on Python 3.11 (the worker blocked in its call
+    queue, the manager thread joining it), which hung a ROS node's shutdown and a
+    spawned reproduce worker at exit."""
+    if not isinstance(executor, ProcessPoolExecutor):
+        executor.shutdown(wait=True, cancel_futures=True)
+        return
+    processes = list((getattr(executor, "_processes", None) or {}).values())
+    executor.shutdown(wait=False, cancel_futures=True)
+    for p in processes:
+        p.join(WORKER_EXIT_S)
+        if p.is_alive():
+            p.terminate()
+            p.join(1.0)
+        if p.is_alive():
+            p.kill()
+            p.join(1.0)
 
 
 def _warmup() -> int:
