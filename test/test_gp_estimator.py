@@ -354,14 +354,15 @@ def test_shared_hyperparameters(scenario):
 def test_closing_a_process_refit_leaves_no_worker_within_seconds(scenario):
     """close() returns and the refit worker process is gone (idle or mid-fit), never a
     hung shutdown (ProcessPoolExecutor.shutdown(wait=True) could wait forever)."""
-    import multiprocessing
     import time
 
     for n in (5, 130):  # before any fit, and with a fit submitted
         est = GPLoadEstimator(GPConfig(refit_mode="process", **DET_CFG))
         for k, i_o in enumerate(scenario[:n]):
             est.make_step(k, i_o)
+        workers = list(est._refits._executor._processes.values())
+        assert workers
         t0 = time.monotonic()
         est.close()
         assert time.monotonic() - t0 < 10.0
-        assert multiprocessing.active_children() == []
+        assert not any(p.is_alive() for p in workers)

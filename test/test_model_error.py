@@ -76,13 +76,14 @@ def test_bad_settings_are_refused():
 @pytest.mark.slow
 def test_lrmpc_with_the_learned_sets_is_tighter_and_covered():
     """single-dg-harmonic: lrmpc's realised disturbance stays inside its learned W on at
-    least 99 % of the steps, and its steady-state v_d tightening is at most a quarter of
-    rmpc's worst-case one."""
+    least 99 % of the steps, and its steady-state v_d tightening is well below rmpc's
+    worst-case one (measured 0.38 with the W-hat_1 floor of 20 A that the robust design
+    needs, docs/robustness.md; 0.16 with the old gain and a 2 A floor)."""
     sc = load_scenario("single-dg-harmonic")
     lr, rm = (_summary(sc, c)["dgs"]["dg1"] for c in ("lrmpc", "rmpc"))
     assert lr["w_coverage"] >= 0.99 and lr["constraint_violations"] == 0
     ratio = lr["tube"]["v_d"]["mean_thd_window"] / rm["tube"]["v_d"]["mean_thd_window"]
-    assert ratio <= 0.25
+    assert ratio <= 0.45
 
 
 def _summary(sc, controller):
