@@ -295,7 +295,8 @@ def test_sigterm_leaves_an_interrupted_summary_of_the_steps_done(ros_domain, tmp
         rc = launch.wait(60)
     finally:
         launch.kill()
-    assert rc == 143
+    # the launcher's last lines say why if not (seen once under a loaded full suite: exit 1)
+    assert rc == 143, "".join(launch.lines[-40:])
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] == "interrupted" and "SIGTERM" in s["failure"]["message"]
     assert 0 < s["steps"] < 800
