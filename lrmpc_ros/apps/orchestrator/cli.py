@@ -164,8 +164,9 @@ def _sigterm_as_interrupt():
     main thread, as SIGINT raises KeyboardInterrupt; the previous handler afterwards."""
 
     def handler(_signum, _frame):
-        raise Terminated()
+        Terminated.raise_now()
 
+    Terminated.requested = False
     previous = signal.signal(signal.SIGTERM, handler)
     try:
         yield

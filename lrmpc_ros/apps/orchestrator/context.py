@@ -52,9 +52,21 @@ class RunFailed(RuntimeError):
 
 class Terminated(KeyboardInterrupt):
     """SIGTERM (systemd, docker stop, a CI timeout): handled like Ctrl-C, the run ends
-    ``interrupted`` with its summary; ``signum`` for the exit code 128 + signum."""
+    ``interrupted`` with its summary; ``signum`` for the exit code 128 + signum.
+
+    ``requested`` stays set once the signal came: raised inside the executor's C++
+    dispatch, the exception reaches Python as pybind11's RuntimeError ("Unable to convert
+    call argument ..."; measured, a SIGTERM mid-run then ended the run "failed", exit 1),
+    so :meth:`RunContext.spin_once` turns that back into Terminated."""
 
     signum = 15
+    requested = False
+
+    @classmethod
+    def raise_now(cls) -> None:
+        """The SIGTERM handler: remember the request, raise."""
+        cls.requested = True
+        raise cls()
 
 
 class RunContext:
@@ -150,7 +162,12 @@ class RunContext:
         self.executor.add_node(node)
 
     def spin_once(self, timeout_s: float) -> None:
-        self.executor.spin_once(timeout_sec=timeout_s)
+        try:
+            self.executor.spin_once(timeout_sec=timeout_s)
+        except RuntimeError:
+            if Terminated.requested:  # the signal's exception, wrapped by pybind11
+                raise Terminated() from None
+            raise
 
     def close(self) -> None:
         """Everything in reverse: processes, executor, nodes, context, environment, temp dir."""
