@@ -76,10 +76,10 @@ def shutdown_executor(executor: Executor) -> None:
         p.join(WORKER_EXIT_S)
         if p.is_alive():
             p.terminate()
-            p.join(1.0)
-        if p.is_alive():
+            p.join(2.0)
+        if p.is_alive():  # SIGKILL always ends it: wait for it to be reaped
             p.kill()
-            p.join(1.0)
+            p.join()
 
 
 def _warmup() -> int:
