@@ -96,6 +96,19 @@ class THDResult:
         }
 
 
+def _thd_result(amp, window, n_samples: int, h: float, f_0: float) -> THDResult:
+    """THDResult of peak amplitudes amp (3, max_order + 1) over window (n_samples at h)."""
+    per = thd_from_spectrum(amp)
+    return THDResult(
+        per_phase=tuple(float(v) for v in per),
+        mean=float(np.mean(per)),
+        window=(float(window[0]), float(window[1])),
+        n_cycles=whole_cycles(n_samples, 1.0 / h, f_0),
+        n_samples=n_samples,
+        spectrum=amp,
+    )
+
+
 def window_indices(t0: float, t1: float, h: float, n_available: int) -> tuple[int, int]:
     """Sample indices [i0, i1) of the window [t0, t1) on a grid j h; both ends on the grid."""
     i0, i1 = t0 / h, t1 / h
@@ -118,15 +131,7 @@ def waveform_thd(abc, h: float, f_0: float, window, max_order: int = 50) -> THDR
     i0, i1 = window_indices(float(window[0]), float(window[1]), h, abc.shape[-1])
     seg = abc[:, i0:i1]
     amp = harmonic_spectrum(seg, 1.0 / h, f_0, max_order)
-    per = thd_from_spectrum(amp)
-    return THDResult(
-        per_phase=tuple(float(v) for v in per),
-        mean=float(np.mean(per)),
-        window=(float(window[0]), float(window[1])),
-        n_cycles=whole_cycles(i1 - i0, 1.0 / h, f_0),
-        n_samples=i1 - i0,
-        spectrum=amp,
-    )
+    return _thd_result(amp, window, i1 - i0, h, f_0)
 
 
 def voltage_thd(log, dg: str = "dg1", window=None, max_order: int = 50, scenario=None) -> THDResult:
@@ -170,15 +175,7 @@ def passive_filter_thd(
     z = np.abs(lc_output_impedance(*filt, f_0 * np.arange(max_order + 1)))
     amp = a_i * z
     amp[:, 1] = a_v[:, 1]
-    per = thd_from_spectrum(amp)
-    return THDResult(
-        per_phase=tuple(float(x) for x in per),
-        mean=float(np.mean(per)),
-        window=(float(window[0]), float(window[1])),
-        n_cycles=whole_cycles(i1 - i0, 1.0 / h, f_0),
-        n_samples=i1 - i0,
-        spectrum=amp,
-    )
+    return _thd_result(amp, window, i1 - i0, h, f_0)
 
 
 def rms_tracking_error(t, y, ref, window=None) -> np.ndarray:
