@@ -9,6 +9,8 @@ depend on the wall clock).
 from __future__ import annotations
 
 import multiprocessing
+import multiprocessing.process
+import time
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
 
 from .config import REFIT_MODES
@@ -73,13 +75,37 @@ def shutdown_executor(executor: Executor) -> None:
     processes = list((getattr(executor, "_processes", None) or {}).values())
     executor.shutdown(wait=False, cancel_futures=True)
     for p in processes:
-        p.join(WORKER_EXIT_S)
-        if p.is_alive():
-            p.terminate()
-            p.join(2.0)
-        if p.is_alive():  # SIGKILL always ends it: wait for it to be reaped
-            p.kill()
-            p.join()
+        _stop_process(p)
+    manager = getattr(executor, "_executor_manager_thread", None)
+    if manager is not None:  # it joins the workers too: let it finish its waitpid
+        manager.join(WORKER_EXIT_S)
+
+
+def _stop_process(p: multiprocessing.process.BaseProcess) -> None:
+    """Wait for ``p`` to exit, then terminate it, then kill it; return once it is reaped."""
+    for escalate in (None, p.terminate, p.kill):
+        if escalate is not None:
+            escalate()
+        if _wait_reaped(p, WORKER_EXIT_S if escalate is None else 10.0):
+            return
+
+
+def _wait_reaped(p: multiprocessing.process.BaseProcess, timeout: float) -> bool:
+    """True once ``p`` has an exit code, within ``timeout`` seconds.
+
+    ``p.join()`` alone is not enough: the pool's manager thread joins the same process,
+    and the thread that loses the race for ``waitpid`` gets ECHILD, returns at once and
+    sees the process "alive" until the winner has stored the exit code (seen in CI: a
+    killed worker still alive after close()).
+    """
+    deadline = time.monotonic() + timeout
+    while True:
+        p.join(min(0.05, max(0.0, deadline - time.monotonic())))
+        if p.exitcode is not None:
+            return True
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.005)  # join returned early (ECHILD): give the winner the GIL
 
 
 def _warmup() -> int:
