@@ -93,6 +93,10 @@ class TubeControllerConfig:
     q_u_prev: float = 0.0
     r_u: float = 400.0  # weight on (u~ - u_r)^2 per V^2 (offset-free cost, README item 2)
     cost: str = "offset_free"  # offset_free | paper (the literal ||u~||_R)
+    # the stage cost tracks the nominal trajectory under lrmpc's previewed w_bar_k, not
+    # each stage's steady state (tube/stage_reference.py; mpc and rmpc hold w_bar: same)
+    stage_reference: str = "trajectory"  # trajectory | steady
+    reference_input_weight: float = 1e-3  # rho of that fit (README, "The stage reference")
     initial_constraint: str = "rpi"  # rpi | inner | measured (Algorithm 1 step 4): rpi
     # lets x~_0 stay at x_r for any x - x_r in S, so the law there is the robust K
     # (docs/robustness.md)
@@ -142,6 +146,7 @@ class TubeControllerConfig:
     def __post_init__(self) -> None:
         choices = {
             "cost": ("offset_free", "paper"),
+            "stage_reference": ("trajectory", "steady"),
             "initial_constraint": ("inner", "rpi", "measured"),
             "terminal": ("polytope", "equality", "none"),
             "lrmpc_preview": PREVIEW_MEANS,
@@ -162,6 +167,8 @@ class TubeControllerConfig:
             raise ValueError(f"mpc.horizon must be an integer >= 1, got {self.horizon!r}")
         if self.r_u <= 0:
             raise ValueError("mpc.r_u must be > 0")
+        if self.reference_input_weight <= 0:
+            raise ValueError("mpc.reference_input_weight must be > 0")
         if self.u_polygon_sides < 4:
             raise ValueError("mpc.u_polygon_sides must be >= 4")
         if not 0 < self.ancillary_rho_max < 1:
@@ -299,6 +306,8 @@ class MicrogridTubeController:
             initial_constraint=cfg.initial_constraint,
             terminal=cfg.terminal,
             cost=cfg.cost,
+            stage_reference=cfg.stage_reference,
+            reference_input_weight=cfg.reference_input_weight,
             max_iter=int(cfg.max_iter),
             eps_abs=cfg.eps,
             eps_rel=cfg.eps,

@@ -12,6 +12,7 @@ _CHOICES = {
     "initial_constraint": ("inner", "rpi", "measured"),
     "terminal": ("polytope", "equality", "none"),
     "cost": ("offset_free", "paper"),
+    "stage_reference": ("steady", "trajectory"),
     "solver": ("daqp", "osqp"),
     "formulation": ("condensed", "sparse"),
 }
@@ -51,6 +52,12 @@ class TubeMPCOptions:
         of x~_0..x~_N as variables; OSQP only: the sparse Hessian is singular wherever
         a state has no weight, which DAQP's dense factorisation cannot take).
     cost: 'offset_free' (u~ - u_r) | 'paper' (literal ||u~||_R).
+    stage_reference: 'steady' (x_r,k, u_r,k: the steady state of w_bar_k, Lemma 1) |
+        'trajectory' (the nominal trajectory closest to them under the previewed
+        w_bar_0..N-1, :mod:`~lrmpc_ros.tube.stage_reference`; the same for a constant
+        w_bar).
+    reference_input_weight: rho > 0 of 'trajectory': weight of ||u_k - u_r,k||_R^2
+        relative to the state's ||x_k - x_r,k||_Q^2 in that fit.
     aux_regularisation: weight of ||mu^||^2 on the (scaled) auxiliary variables of the
         initial constraint (tie-breaker: makes the QP strictly convex in them; ADMM
         stalls without it).
@@ -87,6 +94,8 @@ class TubeMPCOptions:
     terminal: str = "polytope"
     terminal_design_point: tuple | None = None
     cost: str = "offset_free"
+    stage_reference: str = "steady"
+    reference_input_weight: float = 1e-3
     solver: str = "daqp"
     formulation: str = "condensed"
     state_scale: np.ndarray | None = None
@@ -121,6 +130,8 @@ class TubeMPCOptions:
                 continue
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"options.{name} must be finite and >= 0")
+        if not (np.isfinite(self.reference_input_weight) and self.reference_input_weight > 0):
+            raise ValueError("options.reference_input_weight must be finite and > 0")
         if self.solver == "daqp" and self.formulation != "condensed":
             raise ValueError("options.solver 'daqp' needs options.formulation 'condensed'")
 

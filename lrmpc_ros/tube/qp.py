@@ -12,7 +12,10 @@ bound): z = [x~_0..x~_N, u~_0..u~_{N-1}, mu]. The problem solved every step:
 The cost is normalised by its largest diagonal entry, plus ``aux_regularisation``
 ||mu^||^2 (a tie-breaker: mu has no cost and a non-unique decomposition). ``cost='paper'``
 drops u_r,k (the literal ||u~_k||_R^2). The steady states (x_r,k, u_r,k) follow from r
-and w_bar_k (k = N: w_bar_{N-1}).
+and w_bar_k (k = N: w_bar_{N-1}); with ``stage_reference='trajectory'`` the stage cost
+tracks instead the nominal trajectory closest to them under the previewed w_bar_k
+(stage_reference.py), while x_r,N, the terminal set and the fallbacks keep the steady
+states.
 
 P and A are fixed. Everything that changes (the bounds l, u and the linear cost q) is an
 affine function of the step data d (step_data.py), tabulated once as ``y = y0 + M_y d``
@@ -35,6 +38,7 @@ from lrmpc_ros.tube.daqp_solver import DAQPSolver
 from lrmpc_ros.tube.design import TubeDesign
 from lrmpc_ros.tube.options import TubeMPCOptions
 from lrmpc_ros.tube.osqp_solver import INFINITY, OSQPSolver
+from lrmpc_ros.tube.stage_reference import TrajectoryReference
 from lrmpc_ros.tube.step_data import StepData
 
 __all__ = ["FORCEABLE", "PlanLayout", "QPSolution", "TubeQP"]
@@ -131,6 +135,17 @@ class TubeQP:
         self._paper_cost = options.cost == "paper"
         self._scale_cost()
         self._scale_references()
+        self._trajectory = None
+        if options.stage_reference == "trajectory":
+            self._trajectory = TrajectoryReference(
+                design.scaled.A,
+                design.scaled.B,
+                design.scaled.E,
+                self._Qh,
+                self._Rh,
+                design.N,
+                options.reference_input_weight,
+            )
         self._scale_initial_set()
         self._build_constraint_matrix()
         self._build_cost_matrix(options.aux_regularisation)
@@ -402,8 +417,9 @@ class TubeQP:
             lo[rows["term"]] = Xr[N]
         np.clip(lo, -INFINITY, INFINITY, out=lo)
         np.clip(up, -INFINITY, INFINITY, out=up)
-        qx = np.vstack([Xr[:N] @ self._Qq, Xr[N] @ self._Pq])
-        qu = np.zeros_like(Ur) if self._paper_cost else Ur @ self._Rq
+        Xc, Uc = (Xr, Ur) if self._trajectory is None else self._trajectory(Xr, Ur, W)
+        qx = np.vstack([Xc[:N] @ self._Qq, Xr[N] @ self._Pq])
+        qu = np.zeros_like(Ur) if self._paper_cost else Uc @ self._Rq
         qv[: self._nX] = qx.ravel()
         qv[self._nX : self._nX + self._nU] = qu.ravel()
         zref = np.concatenate([Xr.ravel(), Ur.ravel()])

@@ -7,7 +7,8 @@ shipped config unless ``base`` says otherwise), both full runs.
 
 The ``paper`` preset is every literal choice that has an option at once: the cost on
 ||u~||_R (``mpc.cost: paper``), Algorithm 1 step 4 (x~_0 = x_t, ``mpc.initial_constraint:
-measured``) and no reference integrator (the paper has none). The paper's nominal model
+measured``), no reference integrator (the paper has none) and constant references
+(``mpc.stage_reference: steady``). The paper's nominal model
 without the load current has no option yet: it is listed as needed, not run.
 """
 
@@ -24,8 +25,9 @@ SCENARIO = "single-dg-harmonic"
 PAPER_COST = ("mpc.cost", "paper")
 MEASURED_INITIAL_STATE = ("mpc.initial_constraint", "measured")
 NO_INTEGRATOR = ("mpc.reference_integral_gain", 0.0)
+STEADY_REFERENCE = ("mpc.stage_reference", "steady")
 #: the paper's literal formulation, as lrmpc node parameters
-PAPER_PRESET = (PAPER_COST, MEASURED_INITIAL_STATE, NO_INTEGRATOR)
+PAPER_PRESET = (PAPER_COST, MEASURED_INITIAL_STATE, NO_INTEGRATOR, STEADY_REFERENCE)
 PRESET_CONTROLLERS = ("lrmpc", "rmpc", "mpc")
 #: literal choices of the paper that no option reproduces yet
 OPTIONS_NEEDED = (
@@ -82,6 +84,13 @@ DEPARTURES = (
         "x~_0 = x_t, Algorithm 1 step 4 (mpc.initial_constraint: measured)",
         (MEASURED_INITIAL_STATE,),
         controllers=("lrmpc", "rmpc"),
+    ),
+    Departure(
+        "stage reference",
+        "the nominal trajectory closest to the steady states under the preview",
+        "the steady state of each stage (mpc.stage_reference: steady)",
+        (STEADY_REFERENCE,),
+        controllers=("lrmpc",),
     ),
     Departure(
         "preview",
