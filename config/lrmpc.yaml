@@ -10,6 +10,11 @@
       f_current_hz: 1500.0       # inner current-loop crossover (on the delay-compensated state)
       f_voltage_hz: 450.0        # outer voltage-loop crossover
     mpc:
+      # the stage cost tracks the nominal trajectory under the previewed load current
+      # (lrmpc_ros/tube/stage_reference.py, docs/tube.md section 6); steady: the steady
+      # state of each stage (the paper's references). mpc / rmpc hold i_o: the same.
+      stage_reference: trajectory  # trajectory | steady
+      reference_input_weight: 0.001 # rho: input weight of that fit relative to R
       # lrmpc's load-current preview (lrmpc_ros/control/preview.py, docs/preview.md)
       lrmpc_preview: auto          # auto | ar | periodic | gp | hold: the mean of i_o; auto
                                    # (periodic, gp, hold; the AR only when chosen)
