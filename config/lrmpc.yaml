@@ -10,9 +10,9 @@
       f_current_hz: 1500.0       # inner current-loop crossover (on the delay-compensated state)
       f_voltage_hz: 450.0        # outer voltage-loop crossover
     mpc:
-      # the stage cost tracks the nominal trajectory under the previewed load current
+      # lrmpc's stage cost tracks the nominal trajectory under the previewed load current
       # (lrmpc_ros/tube/stage_reference.py, docs/tube.md section 6); steady: the steady
-      # state of each stage (the paper's references). mpc / rmpc hold i_o: the same.
+      # state of each stage (the paper's references; mpc / rmpc, which hold i_o)
       stage_reference: trajectory  # trajectory | steady
       reference_input_weight: 0.001 # rho: input weight of that fit relative to R
       # lrmpc's load-current preview (lrmpc_ros/control/preview.py, docs/preview.md)

@@ -138,13 +138,14 @@ def test_qp_solution_equals_independent_solve(x):
     assert abs(res_d.u_nom_0[0] - u0[0]) < 1e-3
 
 
+@pytest.mark.parametrize("stage_reference", ["steady", "trajectory"])
 @pytest.mark.parametrize(
     "solver, formulation", [("daqp", "condensed"), ("osqp", "condensed"), ("osqp", "sparse")]
 )
-def test_fast_path_equals_reference_vectors(solver, formulation):
+def test_fast_path_equals_reference_vectors(solver, formulation, stage_reference):
     """The tabulated y = y0 + M_y d (and theta) equals the readable definition, with the
     condensing folded into the map as much as without."""
-    ctrl = _ctrl(solver=solver, formulation=formulation)
+    ctrl = _ctrl(solver=solver, formulation=formulation, stage_reference=stage_reference)
     data = StepData(2, 1, 2, 9, ctrl.design.hw_ref)
     rng = np.random.default_rng(0)
     for _ in range(5):

@@ -93,8 +93,9 @@ class TubeControllerConfig:
     q_u_prev: float = 0.0
     r_u: float = 400.0  # weight on (u~ - u_r)^2 per V^2 (offset-free cost, README item 2)
     cost: str = "offset_free"  # offset_free | paper (the literal ||u~||_R)
-    # the stage cost tracks the nominal trajectory under lrmpc's previewed w_bar_k, not
-    # each stage's steady state (tube/stage_reference.py; mpc and rmpc hold w_bar: same)
+    # lrmpc's stage cost tracks the nominal trajectory under its previewed w_bar_k, not
+    # each stage's steady state (tube/stage_reference.py); mpc and rmpc hold w_bar and
+    # keep the steady states (for a constant w_bar they are the same, up to rounding)
     stage_reference: str = "trajectory"  # trajectory | steady
     reference_input_weight: float = 1e-3  # rho of that fit (README, "The stage reference")
     initial_constraint: str = "rpi"  # rpi | inner | measured (Algorithm 1 step 4): rpi
@@ -306,7 +307,7 @@ class MicrogridTubeController:
             initial_constraint=cfg.initial_constraint,
             terminal=cfg.terminal,
             cost=cfg.cost,
-            stage_reference=cfg.stage_reference,
+            stage_reference=cfg.stage_reference if kind == "lrmpc" else "steady",
             reference_input_weight=cfg.reference_input_weight,
             max_iter=int(cfg.max_iter),
             eps_abs=cfg.eps,
