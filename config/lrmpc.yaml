@@ -21,7 +21,7 @@
                                    # picks by realised 1..N+1-step errors, else the hold
       lrmpc_w1: calibrated         # calibrated: W-hat_1 from the realised errors of the mean
                                    # used | gp: the paper's chi-square radius + Delta mu
-      lrmpc_w1_floor_a: 20.0       # A: smallest W-hat_1 half-width (keeps the tube, where the
+      lrmpc_w1_floor_a: 10.0       # A: smallest W-hat_1 half-width (keeps the tube, where the
                                    # law is the robust K, from shrinking: docs/robustness.md)
       lrmpc_w1_window: 400         # steps of realised errors kept
       lrmpc_w1_min_errors: 99      # errors before the learned set is used (99 % confidence)

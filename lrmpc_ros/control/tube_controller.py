@@ -112,7 +112,7 @@ class TubeControllerConfig:
     u_polygon_sides: int = 8  # U: regular polygon inscribed in |u| <= V_dc / sqrt(3)
     # disturbance set W_1
     rmpc_w1_halfwidth_a: float = 60.0  # worst-case one-step load-current error [A]
-    lrmpc_w1_floor_a: float = 20.0  # lower bound on the learned half-width [A] (robustness.md)
+    lrmpc_w1_floor_a: float = 10.0  # lower bound on the learned half-width [A] (robustness.md)
     lrmpc_use_revision_dmu: bool = True  # dmu of the per-offset means (see docs/gp.md)
     # lrmpc's preview (control/preview.py, docs/preview.md)
     lrmpc_preview: str = "auto"  # auto | periodic | gp | hold: the mean of the load current
