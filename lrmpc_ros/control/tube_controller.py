@@ -430,7 +430,9 @@ class MicrogridTubeController:
         rows, original units; empty without a tube."""
         if not self.mpc.design.tube:
             return {}
-        margins = {name: float(v) for name, v in zip(STATE_ROWS, res.margins_x, strict=True)}
-        if len(res.margins_u):
-            margins["u"] = float(np.max(res.margins_u))
+        # Python floats from tolist(): cheaper than numpy scalars for a handful of rows
+        margins = dict(zip(STATE_ROWS, res.margins_x.tolist(), strict=True))
+        margins_u = res.margins_u.tolist()
+        if margins_u:
+            margins["u"] = max(margins_u)
         return margins

@@ -137,22 +137,27 @@ class MembershipTest:
         self._l2_cols = self._cols[self.q :]  # the L2 entries with a generator
         self._h_fixed = self._NG2 @ self.hw_ref[self._cols][self.q :]
         self._h1_ref = self._NG1 @ self.hw_ref[: self.q]
-        self._unreached = np.flatnonzero(~self._reached)
+        self._unreached = np.flatnonzero(~self._reached).tolist()
+        # integer indices: cheaper than boolean masks in the per-step test
+        self._reached_rows = np.flatnonzero(self._reached)
+        self._l2_rows = np.flatnonzero(self._l2_cols)
         self._atol = self.tol * max(float(np.max(self._h_fixed + self._h1_ref)), 1.0)
 
     def contains(self, w, w1_halfwidths=None, w2_halfwidths=None) -> bool:
         """Whether w is in W(hw), hw = [w1_halfwidths; L2] (the design values if None;
         w2_halfwidths must be 0 where the design L2 is 0)."""
         r = np.asarray(w, dtype=float) - self.centre
-        if self._unreached.size and np.abs(r[self._unreached]).max() > self._atol:
-            return False
+        if self._unreached:
+            r_list = r.tolist()
+            if max(abs(r_list[i]) for i in self._unreached) > self._atol:
+                return False
         h1 = self._h1_ref if w1_halfwidths is None else self._NG1 @ w1_halfwidths
         h2 = (
             self._h_fixed
             if w2_halfwidths is None
-            else self._NG2 @ np.asarray(w2_halfwidths, dtype=float)[self._l2_cols]
+            else self._NG2 @ np.asarray(w2_halfwidths, dtype=float)[self._l2_rows]
         )
-        return bool((self._N @ r[self._reached] <= h2 + h1 + self._atol).all())
+        return bool((self._N @ r[self._reached_rows] <= h2 + h1 + self._atol).all())
 
 
 def _facet_normals(G) -> np.ndarray:

@@ -84,8 +84,9 @@ class QPSolution:
     accepted: the plan may be applied (still check that the input is finite). status:
     the solver's status name, or ``forced:<kind>``; forced: that kind or None.
     iterations, qp_time_us: the solver's. x_nom_0, u_nom_0: x~*_0, u~*_0 (None unless
-    accepted); :attr:`objective`: the cost of eq. (OptimFinal) (nan unless accepted),
-    computed when asked for (no step needs it).
+    accepted). v: the solver's variables (z itself, or the condensed v with z = T v + s).
+    :attr:`z` and :attr:`objective` (the cost of eq. (OptimFinal), nan unless accepted)
+    are computed when asked for: a step needs only x~*_0 and u~*_0.
     """
 
     accepted: bool
@@ -95,11 +96,19 @@ class QPSolution:
     qp_time_us: float
     x_nom_0: np.ndarray | None
     u_nom_0: np.ndarray | None
-    z: np.ndarray
+    v: np.ndarray
+    condensing: Condensing | None
     zref: np.ndarray
     layout: PlanLayout
-    #: (the solver's objective, s and P of the condensing or None, q_z, cost scale c)
+    #: (the solver's objective, s or None, q_z, cost scale c)
     cost_terms: tuple
+
+    @property
+    def z(self) -> np.ndarray:
+        """z = [x~^_0..x~^_N, u~^_0..u~^_{N-1}, mu^] of this solution (scaled units)."""
+        if self.condensing is None:
+            return self.v
+        return self.condensing.full(self.v, self.cost_terms[1])
 
     @property
     def objective(self) -> float:
@@ -108,9 +117,9 @@ class QPSolution:
         normalisation c and with the constant of the references added back."""
         if not self.accepted:
             return math.nan
-        value, s, P_full, q_z, cscale = self.cost_terms
+        value, s, q_z, cscale = self.cost_terms
         if s is not None:
-            value += 0.5 * float(s @ (P_full @ s)) + float(q_z @ s)
+            value += 0.5 * float(s @ (self.condensing.P_full @ s)) + float(q_z @ s)
         zref = self.zref
         return (value - 0.5 * float(q_z[: zref.shape[0]] @ zref)) / cscale
 
@@ -140,6 +149,13 @@ class TubeQP:
         if options.formulation == "condensed":
             self._condense()
         self.solver = self._make_solver(options)
+        # the rows of z with x~_0 and u~_0 (the plan's first input)
+        self._first_rows = np.r_[0 : design.n, self._nX : self._nX + design.m]
+        self._T_first = (
+            None
+            if self.condensing is None
+            else np.ascontiguousarray(self.condensing.T[self._first_rows])
+        )
         # column-major: the mat-vec of update() reads M_y by columns (faster gemv)
         self._My = np.asfortranarray(self._My)
         terminal = design.terminal
@@ -326,7 +342,6 @@ class TubeQP:
         Y = np.vstack([block for _, block in pieces])
         self._y0, self._My, self._ys = Y[:, 0].copy(), Y[:, 1:], layout
         self.condensing = c
-        self._P_full = c.P_full
 
     def _make_solver(self, options: TubeMPCOptions):
         """The solver of the formulation, set up with the vectors of d = 0."""
@@ -467,26 +482,23 @@ class TubeQP:
         """Solve with the vectors of the last update (and apply a forced failure)."""
         y, ys = self._y, self._ys
         res = self.solver.solve(y[ys["q"]], y[ys["l"]], y[ys["u"]])
-        accepted, status, z, forced = res.accepted, res.status, res.z, None
+        accepted, status, v, forced = res.accepted, res.status, res.z, None
         c = self.condensing
-        if c is None:
-            cost_terms = (res.objective, None, None, y[ys["q"]], self._cscale)
-        else:  # z = T v + s
-            s = y[ys["s"]]
-            z = c.full(z, s)
-            cost_terms = (res.objective, s, c.P_full, y[ys["q_z"]], self._cscale)
+        s = None if c is None else y[ys["s"]]
+        cost_terms = (res.objective, s, y[ys["q_z" if c is not None else "q"]], self._cscale)
         if self._forced:
             forced = self._forced.pop(0)
             status = f"forced:{forced}"
             if forced == "non_finite":
-                z = np.full(self._nz, np.nan)
+                v = np.full(v.shape[0], np.nan)
             else:
                 accepted = False
         x0 = u0 = None
         if accepted:
             ds = self._design
-            x0 = z[: ds.n] * ds.sx
-            u0 = z[self._nX : self._nX + ds.m] * ds.su
+            first = self._first_rows_of_z(v, s)
+            x0 = first[: ds.n] * ds.sx
+            u0 = first[ds.n :] * ds.su
         return QPSolution(
             accepted=accepted,
             status=status,
@@ -495,11 +507,21 @@ class TubeQP:
             qp_time_us=res.solve_time_us,
             x_nom_0=x0,
             u_nom_0=u0,
-            z=z,
+            v=v,
+            condensing=c,
             zref=y[ys["zref"]],
             layout=self.layout,
             cost_terms=cost_terms,
         )
+
+    def _first_rows_of_z(self, v, s) -> np.ndarray:
+        """[x~^_0; u~^_0] of the solution: the rows of z = T v + s a step applies, without
+        the rest of z (the same sums row by row as the full product)."""
+        if s is None:
+            return v[self._first_rows]
+        first = self._T_first @ v
+        first += s[self._first_rows]
+        return first
 
     def warm_start(self, X, U) -> None:
         """Start the next solve from the plan (X, U) (original units)."""
