@@ -47,7 +47,7 @@ outside, nan when step k-2 had no learned set).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from scipy.linalg import expm
@@ -237,7 +237,7 @@ class PeriodicPredictor:
             return False
         # two axes as Python floats: cheaper than numpy on 2-vectors, every step
         ms = self._ms_innovation
-        err2 = [(float(a) - float(b)) ** 2 for a, b in zip(i_o, predicted, strict=True)]
+        err2 = [(a - b) ** 2 for a, b in zip(i_o.tolist(), predicted.tolist(), strict=True)]
         floor2 = self.change_floor**2
         sigma2 = self.change_sigma**2
         if any(e > max(sigma2 * m, floor2) for e, m in zip(err2, ms, strict=True)):
@@ -439,9 +439,9 @@ class MeanSelector:
         return hold
 
 
-@dataclass(frozen=True)
-class PreviewStep:
-    """What the preview gives the tube MPC at step k."""
+class PreviewStep(NamedTuple):
+    """What the preview gives the tube MPC at step k (immutable; a named tuple: cheaper
+    to build every step than a frozen dataclass)."""
 
     w_bar: np.ndarray  # (N, 2) [A]: per-interval ZOH-equivalent load current
     halfwidths: np.ndarray  # (2,) [A]: W-hat_1(k)
@@ -568,8 +568,7 @@ class Preview:
         error enters its bound. (``w1_inside``: whether the error of the mean used lay
         inside the W-hat_1 used; the realised w_bar_0 of k-2), (nan, None) before."""
         four = self._four
-        four[:, 0] = s[0]
-        four[:, 1] = s[1]
+        four[:, :2] = s[:2]
         four[:, 2:] = candidates[:, :2]
         w0_all = four.reshape(len(four), -1) @ self._interval_rows
         planned = self._planned[(k - 2) % 3]
@@ -580,4 +579,4 @@ class Preview:
         realised = self._interval_rows.T @ history.span(k - 3, 4).reshape(-1)
         _, w0_all, was_available, w0_used, hw_used = planned
         self.bounds.add(np.abs(realised - w0_all), was_available)
-        return float(bool(np.all(np.abs(realised - w0_used) <= hw_used))), realised
+        return float(bool((np.abs(realised - w0_used) <= hw_used).all())), realised

@@ -56,6 +56,9 @@ class StepData:
         self.W = self.d[self.slices["W"]].reshape(N, q)
         self.h1 = self.d[self.slices["h1"]]
         self.h2 = self.d[self.slices["h2"]]
+        #: hw = [h1; h2] (adjacent in d): the half-widths of W as one view
+        self.hw = self.d[self.slices["h1"].start : self.slices["h2"].stop]
+        self._w2_zero_rows = np.flatnonzero(self._w2_zero).tolist()
         self._x, self._r = self.d[self.slices["x"]], self.d[self.slices["r"]]
 
     @property
@@ -115,9 +118,10 @@ class StepData:
         h = np.asarray(w2_halfwidths, dtype=float)
         if h.shape != self.h2.shape:
             raise ValueError(f"w2_halfwidths must have shape {self.h2.shape}, got {h.shape}")
-        if h.size and not min(h.tolist()) >= 0.0:  # NaN: here or below
+        values = h.tolist()
+        if values and not min(values) >= 0.0:  # NaN: here or below
             raise ValueError("w2_halfwidths must be >= 0 and not NaN")
-        if h[self._w2_zero].any():  # the tube has no generator there (design.py)
+        if any(values[i] != 0.0 for i in self._w2_zero_rows):  # no generator there (design.py)
             raise ValueError("w2_halfwidths must be 0 where the design L2 is 0")
         self.h2[:] = h
 

@@ -166,8 +166,7 @@ class TubeMPC:
         applied = solution if u is not None else None
         if applied is not None:
             state, x0, u0 = StepStatus.OPTIMAL, solution.x_nom_0, solution.u_nom_0
-            hw = np.concatenate([self._data.h1, self._data.h2])
-            self._fallbacks.remember(solution, self._data.W[-1].copy(), hw)
+            self._fallbacks.remember(solution, self._data.W[-1].copy(), self._data.hw.copy())
         else:
             if solution.accepted and solution.forced is None:
                 solver_status += "_NON_FINITE"
