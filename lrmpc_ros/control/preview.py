@@ -372,6 +372,10 @@ class RealisedErrorBound:
     def count(self, c: int) -> int:
         return min(self._n[c], self.window)
 
+    def established(self, min_errors: int) -> list[bool]:
+        """Per candidate whether at least ``min_errors`` errors are in its window."""
+        return [min(n, self.window) >= min_errors for n in self._n]
+
     def bound(self, c: int) -> np.ndarray:
         return self._max[c]
 
@@ -513,8 +517,7 @@ class Preview:
         """Per candidate whether its W-hat_1 is learned (always, with the GP's band)."""
         if self.cfg.lrmpc_w1 == "gp":
             return [True] * len(CANDIDATES)
-        n = self.cfg.lrmpc_w1_min_errors
-        return [self.bounds.count(c) >= n for c in range(len(CANDIDATES))]
+        return self.bounds.established(self.cfg.lrmpc_w1_min_errors)
 
     def _halfwidths(self, used: int, predicted: bool, estimate) -> np.ndarray:
         c = self.cfg
@@ -530,7 +533,7 @@ class Preview:
         # never larger than the worst-case W_1 of rmpc (a learned subset of the same
         # design envelope), nor smaller than the floor
         lo, hi = self._clip
-        return np.array([min(max(float(v), lo), hi) for v in hw])
+        return np.array([min(max(v, lo), hi) for v in hw.tolist()])
 
     def make_step(self, k: int, i_o: np.ndarray, f_hz: float, estimate=None) -> PreviewStep:
         s, periodic_held, change = self.predictor.make_step(k, i_o, f_hz)

@@ -355,11 +355,12 @@ class MicrogridTubeController:
         f_hz = (self.params.omega_0 if inp.omega is None else inp.omega) / (2 * math.pi)
         step = self._preview.make_step(inp.k, i_o, f_hz, inp.estimate)
         self._last_preview = step
+        hw_d, hw_q = step.halfwidths.tolist()
         extra = {
             "predicted": float(step.predicted),
             "preview_mean": float(CANDIDATES.index(step.mean)),
-            "w1_halfwidth_d": float(step.halfwidths[0]),
-            "w1_halfwidth_q": float(step.halfwidths[1]),
+            "w1_halfwidth_d": hw_d,
+            "w1_halfwidth_q": hw_q,
             "w1_inside": step.w1_inside,
         }
         return step.w_bar, step.halfwidths, extra
