@@ -198,6 +198,9 @@ def test_coverage_is_scored_against_the_set_used_two_steps_earlier():
     errs = [np.abs(z.interval(x[k - 3 : k + 1]) - steps[k - 2].w_bar[0]) for k in range(3, 60)]
     hold = CANDIDATES.index("hold")
     assert pv.bounds.count(hold) == 57
+    for n in (1, 57, 58):
+        assert pv.bounds.established(n) == [pv.bounds.count(c) >= n for c in range(4)]
+    assert pv.bounds.established(57)[hold] and not pv.bounds.established(58)[hold]
     np.testing.assert_allclose(pv.bounds.bound(hold), np.max(errs, axis=0), rtol=1e-12)
     np.testing.assert_array_equal(
         steps[-1].halfwidths, np.maximum(pv.bounds.bound(hold), cfg.lrmpc_w1_floor_a)

@@ -459,3 +459,43 @@ def test_non_centred_W_shifts_the_tube_and_keeps_constraints():
             R=R,
             options=TubeMPCOptions(initial_constraint="measured"),
         )
+
+
+@pytest.mark.parametrize(
+    "solver, formulation", [("daqp", "condensed"), ("osqp", "condensed"), ("osqp", "sparse")]
+)
+def test_applied_plan_start_is_the_first_rows_of_the_full_plan(solver, formulation):
+    """x~*_0, u~*_0 of a step (computed from only the rows of z = T v + s they need) are
+    bit for bit the first state and input of the whole plan z (the full product), and
+    the stored plan of the fallbacks is that plan in original units."""
+    ctrl = _ctrl(solver=solver, formulation=formulation)
+    rng = np.random.default_rng(3)
+    x = X0.copy()
+    for _ in range(8):
+        res = ctrl.make_step(x, np.zeros(1))
+        assert res.status == StepStatus.OPTIMAL
+        sol = res.solution
+        z = sol.z
+        if sol.condensing is not None:  # the whole product, independently of the solver path
+            z_full = sol.condensing.T @ sol.v + sol.cost_terms[1]
+            np.testing.assert_array_equal(z, z_full)
+        sx, su = ctrl.design.sx, ctrl.design.su
+        nX = 2 * (ctrl.design.N + 1)
+        np.testing.assert_array_equal(res.x_nom_0, z[:2] * sx)
+        np.testing.assert_array_equal(res.u_nom_0, z[nX : nX + 1] * su)
+        X, U, *_ = ctrl.stored_plan()
+        np.testing.assert_array_equal(X[0], res.x_nom_0)
+        np.testing.assert_array_equal(U[0], res.u_nom_0)
+        x = A @ x + B @ res.u + rng.uniform(-0.1, 0.1, 2)
+
+
+def test_step_data_halfwidths_view_follows_the_loaded_data():
+    data = StepData(2, 1, 2, 9, np.array([0.1, 0.1, 0.3, 0.0]))
+    data.load(X0, np.zeros(1), None, [0.05, 0.07], [0.2, 0.0])
+    np.testing.assert_array_equal(data.hw, [0.05, 0.07, 0.2, 0.0])
+    data.load(X0, np.zeros(1))  # the design values
+    np.testing.assert_array_equal(data.hw, [0.1, 0.1, 0.3, 0.0])
+    with pytest.raises(ValueError, match="w2_halfwidths must be 0 where the design L2 is 0"):
+        data.load(X0, np.zeros(1), None, None, [0.2, 1e-9])
+    with pytest.raises(ValueError, match="w2_halfwidths must be >= 0 and not NaN"):
+        data.load(X0, np.zeros(1), None, None, [np.nan, 0.0])
