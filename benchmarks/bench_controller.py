@@ -8,11 +8,17 @@ thread (what the step itself costs: on a shared machine the wall time's p99 is m
 the scheduler), the solver's own solve time (DAQP by default, options.solver), and the
 plant step; prints median, p99 and max in microseconds. The goal is p99 <= 250 us (one sampling
 period) and median <= 100 us for the controller side (GP + controller).
+
+``replay``: the controller inputs of the first run fed again to fresh controllers
+(``--repeat`` times, the minimum per step): the step's own CPU cost without the plant,
+the GP and the machine's other load between the steps (docs/realtime.md "The controller
+step").
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import os
 import platform
 import time
@@ -37,16 +43,16 @@ def run(kind: str, scenario: str, refit_mode: str):
     settings = default_settings([dg], kind)[dg]
     settings["gp_estimator"]["refit_mode"] = refit_mode
     st = build_dg_stack(kind, sc, dg, settings)
-    t_gp, t_ctrl, t_cpu, t_qp, t_plant = [], [], [], [], []
+    t_gp, t_ctrl, t_cpu, t_qp, t_plant, inputs = [], [], [], [], [], []
     est = None
     pc, cpu = time.perf_counter, time.thread_time
     for k in range(sim.n_steps):
         m = sim.measure()[dg]
+        inp = ControllerInput(k, m.t, m.x, m.i_o_dq, st.reference(m.t), est)
         t0, c0 = pc(), cpu()
-        out = st.controller.make_step(
-            ControllerInput(k, m.t, m.x, m.i_o_dq, st.reference(m.t), est)
-        )
+        out = st.controller.make_step(inp)
         t1, c1 = pc(), cpu()
+        inputs.append(copy.deepcopy(inp))
         est = st.estimator.make_step(k, m.i_o_dq)
         t2 = pc()
         sim.make_step({dg: out.u})
@@ -59,7 +65,25 @@ def run(kind: str, scenario: str, refit_mode: str):
     close = getattr(st.estimator, "close", None)
     if close:
         close()
-    return t_gp, t_ctrl, t_cpu, t_qp, t_plant
+    return (t_gp, t_ctrl, t_cpu, t_qp, t_plant), inputs
+
+
+def replay(kind: str, scenario: str, inputs, repeat: int) -> np.ndarray:
+    """CPU time [us] of each step of ``inputs`` through a fresh controller, the minimum
+    over ``repeat`` replays."""
+    sc = load_scenario(scenario)
+    dg = sc.dg_names[0]
+    settings = default_settings([dg], kind)[dg]
+    best = None
+    for _ in range(repeat):
+        ctrl = build_dg_stack(kind, sc, dg, settings, with_estimator=False).controller
+        t = np.empty(len(inputs))
+        for i, inp in enumerate(inputs):
+            c0 = time.thread_time_ns()
+            ctrl.make_step(inp)
+            t[i] = time.thread_time_ns() - c0
+        best = t if best is None else np.minimum(best, t)
+    return best / 1e3
 
 
 def main() -> None:
@@ -85,8 +109,11 @@ def main() -> None:
     print(f"{'controller':10s} {'part':22s} {'median':>8s} {'p99':>8s} {'max':>9s}  [us]")
     for kind in ("lrmpc", "rmpc", "mpc", "pi"):
         acc = [[], [], [], [], []]
+        inputs = None
         for _ in range(args.repeat):
-            for a, b in zip(acc, run(kind, args.scenario, args.refit_mode), strict=True):
+            times, captured = run(kind, args.scenario, args.refit_mode)
+            inputs = inputs or captured
+            for a, b in zip(acc, times, strict=True):
                 a.extend(b)
         gp, ctrl, ctrl_cpu, qp, plant = acc
         total = np.asarray(gp) + np.asarray(ctrl)
@@ -97,6 +124,7 @@ def main() -> None:
             print(f"{'':10s} {'  of which the solve':22s} {stats(qp)}")
         print(f"{'':10s} {'GP + controller':22s} {stats(total)}")
         print(f"{'':10s} {'plant step':22s} {stats(plant)}")
+        print(f"{'':10s} {'replay: step CPU':22s} {stats(replay(kind, args.scenario, inputs, 5))}")
 
 
 if __name__ == "__main__":
