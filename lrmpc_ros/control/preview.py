@@ -62,8 +62,13 @@ W1_MODES = ("calibrated", "gp")
 def cubic_weights(tau: float) -> np.ndarray:
     """Lagrange weights of the cubic through the nodes -1, 0, 1, 2 (CUBIC_NODES),
     evaluated at tau."""
+    return np.array(cubic_weight_values(tau))
+
+
+def cubic_weight_values(tau: float) -> tuple[float, float, float, float]:
+    """:func:`cubic_weights` as Python floats (a step scales arrays by them: no array)."""
     a, b, c, d = tau + 1.0, tau, tau - 1.0, tau - 2.0
-    return np.array([-b * c * d / 6.0, a * c * d / 2.0, -a * b * d / 2.0, a * b * c / 6.0])
+    return (-b * c * d / 6.0, a * c * d / 2.0, -a * b * d / 2.0, a * b * c / 6.0)
 
 
 def _interpolant_system(A_c: np.ndarray, E_c: np.ndarray, T_s: float):
@@ -270,12 +275,13 @@ class PeriodicPredictor:
             return s, True, change
         n_held = min(max(hist.k_regime - first, 0), N + 1)  # offsets needing older samples
         m = N + 1 - n_held
-        s[2 : 2 + n_held] = i_o
+        if n_held:
+            s[2 : 2 + n_held] = i_o
         if m:
-            w = cubic_weights(t1 - math.floor(t1))
+            w0, w1, w2, w3 = cubic_weight_values(t1 - math.floor(t1))
             seg = hist.span(first + n_held, m + 3)
             s[2 + n_held :] = (
-                w[0] * seg[:m] + w[1] * seg[1 : m + 1] + w[2] * seg[2 : m + 2] + w[3] * seg[3:]
+                w0 * seg[:m] + w1 * seg[1 : m + 1] + w2 * seg[2 : m + 2] + w3 * seg[3:]
             )
         return s, n_held > 0, change
 
