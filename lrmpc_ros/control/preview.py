@@ -47,7 +47,7 @@ outside, nan when step k-2 had no learned set).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from scipy.linalg import expm
@@ -62,8 +62,13 @@ W1_MODES = ("calibrated", "gp")
 def cubic_weights(tau: float) -> np.ndarray:
     """Lagrange weights of the cubic through the nodes -1, 0, 1, 2 (CUBIC_NODES),
     evaluated at tau."""
+    return np.array(cubic_weight_values(tau))
+
+
+def cubic_weight_values(tau: float) -> tuple[float, float, float, float]:
+    """:func:`cubic_weights` as Python floats (a step scales arrays by them: no array)."""
     a, b, c, d = tau + 1.0, tau, tau - 1.0, tau - 2.0
-    return np.array([-b * c * d / 6.0, a * c * d / 2.0, -a * b * d / 2.0, a * b * c / 6.0])
+    return (-b * c * d / 6.0, a * c * d / 2.0, -a * b * d / 2.0, a * b * c / 6.0)
 
 
 def _interpolant_system(A_c: np.ndarray, E_c: np.ndarray, T_s: float):
@@ -237,7 +242,7 @@ class PeriodicPredictor:
             return False
         # two axes as Python floats: cheaper than numpy on 2-vectors, every step
         ms = self._ms_innovation
-        err2 = [(float(a) - float(b)) ** 2 for a, b in zip(i_o, predicted, strict=True)]
+        err2 = [(a - b) ** 2 for a, b in zip(i_o.tolist(), predicted.tolist(), strict=True)]
         floor2 = self.change_floor**2
         sigma2 = self.change_sigma**2
         if any(e > max(sigma2 * m, floor2) for e, m in zip(err2, ms, strict=True)):
@@ -270,12 +275,13 @@ class PeriodicPredictor:
             return s, True, change
         n_held = min(max(hist.k_regime - first, 0), N + 1)  # offsets needing older samples
         m = N + 1 - n_held
-        s[2 : 2 + n_held] = i_o
+        if n_held:
+            s[2 : 2 + n_held] = i_o
         if m:
-            w = cubic_weights(t1 - math.floor(t1))
+            w0, w1, w2, w3 = cubic_weight_values(t1 - math.floor(t1))
             seg = hist.span(first + n_held, m + 3)
             s[2 + n_held :] = (
-                w[0] * seg[:m] + w[1] * seg[1 : m + 1] + w[2] * seg[2 : m + 2] + w[3] * seg[3:]
+                w0 * seg[:m] + w1 * seg[1 : m + 1] + w2 * seg[2 : m + 2] + w3 * seg[3:]
             )
         return s, n_held > 0, change
 
@@ -372,6 +378,10 @@ class RealisedErrorBound:
     def count(self, c: int) -> int:
         return min(self._n[c], self.window)
 
+    def established(self, min_errors: int) -> list[bool]:
+        """Per candidate whether at least ``min_errors`` errors are in its window."""
+        return [min(n, self.window) >= min_errors for n in self._n]
+
     def bound(self, c: int) -> np.ndarray:
         return self._max[c]
 
@@ -439,9 +449,9 @@ class MeanSelector:
         return hold
 
 
-@dataclass(frozen=True)
-class PreviewStep:
-    """What the preview gives the tube MPC at step k."""
+class PreviewStep(NamedTuple):
+    """What the preview gives the tube MPC at step k (immutable; a named tuple: cheaper
+    to build every step than a frozen dataclass)."""
 
     w_bar: np.ndarray  # (N, 2) [A]: per-interval ZOH-equivalent load current
     halfwidths: np.ndarray  # (2,) [A]: W-hat_1(k)
@@ -513,8 +523,7 @@ class Preview:
         """Per candidate whether its W-hat_1 is learned (always, with the GP's band)."""
         if self.cfg.lrmpc_w1 == "gp":
             return [True] * len(CANDIDATES)
-        n = self.cfg.lrmpc_w1_min_errors
-        return [self.bounds.count(c) >= n for c in range(len(CANDIDATES))]
+        return self.bounds.established(self.cfg.lrmpc_w1_min_errors)
 
     def _halfwidths(self, used: int, predicted: bool, estimate) -> np.ndarray:
         c = self.cfg
@@ -530,7 +539,7 @@ class Preview:
         # never larger than the worst-case W_1 of rmpc (a learned subset of the same
         # design envelope), nor smaller than the floor
         lo, hi = self._clip
-        return np.array([min(max(float(v), lo), hi) for v in hw])
+        return np.array([min(max(v, lo), hi) for v in hw.tolist()])
 
     def make_step(self, k: int, i_o: np.ndarray, f_hz: float, estimate=None) -> PreviewStep:
         s, periodic_held, change = self.predictor.make_step(k, i_o, f_hz)
@@ -568,8 +577,7 @@ class Preview:
         error enters its bound. (``w1_inside``: whether the error of the mean used lay
         inside the W-hat_1 used; the realised w_bar_0 of k-2), (nan, None) before."""
         four = self._four
-        four[:, 0] = s[0]
-        four[:, 1] = s[1]
+        four[:, :2] = s[:2]
         four[:, 2:] = candidates[:, :2]
         w0_all = four.reshape(len(four), -1) @ self._interval_rows
         planned = self._planned[(k - 2) % 3]
@@ -580,4 +588,4 @@ class Preview:
         realised = self._interval_rows.T @ history.span(k - 3, 4).reshape(-1)
         _, w0_all, was_available, w0_used, hw_used = planned
         self.bounds.add(np.abs(realised - w0_all), was_available)
-        return float(bool(np.all(np.abs(realised - w0_used) <= hw_used))), realised
+        return float(bool((np.abs(realised - w0_used) <= hw_used).all())), realised
