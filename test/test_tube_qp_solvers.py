@@ -14,6 +14,7 @@ import dataclasses
 import daqp
 import numpy as np
 import pytest
+import scipy.sparse as sp
 from reference.qp_reference import NotSolved, exact_solution
 
 from lrmpc_ros.apps.orchestrator.settings import build_dg_stack, default_settings
@@ -89,14 +90,20 @@ def _replay(qp: TubeQP, mpc: TubeMPC, D):
 
 
 @pytest.mark.parametrize(
-    "name, tolerance", [("daqp", 1e-6), ("osqp condensed", 0.5), ("osqp sparse", 0.5)]
+    "name, tolerance", [("daqp", 2e-5), ("osqp condensed", 0.5), ("osqp sparse", 1.5)]
 )
 def test_captured_steps_against_the_exact_solution(captured, name, tolerance):
-    """DAQP is exact (1e-6 V); OSQP at eps 1e-5 is within 0.5 V (measured with the robust
-    stage weights: 0.06-0.29 V; 5-14 mV with the old weights: the cost normalised by
-    r_u = 400 is flat in the state, README "Known limitations")."""
+    """DAQP is exact: its plan is feasible and its objective is not above the reference
+    optimum (1e-12 relative); its input is within 2e-5 V of the reference's. The input is
+    not determined more finely than that: the cost normalised by r_u = 400 is flat in the
+    state, and with lrmpc's trajectory stage reference two plans 5e-6 apart (scaled) differ
+    by 3e-14 in objective (measured at step 400), which is below what Clarabel at 1e-12
+    resolves (measured over the 200 steps: median 2.7e-10 V, max 4.2e-6 V). OSQP at eps
+    1e-5: condensed max 0.056 V, sparse max 1.06 V with lrmpc's trajectory reference
+    (0.06-0.29 V with the steady one; README "Known limitations")."""
     mpc, D = captured
-    U, _ = _replay(_fresh_qp(mpc, **SOLVERS[name]), mpc, D)
+    qp = _fresh_qp(mpc, **SOLVERS[name])
+    U, _ = _replay(qp, mpc, D)
     checked = 0
     for k in range(0, D.shape[0], 4):
         u_ref = _exact_input(mpc, D[k])
@@ -104,6 +111,25 @@ def test_captured_steps_against_the_exact_solution(captured, name, tolerance):
         assert np.abs(U[k] - u_ref).max() <= tolerance, (k, U[k], u_ref)
         checked += 1
     assert checked == 200
+    if name == "daqp":
+        _assert_optimal_objectives(qp, mpc, D[::40])
+
+
+def _assert_optimal_objectives(qp: TubeQP, mpc: TubeMPC, D):
+    """The solver's plan z is feasible in the sparse QP and no worse than Clarabel's."""
+    for d in D:
+        qp.update(d)
+        sol = qp.solve()
+        x, *rest = mpc.step_data.split(d)
+        q, lo, up, _ = mpc.qp.sparse_vectors(x, *rest)
+        P = mpc.qp.P
+        P_full = (P + sp.triu(P, 1).T).toarray()
+        z_ref = exact_solution(P, q, mpc.qp.A, lo, up)
+        z = sol.z
+        Az = mpc.qp.A @ z
+        assert max((Az - up).max(), (lo - Az).max()) <= 1e-9
+        f, f_ref = (0.5 * v @ P_full @ v + q @ v for v in (z, z_ref))
+        assert f <= f_ref + 1e-12 * (1.0 + abs(f_ref)), (f, f_ref)
 
 
 def test_random_qps_near_the_captured_ones(captured):
