@@ -3,9 +3,8 @@
 single-dg-cpl: stable, THD < 5 %, no step outside X, status ok, w_coverage reported
 (issue 14, "Done when"). And the two-DG droop scenario with the box applied per DG.
 
-mpc, rmpc and lrmpc hold everywhere (the robust design of docs/robustness.md). The PI
-baseline still diverges at the nominal plant and most vertices: those cases are marked
-expected failures and not run; every other case must pass. Up to 72 + 2 runs: slow.
+All four hold everywhere (mpc, rmpc, lrmpc: the robust design of docs/robustness.md; pi:
+control/pi_design.py, section "The PI baseline"). 72 + 2 runs: slow.
 """
 
 from __future__ import annotations
@@ -26,14 +25,6 @@ PLANTS = [(0.0, 0.0, 0.0)] + [
     (sR * 0.1, sL * 0.2, sC * 0.1) for sR in (-1, 1) for sL in (-1, 1) for sC in (-1, 1)
 ]
 CONTROLLERS = ("pi", "mpc", "rmpc", "lrmpc")
-#: the PI holds only near the +20 % L_f corner it was tuned on (docs/robustness.md)
-PI_HOLDS = {(-0.1, 0.2, 0.1), (0.1, 0.2, 0.1)}
-
-
-def _known_to_fail(scenario: str, controller: str, unc) -> bool:
-    if controller == "pi":
-        return tuple(unc) not in PI_HOLDS
-    return False
 
 
 def _scenario(name: str, unc):
@@ -47,8 +38,6 @@ def _scenario(name: str, unc):
 @pytest.mark.parametrize("controller", CONTROLLERS)
 @pytest.mark.parametrize("scenario", ["single-dg-harmonic", "single-dg-cpl"])
 def test_controller_holds_on_the_box(scenario, controller, unc):
-    if _known_to_fail(scenario, controller, unc):
-        pytest.xfail("not robust over the box yet (docs/robustness.md)")
     rec, timing = run_inprocess(_scenario(scenario, unc), controller, 0, progress=False)
     s = summarize(rec, **timing)
     d = s["dgs"]["dg1"]
