@@ -7,14 +7,14 @@
       v_d: 489.8979485566356     # V: rated peak phase voltage of 600 V line-to-line (amplitude-invariant dq)
       v_q: 0.0                   # V
     pi:                          # one setting for every scenario: control/pi_design.py, docs/robustness.md
-      f_current_hz: 792.0        # inner current-loop crossover (on the delay-compensated state)
-      f_voltage_hz: 363.0        # outer voltage-loop crossover
-      integral_ratio_current: 3.06   # omega_c / omega_i of the current loop
-      integral_ratio_voltage: 34.4   # omega_c / omega_i of the voltage loop
-      active_damping_ohm: -0.365     # ohm: u -= R_ad i_c (capacitor current); negative: the
+      f_current_hz: 876.8        # inner current-loop crossover (on the delay-compensated state)
+      f_voltage_hz: 412.4        # outer voltage-loop crossover
+      integral_ratio_current: 24.67  # omega_c / omega_i of the current loop
+      integral_ratio_voltage: 2.109  # omega_c / omega_i of the voltage loop
+      active_damping_ohm: -0.5091    # ohm: u -= R_ad i_c (capacitor current); negative: the
                                      # one-step prediction inverts the sign near Nyquist
-      load_feedforward_hz: 1450.0    # Hz: first-order low-pass of the i_o feed-forward (0: none)
-      voltage_feedforward_gain: 0.238  # k_v: share of the predicted capacitor voltage fed forward
+      load_feedforward_hz: 1469.0    # Hz: first-order low-pass of the i_o feed-forward (0: none)
+      voltage_feedforward_gain: 0.3479  # k_v: share of the predicted capacitor voltage fed forward
     mpc:
       # lrmpc's load-current preview (lrmpc_ros/control/preview.py, docs/preview.md)
       lrmpc_preview: auto          # auto | ar | periodic | gp | hold: the mean of i_o; auto

@@ -14,10 +14,13 @@ from lrmpc_ros.common.dg import DGParameters, Uncertainty
 from lrmpc_ros.control.base import ControllerInput
 from lrmpc_ros.control.pi import PIConfig, PIController
 from lrmpc_ros.control.pi_design import (
+    DESIGN_NETWORKS,
     box_plants,
     box_spectral_radii,
     harmonic_impedance,
     loaded_closed_loop,
+    network_closed_loop,
+    network_plant,
     pi_law,
 )
 from lrmpc_ros.control.robust_design import DESIGN_LOAD_FRACTIONS, DESIGN_LOAD_PF, true_model
@@ -129,11 +132,62 @@ def test_unloaded_spectral_radius_is_below_one_and_agrees_with_the_robustness_pr
     from lrmpc_ros.control.robustness import spectral_radius_at
 
     ctrl = PIController(P)
-    for unc, rho_0, rho_loaded in box_spectral_radii(ctrl, box_plants()):
-        assert rho_0 < 0.99 and rho_loaded < 0.99
+    for r in box_spectral_radii(ctrl, box_plants()):
+        assert r.unloaded < 0.98 and r.loaded < 0.99 and r.network < 0.995
         # the 10-state probe of control/robustness.py misses only the feed-forward
         # filter's own pole (unexcited without load)
-        assert spectral_radius_at(ctrl, P, unc) == pytest.approx(rho_0, abs=1e-9)
+        assert spectral_radius_at(ctrl, P, r.plant) == pytest.approx(r.unloaded, abs=1e-9)
+
+
+def _probed_network_loop(ctrl: PIController, A_n, B_n, Y_n) -> np.ndarray:
+    M = np.zeros((16, 16))
+    for j in range(16):
+        e = np.zeros(16)
+        e[j] = 1.0
+        s, c = e[:10], e[10:]
+        y = Y_n @ s
+        _set_state(ctrl, c, y[6:8])
+        u = ctrl.make_step(ControllerInput(0, 0.0, y[:4], y[4:6], ZERO)).u
+        M[:10, j] = A_n @ s + B_n @ u
+        M[10:, j] = _controller_state(ctrl)
+    return M
+
+
+def test_network_loop_probed_from_make_step_is_stable_and_the_old_pi_was_not():
+    """Behind the design networks (line into a bus capacitor) at every plant of the box:
+    the loop probed from make_step equals the analytic one, radius < 1. The PI shipped
+    before (1.5 kHz / 450 Hz, ratios 10 / 4, full feed-forwards, no damping) has a radius
+    > 1 behind the two-dg-droop network, at 533 Hz (dq); that run diverged within 45 ms,
+    its voltage growing at 515 to 545 Hz first."""
+    k2 = P.transformer_ratio**2
+    ctrl = PIController(P)
+    old = PIController(
+        P,
+        PIConfig(
+            f_current_hz=1500.0,
+            f_voltage_hz=450.0,
+            integral_ratio_current=10.0,
+            integral_ratio_voltage=4.0,
+            active_damping_ohm=0.0,
+            load_feedforward_hz=0.0,
+            voltage_feedforward_gain=1.0,
+        ),
+    )
+    worst = 0.0
+    for unc in box_plants():
+        t = unc.apply(P)
+        for R, X, Q in DESIGN_NETWORKS:
+            plant = network_plant(t, R * k2, X * k2 / P.omega_0, Q / (P.omega_0 * P.V_base**2))
+            M = _probed_network_loop(ctrl, *plant)
+            assert np.allclose(M, network_closed_loop(pi_law(ctrl), *plant), atol=1e-9)
+            worst = max(worst, float(np.max(np.abs(np.linalg.eigvals(M)))))
+    assert worst < 1.0
+    t = Uncertainty(0.1, 0.2, 0.1).apply(P)
+    two_dg = network_plant(t, 0.35 * k2, 1.16 * k2 / P.omega_0, 5e3 / (P.omega_0 * 600.0**2))
+    ev = np.linalg.eigvals(_probed_network_loop(old, *two_dg))
+    k = np.argmax(np.abs(ev))
+    assert abs(ev[k]) > 1.0
+    assert 500.0 < abs(np.angle(ev[k])) / (2 * math.pi * P.T_s) < 560.0
 
 
 def test_loaded_loop_decays_in_a_simulation_from_make_step():

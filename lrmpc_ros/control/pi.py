@@ -21,9 +21,10 @@ feed-forward (k_v = 1) closes a fast positive loop through the same error: k_v <
 
 Tuning: kp_i = L_f omega_ci, ki_i = kp_i omega_ci / ratio_i; kp_v = C_f omega_cv,
 ki_v = kp_v omega_cv / ratio_v. The defaults are one setting for every scenario, the
-result of control/pi_design.py's search over the uncertainty box (spectral radius with and
-without the design loads <= 0.985 at the nominal plant and the 8 vertices, least harmonic
-impedance at 6 f_0), then checked in closed loop (docs/robustness.md, "The PI baseline").
+result of control/pi_design.py's search over the uncertainty box (spectral radius without
+load, with the design loads and behind the design networks at the nominal plant and the 8
+vertices, least harmonic impedance at 6 f_0), then checked in closed loop
+(docs/robustness.md, "The PI baseline").
 Bumpless start: at the first sample the current integrator is set so that the command is
 the nominal steady-state input of the measured state.
 Anti-windup: integrators freeze while the command or the current reference saturates.
@@ -47,13 +48,13 @@ from lrmpc_ros.model.lc_filter import delay_augmented_model
 
 @dataclass(frozen=True)
 class PIConfig:
-    f_current_hz: float = 792.0  # inner current-loop crossover
-    f_voltage_hz: float = 363.0  # outer voltage-loop crossover
-    integral_ratio_current: float = 3.06  # omega_c / omega_i of the current loop
-    integral_ratio_voltage: float = 34.4
-    active_damping_ohm: float = -0.365  # R_ad of u -= R_ad i_c (capacitor current)
-    load_feedforward_hz: float = 1450.0  # low-pass of the i_o feed-forward; 0: unfiltered
-    voltage_feedforward_gain: float = 0.238  # k_v of the capacitor-voltage feed-forward
+    f_current_hz: float = 876.8  # inner current-loop crossover
+    f_voltage_hz: float = 412.4  # outer voltage-loop crossover
+    integral_ratio_current: float = 24.67  # omega_c / omega_i of the current loop
+    integral_ratio_voltage: float = 2.109
+    active_damping_ohm: float = -0.5091  # R_ad of u -= R_ad i_c (capacitor current)
+    load_feedforward_hz: float = 1469.0  # low-pass of the i_o feed-forward; 0: unfiltered
+    voltage_feedforward_gain: float = 0.3479  # k_v of the capacitor-voltage feed-forward
     current_limit_a: float = 0.0  # |i_f*| limit; 0 -> 1.5 x rated peak current
 
     def __post_init__(self) -> None:

@@ -17,6 +17,10 @@ probed). Closed with a true plant of the box (lrmpc_ros.model):
 * :func:`loaded_closed_loop`: a series R-L load as two more states
   (model/loaded_filter.py; y is then the plant's state s itself), 14 states: the load's
   own feedback through v, the prediction's E_x i_o and the feed-forward i_ff;
+* :func:`network_closed_loop`: the DG behind its line into a capacitive bus (series
+  R-L line, then a shunt capacitor), 16 states. N equal DGs on one bus have this as their
+  common mode (each sees its line and 1 / N of the bus capacitor): PI gains that diverged
+  on two-dg-droop did so at the frequency this loop's unstable mode predicts;
 * :func:`harmonic_impedance`: |v / i_h| of a rotating current i_h = e^{2 pi f J t} i_h(0)
   drawn at the capacitor (on top of the R-L load), integrated exactly over each period
   as the plant does (a zero-order-held i_h misses the phase the feed-forward has to match
@@ -27,8 +31,10 @@ a differential evolution over (f_ci, f_cv / f_ci, ratio_i, ratio_v, R_ad, f_ff, 
 minimising the worst harmonic impedance at 6 f_0 (the dq image of the 5th / 7th
 harmonics, both rotation senses) over the nominal plant and the 8 vertices, without load
 and with the largest design load, subject to a spectral radius <= rho_max at the nominal
-plant and every vertex without load and with every design load
-(robust_design.DESIGN_LOAD_FRACTIONS x DESIGN_LOAD_PF).
+plant and every vertex without load, with every design load
+(robust_design.DESIGN_LOAD_FRACTIONS x DESIGN_LOAD_PF) and behind every design network
+(:data:`DESIGN_NETWORKS`); a point that misses rho_max costs 10 + 100 (rho - rho_max),
+so when none meets it the search returns the one of least worst radius.
 """
 
 from __future__ import annotations
@@ -55,10 +61,14 @@ __all__ = [
     "PIDesignPoint",
     "PILaw",
     "box_plants",
+    "DESIGN_NETWORKS",
+    "BoxRadii",
     "box_spectral_radii",
     "design_search",
     "harmonic_impedance",
     "loaded_closed_loop",
+    "network_closed_loop",
+    "network_plant",
     "pi_law",
     "unloaded_closed_loop",
 ]
@@ -69,6 +79,12 @@ _J = np.array([[0.0, -1.0], [1.0, 0.0]])
 #: the voltage loop at least an octave below the current loop (a textbook cascade)
 DESIGN_BOUNDS = ((150.0, 1500.0), (0.05, 0.5), (2.0, 40.0), (2.0, 40.0), (-0.6, 0.3),
                  (0.0, 1500.0), (0.0, 1.0))  # fmt: skip
+#: the design networks: (R, X) of the line [ohm, 13.8 kV side, as in the scenarios'
+#: ``side: hv``] and the bus shunt per DG [var]: the shortest and the longest line of the
+#: shipped networks' range, and 1 / N of their 10 to 20 kvar bus shunts for N = 2 .. 8
+DESIGN_NETWORKS = tuple(
+    (R, X, Q) for R, X in ((0.25, 0.9), (0.5, 1.6)) for Q in (2.5e3, 5.0e3)
+)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -154,15 +170,68 @@ def _rho(M) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(M))))
 
 
-def box_spectral_radii(
-    ctrl: PIController, plants, load_max_pu: float = 0.35
-) -> list[tuple[Uncertainty, float, float]]:
-    """Per true plant (Uncertainty): (plant, rho without load, worst rho over the design
-    loads up to ``load_max_pu`` of the rating)."""
+def network_plant(true: DGParameters, R_line: float, L_line: float, C_bus: float):
+    """(A (10, 10), B (10, 2), Y (8, 10)): the true filter ``true`` behind a series R-L line
+    [ohm, H, 600 V side] into a shunt capacitor C_bus [F], exact ZOH with the delay; state
+    s = [v, i_f, i_line, v_bus, u(k-1)], controller input y = Y s = [v, i_f, i_line, u(k-1)]
+    (the DG's output current is the line current)."""
+    for name, v in (("R_line", R_line), ("L_line", L_line), ("C_bus", C_bus)):
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError(f"{name} must be finite and > 0, got {v!r}")
+    A_f, B_f, E_f = continuous_matrices(true.R_f, true.L_f, true.C_f, true.omega_0)
+    w = true.omega_0
+    A_c = np.zeros((8, 8))
+    B_c = np.zeros((8, 2))
+    A_c[:4, :4], B_c[:4], A_c[:4, 4:6] = A_f, B_f, E_f
+    A_c[4:6, :2] = np.eye(2) / L_line
+    A_c[4:6, 4:6] = -R_line / L_line * np.eye(2) + w * _J.T
+    A_c[4:6, 6:] = -np.eye(2) / L_line
+    A_c[6:, 4:6] = np.eye(2) / C_bus
+    A_c[6:, 6:] = w * _J.T
+    Phi, _ = discretise_zoh(A_c, B_c, true.T_s)
+    _, G_delay = discretise_zoh(A_c, B_c, true.delay)
+    Phi_rest, G_rest = discretise_zoh(A_c, B_c, true.T_s - true.delay)
+    A = np.zeros((10, 10))
+    A[:8, :8], A[:8, 8:] = Phi, Phi_rest @ G_delay
+    B = np.zeros((10, 2))
+    B[:8], B[8:] = G_rest, np.eye(2)
+    Y = np.zeros((8, 10))
+    Y[:6, :6], Y[6:, 8:] = np.eye(6), np.eye(2)
+    return A, B, Y
+
+
+def network_closed_loop(law: PILaw, A_n, B_n, Y_n) -> np.ndarray:
+    """(16, 16) closed loop of [s; c] with :func:`network_plant`'s (A, B, Y)."""
+    return _close(law, np.asarray(A_n), np.asarray(B_n), np.asarray(Y_n))
+
+
+def _design_networks(params: DGParameters):
+    """(R_line, L_line, C_bus) on the 600 V side of :data:`DESIGN_NETWORKS`."""
+    k2 = params.transformer_ratio**2
+    return [
+        (R * k2, X * k2 / params.omega_0, Q / (params.omega_0 * params.V_base**2))
+        for R, X, Q in DESIGN_NETWORKS
+    ]
+
+
+@dataclass(frozen=True)
+class BoxRadii:
+    """Spectral radii of the PI loop with one true plant (>= 1: divergent)."""
+
+    plant: Uncertainty
+    unloaded: float
+    loaded: float  # worst over the design loads
+    network: float  # worst over the design networks
+
+
+def box_spectral_radii(ctrl: PIController, plants, load_max_pu: float = 0.35) -> list[BoxRadii]:
+    """Per true plant (Uncertainty): rho without load, the worst with the design loads up
+    to ``load_max_pu`` of the rating, the worst behind the design networks."""
     if not (math.isfinite(load_max_pu) and load_max_pu > 0):
         raise ValueError(f"load_max_pu must be finite and > 0, got {load_max_pu!r}")
     law, p = pi_law(ctrl), ctrl.params
     loads = _design_loads(p, load_max_pu)
+    networks = _design_networks(p)
     out = []
     for unc in plants:
         m = true_model(p, unc)
@@ -178,7 +247,8 @@ def box_spectral_radii(
             )
             for R_l, L_l in loads
         )
-        out.append((unc, _rho(unloaded_closed_loop(law, m.A, m.B)), loaded))
+        network = max(_rho(network_closed_loop(law, *network_plant(t, *n))) for n in networks)
+        out.append(BoxRadii(unc, _rho(unloaded_closed_loop(law, m.A, m.B)), loaded, network))
     return out
 
 
@@ -232,6 +302,7 @@ class PIDesignPoint:
     config: PIConfig
     rho_unloaded: float  # worst over the nominal plant and the vertices
     rho_loaded: float  # worst over those with every design load
+    rho_network: float  # worst over those behind every design network
     harmonic_ohm: float  # the objective: worst mean |v / i_h| at +-6 f_0
 
 
@@ -259,26 +330,32 @@ def _evaluate(params, cfg, plants, load_max_pu) -> PIDesignPoint:
         for unc in plants
         for load in (None, biggest)
     )
-    return PIDesignPoint(cfg, max(r[1] for r in radii), max(r[2] for r in radii), harm)
+    return PIDesignPoint(
+        cfg,
+        max(r.unloaded for r in radii),
+        max(r.loaded for r in radii),
+        max(r.network for r in radii),
+        harm,
+    )
 
 
 def design_search(
     params: DGParameters,
     box=(0.1, 0.2, 0.1),
     load_max_pu: float = 0.35,
-    rho_max: float = 0.985,
+    rho_max: float = 0.99,
     seed: int = 0,
     maxiter: int = 40,
 ) -> PIDesignPoint:
     """The search of the module docstring (scipy differential evolution, Sobol start,
-    population 12 per parameter, no polish; seeded, so reproducible): about 2 minutes."""
+    population 12 per parameter, no polish; seeded, so reproducible): about 5 minutes."""
     if not 0.0 < rho_max < 1.0:
         raise ValueError(f"rho_max must be in (0, 1), got {rho_max!r}")
     plants = box_plants(box)
 
     def cost(theta) -> float:
         pt = _evaluate(params, _config_of(theta), plants, load_max_pu)
-        worst = max(pt.rho_unloaded, pt.rho_loaded)
+        worst = max(pt.rho_unloaded, pt.rho_loaded, pt.rho_network)
         return pt.harmonic_ohm if worst <= rho_max else 10.0 + 100.0 * (worst - rho_max)
 
     res = differential_evolution(
