@@ -16,8 +16,8 @@ period ahead with the nominal model, x^(k+1) = A x(k) + B_prev u(k-1) + B u(k-1)
 (the delay-augmented model of lrmpc_ros.model with u(k) ~ u(k-1)), the standard
 digital-control remedy; the voltage integrator acts on the *measured* error, so model
 errors leave no steady-state offset. The prediction's u(k) ~ u(k-1) is wrong by a sign at
-the Nyquist rate, so the damping that works is a *negative* R_ad, and a full voltage
-feed-forward (k_v = 1) closes a fast positive loop through the same error: k_v < 1.
+the Nyquist rate, so the damping that works is a *negative* R_ad; and with the full voltage
+feed-forward (k_v = 1) the loop with the design loads diverges (radius 1.12, pi_design.py).
 
 Tuning: kp_i = L_f omega_ci, ki_i = kp_i omega_ci / ratio_i; kp_v = C_f omega_cv,
 ki_v = kp_v omega_cv / ratio_v. The defaults are one setting for every scenario, the
@@ -142,7 +142,7 @@ class PIController:
             i_ref = i_ref * (self.i_limit / i_norm)
 
         e_i = i_ref - i_f
-        i_c = i_f - i_o  # capacitor current of the predicted state
+        i_c = i_f - i_o  # capacitor current: predicted i_f less the measured i_o
         u = (
             c.voltage_feedforward_gain * v
             + w * p.L_f * ji

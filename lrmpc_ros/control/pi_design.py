@@ -65,6 +65,7 @@ __all__ = [
     "BoxRadii",
     "box_spectral_radii",
     "design_search",
+    "evaluate_design",
     "harmonic_impedance",
     "loaded_closed_loop",
     "network_closed_loop",
@@ -319,10 +320,16 @@ def _config_of(theta) -> PIConfig:
     )
 
 
-def _evaluate(params, cfg, plants, load_max_pu) -> PIDesignPoint:
+def evaluate_design(
+    params: DGParameters, cfg: PIConfig, plants=None, load_max_pu: float = 0.35
+) -> PIDesignPoint:
+    """The worst radii and the objective of :func:`design_search` for one PIConfig, over
+    ``plants`` (default: :func:`box_plants`)."""
+    plants = box_plants() if plants is None else list(plants)
     ctrl = PIController(params, cfg)
     radii = box_spectral_radii(ctrl, plants, load_max_pu)
     law = pi_law(ctrl)
+    # the largest design load (fraction 1, listed first) at pf 0.9
     biggest = _design_loads(params, load_max_pu)[DESIGN_LOAD_PF.index(0.9)]
     f_h = 6.0 * params.f_0
     harm = max(
@@ -348,13 +355,14 @@ def design_search(
     maxiter: int = 40,
 ) -> PIDesignPoint:
     """The search of the module docstring (scipy differential evolution, Sobol start,
-    population 12 per parameter, no polish; seeded, so reproducible): about 5 minutes."""
+    population 12 per parameter, no polish; seeded, so reproducible): 12 minutes on a busy
+    2-core machine."""
     if not 0.0 < rho_max < 1.0:
         raise ValueError(f"rho_max must be in (0, 1), got {rho_max!r}")
     plants = box_plants(box)
 
     def cost(theta) -> float:
-        pt = _evaluate(params, _config_of(theta), plants, load_max_pu)
+        pt = evaluate_design(params, _config_of(theta), plants, load_max_pu)
         worst = max(pt.rho_unloaded, pt.rho_loaded, pt.rho_network)
         return pt.harmonic_ohm if worst <= rho_max else 10.0 + 100.0 * (worst - rho_max)
 
@@ -362,4 +370,4 @@ def design_search(
         cost, DESIGN_BOUNDS, seed=seed, maxiter=maxiter, popsize=12, tol=1e-4,
         polish=False, init="sobol",
     )  # fmt: skip
-    return _evaluate(params, _config_of(res.x), plants, load_max_pu)
+    return evaluate_design(params, _config_of(res.x), plants, load_max_pu)
