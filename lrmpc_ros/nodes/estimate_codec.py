@@ -32,6 +32,7 @@ imported.
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 from collections.abc import Sequence
@@ -178,14 +179,16 @@ def value_limits(layout: EstimateLayout, i_abs: float) -> tuple[np.ndarray, np.n
 
 def _check_block(block: np.ndarray, limits, layout: EstimateLayout) -> None:
     lo, hi = limits
+    # the common case first: isfinite before the comparisons, so no NaN is ever compared
+    if np.isfinite(block).all() and (block >= lo).all() and (block <= hi).all():
+        return
     with np.errstate(invalid="ignore"):
         ok = np.isfinite(block) & (block >= lo) & (block <= hi)
-    if not ok.all():
-        i = int(np.flatnonzero(~ok)[0])
-        raise ValueError(
-            f"estimate channel '{layout.names()[2 + i]}' must be finite, in "
-            f"[{lo[i]:.6g}, {hi[i]:.6g}], got {float(block[i])!r}"
-        )
+    i = int(np.flatnonzero(~ok)[0])
+    raise ValueError(
+        f"estimate channel '{layout.names()[2 + i]}' must be finite, in "
+        f"[{lo[i]:.6g}, {hi[i]:.6g}], got {float(block[i])!r}"
+    )
 
 
 def _integer(x: float, channel: str) -> int:
@@ -200,25 +203,19 @@ def _flag(x: float, channel: str) -> bool:
     return x == 1.0
 
 
-def unpack(
-    layout: EstimateLayout, v: np.ndarray, limits: tuple[np.ndarray, np.ndarray]
-) -> tuple[int, GPPrediction]:
-    """(step, prediction) from the values of a message of ``layout`` (names checked), its
-    array channels within ``limits`` (:func:`value_limits`)."""
-    H = layout.horizon
-    n_arrays = (len(HORIZON_ARRAYS) * H + len(AXIS_ARRAYS)) * AXES
-    block = np.array(v[2 : 2 + n_arrays], dtype=np.float64)  # a copy: the buffer is reused
-    _check_block(block, limits, layout)
-    block.flags.writeable = False  # and so are the views of it below
-    arrays, o = {}, 0
-    for key in HORIZON_ARRAYS:
-        arrays[key] = block[o : o + H * AXES].reshape(H, AXES)
-        o += H * AXES
-    for key in AXIS_ARRAYS:
-        arrays[key] = block[o : o + AXES]
-        o += AXES
-    step_for, k = v[:2].tolist()
-    rest = v[2 + n_arrays :].tolist()
+@dataclass(frozen=True)
+class EstimateTail:
+    """The scalar channels after the arrays (flags, counts, hyperparameters), parsed and
+    checked: they change only at a refit, so a decoder parses them once per change."""
+
+    flags: dict[str, bool]
+    n_samples: tuple[int, int]
+    fit_count: int
+    hyperparameters: tuple[GPHyperparameters, ...]
+
+
+def parse_tail(layout: EstimateLayout, rest: list[float]) -> EstimateTail:
+    """The channels from ``valid`` on (``rest``) of a message of ``layout``, checked."""
     flags = {f: _flag(x, f) for f, x in zip(FLAGS, rest, strict=False)}
     o = len(FLAGS)
     n_samples = tuple(_integer(rest[o + a], f"n_samples[{a}]") for a in range(AXES))
@@ -237,13 +234,47 @@ def unpack(
             raise ValueError(f"estimate hyperparameters of axis {a} must be finite: {values}")
         hyper.append(GPHyperparameters(layout.kernels[a], names, values))
         o += 1 + len(names)
+    return EstimateTail(flags, n_samples, fit_count, tuple(hyper))
+
+
+@functools.lru_cache(maxsize=16)
+def array_slices(layout: EstimateLayout) -> tuple[tuple[str, int, int, tuple[int, ...]], ...]:
+    """(field, start, stop, shape) of each array field in the block after ``step``, ``k``."""
+    H, out, o = layout.horizon, [], 0
+    for key in HORIZON_ARRAYS:
+        out.append((key, o, o + H * AXES, (H, AXES)))
+        o += H * AXES
+    for key in AXIS_ARRAYS:
+        out.append((key, o, o + AXES, (AXES,)))
+        o += AXES
+    return tuple(out)
+
+
+def unpack(
+    layout: EstimateLayout,
+    v: np.ndarray,
+    limits: tuple[np.ndarray, np.ndarray],
+    tail: EstimateTail | None = None,
+) -> tuple[int, GPPrediction]:
+    """(step, prediction) from the values of a message of ``layout`` (names checked), its
+    array channels within ``limits`` (:func:`value_limits`); ``tail``: its scalar channels
+    already parsed (None: parsed here)."""
+    slices = array_slices(layout)
+    n_arrays = slices[-1][2]
+    block = np.array(v[2 : 2 + n_arrays], dtype=np.float64)  # a copy: the buffer is reused
+    _check_block(block, limits, layout)
+    block.flags.writeable = False  # and so are the views of it below
+    arrays = {key: block[lo:hi].reshape(shape) for key, lo, hi, shape in slices}
+    step_for, k = v[:2].tolist()
+    if tail is None:
+        tail = parse_tail(layout, v[2 + n_arrays :].tolist())
     pred = GPPrediction(
         k=None if math.isnan(k) else _integer(k, "k"),
         **arrays,
-        **flags,
-        n_samples=n_samples,
-        fit_count=fit_count,
-        hyperparameters=tuple(hyper),
+        **tail.flags,
+        n_samples=tail.n_samples,
+        fit_count=tail.fit_count,
+        hyperparameters=tail.hyperparameters,
     )
     return _integer(step_for, "step"), pred
 
@@ -253,7 +284,9 @@ class EstimateDecoder:
 
     ``bounds``: the DG's signal bounds (None: only finiteness and signs are checked). The
     layout of the last message is kept: a message with the same names (every one
-    compared) is unpacked at once, any other is parsed and checked whole first.
+    compared) is unpacked at once, any other is parsed and checked whole first. So are
+    its scalar channels (flags, counts, hyperparameters): parsed again only when their
+    bytes differ from the last message's.
     """
 
     def __init__(self, bounds: SignalBounds | None = None) -> None:
@@ -261,12 +294,21 @@ class EstimateDecoder:
         self._names: list[str] = []
         self._layout: EstimateLayout | None = None
         self._limits = (np.zeros(0), np.zeros(0))
+        self._tail_at = 0
+        self._tail_bytes = b""
+        self._tail: EstimateTail | None = None
 
     def decode(self, names: Sequence[str], values) -> tuple[int, GPPrediction]:
         v = np.asarray(values, dtype=np.float64)
         if v.shape != (len(names),):
             raise ValueError(f"estimate has {len(names)} channel names and {v.shape} values")
-        if self._layout is None or list(names) != self._names:
-            self._layout, self._names = parse_layout(names), list(names)
-            self._limits = value_limits(self._layout, self._i_abs)
-        return unpack(self._layout, v, self._limits)
+        if self._layout is None or names != self._names:
+            layout = parse_layout(names)
+            self._layout, self._names = layout, list(names)
+            self._limits = value_limits(layout, self._i_abs)
+            self._tail_at, self._tail_bytes, self._tail = 2 + array_slices(layout)[-1][2], b"", None
+        raw = v[self._tail_at :].tobytes()
+        if raw != self._tail_bytes:
+            self._tail = parse_tail(self._layout, v[self._tail_at :].tolist())
+            self._tail_bytes = raw
+        return unpack(self._layout, v, self._limits, self._tail)
