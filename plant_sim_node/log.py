@@ -139,9 +139,9 @@ class SimulationLog:
     def t(self) -> np.ndarray:
         return self._t[: self.n]
 
-    def _per_dg(self, buf, lo, hi, width=N_OUT_PER_DG):
-        K = self.n
-        return {g: buf[:K, width * j + lo : width * j + hi] for j, g in enumerate(self.dg_names)}
+    def _per_dg(self, buf, lo, hi, width=N_OUT_PER_DG, rows: slice | None = None):
+        rows = slice(0, self.n) if rows is None else rows
+        return {g: buf[rows, width * j + lo : width * j + hi] for j, g in enumerate(self.dg_names)}
 
     def _per_dg_column(self, buf):
         K = self.n
@@ -162,24 +162,51 @@ class SimulationLog:
     @property
     def p(self):
         """True instantaneous active power [W] at t_k per DG: 1.5 (v_d i_od + v_q i_oq)."""
-        return {g: 1.5 * np.sum(x[:, :2] * self.i_o[g], axis=1) for g, x in self.x.items()}
+        return self._p(slice(0, self.n))
+
+    def _p(self, rows: slice) -> dict:
+        x, i_o = (
+            self._per_dg(self._y_own, 0, 4, rows=rows),
+            self._per_dg(self._y_own, 4, 6, rows=rows),
+        )
+        return {g: 1.5 * np.sum(x[g][:, :2] * i_o[g], axis=1) for g in x}
 
     @property
     def q(self):
         """True instantaneous reactive power [var] at t_k per DG: 1.5 (v_q i_od - v_d i_oq)."""
-        out = {}
-        for g, x in self.x.items():
-            io = self.i_o[g]
-            out[g] = 1.5 * (x[:, 1] * io[:, 0] - x[:, 0] * io[:, 1])
-        return out
+        return self._q(slice(0, self.n))
+
+    def _q(self, rows: slice) -> dict:
+        x, i_o = (
+            self._per_dg(self._y_own, 0, 4, rows=rows),
+            self._per_dg(self._y_own, 4, 6, rows=rows),
+        )
+        return {g: 1.5 * (x[g][:, 1] * i_o[g][:, 0] - x[g][:, 0] * i_o[g][:, 1]) for g in x}
 
     @property
     def violation(self):
         """Per step: the true state [v_d, v_q, i_fd, i_fq] is outside the DG's limits."""
+        return self._violation(slice(0, self.n))
+
+    def _violation(self, rows: slice) -> dict:
         out = {}
-        for g, x in self.x.items():
+        for g, x in self._per_dg(self._y_own, 0, 4, rows=rows).items():
             lo, hi = self._limits[g]
             out[g] = np.any((x < lo) | (x > hi), axis=1)
+        return out
+
+    def steps(self, names, k0: int, k1: int) -> dict[str, dict]:
+        """The per-step fields ``names`` (per DG) of steps k0..k1-1: as the properties of
+        those names sliced to these rows, the derived ones (p, q, violation) computed on
+        these rows only (not on the whole run at every call)."""
+        derived = {"p": self._p, "q": self._q, "violation": self._violation}
+        rows = slice(k0, min(k1, self.n))
+        out = {}
+        for name in names:
+            if name in derived:
+                out[name] = derived[name](rows)
+            else:
+                out[name] = {g: v[rows] for g, v in getattr(self, name).items()}
         return out
 
     @property

@@ -459,13 +459,13 @@ class PlantSimNode(Node):
         fine = slice(k0 * ns, (k + 1) * ns)
         t_fine = np.arange(k0 * ns, (k + 1) * ns) * log.h_fine  # as log.t_fine, elementwise
         theta = log.omega * t_fine
-        per_step = {name: getattr(log, name) for name in self._truth_fields}
+        per_step = log.steps(self._truth_fields, k0, k + 1)
         v_f, io_f = log.abc_source_fine(0), log.abc_source_fine(4)
         t = log.t[k0 : k + 1]
         for i, dg in enumerate(self.dgs):
             block = {"step": np.arange(k0, k + 1, dtype=float), "t": t}
             for name, d in per_step.items():
-                block[name] = np.asarray(d[dg][k0 : k + 1], dtype=float)
+                block[name] = np.asarray(d[dg], dtype=float)
             block["missed"] = missed[:, i]
             block["t_fine"] = t_fine.reshape(n, ns)
             for key, d in (("v_abc", v_f[dg][fine]), ("i_o_abc", io_f[dg][fine])):

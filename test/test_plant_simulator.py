@@ -189,3 +189,22 @@ def test_violation_flags_against_limits():
         m = sim.measure()["dg1"]
         sim.make_step({"dg1": ctl(sim.k, m.x, m.i_o_dq)})
     assert sim.log.violation["dg1"].all() and sim.log.violation_count["dg1"] == sim.n_steps
+
+
+def test_log_steps_equal_the_whole_run_properties_sliced():
+    """SimulationLog.steps (the plant node's truth blocks) computes the derived fields on
+    a block's rows only: every value equals the whole-run property's, bit for bit."""
+    sim = make_simulator(load_scenario("two-dg-droop"), seed=0)
+    for _ in range(30):
+        meas = sim.measure()
+        sim.make_step({dg: sim.u_prev[dg] * (1.0 + 1e-3 * sim.k) for dg in meas})
+    log = sim.log
+    names = ("x", "i_o", "u_cmd", "u_applied", "saturated", "violation", "p", "q", "delta")
+    for k0, k1 in ((0, 10), (10, 20), (25, 40)):  # the last one past the steps recorded
+        block = log.steps(names, k0, k1)
+        for name in names:
+            whole = getattr(log, name)
+            for dg in sim.dg_names:
+                expected = whole[dg][k0:k1]
+                assert block[name][dg].shape == expected.shape, (name, dg, k0)
+                assert block[name][dg].tobytes() == expected.tobytes(), (name, dg, k0)
