@@ -148,3 +148,38 @@ def test_adoption_steps_are_start_plus_latency():
         counts = [est.make_step(k, y[k]).fit_count for k in range(len(y))]
     adopted = [k for k in range(1, len(y)) if counts[k] != counts[k - 1]]
     assert adopted == [77, 177, 277, 377]
+
+
+@pytest.mark.parametrize("kernel", ["se", "harmonic"])
+def test_start_up_window_uses_the_precomputed_recent_weights_exactly(kernel):
+    """A window holding only its newest m samples (start-up, a change-point restart) is
+    predicted from the tables' ``recent`` weights: equal to the dense reference posterior
+    of those m samples (an LU solve, independent of gp_weights) at every m, and to the
+    per-step Cholesky it replaces bit for bit."""
+    from lrmpc_ros.gp import make_kernel, posterior
+    from lrmpc_ros.gp.fit import gp_weights
+    from lrmpc_ros.gp.tables import build_tables
+
+    cfg = GPConfig(window=24, horizon=5, kernel=kernel, refit_interval=0, mean="constant")
+    kern = make_kernel(kernel)
+    th = cfg.theta0()
+    rng = np.random.default_rng(11)
+    est = GPLoadEstimator(cfg)
+    t_test = np.arange(1, cfg.horizon + 1)
+    tables = build_tables(cfg, cfg.build_kernel(), (th, th), 5.99)
+    for m in range(1, cfg.window):
+        W_m, var_m = tables.recent[0][m - 1]
+        W_ref, var_ref = gp_weights(
+            kern, th[:-1], float(th[-1]), np.arange(-m + 1, 1), t_test, "constant"
+        )
+        assert W_m.tobytes() == W_ref.tobytes() and var_m.tobytes() == var_ref.tobytes()
+    Y = 40.0 + rng.normal(0.0, 2.0, size=(cfg.window - 1, 2))
+    for k in range(cfg.window - 1):
+        p = est.make_step(k, Y[k])
+        m = k + 1
+        mu, var = posterior(kern, th[:-1], th[-1], np.arange(m), Y[:m, 0], k + t_test)
+        scale = np.max(np.abs(Y[:m, 0]))  # Cholesky here, LU in the reference
+        np.testing.assert_allclose(p.mean[:, 0], mu, rtol=1e-9, atol=1e-9 * scale)
+        np.testing.assert_allclose(p.var[:, 0], var, rtol=1e-9)
+        assert p.n_samples == (m, m) and not p.fast_path
+    est.close()

@@ -38,6 +38,11 @@ class PredictionTables:
     hyperparameters : per axis, the named values.
     P : (2, n, n) precision matrices for the missing-sample downdate (None for mean
         ``'window'``, which is not a GP model).
+    recent : per axis, for m = 1..n-1 (index m-1), the weights (H, m) and variances (H,)
+        of a window whose only valid samples are its newest m (start-up, a change-point
+        restart): the exact GP of those samples, computed with the tables (in the refit
+        worker) instead of one Cholesky per control step; None where it has no Cholesky
+        factor (that axis is then stale, as the exact path would find).
     """
 
     thetas: tuple[np.ndarray, np.ndarray]
@@ -47,12 +52,17 @@ class PredictionTables:
     prior_var: np.ndarray
     hyperparameters: tuple[GPHyperparameters, GPHyperparameters]
     P: np.ndarray | None = None
+    recent: tuple[tuple[tuple[np.ndarray, np.ndarray] | None, ...], ...] = ((), ())
 
     def make_readonly(self) -> PredictionTables:
         """Itself with read-only arrays (arrays unpickled from a worker process are not)."""
         for arr in (self.W, self.var, self.radius, self.prior_var, self.P):
             if arr is not None:
                 arr.flags.writeable = False
+        for axis in self.recent:
+            for pair in axis:
+                for arr in pair or ():
+                    arr.flags.writeable = False
         return self
 
     def full_window_mean(self, values: np.ndarray, shift: bool) -> np.ndarray:
@@ -117,11 +127,13 @@ def build_tables(cfg: GPConfig, kernel, thetas, q: float) -> PredictionTables:
     P = None if cfg.mean == "window" else np.empty((AXES, n, n))
     names = kernel.param_names + ("sigma_n",)
     hyper = []
+    recent = []
     for a in range(AXES):
         th = np.asarray(thetas[a], dtype=float)
         Wa, va = gp_weights(
             kernel, th[:-1], float(th[-1]), t_train, t_test, cfg.mean, cfg.noisy_prediction
         )
+        recent.append(_recent_weights(cfg, kernel, th, t_test))
         if not (np.isfinite(Wa).all() and np.isfinite(va).all()):
             raise LinAlgError("non-finite predictive weights")
         W[a], var[:, a] = Wa, va
@@ -141,4 +153,28 @@ def build_tables(cfg: GPConfig, kernel, thetas, q: float) -> PredictionTables:
         readonly(prior_var),
         tuple(hyper),
         None if P is None else readonly(P),
+        tuple(recent),
     )
+
+
+def _recent_weights(cfg: GPConfig, kernel, theta: np.ndarray, t_test: np.ndarray) -> tuple:
+    """(W, var) of the newest m = 1..n-1 samples of the window, as the exact path of
+    :class:`lrmpc_ros.gp.window_posterior.WindowPredictor` would compute them (the same
+    call with the same arguments: bit for bit); None where that call raises."""
+    out = []
+    for m in range(1, cfg.window):
+        try:
+            W_m, var_m = gp_weights(
+                kernel,
+                theta[:-1],
+                float(theta[-1]),
+                np.arange(-m + 1, 1),
+                t_test,
+                cfg.mean,
+                cfg.noisy_prediction,
+            )
+        except (LinAlgError, ValueError, FloatingPointError):
+            out.append(None)
+            continue
+        out.append((readonly(W_m), readonly(var_m)))
+    return tuple(out)

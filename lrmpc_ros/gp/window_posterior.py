@@ -6,7 +6,8 @@ Per axis, from the cheapest to the most expensive (all exact, docs/gp.md "Fast p
 2. up to max(4, n/8) missing samples: the tables downdated (means ``'constant'``,
    ``'zero'``);
 3. otherwise (start-up, many missing samples, after a change point): the exact GP on
-   the valid samples, one small Cholesky;
+   the valid samples: precomputed with the tables when they are the newest m of the
+   window (start-up, a change-point restart), else one small Cholesky;
 4. no valid sample (or no finite result): ``stale``, the last valid value with the
    prior variance.
 """
@@ -107,21 +108,28 @@ class WindowPredictor:
             axis = tables.downdated_axis(a, idx, values, valid, self._shift)
             if axis is not None:
                 return axis
-        if idx.shape[0] == 0:
+        m = idx.shape[0]
+        if m == 0:
             return None
-        theta = tables.thetas[a]
-        try:
-            W, var = gp_weights(
-                self._kernel,
-                theta[:-1],
-                float(theta[-1]),
-                idx - (self._n - 1),
-                self._offsets,
-                self._cfg.mean,
-                self._cfg.noisy_prediction,
-            )
-        except (LinAlgError, ValueError, FloatingPointError):
-            return None
+        if m < self._n and tables.recent[a] and idx[0] == self._n - m:  # the newest m only
+            pair = tables.recent[a][m - 1]
+            if pair is None:
+                return None
+            W, var = pair
+        else:
+            theta = tables.thetas[a]
+            try:
+                W, var = gp_weights(
+                    self._kernel,
+                    theta[:-1],
+                    float(theta[-1]),
+                    idx - (self._n - 1),
+                    self._offsets,
+                    self._cfg.mean,
+                    self._cfg.noisy_prediction,
+                )
+            except (LinAlgError, ValueError, FloatingPointError):
+                return None
         y = values[idx]
         ref = y[-1] if self._shift else 0.0
         mu = ref + W @ (y - ref)
