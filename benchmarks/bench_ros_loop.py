@@ -68,7 +68,7 @@ def floor_gp(est_names):
     from lrmpc_ros.ros_common import qos, wire
 
     gp = Node("gp_estimator", namespace="/dg1")
-    est = wire.JointStateWriter("dg1/dq", est_names)
+    est = wire.JointStateSerializer("dg1/dq", est_names)
     pub = gp.create_publisher(JointState, "gp_estimate", qos.LOCKSTEP)
     values = np.zeros(len(est_names))
 
@@ -89,7 +89,7 @@ def floor_controller():
     from lrmpc_ros.ros_common import qos, wire
 
     ctl = Node("lrmpc", namespace="/dg1")
-    cmd = wire.JointStateWriter("dg1/dq", signals.COMMAND_CHANNELS)
+    cmd = wire.JointStateSerializer("dg1/dq", signals.COMMAND_CHANNELS)
     pub = ctl.create_publisher(JointState, "command", qos.LOCKSTEP)
     state = {"meas": None, "est": -1}
 
@@ -122,7 +122,7 @@ def floor_plant(steps: int, done: dict):
     from lrmpc_ros.ros_common import qos, wire
 
     plant = Node("plant_sim")
-    meas = wire.JointStateWriter("dg1/dq", signals.MEASUREMENT_CHANNELS)
+    meas = wire.JointStateSerializer("dg1/dq", signals.MEASUREMENT_CHANNELS)
     pub = plant.create_publisher(JointState, "/dg1/measurement", qos.LOCKSTEP)
     values = np.zeros(len(signals.MEASUREMENT_CHANNELS))
     clock = {"k": 0, "t0": None}

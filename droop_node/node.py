@@ -146,7 +146,7 @@ class DroopNode(Node):
         frame = run_frame(self.run_id, f"{self.dg}/dq")
         expect = expected_frame(self.run_id, f"{self.dg}/dq")
         self._input = MeasurementInput(self, SignalBounds.of(model), expect)
-        self._writer = wire.JointStateWriter(frame, signals.DROOP_REFERENCE_CHANNELS)
+        self._writer = wire.JointStateSerializer(frame, signals.DROOP_REFERENCE_CHANNELS)
         self.pub = self.create_publisher(JointState, topics.REFERENCE, qos.LOCKSTEP)
         self.sub = self.create_subscription(
             JointState,

@@ -295,8 +295,8 @@ class PlantSimNode(Node):
                     JointState, topics.dg_topic(dg, topics.TRUTH), qos.RECORD
                 )
             frame = self.frames[dg]
-            self._meas_w[dg] = wire.JointStateWriter(frame, signals.MEASUREMENT_CHANNELS)
-            self._truth_w[dg] = wire.JointStateWriter(frame)
+            self._meas_w[dg] = wire.JointStateSerializer(frame, signals.MEASUREMENT_CHANNELS)
+            self._truth_w[dg] = wire.JointStateSerializer(frame)
             self.subs_cmd.append(
                 self.create_subscription(
                     JointState,
@@ -308,7 +308,7 @@ class PlantSimNode(Node):
         self.pub_bus = None
         if self.publish_truth and self.grid:
             self.pub_bus = self.create_publisher(JointState, topics.BUS_TRUTH, qos.RECORD)
-            self._bus_w = wire.JointStateWriter(run_frame(self.run_id, "common/dq"))
+            self._bus_w = wire.JointStateSerializer(run_frame(self.run_id, "common/dq"))
 
     # ---- parameters / status ---------------------------------------------------------
     def _apply_param(self, name: str, value) -> None:

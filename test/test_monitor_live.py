@@ -329,8 +329,8 @@ def fake_system() -> None:  # pragma: no cover - runs in the subprocess
     ref = JointState(name=["v_d", "v_q", "omega"], position=[489.9, 0.0, 2 * math.pi * F0])
     ref.header.frame_id = "dg1/dq"
     pub_ref.publish(ref)
-    meas_w = wire.JointStateWriter("dg1/dq", signals.MEASUREMENT_CHANNELS)
-    block_w = wire.JointStateWriter("dg1/dq")
+    meas_w = wire.JointStateSerializer("dg1/dq", signals.MEASUREMENT_CHANNELS)
+    block_w = wire.JointStateSerializer("dg1/dq")
     k = [0]
     w = 2 * math.pi * F0
     dt = T_S / SUBSTEPS

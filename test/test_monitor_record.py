@@ -111,7 +111,7 @@ def _record_own_messages(bag: Path, blocks) -> dict[str, list]:
                 s.spin_for(0.1)
             assert set(rec.subs) >= set(pubs), (rec.subs, rec.skipped)
             pubs["/plant/done"].publish(done)
-            w = wire.JointStateWriter("dg1/dq")
+            w = wire.JointStateSerializer("dg1/dq")
             for i, (t0, names, values) in enumerate(blocks):
                 msg = w.fill(t0, values, names)
                 pubs["/dg1/plant_truth"].publish(msg)
@@ -365,7 +365,7 @@ def test_bag_tap_writes_what_lrmpc_report_reads(tmp_path):
     assert tap.topics() == []  # none given: the collector subscribes none for it
     from lrmpc_ros.common import codec
 
-    w = wire.JointStateWriter("dg1/dq")
+    w = wire.JointStateSerializer("dg1/dq")
     row_codec = codec.RowCodec()
     for k0 in range(0, 40, 10):
         status = [
@@ -388,7 +388,7 @@ def test_bag_tap_writes_what_lrmpc_report_reads(tmp_path):
             tap.write(
                 topic,
                 "sensor_msgs/msg/JointState",
-                serialize_message(w.fill(k0 * T_S, values, names)),
+                w.fill(k0 * T_S, values, names),
                 1000 + k0,
             )
     done = DiagnosticStatus(

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import array
 import math
+import time
 
 import numpy as np
 import pytest
@@ -27,7 +29,7 @@ def _msg(names, values, frame=FRAME) -> JointState:
     m = JointState()
     m.header.frame_id = frame
     m.name = list(names)
-    m.position = wire._as_double_array(values)
+    m.position = array.array("d", np.asarray(values, dtype=np.float64).tobytes())
     return m
 
 
@@ -84,9 +86,9 @@ def test_block_writer_splits_on_layout_change():
 
 
 def test_gp_estimate_crosses_the_wire_bit_for_bit():
-    """Encoded, put in a JointState, serialised as DDS would, read back and decoded: the
+    """Encoded, serialised as the GP node sends it, read back by rclpy and decoded: the
     controller's GPPrediction is the estimator's, value for value."""
-    from rclpy.serialization import deserialize_message, serialize_message
+    from rclpy.serialization import deserialize_message
     from test_estimate_codec import assert_same_prediction
 
     from lrmpc_ros.control.factory import make_estimator
@@ -95,13 +97,13 @@ def test_gp_estimate_crosses_the_wire_bit_for_bit():
     est = make_estimator({"refit_interval": 0})
     rng = np.random.default_rng(1)
     enc, dec = EstimateEncoder(), EstimateDecoder()
-    writer = wire.JointStateWriter("dg1/dq")
+    writer = wire.JointStateSerializer("dg1/dq")
     try:
         for k in range(40):
             pred = est.make_step(k, np.array([300.0, -20.0]) + rng.normal(0, 1, 2))
             names, values = enc.encode(k + 1, pred)
             sent = writer.fill((k + 1) * 250e-6, values, names)
-            got = deserialize_message(serialize_message(sent), JointState)
+            got = deserialize_message(sent, JointState)
             step, back = dec.decode(got.name, wire.values_of(got))
             assert step == k + 1
             assert_same_prediction(pred, back)
@@ -158,3 +160,46 @@ def test_command_with_frequency_and_droop_reference_round_trip():
     }
     with pytest.raises(ValueError, match="droop reference: layout"):
         wire.decode_droop_reference(_msg(["v_d", "v_q"], [1.0, 2.0]), BOUNDS, FRAME)
+
+
+def test_serializer_bytes_are_what_rmw_sends_for_the_same_message(ros_context):
+    """JointStateSerializer (what every node publishes) against rmw_fastrtps's own
+    serialisation of the same JointState, taken raw from the wire: the same bytes, for
+    frame ids and names of every length modulo the CDR alignments, and no values."""
+    from rclpy.node import Node
+
+    from lrmpc_ros.ros_common import qos
+    from lrmpc_ros.ros_common.node import make_executor
+
+    node = Node("serializer_check", context=ros_context)
+    taken: list[bytes] = []
+    node.create_subscription(
+        JointState, "wire_check", lambda b: taken.append(bytes(b)), qos.LOCKSTEP_IN, raw=True
+    )
+    pub = node.create_publisher(JointState, "wire_check", qos.LOCKSTEP)
+    executor = make_executor(context=ros_context)
+    executor.add_node(node)
+    rng = np.random.default_rng(3)
+    try:
+        for frame in ("", "a", "dg1/dq", "0123abcd/dg1/dq", "0123abcde/dg1/dq"):
+            for n_names in (0, 1, 5, 13):
+                names = [f"c{'x' * i}[{i}]" for i in range(n_names)]
+                values = rng.normal(0.0, 1e3, size=n_names)
+                t = float(rng.uniform(0.0, 5.0))
+                msg = _msg(names, values, frame)
+                msg.header.stamp = wire.stamp(t)
+                taken.clear()
+                pub.publish(msg)
+                end = time.monotonic() + 5.0
+                while not taken and time.monotonic() < end:
+                    executor.spin_once(timeout_sec=0.05)
+                assert taken, "no message taken"
+                mine = wire.JointStateSerializer(frame, names).fill(t, values)
+                assert mine == taken[0], (frame, names)
+        again = wire.JointStateSerializer(FRAME)
+        first = again.fill(0.5, [1.0, 2.0], ["a", "b"])
+        assert again.fill(0.5, [1.0, 2.0]) == first  # the names kept
+        assert again.fill(0.5, [], []) != first
+    finally:
+        executor.shutdown()
+        node.destroy_node()

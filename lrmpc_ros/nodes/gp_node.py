@@ -64,7 +64,7 @@ class GPEstimatorNode(Node):
         expect = expected_frame(self.run_id, f"{self.dg}/dq")
         self._input = MeasurementInput(self, SignalBounds.of(model), expect)
         self._busy = 0.0
-        self._writer = wire.JointStateWriter(frame)
+        self._writer = wire.JointStateSerializer(frame)
         self._encoder = EstimateEncoder()
         self.pub = self.create_publisher(JointState, topics.ESTIMATE, qos.LOCKSTEP)
         self.sub = self.create_subscription(

@@ -216,11 +216,11 @@ class LrmpcNode(Node):
     def _create_endpoints(self, status_every_steps: int) -> None:
         self.frame = run_frame(self.run_id, f"{self.dg}/dq")  # what it sends
         self.expect = expected_frame(self.run_id, f"{self.dg}/dq")  # what it takes
-        self._cmd = wire.JointStateWriter(
+        self._cmd = wire.JointStateSerializer(
             self.frame,
             signals.COMMAND_CHANNELS_F if self.wait_for_reference else signals.COMMAND_CHANNELS,
         )
-        self._status = wire.JointStateWriter(self.frame)
+        self._status = wire.JointStateSerializer(self.frame)
         self._status_rows = codec.BlockWriter(
             status_every_steps,
             lambda t0, names, values: self.pub_status.publish(self._status.fill(t0, values, names)),

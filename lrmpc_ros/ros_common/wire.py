@@ -9,9 +9,12 @@ one robot among several): a node takes only its own run's messages,
 the wire bit for bit; integers are exact below 2^53). ``velocity`` and ``effort`` are
 empty.
 
-This module is the JointState part only: :class:`JointStateWriter` puts (names, values)
-into a reused message, :func:`values_of` reads them back, :func:`stamp` converts times,
-:func:`channels` gives (names, values) of a message of this run (its frame id checked).
+This module is the JointState part only: :class:`JointStateSerializer` turns (names,
+values) into the message's CDR bytes for ``Publisher.publish`` (the bytes rmw would send,
+with the frame id and the names serialised once per layout: rclpy's conversion of a name
+list costs ~0.1 us a name, ~200 us for a plant_truth block), :func:`values_of` reads a
+message's values back, :func:`stamp` converts times, :func:`channels` gives (names,
+values) of a message of this run (its frame id checked).
 The fixed layouts of :mod:`lrmpc_ros.common.signals` (measurement, command, references)
 are decoded and checked by the ROS-free :mod:`lrmpc_ros.common.inbound`; the codecs of
 rows and blocks (:mod:`lrmpc_ros.common.codec`) and of the GP estimate
@@ -21,7 +24,7 @@ Units are tabulated in docs/ros.md.
 
 from __future__ import annotations
 
-import array
+import struct
 from collections.abc import Sequence
 
 import numpy as np
@@ -46,32 +49,71 @@ def stamp_seconds(st: Time) -> float:
     return st.sec + st.nanosec * 1e-9
 
 
-def _as_double_array(values) -> array.array:
-    a = np.ascontiguousarray(values, dtype=np.float64)
-    return array.array("d", a.tobytes())
-
-
 def values_of(msg: JointState) -> np.ndarray:
     """The position array of a JointState as float64 (zero-copy view)."""
     return np.frombuffer(msg.position, dtype=np.float64)
 
 
-class JointStateWriter:
-    """Reuses one JointState per publisher (publish serialises it immediately)."""
+#: CDR encapsulation header: plain CDR, little endian (what rmw_fastrtps sends)
+_CDR_LE = b"\x00\x01\x00\x00"
+_STAMP = struct.Struct("<iI")
+_UINT32 = struct.Struct("<I")
+#: velocity and effort: two empty sequences (their counts; no element alignment)
+_EMPTY_TAIL = bytes(8)
+
+
+def _pad(offset: int, align: int) -> bytes:
+    return bytes(-offset % align)
+
+
+def _cdr_string(text: str, offset: int) -> bytes:
+    """A CDR string at payload ``offset``: alignment, length with the NUL, bytes, NUL."""
+    raw = text.encode()
+    pad = _pad(offset, 4)
+    return pad + _UINT32.pack(len(raw) + 1) + raw + b"\x00"
+
+
+class JointStateSerializer:
+    """(t, values[, names]) -> the CDR bytes of the JointState {stamp t, ``frame_id``,
+    names, position = values}, the bytes rmw_fastrtps sends for that message (test/
+    test_ros_messages.py compares them), for ``Publisher.publish(bytes)``.
+
+    Everything up to the position array (frame id, names) is serialised once per name
+    list; a message is then its stamp, that prefix, the count and the values.
+    """
 
     def __init__(self, frame_id: str, names: Sequence[str] | None = None):
-        self.msg = JointState()
-        self.msg.header.frame_id = frame_id
-        if names is not None:
-            self.msg.name = list(names)
+        self._frame = _cdr_string(frame_id, 8)  # after the stamp (sec, nanosec)
+        self._names: Sequence[str] | None = None
+        self._set_names([] if names is None else list(names))
 
-    def fill(self, t: float, values, names: Sequence[str] | None = None) -> JointState:
-        m = self.msg
-        m.header.stamp = stamp(t)
-        if names is not None and names is not m.name:
-            m.name = names if isinstance(names, list) else list(names)
-        m.position = _as_double_array(values)
-        return m
+    def _set_names(self, names: Sequence[str]) -> None:
+        parts = [self._frame]
+        offset = 8 + len(self._frame)
+        parts.append(_pad(offset, 4) + _UINT32.pack(len(names)))
+        offset += len(parts[-1])
+        for name in names:
+            if not isinstance(name, str):
+                raise ValueError(f"channel names must be str, got {type(name).__name__}")
+            parts.append(_cdr_string(name, offset))
+            offset += len(parts[-1])
+        parts.append(_pad(offset, 4))
+        offset += len(parts[-1])
+        self._prefix = b"".join(parts)
+        self._values_pad = _pad(offset + 4, 8)  # the doubles after the count, 8-aligned
+        self._names = names
+
+    def fill(self, t: float, values, names: Sequence[str] | None = None) -> bytes:
+        """The message with stamp ``t`` [s], ``values`` (float64) and ``names`` (None: the
+        last ones; the same list object again is not serialised again)."""
+        if names is not None and names is not self._names:
+            self._set_names(names)
+        ns = int(round(t * _NS))
+        v = np.ascontiguousarray(values, dtype="<f8").reshape(-1)
+        count = _UINT32.pack(v.shape[0])
+        body = (self._values_pad + v.tobytes()) if v.shape[0] else b""
+        stamp_bytes = _STAMP.pack(ns // _NS, ns % _NS)
+        return b"".join((_CDR_LE, stamp_bytes, self._prefix, count, body, _EMPTY_TAIL))
 
 
 def channels(msg: JointState, frame: str | None) -> tuple[list[str], np.ndarray]:
