@@ -71,12 +71,13 @@ def floor_gp(est_names):
     est = wire.JointStateSerializer("dg1/dq", est_names)
     pub = gp.create_publisher(JointState, "gp_estimate", qos.LOCKSTEP)
     values = np.zeros(len(est_names))
+    reader = wire.JointStateReader()
 
-    def on_measurement(msg):
-        values[0] = wire.values_of(msg)[0] + 1
+    def on_measurement(data):
+        values[0] = reader.read(data).values[0] + 1
         pub.publish(est.fill(0.0, values))
 
-    gp.create_subscription(JointState, "measurement", on_measurement, qos.LOCKSTEP_IN)
+    gp.create_subscription(JointState, "measurement", on_measurement, qos.LOCKSTEP_IN, raw=True)
     return gp
 
 
@@ -92,6 +93,7 @@ def floor_controller():
     cmd = wire.JointStateSerializer("dg1/dq", signals.COMMAND_CHANNELS)
     pub = ctl.create_publisher(JointState, "command", qos.LOCKSTEP)
     state = {"meas": None, "est": -1}
+    meas_reader, est_reader = wire.JointStateReader(), wire.JointStateReader()
 
     def release():
         k = state["meas"]
@@ -99,16 +101,16 @@ def floor_controller():
             state["meas"] = None
             pub.publish(cmd.fill(0.0, (float(k), 0.0, 0.0)))
 
-    def on_measurement(msg):
-        state["meas"] = int(wire.values_of(msg)[0])
+    def on_measurement(data):
+        state["meas"] = int(meas_reader.read(data).values[0])
         release()
 
-    def on_estimate(msg):
-        state["est"] = int(wire.values_of(msg)[0])
+    def on_estimate(data):
+        state["est"] = int(est_reader.read(data).values[0])
         release()
 
-    ctl.create_subscription(JointState, "measurement", on_measurement, qos.LOCKSTEP_IN)
-    ctl.create_subscription(JointState, "gp_estimate", on_estimate, qos.LOCKSTEP_IN)
+    ctl.create_subscription(JointState, "measurement", on_measurement, qos.LOCKSTEP_IN, raw=True)
+    ctl.create_subscription(JointState, "gp_estimate", on_estimate, qos.LOCKSTEP_IN, raw=True)
     return ctl
 
 
@@ -126,13 +128,14 @@ def floor_plant(steps: int, done: dict):
     pub = plant.create_publisher(JointState, "/dg1/measurement", qos.LOCKSTEP)
     values = np.zeros(len(signals.MEASUREMENT_CHANNELS))
     clock = {"k": 0, "t0": None}
+    reader = wire.JointStateReader()
 
     def publish(k):
         values[0] = k
         pub.publish(meas.fill(0.0, values))
 
-    def on_command(msg):
-        k = int(wire.values_of(msg)[0])
+    def on_command(data):
+        k = int(reader.read(data).values[0])
         if k != clock["k"]:
             return
         clock["k"] = k + 1
@@ -141,7 +144,9 @@ def floor_plant(steps: int, done: dict):
         else:
             done["us_per_step"] = 1e6 * (time.perf_counter() - clock["t0"]) / steps
 
-    sub = plant.create_subscription(JointState, "/dg1/command", on_command, qos.LOCKSTEP_IN)
+    sub = plant.create_subscription(
+        JointState, "/dg1/command", on_command, qos.LOCKSTEP_IN, raw=True
+    )
 
     def start():  # once both readers of the measurement and the command's writer match
         if clock["t0"] is None and sub.get_publisher_count() and pub.get_subscription_count() > 1:

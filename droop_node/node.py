@@ -153,6 +153,7 @@ class DroopNode(Node):
             topics.MEASUREMENT,
             guarded(self, self._on_measurement, "measurement"),
             qos.LOCKSTEP_IN,
+            raw=True,
         )
         self.reports = attach_reports(
             self,
@@ -168,8 +169,8 @@ class DroopNode(Node):
             f"n = {self.config.n} {self.config.n_unit}, run '{self.run_id}'"
         )
 
-    def _on_measurement(self, msg: JointState) -> None:
-        m = self._input.accept(msg, self._next_k)
+    def _on_measurement(self, data: bytes) -> None:
+        m = self._input.accept(data, self._next_k)
         if m is None:
             return
         t0 = time.perf_counter()

@@ -286,6 +286,7 @@ class PlantSimNode(Node):
         self.counts = {"bad_messages": 0, "foreign_messages": 0}
         self.pub_meas, self.pub_truth, self.subs_cmd = {}, {}, []
         self._meas_w, self._truth_w = {}, {}
+        self._cmd_readers = {dg: wire.JointStateReader() for dg in self.dgs}  # raw commands
         for dg in self.dgs:
             self.pub_meas[dg] = self.create_publisher(
                 JointState, topics.dg_topic(dg, topics.MEASUREMENT), qos.LOCKSTEP
@@ -301,8 +302,9 @@ class PlantSimNode(Node):
                 self.create_subscription(
                     JointState,
                     topics.dg_topic(dg, topics.COMMAND),
-                    guarded(self, lambda msg, dg=dg: self._on_command(dg, msg), f"command {dg}"),
+                    guarded(self, lambda data, dg=dg: self._on_command(dg, data), f"command {dg}"),
                     qos.LOCKSTEP_IN,
+                    raw=True,
                 )
             )
         self.pub_bus = None
@@ -387,8 +389,9 @@ class PlantSimNode(Node):
         self._publish_measurements()
 
     # ---- lockstep: commands and timers in, steps out ---------------------------------
-    def _on_command(self, dg: str, msg: JointState) -> None:
+    def _on_command(self, dg: str, data: bytes) -> None:
         try:
+            msg = self._cmd_readers[dg].read(data)
             step, u, f = wire.decode_command(msg, self.bounds[dg], self.expect[dg])
         except ValueError as exc:
             count_rejected(self, f"command of {dg}", exc)

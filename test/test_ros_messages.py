@@ -25,12 +25,19 @@ BOUNDS = SignalBounds.of(DGParameters())
 FRAME = "0123abcd/dg1/dq"
 
 
-def _msg(names, values, frame=FRAME) -> JointState:
+def _joint_state(names, values, frame=FRAME) -> JointState:
     m = JointState()
     m.header.frame_id = frame
     m.name = list(names)
     m.position = array.array("d", np.asarray(values, dtype=np.float64).tobytes())
     return m
+
+
+def _msg(names, values, frame=FRAME) -> wire.ReadJointState:
+    """A message as a node reads it: rclpy's serialisation, read raw."""
+    from rclpy.serialization import serialize_message
+
+    return wire.JointStateReader().read(serialize_message(_joint_state(names, values, frame)))
 
 
 def test_stamp_roundtrip():
@@ -97,14 +104,16 @@ def test_gp_estimate_crosses_the_wire_bit_for_bit():
     est = make_estimator({"refit_interval": 0})
     rng = np.random.default_rng(1)
     enc, dec = EstimateEncoder(), EstimateDecoder()
-    writer = wire.JointStateSerializer("dg1/dq")
+    writer, reader = wire.JointStateSerializer("dg1/dq"), wire.JointStateReader()
     try:
         for k in range(40):
             pred = est.make_step(k, np.array([300.0, -20.0]) + rng.normal(0, 1, 2))
             names, values = enc.encode(k + 1, pred)
             sent = writer.fill((k + 1) * 250e-6, values, names)
             got = deserialize_message(sent, JointState)
-            step, back = dec.decode(got.name, wire.values_of(got))
+            assert got.name == names and got.position.tobytes() == values.tobytes()
+            read = reader.read(sent)
+            step, back = dec.decode(read.name, read.values)
             assert step == k + 1
             assert_same_prediction(pred, back)
     finally:
@@ -186,7 +195,7 @@ def test_serializer_bytes_are_what_rmw_sends_for_the_same_message(ros_context):
                 names = [f"c{'x' * i}[{i}]" for i in range(n_names)]
                 values = rng.normal(0.0, 1e3, size=n_names)
                 t = float(rng.uniform(0.0, 5.0))
-                msg = _msg(names, values, frame)
+                msg = _joint_state(names, values, frame)
                 msg.header.stamp = wire.stamp(t)
                 taken.clear()
                 pub.publish(msg)
@@ -203,3 +212,56 @@ def test_serializer_bytes_are_what_rmw_sends_for_the_same_message(ros_context):
     finally:
         executor.shutdown()
         node.destroy_node()
+
+
+def test_reader_equals_rclpy_deserialisation_and_keeps_names_while_they_repeat():
+    """JointStateReader against rclpy's own deserialisation, on bytes from rclpy's
+    serialize_message (whose padding bytes are not zero) and from JointStateSerializer."""
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    rng = np.random.default_rng(7)
+    reader = wire.JointStateReader()
+    layouts = [[], ["k"], list(signals.MEASUREMENT_CHANNELS), [f"x[{i}]" for i in range(37)]]
+    for i in range(40):
+        names = layouts[i % 4]
+        frame = ("", "dg1/dq", FRAME)[i % 3]
+        values = rng.normal(0.0, 1e3, size=len(names))
+        for data in (
+            serialize_message(_joint_state(names, values, frame)),
+            wire.JointStateSerializer(frame, names).fill(0.25 * i, values),
+        ):
+            ref = deserialize_message(data, JointState)
+            got = reader.read(data)
+            assert got.frame_id == ref.header.frame_id and got.name == list(ref.name)
+            assert got.values.dtype == np.float64 and got.values.tobytes() == values.tobytes()
+            assert not got.values.flags.writeable
+    # one layout and frame repeated: the same list, not parsed again
+    serializer = wire.JointStateSerializer(FRAME, layouts[3])
+    first = reader.read(serializer.fill(0.0, np.ones(37))).name
+    for i in range(1, 5):
+        assert reader.read(serializer.fill(i, np.ones(37))).name is first
+    assert first == layouts[3]
+
+
+def test_reader_refuses_malformed_bytes_with_value_error_only():
+    """Untrusted bytes (truncated, lengths past the end, random) raise ValueError, never
+    anything else: a node counts them as bad messages and goes on (issue 10)."""
+    rng = np.random.default_rng(8)
+    good = wire.JointStateSerializer(FRAME, list(signals.MEASUREMENT_CHANNELS)).fill(
+        1.0, np.arange(9.0)
+    )
+    reader = wire.JointStateReader()
+    reader.read(good)
+    cases = [b"", b"\x00\x01\x00\x00", good[:-40], b"\x00\x00\x00\x00" + good[4:], "text"]
+    for _ in range(300):
+        mutated = bytearray(good)
+        for j in rng.integers(0, len(good), size=int(rng.integers(1, 6))):
+            mutated[j] = int(rng.integers(0, 256))
+        cases.append(bytes(mutated[: int(rng.integers(4, len(good) + 1))]))
+    cases.append(bytes(rng.integers(0, 256, size=300, dtype=np.uint8)))
+    for data in cases:
+        try:
+            got = reader.read(data)
+        except ValueError:
+            continue
+        assert isinstance(got, wire.ReadJointState)  # a well-formed prefix: read

@@ -72,6 +72,7 @@ class GPEstimatorNode(Node):
             topics.MEASUREMENT,
             guarded(self, self._on_measurement, "measurement"),
             qos.LOCKSTEP_IN,
+            raw=True,
         )
         self.reports = attach_reports(
             self,
@@ -85,8 +86,8 @@ class GPEstimatorNode(Node):
         guard_clock(self)
         self.get_logger().info(f"GP estimator for {self.dg} ready, run '{self.run_id}'")
 
-    def _on_measurement(self, msg: JointState) -> None:
-        m = self._input.accept(msg, self._next_k)
+    def _on_measurement(self, data: bytes) -> None:
+        m = self._input.accept(data, self._next_k)
         if m is None:
             return
         t0 = time.perf_counter()

@@ -227,23 +227,28 @@ class LrmpcNode(Node):
         )
         self.pub_cmd = self.create_publisher(JointState, topics.COMMAND, qos.LOCKSTEP)
         self.pub_status = self.create_publisher(JointState, topics.STATUS, qos.RECORD)
+        # raw subscriptions: each input's bytes read by its own JointStateReader
+        self._readers = {key: wire.JointStateReader() for key in ("meas", "est", "ref")}
         self.sub_meas = self.create_subscription(
             JointState,
             topics.MEASUREMENT,
             guarded(self, self._on_measurement, "measurement"),
             qos.LOCKSTEP_IN,
+            raw=True,
         )
         self.sub_est = self.create_subscription(
             JointState,
             topics.ESTIMATE,
             guarded(self, self._on_estimate, "gp_estimate"),
             qos.LOCKSTEP_IN,
+            raw=True,
         )
         self.sub_ref = self.create_subscription(
             JointState,
             topics.REFERENCE,
             guarded(self, self._on_reference, "reference"),
             qos.REFERENCE,
+            raw=True,
         )
         self._steady = steady_clock()
         self._watchdog = None
@@ -277,26 +282,29 @@ class LrmpcNode(Node):
         return {**self.counts, **self.join.counts}
 
     # ---- callbacks: messages and timers in, joined steps out -------------------------
-    def _on_measurement(self, msg: JointState) -> None:
+    def _on_measurement(self, data: bytes) -> None:
         try:
+            msg = self._readers["meas"].read(data)
             m = wire.decode_measurement(msg, self.bounds, self.expect)
         except ValueError as exc:
             count_rejected(self, "measurement", exc)
             return
         self._compute_ready(self.join.on_measurement(m, time.perf_counter()))
 
-    def _on_estimate(self, msg: JointState) -> None:
+    def _on_estimate(self, data: bytes) -> None:
         try:
+            msg = self._readers["est"].read(data)
             step, est = self._est_decoder.decode(*wire.channels(msg, self.expect))
         except ValueError as exc:
             count_rejected(self, "gp_estimate", exc)
             return
         self._compute_ready(self.join.on_estimate(step, est))
 
-    def _on_reference(self, msg: JointState) -> None:
+    def _on_reference(self, data: bytes) -> None:
         """The droop node's reference of one step (a ``step`` channel), or a reference
         set from outside (v_d, v_q, optional omega), inside the constraint set X."""
         try:
+            msg = self._readers["ref"].read(data)
             if msg.name[:1] == ["step"]:
                 ref = wire.decode_droop_reference(msg, self.bounds, self.expect)
             else:

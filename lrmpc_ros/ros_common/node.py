@@ -48,7 +48,7 @@ from lrmpc_ros.common.signals import Measurement
 from lrmpc_ros.ros_common import qos
 from lrmpc_ros.ros_common.diagnostics import NodeHealth, attach_health
 from lrmpc_ros.ros_common.params import ParameterError, ParamSpec, on_set_callback
-from lrmpc_ros.ros_common.wire import decode_measurement
+from lrmpc_ros.ros_common.wire import JointStateReader, decode_measurement
 
 EXIT_OK = 0
 EXIT_BAD_PARAMETER = 2
@@ -357,15 +357,17 @@ class MeasurementInput:
         self.bounds = bounds
         self.frame = frame
         self.window = StepWindow(bounds.step_window)
+        self.reader = JointStateReader()
         for key in (BAD, "foreign_messages", "stale_measurements", "future_steps", "gaps"):
             node.counts.setdefault(key, 0)
 
-    def accept(self, msg, next_k: int) -> Measurement | None:
-        """The Measurement, or None for a refused message (counted): malformed or foreign,
+    def accept(self, data: bytes, next_k: int) -> Measurement | None:
+        """The Measurement of the message's CDR bytes ``data`` (a raw subscription), or None
+        for a refused message (counted): malformed or foreign,
         older than ``next_k`` (``stale_measurements``) or too far ahead (``future_steps``).
         A step a little ahead is accepted, counted in ``gaps`` and logged."""
         try:
-            m = decode_measurement(msg, self.bounds, self.frame)
+            m = decode_measurement(self.reader.read(data), self.bounds, self.frame)
         except ValueError as exc:
             count_rejected(self.node, "measurement", exc)
             return None
