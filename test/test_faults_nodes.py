@@ -33,7 +33,7 @@ from lrmpc_ros.apps.orchestrator.inprocess import run_inprocess  # noqa: E402
 from lrmpc_ros.apps.orchestrator.settings import default_settings  # noqa: E402
 from lrmpc_ros.common import signals, topics  # noqa: E402
 from lrmpc_ros.nodes.estimate_codec import EstimateEncoder  # noqa: E402
-from lrmpc_ros.ros_common import qos  # noqa: E402
+from lrmpc_ros.ros_common import qos, wire  # noqa: E402
 from plant_sim_node.scenario import load_scenario  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -405,7 +405,8 @@ def test_w_outside_and_invalid_outputs_are_counted_and_shown(ros_context):
     )
     node.controller = type("Stub", (), {"make_step": lambda self, inp: next(outputs)})()
     sent = []
-    node.pub_cmd.publish = lambda msg: sent.append(list(msg.position))
+    reader = wire.JointStateReader()
+    node.pub_cmd.publish = lambda data: sent.append(list(reader.read(data).values))
     z = np.zeros(2)
     try:
         for k in range(7):

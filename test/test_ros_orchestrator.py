@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from lrmpc_ros.control.record_row import TIMING_FIELDS
 
@@ -30,6 +31,7 @@ from lrmpc_ros.apps.orchestrator.planning import RosOptions  # noqa: E402
 from lrmpc_ros.apps.orchestrator.processes import alive, group_members  # noqa: E402
 from lrmpc_ros.apps.orchestrator.ros_mode import run_ros  # noqa: E402
 from lrmpc_ros.apps.orchestrator.settings import default_settings  # noqa: E402
+from lrmpc_ros.common.config_paths import scenario_path  # noqa: E402
 from plant_sim_node.scenario import load_scenario  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -177,6 +179,12 @@ def test_launcher_killed_or_interrupted_leaves_no_orphans(ros_domain, tmp_path, 
     """SIGKILL: the kernel (PR_SET_PDEATHSIG) stops the nodes. SIGINT (Ctrl-C): the launcher
     stops them itself, writes an 'interrupted' summary and exits 130."""
     out = tmp_path / "out"
+    # 2 s simulated (8000 steps): still running when the signal comes, also with the pi
+    # controller's loop at ~0.3 ms a step (the shipped 800 steps can end within 0.2 s)
+    data = yaml.safe_load(Path(scenario_path("single-dg-harmonic")).read_text())
+    data["duration"] = 2.0
+    long_run = tmp_path / "long.yaml"
+    long_run.write_text(yaml.safe_dump(data))
     p = subprocess.Popen(
         [
             sys.executable,
@@ -187,7 +195,7 @@ def test_launcher_killed_or_interrupted_leaves_no_orphans(ros_domain, tmp_path, 
             "--controller",
             "pi",
             "--scenario",
-            "single-dg-harmonic",
+            str(long_run),
             "--out",
             str(out),
             "--no-figures",
