@@ -46,8 +46,8 @@ def test_container_command_names_each_member_and_one_params_file(data_dir, tmp_p
     (one,) = group_processes(_plan(data_dir), "all")
     path = write_params_file(tmp_path / "p.yaml", {m.name: m.params for m in one.members})
     cmd = node_command(one, path)
-    assert cmd[1:3] == ["-m", CONTAINER_MODULE]
-    assert cmd[3:-3] == [
+    assert cmd[1:4] == ["-P", "-m", CONTAINER_MODULE]
+    assert cmd[4:-3] == [
         "plant_sim@/",
         "gp_estimator@/dg1",
         "lrmpc@/dg1",
@@ -136,3 +136,29 @@ def test_compose_option(argv, compose):
 
     args = build_parser().parse_args(["--quiet", *argv])
     assert options_from_args(args).compose == compose
+
+
+def test_container_imports_the_installed_package_not_one_in_the_working_directory(
+    data_dir, tmp_path
+):
+    """A launch from inside another source tree: ``python -m`` would import that tree's
+    lrmpc_ros for the composed process (while the separate nodes' console scripts import
+    the installed one); the container's interpreter flags keep the working directory out."""
+    import subprocess
+
+    from lrmpc_ros.apps.orchestrator.processes import node_command
+
+    (one,) = group_processes(_plan(data_dir), "all")
+    interpreter = node_command(one, tmp_path / "p.yaml")[:2]
+    shadow = tmp_path / "other_checkout" / "lrmpc_ros"
+    shadow.mkdir(parents=True)
+    (shadow / "__init__.py").write_text("raise ImportError('the working directory was used')\n")
+    out = subprocess.run(
+        [*interpreter, "-c", "import lrmpc_ros; print(lrmpc_ros.__file__)"],
+        cwd=shadow.parent,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert out.returncode == 0, out.stderr
+    assert str(shadow.parent) not in out.stdout

@@ -94,11 +94,13 @@ def node_command(launch: NodeLaunch, params_path: Path) -> list[str]:
     members as ``executable@namespace`` (each node finds its section of the params file
     by its fully qualified name)."""
     if launch.members:
-        cmd = [sys.executable, "-m", launch.module]
+        # -P: not the working directory first on sys.path (``-m`` would put it there, and a
+        # launch from inside another checkout then ran that checkout's nodes)
+        cmd = [sys.executable, "-P", "-m", launch.module]
         cmd += [f"{m.executable}@{m.namespace}" for m in launch.members]
         return cmd + ["--ros-args", "--params-file", str(params_path)]
     exe = find_executable(launch.executable)
-    cmd = [exe] if exe else [sys.executable, "-m", launch.module]
+    cmd = [exe] if exe else [sys.executable, "-P", "-m", launch.module]
     cmd += ["--ros-args"]
     if launch.namespace not in ("", "/"):
         cmd += ["-r", f"__ns:={launch.namespace}"]
