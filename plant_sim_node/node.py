@@ -286,6 +286,7 @@ class PlantSimNode(Node):
         self.counts = {"bad_messages": 0, "foreign_messages": 0}
         self.pub_meas, self.pub_truth, self.subs_cmd = {}, {}, []
         self._meas_w, self._truth_w = {}, {}
+        self._cmd_readers = {dg: wire.JointStateReader() for dg in self.dgs}  # raw commands
         for dg in self.dgs:
             self.pub_meas[dg] = self.create_publisher(
                 JointState, topics.dg_topic(dg, topics.MEASUREMENT), qos.LOCKSTEP
@@ -295,20 +296,21 @@ class PlantSimNode(Node):
                     JointState, topics.dg_topic(dg, topics.TRUTH), qos.RECORD
                 )
             frame = self.frames[dg]
-            self._meas_w[dg] = wire.JointStateWriter(frame, signals.MEASUREMENT_CHANNELS)
-            self._truth_w[dg] = wire.JointStateWriter(frame)
+            self._meas_w[dg] = wire.JointStateSerializer(frame, signals.MEASUREMENT_CHANNELS)
+            self._truth_w[dg] = wire.JointStateSerializer(frame)
             self.subs_cmd.append(
                 self.create_subscription(
                     JointState,
                     topics.dg_topic(dg, topics.COMMAND),
-                    guarded(self, lambda msg, dg=dg: self._on_command(dg, msg), f"command {dg}"),
+                    guarded(self, lambda data, dg=dg: self._on_command(dg, data), f"command {dg}"),
                     qos.LOCKSTEP_IN,
+                    raw=True,
                 )
             )
         self.pub_bus = None
         if self.publish_truth and self.grid:
             self.pub_bus = self.create_publisher(JointState, topics.BUS_TRUTH, qos.RECORD)
-            self._bus_w = wire.JointStateWriter(run_frame(self.run_id, "common/dq"))
+            self._bus_w = wire.JointStateSerializer(run_frame(self.run_id, "common/dq"))
 
     # ---- parameters / status ---------------------------------------------------------
     def _apply_param(self, name: str, value) -> None:
@@ -387,8 +389,9 @@ class PlantSimNode(Node):
         self._publish_measurements()
 
     # ---- lockstep: commands and timers in, steps out ---------------------------------
-    def _on_command(self, dg: str, msg: JointState) -> None:
+    def _on_command(self, dg: str, data: bytes) -> None:
         try:
+            msg = self._cmd_readers[dg].read(data)
             step, u, f = wire.decode_command(msg, self.bounds[dg], self.expect[dg])
         except ValueError as exc:
             count_rejected(self, f"command of {dg}", exc)
@@ -459,13 +462,13 @@ class PlantSimNode(Node):
         fine = slice(k0 * ns, (k + 1) * ns)
         t_fine = np.arange(k0 * ns, (k + 1) * ns) * log.h_fine  # as log.t_fine, elementwise
         theta = log.omega * t_fine
-        per_step = {name: getattr(log, name) for name in self._truth_fields}
+        per_step = log.steps(self._truth_fields, k0, k + 1)
         v_f, io_f = log.abc_source_fine(0), log.abc_source_fine(4)
         t = log.t[k0 : k + 1]
         for i, dg in enumerate(self.dgs):
             block = {"step": np.arange(k0, k + 1, dtype=float), "t": t}
             for name, d in per_step.items():
-                block[name] = np.asarray(d[dg][k0 : k + 1], dtype=float)
+                block[name] = np.asarray(d[dg], dtype=float)
             block["missed"] = missed[:, i]
             block["t_fine"] = t_fine.reshape(n, ns)
             for key, d in (("v_abc", v_f[dg][fine]), ("i_o_abc", io_f[dg][fine])):

@@ -48,7 +48,7 @@ from lrmpc_ros.common.signals import Measurement
 from lrmpc_ros.ros_common import qos
 from lrmpc_ros.ros_common.diagnostics import NodeHealth, attach_health
 from lrmpc_ros.ros_common.params import ParameterError, ParamSpec, on_set_callback
-from lrmpc_ros.ros_common.wire import decode_measurement
+from lrmpc_ros.ros_common.wire import JointStateReader, decode_measurement
 
 EXIT_OK = 0
 EXIT_BAD_PARAMETER = 2
@@ -96,9 +96,17 @@ def spin(executor, context, stop: StopFlag | None = None, period_s: float = 0.1)
 
     A loop of ``spin_once``: with the rclpy 7.1 wheels used here, ``EventsExecutor.spin()``
     never fires timers and ignores shutdown (measured), while ``spin_once`` works and is
-    what gave the 0.17 ms round trip between two processes.
+    what gave the 0.17 ms round trip between two processes. ``context.ok()`` takes a lock
+    (~0.9 us) and the loop turns several times a step, so it is asked once per
+    ``period_s`` of wall time; ``stop`` is read on every turn.
     """
-    while context.ok() and not (stop and stop.stop):
+    next_check = 0.0
+    while not (stop and stop.stop):
+        now = time.monotonic()
+        if now >= next_check:
+            if not context.ok():
+                return
+            next_check = now + period_s
         executor.spin_once(timeout_sec=period_s)
 
 
@@ -349,15 +357,17 @@ class MeasurementInput:
         self.bounds = bounds
         self.frame = frame
         self.window = StepWindow(bounds.step_window)
+        self.reader = JointStateReader()
         for key in (BAD, "foreign_messages", "stale_measurements", "future_steps", "gaps"):
             node.counts.setdefault(key, 0)
 
-    def accept(self, msg, next_k: int) -> Measurement | None:
-        """The Measurement, or None for a refused message (counted): malformed or foreign,
+    def accept(self, data: bytes, next_k: int) -> Measurement | None:
+        """The Measurement of the message's CDR bytes ``data`` (a raw subscription), or None
+        for a refused message (counted): malformed or foreign,
         older than ``next_k`` (``stale_measurements``) or too far ahead (``future_steps``).
         A step a little ahead is accepted, counted in ``gaps`` and logged."""
         try:
-            m = decode_measurement(msg, self.bounds, self.frame)
+            m = decode_measurement(self.reader.read(data), self.bounds, self.frame)
         except ValueError as exc:
             count_rejected(self.node, "measurement", exc)
             return None
