@@ -83,7 +83,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    with _sigterm_as_interrupt():
+    with _signals_as_interrupt():
         try:
             scenario = load_scenario(args.scenario)
             files = args.params_file or [
@@ -159,19 +159,22 @@ def check_writable(out: Path) -> None:
 
 
 @contextlib.contextmanager
-def _sigterm_as_interrupt():
-    """While a run is on, SIGTERM raises :class:`Terminated` (a KeyboardInterrupt) in the
-    main thread, as SIGINT raises KeyboardInterrupt; the previous handler afterwards."""
+def _signals_as_interrupt():
+    """While a run is on, SIGTERM and SIGINT raise :class:`Terminated` (a
+    KeyboardInterrupt) in the main thread and stay requested until the run handles them
+    (a Ctrl-C raised inside a ROS callback was lost); the previous handlers afterwards."""
 
-    def handler(_signum, _frame):
-        Terminated.raise_now()
+    def handler(signum, _frame):
+        Terminated.raise_now(signum)
 
-    Terminated.requested = False
-    previous = signal.signal(signal.SIGTERM, handler)
+    Terminated.requested = None
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+        Terminated.requested = None
 
 
 if __name__ == "__main__":

@@ -19,12 +19,14 @@ from __future__ import annotations
 import os
 import re
 import shutil
+import signal
 import sys
 import tempfile
 from pathlib import Path
 
 import rclpy
 from rclpy.context import Context
+from rclpy.executors import ExternalShutdownException
 
 from lrmpc_ros.apps.orchestrator.processes import (
     PROFILES_ENV,
@@ -51,22 +53,26 @@ class RunFailed(RuntimeError):
 
 
 class Terminated(KeyboardInterrupt):
-    """SIGTERM (systemd, docker stop, a CI timeout): handled like Ctrl-C, the run ends
+    """SIGTERM (systemd, docker stop, a CI timeout) or Ctrl-C during a run: the run ends
     ``interrupted`` with its summary; ``signum`` for the exit code 128 + signum.
 
-    ``requested`` stays set once the signal came: raised inside the executor's C++
-    dispatch, the exception reaches Python as pybind11's RuntimeError ("Unable to convert
-    call argument ..."; measured, a SIGTERM mid-run then ended the run "failed", exit 1),
-    so :meth:`RunContext.spin_once` turns that back into Terminated."""
+    ``requested`` keeps the signal until the run has handled it: raised inside the
+    executor's C++ dispatch, the exception reaches Python as pybind11's RuntimeError
+    ("Unable to convert call argument ..."; measured, a SIGTERM mid-run then ended the run
+    "failed", exit 1) or is lost in a callback (measured, a Ctrl-C mid-run was ignored and
+    the run ended "ok", exit 0), so :meth:`RunContext.spin_once` raises it again."""
 
-    signum = 15
-    requested = False
+    requested: int | None = None
+
+    def __init__(self, signum: int = signal.SIGTERM):
+        super().__init__()
+        self.signum = int(signum)
 
     @classmethod
-    def raise_now(cls) -> None:
-        """The SIGTERM handler: remember the request, raise."""
-        cls.requested = True
-        raise cls()
+    def raise_now(cls, signum: int = signal.SIGTERM) -> None:
+        """The signal handler: remember the request, raise."""
+        cls.requested = int(signum)
+        raise cls(signum)
 
 
 class RunContext:
@@ -164,10 +170,12 @@ class RunContext:
     def spin_once(self, timeout_s: float) -> None:
         try:
             self.executor.spin_once(timeout_sec=timeout_s)
-        except RuntimeError:
-            if Terminated.requested:  # the signal's exception, wrapped by pybind11
-                raise Terminated() from None
+        except (RuntimeError, ExternalShutdownException):
+            if Terminated.requested is not None:  # the signal's exception, wrapped
+                raise Terminated(Terminated.requested) from None
             raise
+        if Terminated.requested is not None:  # the signal's exception, lost in a callback
+            raise Terminated(Terminated.requested)
 
     def close(self) -> None:
         """Everything in reverse: processes, executor, nodes, context, environment, temp dir."""

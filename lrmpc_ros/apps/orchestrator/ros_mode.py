@@ -25,6 +25,7 @@ orchestrator's latched /plant/run announcement.
 
 from __future__ import annotations
 
+import signal
 import sys
 import time
 import traceback
@@ -124,8 +125,9 @@ def run_ros(
         except RunFailed as exc:
             result.status, result.message, result.failed_node = "failed", str(exc), exc.node
         except KeyboardInterrupt as exc:
-            result.signum = exc.signum if isinstance(exc, Terminated) else 2
-            name = "SIGTERM" if isinstance(exc, Terminated) else "Ctrl-C"
+            Terminated.requested = None  # handled: the shutdown below spins on
+            result.signum = exc.signum if isinstance(exc, Terminated) else signal.SIGINT
+            name = "SIGTERM" if result.signum == signal.SIGTERM else "Ctrl-C"
             result.status, result.message = "interrupted", f"interrupted ({name})"
         except Exception as exc:  # noqa: BLE001 - the run still ends with its summary
             result.status = "failed"
@@ -315,7 +317,8 @@ def run_dg(
         except RunFailed as exc:
             print(f"lrmpc-launch: {exc}", file=sys.stderr)
         except KeyboardInterrupt as exc:
-            code = 128 + (exc.signum if isinstance(exc, Terminated) else 2)
+            Terminated.requested = None
+            code = 128 + (exc.signum if isinstance(exc, Terminated) else signal.SIGINT)
     if code == 0:
         print(f"lrmpc-launch: run ended; nodes of {dg} stopped", file=sys.stderr)
     return code
