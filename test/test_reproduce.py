@@ -308,6 +308,7 @@ def test_the_paper_preset_is_the_literal_formulation(quick):
         "mpc.cost": "paper",
         "mpc.initial_constraint": "measured",
         "mpc.reference_integral_gain": 0.0,
+        "mpc.stage_reference": "steady",
     }
     (lrmpc,) = [r for r in preset["rows"] if r["controller"] == "lrmpc"]
     shipped = results["runs"]["single-dg-harmonic/lrmpc"]["summary"]["dgs"]["dg1"]
