@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 pytest.importorskip("rclpy", reason="rclpy (ROS 2) not importable: fault run tests skipped")
 
@@ -31,6 +32,7 @@ from lrmpc_ros.apps.orchestrator.inprocess import run_inprocess  # noqa: E402
 from lrmpc_ros.apps.orchestrator.settings import default_settings  # noqa: E402
 from lrmpc_ros.apps.results.record import RunRecord  # noqa: E402
 from lrmpc_ros.apps.results.summary import summarize  # noqa: E402
+from lrmpc_ros.common.config_paths import config_dir  # noqa: E402
 from plant_sim_node.scenario import load_scenario  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -279,8 +281,14 @@ def test_sigterm_leaves_an_interrupted_summary_of_the_steps_done(ros_domain, tmp
     writes summary.json with status interrupted and the steps done (THD null with the
     reason: its window was not reached), and exits 143."""
     out = tmp_path / "out"
+    # 2 s simulated (8000 steps): still running 1 s after the start, also with the pi loop
+    # at ~0.3 ms a step (the shipped 800 steps can end before the signal)
+    data = yaml.safe_load((config_dir() / "scenarios" / "single-dg-harmonic.yaml").read_text())
+    data["duration"] = 2.0
+    long_run = tmp_path / "long.yaml"
+    long_run.write_text(yaml.safe_dump(data))
     launch = Launch(
-        _args("single-dg-harmonic", "pi", out, ros_domain),
+        _args(long_run, "pi", out, ros_domain),
         ros_env(ros_domain),
     )
     try:
@@ -299,9 +307,10 @@ def test_sigterm_leaves_an_interrupted_summary_of_the_steps_done(ros_domain, tmp
     assert rc == 143, "".join(launch.lines[-40:])
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] == "interrupted" and "SIGTERM" in s["failure"]["message"]
-    assert 0 < s["steps"] < 800
+    assert 0 < s["steps"] < 8000
     d = s["dgs"]["dg1"]
-    assert d["thd_percent"] is None and "before the end of the THD window" in d["thd_reason"]
+    if s["steps"] < 0.2 / 250e-6:  # the THD window of single-dg-harmonic is [0.1, 0.2] s
+        assert d["thd_percent"] is None and "before the end of the THD window" in d["thd_reason"]
     assert d["v_d_rms_error"] is None or math.isfinite(d["v_d_rms_error"])
     assert wait_gone(launch.all_pids(), 10.0) == []
 
@@ -314,7 +323,12 @@ def test_a_remote_dg_that_disappears_fails_the_run_naming_it(ros_domain, tmp_pat
     from lrmpc_ros.apps.orchestrator.planning import RosOptions
     from lrmpc_ros.apps.orchestrator.ros_mode import run_ros
 
-    path = DATA / "ros-two-dg.yaml"
+    # 1 s simulated: still running when the remote is killed 0.5 s after the start, also
+    # with the pi loop at ~0.3 ms a step (the 0.05 s of ros-two-dg.yaml can end before)
+    data = yaml.safe_load((DATA / "ros-two-dg.yaml").read_text())
+    data["duration"] = 1.0
+    path = tmp_path / "two-dg-long.yaml"
+    path.write_text(yaml.safe_dump(data))
     sc = load_scenario(path)
     settings = default_settings(sc.dg_names, "pi")
     remote = Launch(

@@ -16,6 +16,7 @@ own rclpy Context and runs the nodes in-process) all use it::
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import shutil
@@ -27,6 +28,7 @@ from pathlib import Path
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException
+from rclpy.signals import SignalHandlerOptions
 
 from lrmpc_ros.apps.orchestrator.processes import (
     PROFILES_ENV,
@@ -63,6 +65,7 @@ class Terminated(KeyboardInterrupt):
     the run ended "ok", exit 0), so :meth:`RunContext.spin_once` raises it again."""
 
     requested: int | None = None
+    deferred = False  # while the run is cleaned up: remember, do not raise
 
     def __init__(self, signum: int = signal.SIGTERM):
         super().__init__()
@@ -70,9 +73,22 @@ class Terminated(KeyboardInterrupt):
 
     @classmethod
     def raise_now(cls, signum: int = signal.SIGTERM) -> None:
-        """The signal handler: remember the request, raise."""
+        """The signal handler: remember the request, raise (unless deferred)."""
         cls.requested = int(signum)
-        raise cls(signum)
+        if not cls.deferred:
+            raise cls(signum)
+
+    @classmethod
+    @contextlib.contextmanager
+    def deferring(cls):
+        """A signal during the clean-up (the nodes' stop, the summary) must not abort it:
+        measured, a SIGTERM that came while the nodes were stopped after a completed run
+        ended the launcher with a traceback, no summary and exit 1."""
+        before, cls.deferred = cls.deferred, True
+        try:
+            yield
+        finally:
+            cls.deferred = before
 
 
 class RunContext:
@@ -112,7 +128,8 @@ class RunContext:
         return self
 
     def __exit__(self, *exc) -> None:
-        self.close()
+        with Terminated.deferring():
+            self.close()
 
     # ---- processes --------------------------------------------------------------------
     def start(self, launches: list[NodeLaunch]) -> None:
@@ -160,7 +177,15 @@ class RunContext:
                 else:
                     os.environ.pop(k, None)
             self.context = Context()
-            rclpy.init(context=self.context, domain_id=self.domain_id)
+            # no rclpy signal handlers: they shut the context down on SIGINT / SIGTERM
+            # before Python's handler runs (the run then failed on the shut-down context
+            # and the signal's exception came during the clean-up: exit 1); the launcher's
+            # own handlers (Terminated) end the run instead
+            rclpy.init(
+                context=self.context,
+                domain_id=self.domain_id,
+                signal_handler_options=SignalHandlerOptions.NO,
+            )
         self.executor = make_executor(self.context)
 
     def add_node(self, node) -> None:

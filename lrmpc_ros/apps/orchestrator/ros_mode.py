@@ -133,10 +133,11 @@ def run_ros(
             result.status = "failed"
             result.message = f"orchestrator error: {exc!r}\n{traceback.format_exc(limit=6)}"
         finally:
-            result.exit_codes = run.stop_processes()
-            _finish(result, collection, scenario, controller, seed)
-            if result.status != "ok":
-                result.message += run.keep_logs()
+            with Terminated.deferring():
+                result.exit_codes = run.stop_processes()
+                _finish(result, collection, scenario, controller, seed)
+                if result.status != "ok":
+                    result.message += run.keep_logs()
     return result
 
 
