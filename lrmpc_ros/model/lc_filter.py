@@ -98,6 +98,26 @@ def plain_model(R_f: float, L_f: float, C_f: float, omega: float, T_s: float) ->
     return DiscreteModel(Phi, G[:, :2], G[:, 2:], C, T_s, STATE_NAMES)
 
 
+def augment_delay(A_c: np.ndarray, B_c: np.ndarray, Phi: np.ndarray, T_s: float, delay: float):
+    """(A, B) of z = [x; u(k-1)] for x' = A_c x + B_c u whose command u(k) takes effect at
+    k T_s + delay (0 <= delay < T_s); Phi = e^{A_c T_s} as the caller computed it:
+
+        x(k+1) = Phi x(k) + Phi(T_s - delay) Gamma(delay) u(k-1) + Gamma(T_s - delay) u(k)
+    """
+    if not (0.0 <= delay < T_s):
+        raise ValueError(f"delay must satisfy 0 <= delay < T_s, got delay={delay}, T_s={T_s}")
+    n, m = B_c.shape
+    _, G_delay = discretise_zoh(A_c, B_c, delay)
+    Phi_rest, G_rest = discretise_zoh(A_c, B_c, T_s - delay)
+    A = np.zeros((n + m, n + m))
+    A[:n, :n] = Phi
+    A[:n, n:] = Phi_rest @ G_delay
+    B = np.zeros((n + m, m))
+    B[:n, :] = G_rest
+    B[n:, :] = np.eye(m)
+    return A, B
+
+
 def delay_augmented_model(
     R_f: float, L_f: float, C_f: float, omega: float, T_s: float, delay: float
 ) -> DiscreteModel:
@@ -112,19 +132,10 @@ def delay_augmented_model(
     Augmenting z = [x; u(k-1)] gives an LTI model with 6 states, used by every controller
     so that the delay is compensated exactly rather than ignored.
     """
-    if not (0.0 <= delay < T_s):
-        raise ValueError(f"delay must satisfy 0 <= delay < T_s, got delay={delay}, T_s={T_s}")
     A_c, B_c, E_c = continuous_matrices(R_f, L_f, C_f, omega)
     Phi, G_all = discretise_zoh(A_c, np.hstack([B_c, E_c]), T_s)
     G_E = G_all[:, 2:]
-    _, G_delay = discretise_zoh(A_c, B_c, delay)
-    Phi_rest, G_rest = discretise_zoh(A_c, B_c, T_s - delay)
-    A = np.zeros((6, 6))
-    A[:4, :4] = Phi
-    A[:4, 4:] = Phi_rest @ G_delay
-    B = np.zeros((6, 2))
-    B[:4, :] = G_rest
-    B[4:, :] = np.eye(2)
+    A, B = augment_delay(A_c, B_c, Phi, T_s, delay)
     E = np.zeros((6, 2))
     E[:4, :] = G_E
     C = np.hstack([np.eye(2), np.zeros((2, 4))])

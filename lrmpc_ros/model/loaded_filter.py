@@ -24,7 +24,7 @@ import math
 
 import numpy as np
 
-from lrmpc_ros.model.lc_filter import continuous_matrices, discretise_zoh
+from lrmpc_ros.model.lc_filter import augment_delay, continuous_matrices, discretise_zoh
 
 __all__ = ["LOAD_STATES", "OBSERVED_STATES", "loaded_delay_augmented_model", "series_rl_load"]
 
@@ -70,12 +70,4 @@ def loaded_delay_augmented_model(
     B_c = np.zeros((6, 2))
     B_c[:4] = B_f
     Phi, _ = discretise_zoh(A_c, B_c, T_s)
-    _, G_delay = discretise_zoh(A_c, B_c, delay)
-    Phi_rest, G_rest = discretise_zoh(A_c, B_c, T_s - delay)
-    A = np.zeros((8, 8))
-    A[:6, :6] = Phi
-    A[:6, 6:] = Phi_rest @ G_delay
-    B = np.zeros((8, 2))
-    B[:6] = G_rest
-    B[6:] = np.eye(2)
-    return A, B
+    return augment_delay(A_c, B_c, Phi, T_s, delay)
