@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+import yaml
 
 from lrmpc_ros.apps.orchestrator.processes import child_env, find_executable
 
@@ -52,6 +53,16 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if "ros" in item.keywords:
             item.add_marker(skip)
+
+
+def with_duration(scenario: Path | str, duration: float, directory: Path) -> Path:
+    """A copy of the scenario file ``scenario`` in ``directory`` with its duration set:
+    for runs that must still be going when a test signals or kills something."""
+    data = yaml.safe_load(Path(scenario).read_text())
+    data["duration"] = duration
+    path = Path(directory) / f"{Path(scenario).stem}-{duration:g}s.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
 
 
 def next_ros_domain() -> int:

@@ -21,11 +21,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
 pytest.importorskip("rclpy", reason="rclpy (ROS 2) not importable: fault run tests skipped")
 
-from conftest import DATA, ros_env  # noqa: E402
+from conftest import DATA, ros_env, with_duration  # noqa: E402
 from test_ros_orchestrator import wait_gone  # noqa: E402
 
 from lrmpc_ros.apps.orchestrator.inprocess import run_inprocess  # noqa: E402
@@ -283,10 +282,7 @@ def test_sigterm_leaves_an_interrupted_summary_of_the_steps_done(ros_domain, tmp
     out = tmp_path / "out"
     # 2 s simulated (8000 steps): still running 1 s after the start, also with the pi loop
     # at ~0.3 ms a step (the shipped 800 steps can end before the signal)
-    data = yaml.safe_load((config_dir() / "scenarios" / "single-dg-harmonic.yaml").read_text())
-    data["duration"] = 2.0
-    long_run = tmp_path / "long.yaml"
-    long_run.write_text(yaml.safe_dump(data))
+    long_run = with_duration(config_dir() / "scenarios" / "single-dg-harmonic.yaml", 2.0, tmp_path)
     launch = Launch(
         _args(long_run, "pi", out, ros_domain),
         ros_env(ros_domain),
@@ -325,10 +321,7 @@ def test_a_remote_dg_that_disappears_fails_the_run_naming_it(ros_domain, tmp_pat
 
     # 1 s simulated: still running when the remote is killed 0.5 s after the start, also
     # with the pi loop at ~0.3 ms a step (the 0.05 s of ros-two-dg.yaml can end before)
-    data = yaml.safe_load((DATA / "ros-two-dg.yaml").read_text())
-    data["duration"] = 1.0
-    path = tmp_path / "two-dg-long.yaml"
-    path.write_text(yaml.safe_dump(data))
+    path = with_duration(DATA / "ros-two-dg.yaml", 1.0, tmp_path)
     sc = load_scenario(path)
     settings = default_settings(sc.dg_names, "pi")
     remote = Launch(

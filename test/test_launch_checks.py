@@ -9,10 +9,10 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
 import yaml
+from conftest import with_duration
 
 from lrmpc_ros.apps.orchestrator import cli
 from lrmpc_ros.apps.orchestrator.settings import check_settings, default_settings, load_warnings
@@ -107,10 +107,7 @@ def test_a_load_beyond_the_dgs_rating_is_named(tmp_path, data_dir, capsys):
 def test_sigterm_ends_an_inprocess_run_with_an_interrupted_summary(tmp_path):
     out = tmp_path / "out"
     # 4 s of simulated time: tens of seconds of wall time, whatever the machine's load
-    data = yaml.safe_load(Path(scenario_path("table2-5-7-11-thd30.83")).read_text())
-    data["duration"] = 4.0
-    scenario = tmp_path / "long.yaml"
-    scenario.write_text(yaml.safe_dump(data))
+    scenario = with_duration(scenario_path("table2-5-7-11-thd30.83"), 4.0, tmp_path)
     p = subprocess.Popen(
         [
             sys.executable,

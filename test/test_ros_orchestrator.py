@@ -16,13 +16,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
 from lrmpc_ros.control.record_row import TIMING_FIELDS
 
 pytest.importorskip("rclpy", reason="rclpy (ROS 2) not importable: ROS orchestrator tests skipped")
 
-from conftest import ros_env  # noqa: E402
+from conftest import ros_env, with_duration  # noqa: E402
 
 from lrmpc_ros.apps.orchestrator import cli  # noqa: E402
 from lrmpc_ros.apps.orchestrator.context import remove_stale_tmp_dirs  # noqa: E402
@@ -181,10 +180,7 @@ def test_launcher_killed_or_interrupted_leaves_no_orphans(ros_domain, tmp_path, 
     out = tmp_path / "out"
     # 2 s simulated (8000 steps): still running when the signal comes, also with the pi
     # controller's loop at ~0.3 ms a step (the shipped 800 steps can end within 0.2 s)
-    data = yaml.safe_load(Path(scenario_path("single-dg-harmonic")).read_text())
-    data["duration"] = 2.0
-    long_run = tmp_path / "long.yaml"
-    long_run.write_text(yaml.safe_dump(data))
+    long_run = with_duration(scenario_path("single-dg-harmonic"), 2.0, tmp_path)
     p = subprocess.Popen(
         [
             sys.executable,
