@@ -9,6 +9,16 @@ without its wall-clock fields and a SHA-256 of every array of run.npz except the
 wall-clock timings, so "equal" means every trajectory, every status code and every
 summary number is bit-identical. ``test/test_golden.py`` checks a fast subset in
 ``make test``; the whole set takes a few minutes.
+
+Bit-identity holds on one kind of machine: numpy's SIMD kernels and OpenBLAS pick their
+code by the CPU's features (AVX-512 or not), and those change the last bits; the offline
+search of the robust K (Nelder-Mead, control/robust_design.py) then ends at a slightly
+different gain (measured between an AVX-512 machine and an AMD EPYC without it: rmpc's
+v_d tube 374.39 / 373.33 V, lrmpc's THD on the single-DG scenarios within 0.3 %, on
+eight-dg-droop 0.245 / 0.281 %). A golden file records the platform it was saved on
+(:func:`platform_fingerprint`); on another platform the check compares the summary's
+numbers to a relative 2 % (absolute 0.05; integers such as fallbacks and violations
+exactly) and says that the array digests were not compared.
 """
 
 from __future__ import annotations
@@ -17,6 +27,8 @@ import argparse
 import fnmatch
 import hashlib
 import json
+import math
+import platform
 import subprocess
 import sys
 import tempfile
@@ -44,6 +56,23 @@ TIMING_KEYS = {
     "cpu_s",
 }
 TIMING_ARRAYS = {"solve_time_us", "step_time_us", "qp_time_us"}
+#: another platform: summary numbers agree to this relative (and absolute) tolerance
+CROSS_PLATFORM_RTOL = 0.02
+CROSS_PLATFORM_ATOL = 0.05
+
+
+def platform_fingerprint() -> dict:
+    """What decides the last bits of a run: the numpy / scipy versions and the CPU
+    features numpy dispatches on (OpenBLAS chooses its kernels by the same features)."""
+    import scipy
+
+    features = np._core._multiarray_umath.__cpu_features__
+    return {
+        "machine": platform.machine(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "cpu_features": sorted(k for k, v in features.items() if v),
+    }
 
 
 def scenarios() -> list[str]:
@@ -97,7 +126,11 @@ def run_one(scenario: str, controller: str) -> dict:
         if not summary_path.exists():
             return {"exit_code": res.returncode, "stderr": res.stderr.strip()[-2000:]}
         summary = json.loads(summary_path.read_text())
-        out = {"exit_code": res.returncode, "summary": _strip(summary)}
+        out = {
+            "exit_code": res.returncode,
+            "summary": _strip(summary),
+            "platform": platform_fingerprint(),
+        }
         if (Path(tmp) / "run.npz").exists():
             out["arrays"] = _array_digests(Path(tmp) / "run.npz")
         return out
@@ -121,6 +154,44 @@ def _diff(a, b, path="") -> list[str]:
     return []
 
 
+def _close(a, b, path="") -> list[str]:
+    """_diff with floats equal to CROSS_PLATFORM_RTOL / _ATOL (integers, strings, NaN
+    exactly)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        out = []
+        for k in sorted(set(a) | set(b)):
+            if k not in a or k not in b:
+                out.append(f"{path}.{k}: only in {'golden' if k in a else 'new'}")
+            else:
+                out.extend(_close(a[k], b[k], f"{path}.{k}"))
+        return out
+    if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
+        return [
+            d
+            for i, (x, y) in enumerate(zip(a, b, strict=True))
+            for d in _close(x, y, f"{path}[{i}]")
+        ]
+    if isinstance(a, float) and isinstance(b, float):
+        if (math.isnan(a) and math.isnan(b)) or math.isclose(
+            a, b, rel_tol=CROSS_PLATFORM_RTOL, abs_tol=CROSS_PLATFORM_ATOL
+        ):
+            return []
+    return _diff(a, b, path)
+
+
+def compare(expected: dict, got: dict) -> tuple[list[str], bool]:
+    """(differences, bit-exact): bit for bit on the golden file's platform, else the
+    summary to CROSS_PLATFORM_RTOL (the array digests are not compared)."""
+    expected = dict(expected)
+    got = dict(got)
+    same_platform = expected.pop("platform", None) == got.pop("platform", None)
+    if same_platform:
+        return _diff(expected, got), True
+    expected.pop("arrays", None)
+    got.pop("arrays", None)
+    return _close(expected, got), False
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     g = p.add_mutually_exclusive_group(required=True)
@@ -134,7 +205,7 @@ def main(argv=None) -> int:
     ]
     with ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
         results = list(pool.map(lambda sc: run_one(*sc), cases))
-    bad = 0
+    bad = bitwise = 0
     for (s, c), res in zip(cases, results, strict=True):
         path = golden_path(s, c)
         if args.save:
@@ -146,13 +217,15 @@ def main(argv=None) -> int:
             print(f"MISSING {s} / {c}: no golden file {path}")
             bad += 1
             continue
-        diffs = _diff(json.loads(path.read_text()), res)
-        print(f"{'same   ' if not diffs else 'DIFFERS'} {s} / {c}")
+        diffs, exact = compare(json.loads(path.read_text()), res)
+        how = "" if exact else " (another platform: summary to 2 %, arrays not compared)"
+        print(f"{'same   ' if not diffs else 'DIFFERS'} {s} / {c}{how}")
+        bitwise += exact and not diffs
         for d in diffs[:20]:
             print(f"    {d}")
         bad += bool(diffs)
     if args.check:
-        print(f"{len(cases) - bad} of {len(cases)} bit-identical")
+        print(f"{len(cases) - bad} of {len(cases)} the same, {bitwise} of them bit for bit")
     return 1 if bad else 0
 
 
