@@ -42,3 +42,9 @@
       lrmpc_w2_min_errors: 99      # errors before the learned L2 is used (99 % confidence)
       lrmpc_w2_floor: 0.02         # smallest learned L2, as a fraction of the design L2
       lrmpc_w2_cap: 2.0            # largest learned L2, as a multiple of the design L2
+      # learned ripple input u_h at +-6 f and +-12 f (the 5th/7th and 11th/13th harmonics;
+      # lrmpc_ros/control/harmonic_compensation.py, docs/harmonics.md); beyond the paper
+      harmonic_compensation: lrmpc # none | lrmpc | tube (rmpc and lrmpc)
+      harmonic_multiples: 2        # orders +-lrmpc_ripple_order n, n = 1..2
+      harmonic_gain: 0.005         # gamma per step; 4x this diverged on four-dg-droop
+      harmonic_cap_pu: 0.1         # |u_h| <= 0.1 v_peak; the QP plans inside U shrunk by it

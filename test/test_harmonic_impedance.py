@@ -3,10 +3,11 @@ at 660 and 780 Hz, measured on the simulated plant (abc waveforms of the fine gr
 table2-5-11-13-thd52.71, against the bare LC filter's impedance
 |(R + j w L) / (1 - w^2 L C + j w R C)| of the same (true) filter with a stiff inverter.
 
-Today every controller amplifies them: mpc (robust stage weights) 0.69 and 0.92 ohm
-against 0.64 and 0.86 ohm of the bare filter (7 % above), rmpc / lrmpc with the robust
-ancillary K more (docs/robustness.md): the feedback design that damps them is open, so
-the comparison is an expected failure until then.
+The feedback alone amplifies them: mpc (robust stage weights) 0.69 and 0.92 ohm against
+0.64 and 0.86 ohm of the bare filter (7 % above), rmpc / lrmpc with the robust ancillary
+K more (docs/robustness.md). lrmpc's learned ripple input (mpc.harmonic_compensation,
+docs/harmonics.md) brings its impedance far below the filter's; mpc, which has none,
+stays an expected failure.
 """
 
 from __future__ import annotations
@@ -49,8 +50,18 @@ def test_lc_filter_impedance_formula():
     assert lc_filter_impedance(p, f_res) > 50 * lc_filter_impedance(p, 60.0)
 
 
-@pytest.mark.xfail(strict=True, reason="the feedback amplifies the 11th/13th harmonics (open)")
-@pytest.mark.parametrize("controller", ["mpc", "lrmpc"])
+@pytest.mark.parametrize(
+    "controller",
+    [
+        pytest.param(
+            "mpc",
+            marks=pytest.mark.xfail(
+                strict=True, reason="mpc's feedback amplifies the 11th/13th (no compensation)"
+            ),
+        ),
+        "lrmpc",
+    ],
+)
 def test_closed_loop_does_not_amplify_11th_and_13th(controller):
     sc = load_scenario(SCENARIO)
     rec, _ = run_inprocess(sc, controller, 0, progress=False)

@@ -309,6 +309,7 @@ def test_the_paper_preset_is_the_literal_formulation(quick):
         "mpc.initial_constraint": "measured",
         "mpc.reference_integral_gain": 0.0,
         "mpc.stage_reference": "steady",
+        "mpc.harmonic_compensation": "none",
     }
     (lrmpc,) = [r for r in preset["rows"] if r["controller"] == "lrmpc"]
     shipped = results["runs"]["single-dg-harmonic/lrmpc"]["summary"]["dgs"]["dg1"]

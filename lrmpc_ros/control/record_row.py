@@ -38,6 +38,8 @@ def controller_row(k: int, t: float, meas, r, out, est_used) -> dict[str, Any]:
         row[f"margin.{name}"] = v
     if "w1_inside" in out.extra:  # lrmpc: the realised error of step k-2 inside W-hat_1
         row["w1_inside"] = out.extra["w1_inside"]
+    if "u_harmonic" in out.extra:  # the learned ripple input inside u (harmonic_compensation)
+        row["u_harmonic"] = out.extra["u_harmonic"]
     if est_used is not None:
         row["gp_mean"] = est_used.mean[0]
         row["gp_radius"] = est_used.radius[0]

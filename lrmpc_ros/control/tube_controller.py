@@ -56,6 +56,11 @@ from lrmpc_ros.control.base import (
     ControllerOutput,
     check_finite_vector,
 )
+from lrmpc_ros.control.harmonic_compensation import (
+    HarmonicCompensator,
+    compensated_orders,
+    sequence_gain,
+)
 from lrmpc_ros.control.model_error import RealisedModelErrorBound
 from lrmpc_ros.control.preview import CANDIDATES, PREVIEW_MEANS, W1_MODES, Preview
 from lrmpc_ros.control.robust_design import robust_ancillary_gain
@@ -74,6 +79,8 @@ from lrmpc_ros.tube import (
 )
 
 KINDS = ("mpc", "rmpc", "lrmpc")
+#: mpc.harmonic_compensation: the controllers that add the learned ripple input
+HARMONIC_COMPENSATION = {"none": (), "lrmpc": ("lrmpc",), "tube": ("rmpc", "lrmpc")}
 STATE_ROWS = ("v_d", "v_q", "i_fd", "i_fq")
 
 
@@ -140,6 +147,12 @@ class TubeControllerConfig:
     w2_du_pu: float = 0.01
     # integral correction of the reference (offset-free under dR, dL, dC)
     reference_integral_gain: float = 0.03
+    # resonant compensation of the load's dq ripple (control/harmonic_compensation.py,
+    # docs/harmonics.md): none | lrmpc | tube (rmpc and lrmpc; mpc has no ancillary K)
+    harmonic_compensation: str = "lrmpc"
+    harmonic_multiples: int = 2  # orders +-lrmpc_ripple_order n, n = 1..this (+-6, +-12)
+    harmonic_gain: float = 0.005  # gamma per step (time constant 1 / gamma steps)
+    harmonic_cap_pu: float = 0.1  # |u_h| <= this x v_peak; the QP plans inside U (-) that
     # solver
     max_iter: int = 4000
     eps: float = 1e-5
@@ -153,6 +166,7 @@ class TubeControllerConfig:
             "lrmpc_preview": PREVIEW_MEANS,
             "lrmpc_w1": W1_MODES,
             "lrmpc_w2": ("learned", "design"),
+            "harmonic_compensation": HARMONIC_COMPENSATION,
         }
         for f in fields(self):
             v = getattr(self, f.name)
@@ -176,6 +190,12 @@ class TubeControllerConfig:
             raise ValueError("mpc.ancillary_rho_max must be in (0, 1)")
         if not 0 <= self.reference_integral_gain < 1:
             raise ValueError("mpc.reference_integral_gain must be in [0, 1)")
+        if not 0 < self.harmonic_gain < 1:
+            raise ValueError("mpc.harmonic_gain must be in (0, 1)")
+        if self.harmonic_multiples < 1 or int(self.harmonic_multiples) != self.harmonic_multiples:
+            raise ValueError("mpc.harmonic_multiples must be an integer >= 1")
+        if not 0 < self.harmonic_cap_pu < 1:
+            raise ValueError("mpc.harmonic_cap_pu must be in (0, 1)")
 
     @classmethod
     def from_settings(cls, settings: Mapping[str, Any]) -> TubeControllerConfig:
@@ -279,7 +299,14 @@ class MicrogridTubeController:
         self.model = delay_augmented_model(
             params.R_f, params.L_f, params.C_f, params.omega_0, params.T_s, params.delay
         )
-        self.u_set = input_polygon(params.u_max, int(cfg.u_polygon_sides))
+        #: the ripple input's bound [V] (0: no compensation); the QP plans in U (-) that ball
+        self.harmonic_cap = 0.0
+        if kind in HARMONIC_COMPENSATION[cfg.harmonic_compensation]:
+            self.harmonic_cap = cfg.harmonic_cap_pu * params.v_peak
+        sides = int(cfg.u_polygon_sides)
+        self.u_set = input_polygon(
+            params.u_max - self.harmonic_cap / math.cos(math.pi / sides), sides
+        )
         self.L2 = parametric_envelope_bound(params, cfg)
         w1 = np.full(2, cfg.rmpc_w1_halfwidth_a)
         #: W = E W_1 (+) W_2 of rmpc's tube (lrmpc replaces W_1 per step); mpc is
@@ -322,6 +349,13 @@ class MicrogridTubeController:
             R=np.diag(R_diag),
             options=options,
         )
+        self._harmonic_gains = None
+        if self.harmonic_cap > 0:
+            orders = compensated_orders(cfg.lrmpc_ripple_order, cfg.harmonic_multiples)
+            m, K = self.model, self.ancillary.K
+            self._harmonic_gains = {
+                h: sequence_gain(m.A, m.B, K, h, params.omega_0, params.T_s) for h in orders
+            }
         A_c, _, E_c = continuous_matrices(params.R_f, params.L_f, params.C_f, params.omega_0)
         self._preview_args = (
             A_c,
@@ -339,6 +373,12 @@ class MicrogridTubeController:
         self._last_step: tuple | None = None  # (z, u, w_bar_0, W_1 half-widths) of k-1
         self._preview = Preview(*self._preview_args) if self.name == "lrmpc" else None
         self._model_error = self._learned_w2() if self.name == "lrmpc" else None
+        self._harmonic = None
+        if self._harmonic_gains is not None:
+            cfg = self.config
+            self._harmonic = HarmonicCompensator(
+                self._harmonic_gains, cfg.harmonic_gain, self.harmonic_cap, self.params.T_s
+            )
 
     def _learned_w2(self) -> RealisedModelErrorBound | None:
         """lrmpc's learned L2 (control/model_error.py), None with ``lrmpc_w2: design``."""
@@ -397,6 +437,11 @@ class MicrogridTubeController:
         l2 = self._learned_l2(inp.k, z, extra)
         res = self.mpc.make_step(z, r_eff, w_seq, halfwidths, l2)
         u = np.asarray(res.u, dtype=float)
+        if self._harmonic is not None:
+            omega = self.params.omega_0 if inp.omega is None else inp.omega
+            u_h = self._harmonic.make_step(r - x[:2], omega)
+            u = u + u_h
+            extra["u_harmonic"] = u_h
         self._u_prev = u
         if self._model_error is not None:
             self._model_error.applied(inp.k, u)

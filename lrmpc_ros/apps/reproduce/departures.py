@@ -7,8 +7,9 @@ shipped config unless ``base`` says otherwise), both full runs.
 
 The ``paper`` preset is every literal choice that has an option at once: the cost on
 ||u~||_R (``mpc.cost: paper``), Algorithm 1 step 4 (x~_0 = x_t, ``mpc.initial_constraint:
-measured``), no reference integrator (the paper has none) and constant references
-(``mpc.stage_reference: steady``). The paper's nominal model
+measured``), no reference integrator (the paper has none), constant references
+(``mpc.stage_reference: steady``) and no learned ripple input (``mpc.harmonic_compensation:
+none``). The paper's nominal model
 without the load current has no option yet: it is listed as needed, not run.
 """
 
@@ -26,8 +27,15 @@ PAPER_COST = ("mpc.cost", "paper")
 MEASURED_INITIAL_STATE = ("mpc.initial_constraint", "measured")
 NO_INTEGRATOR = ("mpc.reference_integral_gain", 0.0)
 STEADY_REFERENCE = ("mpc.stage_reference", "steady")
+NO_HARMONIC_COMPENSATION = ("mpc.harmonic_compensation", "none")
 #: the paper's literal formulation, as lrmpc node parameters
-PAPER_PRESET = (PAPER_COST, MEASURED_INITIAL_STATE, NO_INTEGRATOR, STEADY_REFERENCE)
+PAPER_PRESET = (
+    PAPER_COST,
+    MEASURED_INITIAL_STATE,
+    NO_INTEGRATOR,
+    STEADY_REFERENCE,
+    NO_HARMONIC_COMPENSATION,
+)
 PRESET_CONTROLLERS = ("lrmpc", "rmpc", "mpc")
 #: literal choices of the paper that no option reproduces yet
 OPTIONS_NEEDED = (
@@ -93,6 +101,13 @@ DEPARTURES = (
         controllers=("lrmpc",),
     ),
     Departure(
+        "harmonic compensation",
+        "a learned input at +-6 f and +-12 f in dq cancels the load's ripple (docs/harmonics.md)",
+        "none (mpc.harmonic_compensation: none)",
+        (NO_HARMONIC_COMPENSATION,),
+        controllers=("lrmpc",),
+    ),
+    Departure(
         "preview",
         "GP-predicted load current over the horizon",
         "held measurement (GP estimator off: W_1 falls back to the worst case)",
@@ -103,7 +118,7 @@ DEPARTURES = (
 
 
 #: --quick: the departures run (their lrmpc row), besides the paper preset's lrmpc row
-QUICK_DEPARTURES = ("preview",)
+QUICK_DEPARTURES = ("preview", "harmonic compensation")
 
 
 def _rows(quick: bool) -> list[tuple[Departure, str]]:

@@ -137,6 +137,12 @@ def summarize_dg(rec: RunRecord, dg: str) -> dict[str, Any]:
     out["w_coverage"] = _coverage(d.get("w_inside"))
     if "w1_inside" in d:  # lrmpc: share of steps whose load-current error lay inside W-hat_1
         out["w1_coverage"] = _coverage(d["w1_inside"])
+    if "u_harmonic" in d:  # the learned ripple input (mpc.harmonic_compensation), |u_h| [V]
+        mag = np.hypot(d["u_harmonic"][:, 0], d["u_harmonic"][:, 1])
+        out["harmonic_input_v"] = {
+            "max": float(np.max(mag)),
+            "mean_thd_window": float(np.mean(mag[m])) if np.any(m) else None,
+        }
     return out
 
 
