@@ -152,7 +152,7 @@ class TubeControllerConfig:
     harmonic_compensation: str = "lrmpc"
     harmonic_multiples: int = 2  # orders +-lrmpc_ripple_order n, n = 1..this (+-6, +-12)
     harmonic_gain: float = 0.005  # gamma per step (time constant 1 / gamma steps)
-    harmonic_cap_pu: float = 0.1  # |u_h| <= this x v_peak; the QP plans inside U (-) that
+    harmonic_cap_pu: float = 0.1  # |u_h| <= this x v_peak; the QP plans in U shrunk by it
     # solver
     max_iter: int = 4000
     eps: float = 1e-5
@@ -166,7 +166,7 @@ class TubeControllerConfig:
             "lrmpc_preview": PREVIEW_MEANS,
             "lrmpc_w1": W1_MODES,
             "lrmpc_w2": ("learned", "design"),
-            "harmonic_compensation": HARMONIC_COMPENSATION,
+            "harmonic_compensation": tuple(HARMONIC_COMPENSATION),
         }
         for f in fields(self):
             v = getattr(self, f.name)

@@ -140,43 +140,31 @@ def golden_path(scenario: str, controller: str) -> Path:
     return HERE / "runs" / f"{scenario}__{controller}.json"
 
 
-def _diff(a, b, path="") -> list[str]:
+def _floats_close(a: float, b: float) -> bool:
+    """Equal to CROSS_PLATFORM_RTOL / _ATOL (NaN equals NaN)."""
+    both_nan = math.isnan(a) and math.isnan(b)
+    return both_nan or math.isclose(a, b, rel_tol=CROSS_PLATFORM_RTOL, abs_tol=CROSS_PLATFORM_ATOL)
+
+
+def _diff(a, b, path="", tolerant: bool = False) -> list[str]:
+    """The differences between two JSON values; ``tolerant``: floats (also inside lists of
+    the same length) compared by :func:`_floats_close`, everything else exactly."""
     if isinstance(a, dict) and isinstance(b, dict):
         out = []
         for k in sorted(set(a) | set(b)):
             if k not in a or k not in b:
                 out.append(f"{path}.{k}: only in {'golden' if k in a else 'new'}")
             else:
-                out.extend(_diff(a[k], b[k], f"{path}.{k}"))
+                out.extend(_diff(a[k], b[k], f"{path}.{k}", tolerant))
         return out
+    if tolerant and isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
+        pairs = enumerate(zip(a, b, strict=True))
+        return [d for i, (x, y) in pairs for d in _diff(x, y, f"{path}[{i}]", True)]
+    if tolerant and isinstance(a, float) and isinstance(b, float) and _floats_close(a, b):
+        return []
     if a != b:
         return [f"{path}: {a!r} -> {b!r}"]
     return []
-
-
-def _close(a, b, path="") -> list[str]:
-    """_diff with floats equal to CROSS_PLATFORM_RTOL / _ATOL (integers, strings, NaN
-    exactly)."""
-    if isinstance(a, dict) and isinstance(b, dict):
-        out = []
-        for k in sorted(set(a) | set(b)):
-            if k not in a or k not in b:
-                out.append(f"{path}.{k}: only in {'golden' if k in a else 'new'}")
-            else:
-                out.extend(_close(a[k], b[k], f"{path}.{k}"))
-        return out
-    if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
-        return [
-            d
-            for i, (x, y) in enumerate(zip(a, b, strict=True))
-            for d in _close(x, y, f"{path}[{i}]")
-        ]
-    if isinstance(a, float) and isinstance(b, float):
-        if (math.isnan(a) and math.isnan(b)) or math.isclose(
-            a, b, rel_tol=CROSS_PLATFORM_RTOL, abs_tol=CROSS_PLATFORM_ATOL
-        ):
-            return []
-    return _diff(a, b, path)
 
 
 def compare(expected: dict, got: dict) -> tuple[list[str], bool]:
@@ -189,7 +177,7 @@ def compare(expected: dict, got: dict) -> tuple[list[str], bool]:
         return _diff(expected, got), True
     expected.pop("arrays", None)
     got.pop("arrays", None)
-    return _close(expected, got), False
+    return _diff(expected, got, tolerant=True), False
 
 
 def main(argv=None) -> int:
