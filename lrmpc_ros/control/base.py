@@ -30,6 +30,10 @@ class ControllerInput:
     estimate: Any = None  # GPPrediction from samples <= k-1 (offsets 1.. -> steps k..), or None
     omega: float | None = None  # frame speed [rad/s] if it differs from omega_0 (droop)
 
+    def frame_omega(self, omega_0: float) -> float:
+        """The DG frame's speed [rad/s] at this step: ``omega``, else the nominal omega_0."""
+        return omega_0 if self.omega is None else float(self.omega)
+
 
 @dataclass(frozen=True)
 class ControllerOutput:

@@ -122,7 +122,7 @@ class PIController:
         x = check_finite_vector("x", inp.x, 4)
         i_o = check_finite_vector("i_o", inp.i_o, 2)
         r = check_finite_vector("r", inp.r, 2)
-        w = p.omega_0 if inp.omega is None else float(inp.omega)
+        w = inp.frame_omega(p.omega_0)
         v_meas = x[:2]
         if self._u_prev is None:  # first sample: no previous command known, no prediction
             x_hat = x

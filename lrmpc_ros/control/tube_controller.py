@@ -402,7 +402,7 @@ class MicrogridTubeController:
         (control/preview.py), for mpc / rmpc the measured i_o(k) held over the horizon."""
         if self._preview is None:
             return np.tile(i_o, (self.N, 1)), None, {}
-        f_hz = (self.params.omega_0 if inp.omega is None else inp.omega) / (2 * math.pi)
+        f_hz = inp.frame_omega(self.params.omega_0) / (2 * math.pi)
         step = self._preview.make_step(inp.k, i_o, f_hz, inp.estimate)
         self._last_preview = step
         hw_d, hw_q = step.halfwidths.tolist()
@@ -438,8 +438,7 @@ class MicrogridTubeController:
         res = self.mpc.make_step(z, r_eff, w_seq, halfwidths, l2)
         u = np.asarray(res.u, dtype=float)
         if self._harmonic is not None:
-            omega = self.params.omega_0 if inp.omega is None else inp.omega
-            u_h = self._harmonic.make_step(r - x[:2], omega)
+            u_h = self._harmonic.make_step(r - x[:2], inp.frame_omega(self.params.omega_0))
             u = u + u_h
             extra["u_harmonic"] = u_h
         self._u_prev = u
