@@ -9,21 +9,20 @@
 
 from __future__ import annotations
 
-import itertools
 import math
 
 import numpy as np
 import pytest
 
-from lrmpc_ros.common.dg import DGParameters
+from lrmpc_ros.common.dg import DGParameters, Uncertainty
 from lrmpc_ros.control.base import ControllerInput
 from lrmpc_ros.control.harmonic_compensation import (
     HarmonicCompensator,
     compensated_orders,
     sequence_gain,
 )
+from lrmpc_ros.control.robust_design import box_vertices_rel, true_model
 from lrmpc_ros.control.tube_controller import MicrogridTubeController, TubeControllerConfig
-from lrmpc_ros.model.lc_filter import delay_augmented_model
 
 P = DGParameters()
 BOX = (0.1, 0.2, 0.1)
@@ -36,10 +35,10 @@ def lrmpc():
 
 
 def vertex_models():
-    yield delay_augmented_model(P.R_f, P.L_f, P.C_f, P.omega_0, P.T_s, P.delay)
-    for s in itertools.product((-1, 1), repeat=3):
-        R, L, C = (v * (1 + si * b) for v, si, b in zip((P.R_f, P.L_f, P.C_f), s, BOX, strict=True))
-        yield delay_augmented_model(R, L, C, P.omega_0, P.T_s, P.delay)
+    """The nominal model, then the 8 vertices of the box."""
+    yield true_model(P, Uncertainty(0.0, 0.0, 0.0))
+    for unc in box_vertices_rel(BOX):
+        yield true_model(P, unc)
 
 
 def simulated_gain(A, B, K, order, omega, T_s, periods=40):
@@ -132,7 +131,7 @@ def test_the_compensated_loop_is_schur_at_every_vertex(lrmpc):
 def test_the_ripple_is_removed_on_the_linear_plant(lrmpc):
     """A periodic disturbance at +-6 and +-12 f on the (+10/+20/+10 %) vertex; the loop
     closed by K, with and without the compensator: the voltage ripple after 2000 steps."""
-    m = delay_augmented_model(P.R_f * 1.1, P.L_f * 1.2, P.C_f * 1.1, P.omega_0, P.T_s, P.delay)
+    m = true_model(P, Uncertainty(0.1, 0.2, 0.1))
     K = lrmpc.ancillary.K
     rng = np.random.default_rng(0)
     amp = {h: complex(*rng.normal(size=2)) * 5.0 for h in ORDERS}
