@@ -29,7 +29,8 @@
                                    # used | gp: the paper's chi-square radius + Delta mu
       lrmpc_w1_floor_a: 10.0       # A: smallest W-hat_1 half-width (keeps the tube, where the
                                    # law is the robust K, from shrinking: docs/robustness.md)
-      lrmpc_w1_window: 400         # steps of realised errors kept
+      lrmpc_w1_window: 200         # steps of realised errors kept (2 x min_errors: a
+                                   # transient's errors leave the bound after 200 steps)
       lrmpc_w1_min_errors: 99      # errors before the learned set is used (99 % confidence)
       lrmpc_use_revision_dmu: true # lrmpc_w1 gp: Delta mu of the per-offset means
       lrmpc_ripple_order: 6        # the dq current repeats at 6 f (harmonics 6n +- 1)
@@ -38,7 +39,7 @@
       lrmpc_min_skill: 0.5         # auto: a prediction only if its rms error <= 0.5 x hold's
       # lrmpc's learned W_2 (lrmpc_ros/control/model_error.py, docs/preview.md section 4)
       lrmpc_w2: learned            # learned: L2 from the realised model error | design: rmpc's
-      lrmpc_w2_window: 400         # steps of realised model errors kept
+      lrmpc_w2_window: 200         # steps of realised model errors kept (as W-hat_1)
       lrmpc_w2_min_errors: 99      # errors before the learned L2 is used (99 % confidence)
       lrmpc_w2_floor: 0.02         # smallest learned L2, as a fraction of the design L2
       lrmpc_w2_cap: 2.0            # largest learned L2, as a multiple of the design L2

@@ -128,11 +128,11 @@ class TubeControllerConfig:
     lrmpc_change_sigma: float = 8.0  # a load change: innovation > this many rms errors
     lrmpc_change_floor_a: float = 5.0  # ... and > this [A]
     lrmpc_min_skill: float = 0.5  # auto: a prediction only if its rms error <= this x hold's
-    lrmpc_w1_window: int = 400  # realised errors kept for W-hat_1 [steps]
+    lrmpc_w1_window: int = 200  # realised errors kept for W-hat_1 [steps]
     lrmpc_w1_min_errors: int = 99  # before that many: the worst case (confidence 1 - 1/(n+1))
     # lrmpc's learned W_2 (control/model_error.py): L2 from the realised model error
     lrmpc_w2: str = "learned"  # learned | design (the parametric L2 of rmpc)
-    lrmpc_w2_window: int = 400  # realised model errors kept [steps]
+    lrmpc_w2_window: int = 200  # realised model errors kept [steps]
     lrmpc_w2_min_errors: int = 99  # before that many: the design L2 (confidence 1 - 1/(n+1))
     lrmpc_w2_floor: float = 0.02  # smallest learned L2, as a fraction of the design L2
     lrmpc_w2_cap: float = 2.0  # largest learned L2, as a multiple of the design L2
