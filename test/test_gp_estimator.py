@@ -360,7 +360,7 @@ def test_closing_a_process_refit_leaves_no_worker_within_seconds(scenario):
         est = GPLoadEstimator(GPConfig(refit_mode="process", **DET_CFG))
         for k, i_o in enumerate(scenario[:n]):
             est.make_step(k, i_o)
-        workers = list(est._refits._executor._processes.values())
+        workers = [est._refits._executor.process]
         assert workers
         t0 = time.monotonic()
         est.close()

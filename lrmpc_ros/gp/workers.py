@@ -4,6 +4,15 @@ Each is a :class:`concurrent.futures.Executor` with one worker, so the refit sch
 submits a job and later joins its future without knowing which one it has; the numbers
 are the same in all three (the job is a pure function, the adoption step does not
 depend on the wall clock).
+
+The worker process is fed through a pipe by :class:`PipeProcessExecutor`, which keeps no
+thread in the caller's process. A ``ProcessPoolExecutor`` runs a manager thread and a
+queue-feeder thread there; they pickle, unpickle and wake up while the control step runs
+and take the GIL from it. Measured on single-dg-harmonic in-process (lrmpc's whole step,
+800 steps): with the pool p99 826 us, max 3448 us, 6 steps over 1 ms, every spike at a
+fit's submission or result; with the fits inline (no worker at all) p99 464 us, max
+567 us. With the pipe, the job is pickled and sent inside the GP's own step, and the
+result is read only at its adoption step (docs/realtime.md).
 """
 
 from __future__ import annotations
@@ -11,11 +20,13 @@ from __future__ import annotations
 import multiprocessing
 import multiprocessing.process
 import time
+from collections import deque
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 
 from .config import REFIT_MODES
 
-__all__ = ["InlineExecutor", "make_executor", "shutdown_executor"]
+__all__ = ["InlineExecutor", "PipeProcessExecutor", "make_executor", "shutdown_executor"]
 
 #: how long a refit worker process may take to exit before it is terminated [s]
 WORKER_EXIT_S = 5.0
@@ -48,13 +59,124 @@ def make_executor(refit_mode: str) -> Executor:
     raise ValueError(f"refit_mode must be one of {REFIT_MODES}, got {refit_mode!r}")
 
 
-def _start_process_worker() -> ProcessPoolExecutor:
-    ctx = multiprocessing.get_context("spawn")
-    executor = ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_worker_init)
+class _PipeFuture(Future):
+    """A future of :class:`PipeProcessExecutor`: asking whether it is done reads the
+    replies that have arrived; asking for its result waits for its reply."""
+
+    def __init__(self, executor: PipeProcessExecutor):
+        super().__init__()
+        self._executor = executor
+
+    def done(self) -> bool:
+        if not super().done():
+            self._executor._collect(self, timeout=0.0)
+        return super().done()
+
+    def result(self, timeout=None):
+        if not super().done():
+            self._executor._collect(self, timeout=timeout)
+        return super().result(timeout=0.0 if not super().done() else None)
+
+
+class PipeProcessExecutor(Executor):
+    """One spawned worker process fed through a duplex pipe, no thread in this process
+    (module docstring). Jobs run in submission order; ``initializer`` runs once in the
+    worker. A worker that dies fails every pending future with ``BrokenProcessPool``."""
+
+    def __init__(self, initializer=None):
+        ctx = multiprocessing.get_context("spawn")
+        self._conn, child = ctx.Pipe(duplex=True)
+        self.process = ctx.Process(
+            target=_pipe_worker, args=(child, initializer), name="gp-refit", daemon=True
+        )
+        self.process.start()
+        child.close()
+        self._pending: deque[_PipeFuture] = deque()  # futures awaiting a reply, in order
+        self._closed = False
+
+    def submit(self, fn, /, *args, **kwargs) -> Future:
+        if self._closed:
+            raise RuntimeError("cannot submit to a PipeProcessExecutor after shutdown")
+        future = _PipeFuture(self)
+        try:
+            self._conn.send((fn, args, kwargs))
+        except (OSError, ValueError) as exc:  # the worker is gone (a broken pipe)
+            future.set_exception(BrokenProcessPool(f"the refit worker is gone: {exc}"))
+            return future
+        self._pending.append(future)
+        return future
+
+    def _collect(self, target: Future, timeout: float | None) -> None:
+        """Read replies in order until ``target`` has its own or ``timeout`` [s] passes
+        (None: wait as long as it takes)."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while self._pending and not Future.done(target):
+            wait = None if deadline is None else max(0.0, deadline - time.monotonic())
+            try:
+                if not self._conn.poll(wait):
+                    return
+                ok, value = self._conn.recv()
+            except (EOFError, OSError):
+                self._fail_pending(BrokenProcessPool("the refit worker process died"))
+                return
+            future = self._pending.popleft()
+            if future.cancelled():  # a discarded fit: its reply is dropped
+                continue
+            if ok:
+                future.set_result(value)
+            else:
+                future.set_exception(value)
+
+    def _fail_pending(self, exc: BaseException) -> None:
+        while self._pending:
+            future = self._pending.popleft()
+            if not future.cancelled():
+                future.set_exception(exc)
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        """Stop the worker: ask it to exit, then terminate it, then kill it (each after
+        ``WORKER_EXIT_S``); pending futures fail. Returns once it is reaped."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._conn.send(None)
+        except (OSError, ValueError):
+            pass
+        _stop_process(self.process)
+        self._conn.close()
+        self._fail_pending(BrokenProcessPool("the refit worker was shut down"))
+
+
+def _pipe_worker(conn, initializer) -> None:
+    """The worker process's loop: (fn, args, kwargs) in, (ok, result or exception) out,
+    until None or the pipe closes."""
+    if initializer is not None:
+        initializer()
+    while True:
+        try:
+            job = conn.recv()
+        except (EOFError, OSError):
+            return
+        if job is None:
+            return
+        fn, args, kwargs = job
+        try:
+            reply = (True, fn(*args, **kwargs))
+        except Exception as exc:  # noqa: BLE001 - handed to the caller's future
+            reply = (False, exc)
+        try:
+            conn.send(reply)
+        except Exception as exc:  # noqa: BLE001 - an unpicklable result or exception
+            conn.send((False, RuntimeError(f"the refit result could not be sent: {exc!r}")))
+
+
+def _start_process_worker() -> PipeProcessExecutor:
+    executor = PipeProcessExecutor(initializer=_worker_init)
     try:
-        executor.submit(_warmup).result()  # start the worker now, not mid-run
+        executor.submit(_warmup).result(timeout=120.0)  # start the worker now, not mid-run
     except Exception as exc:
-        executor.shutdown(wait=False, cancel_futures=True)
+        executor.shutdown()
         raise RuntimeError(
             "refit_mode='process' could not start its worker process (a script "
             "creating the estimator at import time needs the "
@@ -69,7 +191,7 @@ def shutdown_executor(executor: Executor) -> None:
     idle one-worker pool can wait forever on Python 3.11 (the worker blocked in its call
     queue, the manager thread joining it), which hung a ROS node's shutdown and a
     spawned reproduce worker at exit."""
-    if not isinstance(executor, ProcessPoolExecutor):
+    if not isinstance(executor, ProcessPoolExecutor):  # inline, thread, pipe: their own
         executor.shutdown(wait=True, cancel_futures=True)
         return
     processes = list((getattr(executor, "_processes", None) or {}).values())
