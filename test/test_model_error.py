@@ -76,16 +76,26 @@ def test_bad_settings_are_refused():
 @pytest.mark.slow
 def test_lrmpc_with_the_learned_sets_is_tighter_and_covered():
     """single-dg-harmonic: lrmpc's realised disturbance stays inside its learned W on at
-    least 99 % of the steps, and its steady-state v_d tightening is well below rmpc's
-    worst-case one (measured 0.38 with the W-hat_1 floor of 20 A that the robust design
-    needs, docs/robustness.md; 0.16 with the old gain and a 2 A floor)."""
+    least 99 % of the steps, and its steady-state v_d tightening is at most a quarter of
+    rmpc's worst-case one (measured 0.216 with windows of 200 errors, 0.275 with 400;
+    docs/preview.md section 3). The steps lrmpc flags as run on the design W (before 99
+    errors of a regime are in) have exactly rmpc's margin, and the learned steps less;
+    so their share bounds the ratio over the whole run from below."""
     sc = load_scenario("single-dg-harmonic")
-    lr, rm = (_summary(sc, c)["dgs"]["dg1"] for c in ("lrmpc", "rmpc"))
+    (lr, lr_rec), (rm, rm_rec) = (_summary_and_record(sc, c) for c in ("lrmpc", "rmpc"))
+    lr, rm = lr["dgs"]["dg1"], rm["dgs"]["dg1"]
     assert lr["w_coverage"] >= 0.99 and lr["constraint_violations"] == 0
     ratio = lr["tube"]["v_d"]["mean_thd_window"] / rm["tube"]["v_d"]["mean_thd_window"]
-    assert ratio <= 0.45
+    assert ratio <= 0.25
+    design = lr_rec.dgs["dg1"]["design_w"] == 1.0
+    margin, worst = lr_rec.dgs["dg1"]["margin.v_d"], rm_rec.dgs["dg1"]["margin.v_d"]
+    assert 0.2 < design.mean() < 0.5  # the start and the two load events: ~100 steps each
+    np.testing.assert_allclose(margin[design], worst[design], rtol=1e-12)
+    assert (margin[~design] < worst[~design]).all()
+    assert lr["design_w_share"] == design.mean()
+    assert lr["tube"]["v_d"]["mean"] / rm["tube"]["v_d"]["mean"] >= lr["design_w_share"]
 
 
-def _summary(sc, controller):
+def _summary_and_record(sc, controller):
     rec, timing = run_inprocess(sc, controller, 0, progress=False)
-    return summarize(rec, **timing)
+    return summarize(rec, **timing), rec

@@ -223,12 +223,15 @@ class PeriodicPredictor:
     def lag(self, f_hz: float) -> float:
         return 1.0 / (self.order * f_hz * self.T_s)
 
-    def _periodic(self, t: float) -> np.ndarray | None:
-        """The cubic interpolation of the stored samples at (fractional) index t."""
+    def _periodic(self, t: float) -> list[float] | None:
+        """The cubic interpolation of the stored samples at (fractional) index t, per
+        axis (Python floats: two axes, every step)."""
         i0 = math.floor(t)
         if not self.history.has(i0 - 1, i0 + 2):
             return None
-        return cubic_weights(t - i0) @ self.history.span(i0 - 1, 4)
+        w0, w1, w2, w3 = cubic_weight_values(t - i0)
+        a, b, c, d = self.history.span(i0 - 1, 4).tolist()
+        return [w0 * a[j] + w1 * b[j] + w2 * c[j] + w3 * d[j] for j in (0, 1)]
 
     def _is_change(self, k: int, i_o: np.ndarray, lag: float) -> bool:
         """Whether i_o(k) lies further than ``change_sigma`` running rms innovations
@@ -242,7 +245,7 @@ class PeriodicPredictor:
             return False
         # two axes as Python floats: cheaper than numpy on 2-vectors, every step
         ms = self._ms_innovation
-        err2 = [(a - b) ** 2 for a, b in zip(i_o.tolist(), predicted.tolist(), strict=True)]
+        err2 = [(a - b) ** 2 for a, b in zip(i_o.tolist(), predicted, strict=True)]
         floor2 = self.change_floor**2
         sigma2 = self.change_sigma**2
         if any(e > max(sigma2 * m, floor2) for e, m in zip(err2, ms, strict=True)):

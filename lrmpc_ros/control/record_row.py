@@ -38,6 +38,8 @@ def controller_row(k: int, t: float, meas, r, out, est_used) -> dict[str, Any]:
         row[f"margin.{name}"] = v
     if "w1_inside" in out.extra:  # lrmpc: the realised error of step k-2 inside W-hat_1
         row["w1_inside"] = out.extra["w1_inside"]
+    if "design_w" in out.extra:  # lrmpc: 1.0 on a step that used rmpc's design W (not learned)
+        row["design_w"] = out.extra["design_w"]
     if "u_harmonic" in out.extra:  # the learned ripple input inside u (harmonic_compensation)
         row["u_harmonic"] = out.extra["u_harmonic"]
     if est_used is not None:

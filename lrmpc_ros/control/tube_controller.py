@@ -372,6 +372,7 @@ class MicrogridTubeController:
         self._r_corr = np.zeros(2)
         self._last_step: tuple | None = None  # (z, u, w_bar_0, W_1 half-widths) of k-1
         self._preview = Preview(*self._preview_args) if self.name == "lrmpc" else None
+        self._w1_worst = [float(self.config.rmpc_w1_halfwidth_a)] * 2
         self._model_error = self._learned_w2() if self.name == "lrmpc" else None
         self._harmonic = None
         if self._harmonic_gains is not None:
@@ -446,6 +447,8 @@ class MicrogridTubeController:
             self._model_error.applied(inp.k, u)
         self._last_step = (z, u, w_seq[0].copy(), halfwidths, l2)
         extra["w_inside"] = w_inside
+        if self._preview is not None:  # lrmpc: this step's W is rmpc's whole design set
+            extra["design_w"] = float(l2 is None and halfwidths.tolist() == self._w1_worst)
         extra["r_corr_d"] = float(self._r_corr[0])
         extra["r_corr_q"] = float(self._r_corr[1])
         return ControllerOutput(

@@ -13,7 +13,7 @@ from typing import Any
 
 from lrmpc_ros.apps.reproduce.jobs import Job, shipped_scenario
 from lrmpc_ros.apps.reproduce.paper_values import paper_thd
-from lrmpc_ros.apps.reproduce.runs import Runs, margin_mean, w_coverage
+from lrmpc_ros.apps.reproduce.runs import Runs, margin_mean, number, w_coverage
 
 CONTROLLERS = ("lrmpc", "rmpc", "mpc", "pi")
 TABLE_II_CASES = (
@@ -111,6 +111,7 @@ def _row(runs: Runs, table: PaperTable, case: str, controller: str) -> dict[str,
         "v_d_margin_mean": margin_mean(d),
         "v_d_margin_steady": margin_mean(d, stat="mean_thd_window"),
         "w_coverage": w_coverage(d),
+        "design_w_share": number(d.get("design_w_share")) if d else None,
     }
 
 
@@ -162,6 +163,8 @@ def _tube(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 "ratio": a / b if b else None,
                 "ratio_thd_window": a_s / b_s if a_s is not None and b_s else None,
                 "lrmpc_w_coverage": by["lrmpc"]["w_coverage"],
+                # each step on the design W has rmpc's margin: the run's ratio is >= this
+                "lrmpc_design_w_share": by["lrmpc"].get("design_w_share"),
                 "rmpc_w_coverage": by["rmpc"]["w_coverage"],
             }
         )

@@ -89,6 +89,7 @@ def tube_lines(tube: list[dict[str, Any]]) -> list[str]:
             _f(t["rmpc_v_d_margin_mean"], 1),
             _f(t["ratio"], 3),
             _f(t.get("ratio_thd_window"), 3),
+            _f(t.get("lrmpc_design_w_share"), 3),
             _f(t["lrmpc_w_coverage"], 4),
             _f(t["rmpc_w_coverage"], 4),
         ]
@@ -101,7 +102,10 @@ def tube_lines(tube: list[dict[str, Any]]) -> list[str]:
         "window (steady state: the learned sets need 99 realised errors of a regime, 25 ms, "
         "before they replace the design sets after a start or a load change); `w_coverage` "
         "is the fraction of steps whose realised disturbance lay inside the set used "
-        '("-": not in the summary).',
+        '("-": not in the summary). "lrmpc on the design W" is the share of lrmpc\'s steps '
+        "whose set was still rmpc's whole design set (no learned W-hat_1 or L2 yet): each "
+        "such step has rmpc's margin, so the ratio over the run cannot be below that share "
+        "whatever the learned sets are.",
         "",
         *_table(
             [
@@ -110,6 +114,7 @@ def tube_lines(tube: list[dict[str, Any]]) -> list[str]:
                 "rmpc v_d margin [V]",
                 "lrmpc / rmpc",
                 "lrmpc / rmpc, THD window",
+                "lrmpc on the design W",
                 "lrmpc w_coverage",
                 "rmpc w_coverage",
             ],
@@ -358,6 +363,7 @@ def acceptance_lines(sections: dict[str, Any], meta: dict[str, Any]) -> list[str
     tube = {t["scenario"]: t for t in sections["paper_tables"]["tube"]}.get(va["scenario"], {})
     ratio, cov = tube.get("ratio"), tube.get("lrmpc_w_coverage")
     ratio_steady = tube.get("ratio_thd_window")
+    design_share = tube.get("lrmpc_design_w_share")
     lr = sections["robustness"]["per_controller"]["lrmpc"]
     wall = meta["wall_time_s"]
     items = [
@@ -378,7 +384,8 @@ def acceptance_lines(sections: dict[str, Any], meta: dict[str, Any]) -> list[str
         ),
         (
             f"mean v_d margin lrmpc / rmpc <= {TARGET_MARGIN_RATIO}",
-            f"{_f(ratio, 3)} over the run, {_f(ratio_steady, 3)} over the THD window",
+            f"{_f(ratio, 3)} over the run (at least {_f(design_share, 3)}: the share of "
+            f"steps on the design W), {_f(ratio_steady, 3)} over the THD window",
             None if ratio is None else ratio <= TARGET_MARGIN_RATIO,
         ),
         (

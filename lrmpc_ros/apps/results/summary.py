@@ -137,6 +137,9 @@ def summarize_dg(rec: RunRecord, dg: str) -> dict[str, Any]:
     out["w_coverage"] = _coverage(d.get("w_inside"))
     if "w1_inside" in d:  # lrmpc: share of steps whose load-current error lay inside W-hat_1
         out["w1_coverage"] = _coverage(d["w1_inside"])
+    if "design_w" in d:  # lrmpc: share of steps on rmpc's design W (before the sets are learned)
+        share = d["design_w"][np.isfinite(d["design_w"])]
+        out["design_w_share"] = float(np.mean(share)) if share.size else None
     if "u_harmonic" in d:  # the learned ripple input (mpc.harmonic_compensation), |u_h| [V]
         mag = np.hypot(d["u_harmonic"][:, 0], d["u_harmonic"][:, 1])
         out["harmonic_input_v"] = {
