@@ -25,7 +25,9 @@ demo: venv
 	ROS_DOMAIN_ID=$(DEMO_DOMAIN) $(VENV)/bin/lrmpc-launch --scenario single-dg-harmonic --controller lrmpc
 
 test: venv
-	ROS_DOMAIN_ID=$(TEST_DOMAIN) $(PY) -m pytest -q test
+	@# two workers, one test file each at a time (module fixtures built once); their ROS
+	@# domains are disjoint (test/conftest.py)
+	ROS_DOMAIN_ID=$(TEST_DOMAIN) $(PY) -m pytest -q -n 2 --dist loadfile test
 
 lint: venv
 	$(VENV)/bin/ruff check .

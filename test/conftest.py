@@ -3,8 +3,9 @@ imported.
 
 Network rule: every test process keeps DDS on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE =
 LOCALHOST, no static peers), and every ROS test gets a domain id of its own from one
-allocation, 60-99 or LRMPC_TEST_DOMAINS="lo-hi" (inclusive), so tests never see each
-other's nodes nor anything outside this host:
+allocation, 60-99 or LRMPC_TEST_DOMAINS="lo-hi" (inclusive), split between the
+pytest-xdist workers, so tests never see each other's nodes nor anything outside this
+host:
 
 * ``ros_domain``: the fixture (the id, also set in this process's environment);
 * :func:`next_ros_domain`: the same allocation where a fixture does not fit (a
@@ -41,6 +42,22 @@ except ImportError as _exc:  # pragma: no cover - depends on the environment
 
 DATA = Path(__file__).parent / "data"
 _LO, _HI = (int(x) for x in os.environ.get("LRMPC_TEST_DOMAINS", "60-99").split("-"))
+
+
+def _worker_range(lo: int, hi: int) -> tuple[int, int]:
+    """The part of [lo, hi] of this pytest-xdist worker (``make test`` runs two): the
+    workers' ranges are disjoint, so their runs never share a domain; the whole range
+    without xdist."""
+    count = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
+    index = int(worker[2:]) if worker[2:].isdigit() else 0
+    size = (hi - lo + 1) // max(count, 1)
+    if count <= 1 or size < 1:
+        return lo, hi
+    return lo + index * size, lo + (index + 1) * size - 1
+
+
+_LO, _HI = _worker_range(_LO, _HI)
 _N = _HI - _LO + 1
 _OFFSET = os.getpid() % _N  # two pytest runs at once rarely collide
 _DOMAINS = itertools.cycle([_LO + (_OFFSET + i) % _N for i in range(_N)])

@@ -107,7 +107,11 @@ def system(tmp_path_factory):
     fuzzer.create_subscription(
         JointState,
         "/dg1/command",
-        lambda m: m.header.stamp.sec == MARK or commands.append(list(m.position)),
+        lambda m: (
+            m.header.stamp.sec == MARK
+            or m.header.frame_id != f"{RUN}/dg1/dq"  # only this run's controller
+            or commands.append(list(m.position))
+        ),
         qos.LOCKSTEP,
     )
     counts = {}
