@@ -56,15 +56,21 @@ class RealisedModelErrorBound:
 
     def _add(self, abs_error: np.ndarray) -> None:
         """Into the ring; the window maximum recomputed only when the value that leaves
-        it may have been the maximum (a 400 x 6 reduction every step costs ~5 us)."""
+        it may have been the maximum (a 200 x 6 reduction every step costs ~5 us; the
+        comparisons of six values are cheaper as Python floats than as numpy calls)."""
         i = self._n % self.window
-        leaving = self._errors[i].copy() if self._n >= self.window else None
-        self._errors[i] = abs_error
+        new = abs_error.tolist()
+        current = self._max.tolist()
+        leaving_max = False
+        if self._n >= self.window:
+            leaving = self._errors[i].tolist()
+            leaving_max = any(a >= b for a, b in zip(leaving, current, strict=True))
+        self._errors[i] = new
         self._n += 1
-        if leaving is not None and (leaving >= self._max).any():
+        if leaving_max:
             self._max = self._errors.max(axis=0)
         else:
-            np.maximum(self._max, abs_error, out=self._max)
+            self._max[:] = [max(a, b) for a, b in zip(current, new, strict=True)]
 
     def make_step(self, k: int, z, w_bar_true_km2, change: bool) -> np.ndarray | None:
         """Record z(k); score the period k-2 -> k-1 when w_bar_true(k-2) is given; the

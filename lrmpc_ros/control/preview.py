@@ -364,19 +364,26 @@ class RealisedErrorBound:
 
     def add(self, errors: np.ndarray, which) -> None:
         """errors (C, 2) of this step; which (C,) bool: the candidates that predicted. A
-        window maximum is recomputed only when the value leaving it may have been it."""
+        window maximum is recomputed only when the value leaving it may have been it.
+        (Two axes as Python floats: a handful of numpy calls per candidate cost more.)"""
+        rows = errors.tolist()
+        maxima = self._max
         for c, predicted in enumerate(which):
             if not predicted:
                 continue
             n, i = self._n[c], self._n[c] % self.window
-            row = self._errors[c, i]
-            leaving_max = n >= self.window and (row >= self._max[c]).any()
-            row[:] = errors[c]
+            new = rows[c]
+            m = maxima[c].tolist()
+            leaving_max = False
+            if n >= self.window:
+                leaving = self._errors[c, i].tolist()
+                leaving_max = leaving[0] >= m[0] or leaving[1] >= m[1]
+            self._errors[c, i] = new
             self._n[c] = n + 1
             if leaving_max:
-                self._max[c] = self._errors[c].max(axis=0)
+                maxima[c] = self._errors[c].max(axis=0)
             else:
-                np.maximum(self._max[c], row, out=self._max[c])
+                maxima[c] = (max(m[0], new[0]), max(m[1], new[1]))
 
     def count(self, c: int) -> int:
         return min(self._n[c], self.window)
@@ -591,4 +598,8 @@ class Preview:
         realised = self._interval_rows.T @ history.span(k - 3, 4).reshape(-1)
         _, w0_all, was_available, w0_used, hw_used = planned
         self.bounds.add(np.abs(realised - w0_all), was_available)
-        return float(bool((np.abs(realised - w0_used) <= hw_used).all())), realised
+        inside = all(
+            abs(a - b) <= h
+            for a, b, h in zip(realised.tolist(), w0_used.tolist(), hw_used.tolist(), strict=True)
+        )
+        return float(inside), realised
