@@ -93,6 +93,11 @@ def test_lrmpc_with_the_learned_sets_is_tighter_and_covered():
     np.testing.assert_allclose(margin[design], worst[design], rtol=1e-12)
     assert (margin[~design] < worst[~design]).all()
     assert lr["design_w_share"] == design.mean()
+    # the learned sets' own coverage: each period k-1 -> k scored against the set of k-1
+    inside = lr_rec.dgs["dg1"]["w_inside"]
+    scored = [inside[k] for k in range(1, design.size) if not design[k - 1]]
+    assert lr["w_coverage_learned"] == pytest.approx(np.nanmean(scored), abs=1e-15)
+    assert lr["w_coverage_learned"] >= 0.99  # measured 0.998: one miss, the load at 50 ms
     assert lr["tube"]["v_d"]["mean"] / rm["tube"]["v_d"]["mean"] >= lr["design_w_share"]
 
 

@@ -112,6 +112,7 @@ def _row(runs: Runs, table: PaperTable, case: str, controller: str) -> dict[str,
         "v_d_margin_steady": margin_mean(d, stat="mean_thd_window"),
         "w_coverage": w_coverage(d),
         "design_w_share": number(d.get("design_w_share")) if d else None,
+        "w_coverage_learned": number(d.get("w_coverage_learned")) if d else None,
     }
 
 
@@ -165,6 +166,7 @@ def _tube(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 "lrmpc_w_coverage": by["lrmpc"]["w_coverage"],
                 # each step on the design W has rmpc's margin: the run's ratio is >= this
                 "lrmpc_design_w_share": by["lrmpc"].get("design_w_share"),
+                "lrmpc_w_coverage_learned": by["lrmpc"].get("w_coverage_learned"),
                 "rmpc_w_coverage": by["rmpc"]["w_coverage"],
             }
         )

@@ -91,6 +91,7 @@ def tube_lines(tube: list[dict[str, Any]]) -> list[str]:
             _f(t.get("ratio_thd_window"), 3),
             _f(t.get("lrmpc_design_w_share"), 3),
             _f(t["lrmpc_w_coverage"], 4),
+            _f(t.get("lrmpc_w_coverage_learned"), 4),
             _f(t["rmpc_w_coverage"], 4),
         ]
         for t in tube
@@ -105,7 +106,8 @@ def tube_lines(tube: list[dict[str, Any]]) -> list[str]:
         '("-": not in the summary). "lrmpc on the design W" is the share of lrmpc\'s steps '
         "whose set was still rmpc's whole design set (no learned W-hat_1 or L2 yet): each "
         "such step has rmpc's margin, so the ratio over the run cannot be below that share "
-        "whatever the learned sets are.",
+        'whatever the learned sets are. "learned sets": lrmpc\'s coverage over the periods '
+        "that started on a learned W-hat (the others are rmpc's design set's).",
         "",
         *_table(
             [
@@ -116,6 +118,7 @@ def tube_lines(tube: list[dict[str, Any]]) -> list[str]:
                 "lrmpc / rmpc, THD window",
                 "lrmpc on the design W",
                 "lrmpc w_coverage",
+                "lrmpc w_coverage, learned sets",
                 "rmpc w_coverage",
             ],
             rows,

@@ -140,6 +140,11 @@ def summarize_dg(rec: RunRecord, dg: str) -> dict[str, Any]:
     if "design_w" in d:  # lrmpc: share of steps on rmpc's design W (before the sets are learned)
         share = d["design_w"][np.isfinite(d["design_w"])]
         out["design_w_share"] = float(np.mean(share)) if share.size else None
+        # w_inside of step k scores the period k-1 -> k against the set of step k-1
+        on_design = d["design_w"][:-1] == 1.0
+        w_next = np.asarray(d["w_inside"], dtype=float)[1:]
+        out["w_coverage_learned"] = _coverage(w_next[~on_design])
+        out["w_coverage_design"] = _coverage(w_next[on_design])
     if "u_harmonic" in d:  # the learned ripple input (mpc.harmonic_compensation), |u_h| [V]
         mag = np.hypot(d["u_harmonic"][:, 0], d["u_harmonic"][:, 1])
         out["harmonic_input_v"] = {
