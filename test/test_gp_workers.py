@@ -66,6 +66,29 @@ def test_done_does_not_wait_and_a_cancelled_job_is_dropped(executor):
     assert slow.cancelled()
 
 
+class _Unloadable:
+    """Pickles in the worker, cannot be unpickled in the caller (its class is gone there)."""
+
+    def __reduce__(self):
+        return (_missing_in_caller, ())
+
+
+def _missing_in_caller():
+    raise RuntimeError("cannot rebuild this reply")
+
+
+def _unloadable():
+    return _Unloadable()
+
+
+def test_a_reply_that_cannot_be_read_fails_its_future_only(executor):
+    bad = executor.submit(_unloadable)
+    good = executor.submit(_square, 5)
+    assert good.result(timeout=60) == 25
+    with pytest.raises(RuntimeError, match="cannot rebuild"):
+        bad.result()
+
+
 def test_result_timeout(executor):
     slow = executor.submit(_slow_square, 3, 0.5)
     with pytest.raises(TimeoutError):

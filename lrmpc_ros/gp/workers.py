@@ -23,6 +23,7 @@ import time
 from collections import deque
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
+from multiprocessing.reduction import ForkingPickler
 
 from .config import REFIT_MODES
 
@@ -115,11 +116,15 @@ class PipeProcessExecutor(Executor):
             try:
                 if not self._conn.poll(wait):
                     return
-                ok, value = self._conn.recv()
+                message = self._conn.recv_bytes()
             except (EOFError, OSError):
                 self._fail_pending(BrokenProcessPool("the refit worker process died"))
                 return
             future = self._pending.popleft()
+            try:
+                ok, value = ForkingPickler.loads(message)
+            except Exception as exc:  # noqa: BLE001 - a reply this process cannot unpickle
+                ok, value = False, exc
             if future.cancelled():  # a discarded fit: its reply is dropped
                 continue
             if ok:
