@@ -313,6 +313,8 @@ class MicrogridTubeController:
         #: compared with it too (same model and feed-forward), without a tube
         self.disturbance = BoxDisturbance(w1_halfwidths=w1, L2=self.L2)
         self._w_test = self.disturbance.membership(self.model.E)
+        # [A B E]: the one product of _w_inside
+        self._ABE = np.hstack([self.model.A, self.model.B, self.model.E])
         Q_diag = [cfg.q_v] * 2 + [cfg.q_i] * 2 + [cfg.q_u_prev] * 2
         R_diag = [cfg.r_u] * 2
         #: rmpc / lrmpc: the robust ancillary gain (P = Lyapunov of K); mpc: None (LQR)
@@ -479,8 +481,7 @@ class MicrogridTubeController:
         if self._last_step is None:
             return math.nan
         z0, u0, w_bar, halfwidths, l2 = self._last_step
-        m = self.model
-        w = z - (m.A @ z0 + m.B @ u0 + m.E @ w_bar)
+        w = z - self._ABE @ np.concatenate([z0, u0, w_bar])
         return float(self._w_test.contains(w, halfwidths, l2))
 
     def _margins(self, res) -> dict[str, float]:

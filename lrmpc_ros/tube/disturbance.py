@@ -142,6 +142,9 @@ class MembershipTest:
         self._reached_rows = np.flatnonzero(self._reached)
         self._l2_rows = np.flatnonzero(self._l2_cols)
         self._atol = self.tol * max(float(np.max(self._h_fixed + self._h1_ref)), 1.0)
+        # both half-widths given (lrmpc's learned sets): N r - |N G_1| h_1 - |N G_2| L2 <= atol
+        # as one product on [r_reached; h_1; L2 with a generator]
+        self._stacked = np.hstack([self._N, -self._NG1, -self._NG2])
 
     def contains(self, w, w1_halfwidths=None, w2_halfwidths=None) -> bool:
         """Whether w is in W(hw), hw = [w1_halfwidths; L2] (the design values if None;
@@ -151,6 +154,15 @@ class MembershipTest:
             r_list = r.tolist()
             if max(abs(r_list[i]) for i in self._unreached) > self._atol:
                 return False
+        if w1_halfwidths is not None and w2_halfwidths is not None:
+            v = np.concatenate(
+                [
+                    r[self._reached_rows],
+                    np.asarray(w1_halfwidths, dtype=float),
+                    np.asarray(w2_halfwidths, dtype=float)[self._l2_rows],
+                ]
+            )
+            return float((self._stacked @ v).max()) <= self._atol
         h1 = self._h1_ref if w1_halfwidths is None else self._NG1 @ w1_halfwidths
         h2 = (
             self._h_fixed
