@@ -21,7 +21,7 @@ import multiprocessing
 import multiprocessing.process
 import time
 from collections import deque
-from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures import Executor, Future, ThreadPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from multiprocessing.reduction import ForkingPickler
 
@@ -191,48 +191,20 @@ def _start_process_worker() -> PipeProcessExecutor:
 
 
 def shutdown_executor(executor: Executor) -> None:
-    """Stop ``executor``; a worker process that has not exited after WORKER_EXIT_S is
-    terminated (then killed). Measured: ``ProcessPoolExecutor.shutdown(wait=True)`` of an
-    idle one-worker pool can wait forever on Python 3.11 (the worker blocked in its call
-    queue, the manager thread joining it), which hung a ROS node's shutdown and a
-    spawned reproduce worker at exit."""
-    if not isinstance(executor, ProcessPoolExecutor):  # inline, thread, pipe: their own
-        executor.shutdown(wait=True, cancel_futures=True)
-        return
-    processes = list((getattr(executor, "_processes", None) or {}).values())
-    executor.shutdown(wait=False, cancel_futures=True)
-    for p in processes:
-        _stop_process(p)
-    manager = getattr(executor, "_executor_manager_thread", None)
-    if manager is not None:  # it joins the workers too: let it finish its waitpid
-        manager.join(WORKER_EXIT_S)
+    """Stop ``executor`` and wait for it; the process worker's own shutdown terminates
+    (then kills) a worker that has not exited after WORKER_EXIT_S."""
+    executor.shutdown(wait=True, cancel_futures=True)
 
 
 def _stop_process(p: multiprocessing.process.BaseProcess) -> None:
-    """Wait for ``p`` to exit, then terminate it, then kill it; return once it is reaped."""
+    """Wait for ``p`` to exit, then terminate it, then kill it; return once it is reaped
+    (this process is the only one joining it: no thread races for its exit code)."""
     for escalate in (None, p.terminate, p.kill):
         if escalate is not None:
             escalate()
-        if _wait_reaped(p, WORKER_EXIT_S if escalate is None else 10.0):
-            return
-
-
-def _wait_reaped(p: multiprocessing.process.BaseProcess, timeout: float) -> bool:
-    """True once ``p`` has an exit code, within ``timeout`` seconds.
-
-    ``p.join()`` alone is not enough: the pool's manager thread joins the same process,
-    and the thread that loses the race for ``waitpid`` gets ECHILD, returns at once and
-    sees the process "alive" until the winner has stored the exit code (seen in CI: a
-    killed worker still alive after close()).
-    """
-    deadline = time.monotonic() + timeout
-    while True:
-        p.join(min(0.05, max(0.0, deadline - time.monotonic())))
+        p.join(WORKER_EXIT_S if escalate is None else 10.0)
         if p.exitcode is not None:
-            return True
-        if time.monotonic() >= deadline:
-            return False
-        time.sleep(0.005)  # join returned early (ECHILD): give the winner the GIL
+            return
 
 
 def _warmup() -> int:
