@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from lrmpc_ros.control.window_max import WindowMax
+
 __all__ = ["RealisedModelErrorBound"]
 
 
@@ -44,33 +46,12 @@ class RealisedModelErrorBound:
             raise ValueError(f"need 0 <= floor <= 1 <= cap, got floor {floor!r}, cap {cap!r}")
         self.window, self.min_errors = int(window), int(min_errors)
         self._lo, self._hi = floor * self.L2_design, cap * self.L2_design
-        self._errors = np.zeros((self.window, n))
-        self._n = 0
-        self._max = np.zeros(n)  # the running window maximum (kept, not recomputed)
+        self._ring = WindowMax(self.window, n)  # |w_2| of the regime's last periods
         self._past: list[list | None] = [None] * 3  # [k, z, u] of the last 3 steps
         self.last_error: np.ndarray | None = None  # w_2 of the period scored last
 
     def restart(self) -> None:
-        self._n = 0
-        self._max[:] = 0.0
-
-    def _add(self, abs_error: np.ndarray) -> None:
-        """Into the ring; the window maximum recomputed only when the value that leaves
-        it may have been the maximum (a 200 x 6 reduction every step costs ~5 us; the
-        comparisons of six values are cheaper as Python floats than as numpy calls)."""
-        i = self._n % self.window
-        new = abs_error.tolist()
-        current = self._max.tolist()
-        leaving_max = False
-        if self._n >= self.window:
-            leaving = self._errors[i].tolist()
-            leaving_max = any(a >= b for a, b in zip(leaving, current, strict=True))
-        self._errors[i] = new
-        self._n += 1
-        if leaving_max:
-            self._max = self._errors.max(axis=0)
-        else:
-            self._max[:] = [max(a, b) for a, b in zip(current, new, strict=True)]
+        self._ring.restart()
 
     def make_step(self, k: int, z, w_bar_true_km2, change: bool) -> np.ndarray | None:
         """Record z(k); score the period k-2 -> k-1 when w_bar_true(k-2) is given; the
@@ -84,10 +65,10 @@ class RealisedModelErrorBound:
         if w_bar_true_km2 is not None and scorable and a[2] is not None:
             w2 = b[1] - (self.A @ a[1] + self.B @ a[2] + self.E @ w_bar_true_km2)
             self.last_error = w2
-            self._add(np.abs(w2))  # finite: z, u and w_bar_true were checked finite
-        if self._n < self.min_errors:
+            self._ring.add(np.abs(w2).tolist())  # finite: z, u, w_bar_true checked finite
+        if self._ring.added < self.min_errors:
             return None
-        return np.minimum(np.maximum(self._max, self._lo), self._hi)
+        return np.minimum(np.maximum(self._ring.max, self._lo), self._hi)
 
     def applied(self, k: int, u) -> None:
         """The input u(k) applied at step k (after its solve)."""

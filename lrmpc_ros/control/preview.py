@@ -52,6 +52,8 @@ from typing import NamedTuple
 import numpy as np
 from scipy.linalg import expm
 
+from lrmpc_ros.control.window_max import WindowMax
+
 #: the cubic's nodes on the interval [0, 1], in sampling periods
 CUBIC_NODES = (-1.0, 0.0, 1.0, 2.0)
 PREVIEW_MEANS = ("auto", "ar", "periodic", "gp", "hold")
@@ -350,50 +352,32 @@ class ARPredictor:
 
 class RealisedErrorBound:
     """Per candidate mean, the largest realised interval-0 errors |w_bar_0(true) - w_bar_0|
-    over its last ``window`` errors in the current regime, per axis."""
+    over its last ``window`` errors in the current regime, per axis
+    (:class:`~lrmpc_ros.control.window_max.WindowMax`)."""
 
     def __init__(self, n_candidates: int, window: int):
         self.window = window
-        self._errors = np.zeros((n_candidates, window, 2))
-        self._n = [0] * n_candidates  # errors added since the restart, per candidate
-        self._max = np.zeros((n_candidates, 2))  # running window maxima (kept, see add)
+        self._rings = [WindowMax(window, 2) for _ in range(n_candidates)]
 
     def restart(self) -> None:
-        self._n = [0] * len(self._n)
-        self._max[:] = 0.0
+        for ring in self._rings:
+            ring.restart()
 
     def add(self, errors: np.ndarray, which) -> None:
-        """errors (C, 2) of this step; which (C,) bool: the candidates that predicted. A
-        window maximum is recomputed only when the value leaving it may have been it.
-        (Two axes as Python floats: a handful of numpy calls per candidate cost more.)"""
-        rows = errors.tolist()
-        maxima = self._max
-        for c, predicted in enumerate(which):
-            if not predicted:
-                continue
-            n, i = self._n[c], self._n[c] % self.window
-            new = rows[c]
-            m = maxima[c].tolist()
-            leaving_max = False
-            if n >= self.window:
-                leaving = self._errors[c, i].tolist()
-                leaving_max = leaving[0] >= m[0] or leaving[1] >= m[1]
-            self._errors[c, i] = new
-            self._n[c] = n + 1
-            if leaving_max:
-                maxima[c] = self._errors[c].max(axis=0)
-            else:
-                maxima[c] = (max(m[0], new[0]), max(m[1], new[1]))
+        """errors (C, 2) of this step; which (C,) bool: the candidates that predicted."""
+        for ring, row, predicted in zip(self._rings, errors.tolist(), which, strict=True):
+            if predicted:
+                ring.add(row)
 
     def count(self, c: int) -> int:
-        return min(self._n[c], self.window)
+        return self._rings[c].count
 
     def established(self, min_errors: int) -> list[bool]:
         """Per candidate whether at least ``min_errors`` errors are in its window."""
-        return [min(n, self.window) >= min_errors for n in self._n]
+        return [ring.count >= min_errors for ring in self._rings]
 
     def bound(self, c: int) -> np.ndarray:
-        return self._max[c]
+        return self._rings[c].max
 
 
 class MeanSelector:
