@@ -358,6 +358,8 @@ class MicrogridTubeController:
             self._harmonic_gains = {
                 h: sequence_gain(m.A, m.B, K, h, params.omega_0, params.T_s) for h in orders
             }
+        #: W-hat_1 half-widths equal to rmpc's worst case (a step on the design W)
+        self._w1_worst = w1.tolist()
         A_c, _, E_c = continuous_matrices(params.R_f, params.L_f, params.C_f, params.omega_0)
         self._preview_args = (
             A_c,
@@ -374,7 +376,6 @@ class MicrogridTubeController:
         self._r_corr = np.zeros(2)
         self._last_step: tuple | None = None  # (z, u, w_bar_0, W_1 half-widths) of k-1
         self._preview = Preview(*self._preview_args) if self.name == "lrmpc" else None
-        self._w1_worst = [float(self.config.rmpc_w1_halfwidth_a)] * 2
         self._model_error = self._learned_w2() if self.name == "lrmpc" else None
         self._harmonic = None
         if self._harmonic_gains is not None:

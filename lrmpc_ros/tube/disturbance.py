@@ -131,20 +131,18 @@ class MembershipTest:
         normals = _facet_normals(G)
         self._N = np.vstack([normals, -normals])
         NG = np.abs(self._N @ G)
-        # h_W(N) = |N G_1| h_1 + |N G_2| L2: the fixed part once, the W_1 part per call
-        self._NG1 = NG[:, : self.q]
-        self._NG2 = NG[:, self.q :]
-        self._l2_cols = self._cols[self.q :]  # the L2 entries with a generator
-        self._h_fixed = self._NG2 @ self.hw_ref[self._cols][self.q :]
-        self._h1_ref = self._NG1 @ self.hw_ref[: self.q]
+        # h_W(N) = |N G_1| h_1 + |N G_2| L2, so w in W iff
+        # N r - |N G_1| h_1 - |N G_2| L2 <= atol: one product on [r_reached; h_1; L2_gen]
+        NG1, NG2 = NG[:, : self.q], NG[:, self.q :]
+        self._stacked = np.hstack([self._N, -NG1, -NG2])
         self._unreached = np.flatnonzero(~self._reached).tolist()
         # integer indices: cheaper than boolean masks in the per-step test
         self._reached_rows = np.flatnonzero(self._reached)
-        self._l2_rows = np.flatnonzero(self._l2_cols)
-        self._atol = self.tol * max(float(np.max(self._h_fixed + self._h1_ref)), 1.0)
-        # both half-widths given (lrmpc's learned sets): N r - |N G_1| h_1 - |N G_2| L2 <= atol
-        # as one product on [r_reached; h_1; L2 with a generator]
-        self._stacked = np.hstack([self._N, -self._NG1, -self._NG2])
+        self._l2_rows = np.flatnonzero(self._cols[self.q :])  # the L2 entries with a generator
+        self._w1_ref = self.hw_ref[: self.q].copy()
+        self._l2_ref = self.hw_ref[self.q :][self._l2_rows]
+        h_ref = NG2 @ self._l2_ref + NG1 @ self._w1_ref
+        self._atol = self.tol * max(float(np.max(h_ref)), 1.0)
 
     def contains(self, w, w1_halfwidths=None, w2_halfwidths=None) -> bool:
         """Whether w is in W(hw), hw = [w1_halfwidths; L2] (the design values if None;
@@ -154,22 +152,14 @@ class MembershipTest:
             r_list = r.tolist()
             if max(abs(r_list[i]) for i in self._unreached) > self._atol:
                 return False
-        if w1_halfwidths is not None and w2_halfwidths is not None:
-            v = np.concatenate(
-                [
-                    r[self._reached_rows],
-                    np.asarray(w1_halfwidths, dtype=float),
-                    np.asarray(w2_halfwidths, dtype=float)[self._l2_rows],
-                ]
-            )
-            return float((self._stacked @ v).max()) <= self._atol
-        h1 = self._h1_ref if w1_halfwidths is None else self._NG1 @ w1_halfwidths
-        h2 = (
-            self._h_fixed
+        w1 = self._w1_ref if w1_halfwidths is None else np.asarray(w1_halfwidths, dtype=float)
+        l2 = (
+            self._l2_ref
             if w2_halfwidths is None
-            else self._NG2 @ np.asarray(w2_halfwidths, dtype=float)[self._l2_rows]
+            else np.asarray(w2_halfwidths, dtype=float)[self._l2_rows]
         )
-        return bool((self._N @ r[self._reached_rows] <= h2 + h1 + self._atol).all())
+        v = np.concatenate([r[self._reached_rows], w1, l2])
+        return float((self._stacked @ v).max()) <= self._atol
 
 
 def _facet_normals(G) -> np.ndarray:
