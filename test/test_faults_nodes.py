@@ -403,7 +403,9 @@ def test_w_outside_and_invalid_outputs_are_counted_and_shown(ros_context):
             ControllerOutput(np.array([1e7, 0.0])),
         ]
     )
-    node.controller = type("Stub", (), {"make_step": lambda self, inp: next(outputs)})()
+    node.controller = type(
+        "Stub", (), {"command": lambda self, inp: next(outputs), "finish_step": lambda self: None}
+    )()
     sent = []
     reader = wire.JointStateReader()
     node.pub_cmd.publish = lambda data: sent.append(list(reader.read(data).values))

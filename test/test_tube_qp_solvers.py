@@ -10,6 +10,7 @@ double integrator of Mayne et al. (2005) with a large state box.
 from __future__ import annotations
 
 import dataclasses
+import time
 
 import daqp
 import numpy as np
@@ -21,6 +22,7 @@ from lrmpc_ros.apps.orchestrator.settings import build_dg_stack, default_setting
 from lrmpc_ros.control.base import ControllerInput
 from lrmpc_ros.tube import Box, BoxDisturbance, Constraints, LTIModel, TubeMPC, TubeMPCOptions
 from lrmpc_ros.tube.daqp_solver import DAQPSolver
+from lrmpc_ros.tube.osqp_solver import OSQPSolver
 from lrmpc_ros.tube.qp import TubeQP
 from lrmpc_ros.tube.step_data import StepData
 from plant_sim_node.scenario import load_scenario
@@ -290,6 +292,45 @@ def test_daqp_rejects_crossed_bounds_and_recovers():
     res = solver.solve(f, -np.ones(1), np.ones(1))
     assert res.accepted
     np.testing.assert_allclose(res.z, [0.5, 0.5], atol=1e-12)
+
+
+class _SlowUpdate:
+    """A solver core whose data update takes 3 ms longer (every other call passes)."""
+
+    def __init__(self, core, update_name):
+        self._core, self._update_name = core, update_name
+
+    def __getattr__(self, name):
+        attr = getattr(self._core, name)
+        if name != self._update_name:
+            return attr
+
+        def slow(*args, **kwargs):
+            time.sleep(0.003)
+            return attr(*args, **kwargs)
+
+        return slow
+
+
+@pytest.mark.parametrize("solver", ["daqp", "osqp"])
+def test_reported_solve_time_includes_the_data_update(solver):
+    """solve_time_us is the wall time of the whole call: a data update that takes 3 ms
+    (DAQP's LDP refresh, OSQP's vector update) shows in it, which the solvers' own
+    solve_time leaves out."""
+    f, A = np.array([-1.0, -1.0]), np.array([[1.0, 1.0]])
+    lo, up = -np.ones(1), np.ones(1)
+    if solver == "daqp":
+        s = DAQPSolver(np.eye(2), f, A, lo, up, 0, TubeMPCOptions())
+        s._model = _SlowUpdate(s._model, "update")
+    else:
+        s = OSQPSolver(sp.eye(2, format="csc"), f, sp.csc_matrix(A), lo, up, TubeMPCOptions(), 1e-6)
+        if s._fast is not None:
+            s._fast = _SlowUpdate(s._fast, "update_data_vec")
+        else:
+            s._solver = _SlowUpdate(s._solver, "update")
+    res = s.solve(f, lo, up)
+    assert res.accepted
+    assert res.solve_time_us >= 3000.0
 
 
 def test_daqp_needs_the_condensed_formulation():

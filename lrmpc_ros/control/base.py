@@ -40,7 +40,8 @@ class ControllerOutput:
     u: np.ndarray  # command [u_d, u_q] [V], finite, inside the input set
     status: str = OPTIMAL
     step_time_us: float = 0.0  # wall time of the whole controller step [us]
-    qp_time_us: float = math.nan  # of which the QP solver's own time [us] (nan: no QP)
+    # of which the call into the QP solver, its data update included [us] (nan: no QP)
+    qp_time_us: float = math.nan
     qp_iterations: int = 0
     margins: dict[str, float] = field(default_factory=dict)  # tightening per constraint
     extra: dict[str, float] = field(default_factory=dict)
@@ -51,9 +52,18 @@ class ControllerOutput:
 
 
 class Controller(Protocol):
+    """``make_step`` = ``command`` + ``finish_step``. A loop that sends the command
+    before the bookkeeping calls the two halves: ``command`` returns u(k) (its
+    ``step_time_us`` times the deadline's path), ``finish_step`` then completes the
+    output's ``margins`` and ``extra`` in place and does what only later steps use."""
+
     name: str
 
     def make_step(self, inp: ControllerInput) -> ControllerOutput: ...
+
+    def command(self, inp: ControllerInput) -> ControllerOutput: ...
+
+    def finish_step(self) -> None: ...
 
     def reset(self) -> None: ...
 

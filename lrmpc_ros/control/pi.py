@@ -116,6 +116,13 @@ class PIController:
         self._i_ff = np.zeros(2)
         self._u_prev: np.ndarray | None = None
 
+    def command(self, inp: ControllerInput) -> ControllerOutput:
+        """The whole step (nothing is deferred to :meth:`finish_step`)."""
+        return self.make_step(inp)
+
+    def finish_step(self) -> None:
+        """Nothing to finish: every diagnostic is in the output of :meth:`command`."""
+
     def make_step(self, inp: ControllerInput) -> ControllerOutput:
         t0 = time.perf_counter()
         p, c = self.params, self.config

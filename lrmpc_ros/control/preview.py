@@ -451,7 +451,7 @@ class PreviewStep(NamedTuple):
     halfwidths: np.ndarray  # (2,) [A]: W-hat_1(k)
     mean: str  # the candidate used: periodic | gp | hold
     predicted: bool  # every offset predicted (False: hold, or some offsets held)
-    w1_inside: float  # coverage of step k-2 (module docstring)
+    w1_inside: float  # coverage of step k-2 (module docstring); nan from predict()
     change: bool  # a load change detected at k (the regime restarts)
     w_bar_true_km2: np.ndarray | None  # (2,) [A]: the realised w_bar_0 of step k-2, or None
 
@@ -496,6 +496,7 @@ class Preview:
         self._candidates = np.empty((len(CANDIDATES), N + 1, 2))
         self._fixed = CANDIDATES.index(cfg.lrmpc_preview) if cfg.lrmpc_preview != "auto" else -1
         self.worst_case = np.full(2, float(cfg.rmpc_w1_halfwidth_a))
+        self._unscored: tuple | None = None  # step k's data for finish_step
 
     def _gp_mean(self, out: np.ndarray, k: int, f_hz: float, i_o, estimate) -> bool:
         """out (N+1, 2) = the GP's mu*(k+1..k+N+1), True; or i_o(k) held, False: no valid
@@ -536,6 +537,15 @@ class Preview:
         return np.array([min(max(v, lo), hi) for v in hw.tolist()])
 
     def make_step(self, k: int, i_o: np.ndarray, f_hz: float, estimate=None) -> PreviewStep:
+        """:meth:`predict`, then :meth:`finish_step` (its ``w1_inside`` filled in)."""
+        step = self.predict(k, i_o, f_hz, estimate)
+        return step._replace(w1_inside=self.finish_step())
+
+    def predict(self, k: int, i_o: np.ndarray, f_hz: float, estimate=None) -> PreviewStep:
+        """What the MPC needs at step k (its ``w1_inside`` is nan: :meth:`finish_step`
+        scores, after the command, what only later steps use)."""
+        if self._unscored is not None:
+            self.finish_step()
         s, periodic_held, change = self.predictor.make_step(k, i_o, f_hz)
         if change:
             self.bounds.restart()
@@ -562,28 +572,42 @@ class Preview:
         )
         w_bar = self.zoh(s)
         hw = self._halfwidths(used, predicted, estimate)
-        inside, realised = self._score(k, s, candidates, available, w_bar[0], hw)
-        return PreviewStep(w_bar, hw, CANDIDATES[used], predicted, inside, change, realised)
+        realised = self._realised_km2(k)
+        self._unscored = (k, s, available, w_bar[0], hw, realised)
+        return PreviewStep(w_bar, hw, CANDIDATES[used], predicted, math.nan, change, realised)
 
-    def _score(self, k, s, candidates, available, w_bar_0, hw):
-        """Remember step k's interval-0 plans; score step k-2's, whose interval is now
-        complete in the samples (its cubic needs k-3..k): each predicting candidate's
-        error enters its bound. (``w1_inside``: whether the error of the mean used lay
-        inside the W-hat_1 used; the realised w_bar_0 of k-2), (nan, None) before."""
+    def _realised_km2(self, k: int) -> np.ndarray | None:
+        """The realised w_bar_0 of step k-2 (its cubic needs the samples k-3..k), or None
+        while step k-2 has no plan to score."""
+        planned = self._planned[(k - 2) % 3]
+        history = self.predictor.history
+        if planned is None or planned[0] != k - 2 or not history.has(k - 3, k):
+            return None
+        return self._interval_rows.T @ history.span(k - 3, 4).reshape(-1)
+
+    def finish_step(self) -> float:
+        """After the command of the last :meth:`predict` (step k): remember step k's
+        interval-0 plans and score step k-2's, now complete in the samples: each
+        predicting candidate's error enters its bound (used from step k+1 on). Returns
+        ``w1_inside``: whether the error of the mean used at k-2 lay inside the W-hat_1
+        used (nan before a step is scored, and when nothing is pending)."""
+        if self._unscored is None:
+            return math.nan
+        k, s, available, w_bar_0, hw, realised = self._unscored
+        self._unscored = None
+        candidates = self._candidates  # not yet overwritten: the next predict comes later
         four = self._four
         four[:, :2] = s[:2]
         four[:, 2:] = candidates[:, :2]
         w0_all = four.reshape(len(four), -1) @ self._interval_rows
         planned = self._planned[(k - 2) % 3]
         self._planned[k % 3] = (k, w0_all, available, w_bar_0, hw)
-        history = self.predictor.history
-        if planned is None or planned[0] != k - 2 or not history.has(k - 3, k):
-            return math.nan, None
-        realised = self._interval_rows.T @ history.span(k - 3, 4).reshape(-1)
+        if realised is None:
+            return math.nan
         _, w0_all, was_available, w0_used, hw_used = planned
         self.bounds.add(np.abs(realised - w0_all), was_available)
         inside = all(
             abs(a - b) <= h
             for a, b, h in zip(realised.tolist(), w0_used.tolist(), hw_used.tolist(), strict=True)
         )
-        return float(inside), realised
+        return float(inside)

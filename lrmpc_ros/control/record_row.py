@@ -14,7 +14,7 @@ from lrmpc_ros.common.status import status_code
 
 #: the recorded fields that are wall-clock measurements: the only ones that differ between
 #: two runs of the same scenario (every other field is bit-identical, in both modes)
-TIMING_FIELDS = ("step_time_us", "qp_time_us")
+TIMING_FIELDS = ("step_time_us", "qp_time_us", "post_step_us")
 
 
 def controller_row(k: int, t: float, meas, r, out, est_used) -> dict[str, Any]:
@@ -34,6 +34,8 @@ def controller_row(k: int, t: float, meas, r, out, est_used) -> dict[str, Any]:
         # the realised disturbance of the last period inside the tube's W (NaN: undefined)
         "w_inside": float(out.extra.get("w_inside", np.nan)),
     }
+    if "post_step_us" in out.extra:  # the bookkeeping after the command (finish_step)
+        row["post_step_us"] = out.extra["post_step_us"]
     for name, v in out.margins.items():
         row[f"margin.{name}"] = v
     if "w1_inside" in out.extra:  # lrmpc: the realised error of step k-2 inside W-hat_1

@@ -375,6 +375,7 @@ class MicrogridTubeController:
         self._u_prev: np.ndarray | None = None
         self._r_corr = np.zeros(2)
         self._last_step: tuple | None = None  # (z, u, w_bar_0, W_1 half-widths) of k-1
+        self._unfinished: tuple | None = None  # the last command's data for finish_step
         self._preview = Preview(*self._preview_args) if self.name == "lrmpc" else None
         self._model_error = self._learned_w2() if self.name == "lrmpc" else None
         self._harmonic = None
@@ -407,7 +408,7 @@ class MicrogridTubeController:
         if self._preview is None:
             return np.tile(i_o, (self.N, 1)), None, {}
         f_hz = inp.frame_omega(self.params.omega_0) / (2 * math.pi)
-        step = self._preview.make_step(inp.k, i_o, f_hz, inp.estimate)
+        step = self._preview.predict(inp.k, i_o, f_hz, inp.estimate)
         self._last_preview = step
         hw_d, hw_q = step.halfwidths.tolist()
         extra = {
@@ -415,7 +416,6 @@ class MicrogridTubeController:
             "preview_mean": float(CANDIDATES.index(step.mean)),
             "w1_halfwidth_d": hw_d,
             "w1_halfwidth_q": hw_q,
-            "w1_inside": step.w1_inside,
         }
         return step.w_bar, step.halfwidths, extra
 
@@ -427,6 +427,19 @@ class MicrogridTubeController:
         return r + self._r_corr
 
     def make_step(self, inp: ControllerInput) -> ControllerOutput:
+        """:meth:`command`, then :meth:`finish_step`: the whole step, its output complete."""
+        out = self.command(inp)
+        self.finish_step()
+        return out
+
+    def command(self, inp: ControllerInput) -> ControllerOutput:
+        """The command u(k): everything it depends on, and nothing else (the deadline's
+        path; ``step_time_us`` times it). What only the record or later steps use waits
+        for :meth:`finish_step` (call it once the command is sent; the next command calls
+        it if it was not): it completes this output's ``margins`` and ``extra``
+        (``w_inside``, ``w1_inside``, ``design_w``, ...) in place."""
+        if self._unfinished is not None:
+            self.finish_step()
         t0 = time.perf_counter()
         x = check_finite_vector("x", inp.x, 4)
         i_o = check_finite_vector("i_o", inp.i_o, 2)
@@ -435,7 +448,6 @@ class MicrogridTubeController:
             _, u0 = self.mpc.steady_state(r, i_o)
             self._u_prev = np.asarray(u0, dtype=float)
         z = np.concatenate([x, self._u_prev])
-        w_inside = self._w_inside(z)
         r_eff = self._reference(r, x[:2])
         w_seq, halfwidths, extra = self._disturbance(inp, i_o)
         l2 = self._learned_l2(inp.k, z, extra)
@@ -448,21 +460,38 @@ class MicrogridTubeController:
         self._u_prev = u
         if self._model_error is not None:
             self._model_error.applied(inp.k, u)
-        self._last_step = (z, u, w_seq[0].copy(), halfwidths, l2)
-        extra["w_inside"] = w_inside
-        if self._preview is not None:  # lrmpc: this step's W is rmpc's whole design set
-            extra["design_w"] = float(l2 is None and halfwidths.tolist() == self._w1_worst)
-        extra["r_corr_d"] = float(self._r_corr[0])
-        extra["r_corr_q"] = float(self._r_corr[1])
+        margins: dict[str, float] = {}
+        self._unfinished = (z, u, w_seq, halfwidths, l2, res, margins, extra)
         return ControllerOutput(
             u=u,
             status=res.status.value,
             step_time_us=(time.perf_counter() - t0) * 1e6,
             qp_time_us=float(res.qp_time_us),
             qp_iterations=int(res.iterations),
-            margins=self._margins(res),
+            margins=margins,
             extra=extra,
         )
+
+    def finish_step(self) -> None:
+        """After the last :meth:`command`: score what it learned (lrmpc's W-hat_1 errors
+        of step k-2, :meth:`Preview.finish_step`), test w(k-1) in W, and complete the
+        output's diagnostics; ``extra['post_step_us']`` times it. Nothing of it changes
+        u(k): the sets it updates are used from step k+1 on."""
+        if self._unfinished is None:
+            return
+        t0 = time.perf_counter()
+        z, u, w_seq, halfwidths, l2, res, margins, extra = self._unfinished
+        self._unfinished = None
+        if self._preview is not None:
+            extra["w1_inside"] = self._preview.finish_step()
+        extra["w_inside"] = self._w_inside(z)
+        self._last_step = (z, u, w_seq[0].copy(), halfwidths, l2)
+        if self._preview is not None:  # lrmpc: this step's W is rmpc's whole design set
+            extra["design_w"] = float(l2 is None and halfwidths.tolist() == self._w1_worst)
+        extra["r_corr_d"] = float(self._r_corr[0])
+        extra["r_corr_q"] = float(self._r_corr[1])
+        margins.update(self._margins(res))
+        extra["post_step_us"] = (time.perf_counter() - t0) * 1e6
 
     def _learned_l2(self, k: int, z: np.ndarray, extra: dict) -> np.ndarray | None:
         """The learned L2 of step k (None: the design one), recorded in ``extra``."""

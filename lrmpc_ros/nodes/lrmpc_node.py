@@ -335,7 +335,7 @@ class LrmpcNode(Node):
         if ref is not None:  # droop: this step's reference and frequency (held if one is late)
             self.r, self.omega, self.f_hz = ref.r, ref.omega, ref.f_hz
         r = self.r
-        out = self.controller.make_step(ControllerInput(k, m.t, m.x, m.i_o_dq, r, est, self.omega))
+        out = self.controller.command(ControllerInput(k, m.t, m.x, m.i_o_dq, r, est, self.omega))
         if not self._valid_command(out.u):
             self.counts["invalid_outputs"] += 1  # never sent: the plant holds the last one
             self.get_logger().error(f"step {k}: controller output {out.u} not sent")
@@ -347,6 +347,7 @@ class LrmpcNode(Node):
             self.pub_cmd.publish(self._cmd.fill(m.t, (float(k), out.u[0], out.u[1])))
         t_out = time.perf_counter()
         # off the critical path: the plant is already stepping
+        self.controller.finish_step()  # completes out.margins and out.extra
         self.counts["steps"] += 1
         self.counts["w_outside"] += out.extra.get("w_inside") == 0.0  # missing: not reported
         fallback = bool(getattr(out, "fallback", False))

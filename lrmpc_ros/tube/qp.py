@@ -87,8 +87,9 @@ class QPSolution:
 
     accepted: the plan may be applied (still check that the input is finite). status:
     the solver's status name, or ``forced:<kind>``; forced: that kind or None.
-    iterations, qp_time_us: the solver's. x_nom_0, u_nom_0: x~*_0, u~*_0 (None unless
-    accepted). v: the solver's variables (z itself, or the condensed v with z = T v + s).
+    iterations: the solver's; qp_time_us: the wall time of the call into it. x_nom_0,
+    u_nom_0: x~*_0, u~*_0 (None unless accepted). v: the solver's variables (z itself,
+    or the condensed v with z = T v + s).
     :attr:`z` and :attr:`objective` (the cost of eq. (OptimFinal), nan unless accepted)
     are computed when asked for: a step needs only x~*_0 and u~*_0.
     """

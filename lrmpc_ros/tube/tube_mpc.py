@@ -48,12 +48,13 @@ class StepResult(NamedTuple):
 
     u: applied input (always finite). x_nom_0, u_nom_0: x~_0, u~_0 of the plan used.
     status: 'optimal' | 'candidate' | 'ancillary'. solver_status: the solver's status
-    name (or 'forced:<kind>'). qp_time_us: the solver's solve time; step_time_us: the
-    whole step. iterations: ADMM iterations. margins_x, margins_u: tightening h_S(F_i),
-    h_S(K^T G_i) of every state / input constraint row (original units; rows are further
-    shifted by F c_S for a non-centred W). solution: the QP solution applied (None on a
-    fallback); :attr:`objective`: its cost of eq. (OptimFinal) (nan on a fallback).
-    theta_f: terminal set scaling. fallback_count: cumulative fallbacks.
+    name (or 'forced:<kind>'). qp_time_us: the wall time of the call into the solver
+    (its data update included); step_time_us: the whole step. iterations: the solver's.
+    margins_x, margins_u: tightening h_S(F_i), h_S(K^T G_i) of every state / input
+    constraint row (original units; rows are further shifted by F c_S for a non-centred
+    W). solution: the QP solution applied (None on a fallback); :attr:`objective`: its
+    cost of eq. (OptimFinal) (nan on a fallback). theta_f: terminal set scaling.
+    fallback_count: cumulative fallbacks.
     """
 
     u: np.ndarray

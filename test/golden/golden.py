@@ -52,10 +52,12 @@ TIMING_KEYS = {
     "step_time_us",
     "qp_time_us",
     "deadline_misses",
+    "post_step_us",
+    "period_overruns",
     "command_latency_us",
     "cpu_s",
 }
-TIMING_ARRAYS = {"solve_time_us", "step_time_us", "qp_time_us"}
+TIMING_ARRAYS = {"solve_time_us", "step_time_us", "qp_time_us", "post_step_us"}
 #: another platform: summary numbers agree to this relative (and absolute) tolerance
 CROSS_PLATFORM_RTOL = 0.02
 CROSS_PLATFORM_ATOL = 0.05

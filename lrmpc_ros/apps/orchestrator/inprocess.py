@@ -91,10 +91,11 @@ def _loop(sim, stacks, references, progress: bool):
             m, st = meas[dg], stacks[dg]
             ref = references[dg].make_step(m)
             est = estimates[dg]
-            out = st.controller.make_step(
+            out = st.controller.command(
                 ControllerInput(k, m.t, m.x, m.i_o_dq, ref.r, est, omega=ref.omega)
             )
             commands[dg] = out.u
+            st.controller.finish_step()  # as a node does once the command is sent
             if ref.f_hz is not None:
                 freqs[dg] = ref.f_hz
             if st.estimator is not None:

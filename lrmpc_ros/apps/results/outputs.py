@@ -44,12 +44,19 @@ def _us(stats: dict[str, Any] | None) -> str:
 
 
 def _timing_line(d: dict[str, Any]) -> str:
-    """Controller compute per step: the whole step and its QP, median/p99 [us], misses."""
+    """Controller compute per step: to the command and its QP, median/p99 [us], misses;
+    the bookkeeping after the command and the steps whose two parts exceeded T_s."""
     qp = _us(d.get("qp_time_us"))
     qp_text = f", QP {qp} us" if qp != "n/a" else ", no QP"
+    post = _us(d.get("post_step_us"))
+    post_text = (
+        f", then {post} us after it (over T_s in all: {d.get('period_overruns', 'n/a')})"
+        if post != "n/a"
+        else ""
+    )
     return (
         f"step {_us(d.get('step_time_us'))} us{qp_text} (median/p99), "
-        f"deadline misses {d.get('deadline_misses', 'n/a')}"
+        f"deadline misses {d.get('deadline_misses', 'n/a')}{post_text}"
     )
 
 

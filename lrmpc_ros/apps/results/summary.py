@@ -104,6 +104,7 @@ def summarize_dg(rec: RunRecord, dg: str) -> dict[str, Any]:
     fallbacks = int(sum(is_fallback_code(s) for s in status))
     by_status = {name: int(np.sum(status == code)) for name, code in STATUS_CODES.items()}
     viol = d.get("violation")
+    T_s_us = 1e6 * float(meta["T_s"])
     out: dict[str, Any] = {
         "thd_percent": _finite(thd),
         "thd_phases_percent": thd_phases,
@@ -115,12 +116,16 @@ def summarize_dg(rec: RunRecord, dg: str) -> dict[str, Any]:
         "fallbacks": fallbacks,
         "status_counts": by_status,
         "missed_steps": int(np.sum(d["missed"])) if "missed" in d else 0,
-        # wall-clock timings of the controller (never bit-identical between runs):
-        # the whole step, the QP solver's part, and steps whose compute exceeded T_s
+        # wall-clock timings of the controller (never bit-identical between runs): the
+        # step to its command, the QP solver's part, steps whose command came later than
+        # T_s; the bookkeeping after the command, steps whose two parts exceeded T_s
         "step_time_us": _stats_us(d["step_time_us"]),
         "qp_time_us": _stats_us(d.get("qp_time_us", np.full(0, np.nan))),
-        "deadline_misses": int(np.sum(d["step_time_us"] > 1e6 * float(meta["T_s"]))),
+        "deadline_misses": int(np.sum(d["step_time_us"] > T_s_us)),
     }
+    if "post_step_us" in d:
+        out["post_step_us"] = _stats_us(d["post_step_us"])
+        out["period_overruns"] = int(np.sum(d["step_time_us"] + d["post_step_us"] > T_s_us))
     tube = {}
     for k in sorted(d):
         if k.startswith("margin."):
