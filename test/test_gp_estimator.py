@@ -352,8 +352,8 @@ def test_shared_hyperparameters(scenario):
 
 
 def test_closing_a_process_refit_leaves_no_worker_within_seconds(scenario):
-    """close() returns and the refit worker process is gone (idle or mid-fit), never a
-    hung shutdown (ProcessPoolExecutor.shutdown(wait=True) could wait forever)."""
+    """close() returns within seconds and the refit worker process is gone, idle or
+    mid-fit: one still busy after WORKER_EXIT_S is terminated, not waited for."""
     import time
 
     for n in (5, 130):  # before any fit, and with a fit submitted
