@@ -46,6 +46,7 @@ def test_units_and_aliases():
     assert U.unit_of("x_meas[2]") == "A" and U.alias_of("x_meas[2]") == "i_fd"
     assert U.unit_of("x_meas[7,0]") == "V" and U.alias_of("x_meas[7,1]") == "v_q"  # block
     assert U.unit_of("step_time_us[3]") == "us" and U.unit_of("margin.u") == "V"
+    assert U.unit_of("qp_time_us") == "us" and U.unit_of("post_step_us[2]") == "us"
     assert U.unit_of("var[0,1]") == "A^2" and U.unit_of("n_samples.0:int") == ""
     assert U.alias_of("r[1]") == "v_q*" and U.alias_of("gp_mean[0]") == "i_od"
     assert U.unit_of("hyperparameters.0.sigma_n") == "A"

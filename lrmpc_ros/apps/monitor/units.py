@@ -30,6 +30,8 @@ UNITS: dict[str, str] = {
     "r": "V",
     "u": "V",
     "step_time_us": "us",
+    "qp_time_us": "us",
+    "post_step_us": "us",
     "gp_mean": "A",
     "gp_radius": "A",
     "margin.v_d": "V",
