@@ -22,7 +22,6 @@ from lrmpc_ros.apps.orchestrator.settings import build_dg_stack, default_setting
 from lrmpc_ros.control.base import ControllerInput
 from lrmpc_ros.tube import Box, BoxDisturbance, Constraints, LTIModel, TubeMPC, TubeMPCOptions
 from lrmpc_ros.tube.daqp_solver import DAQPSolver
-from lrmpc_ros.tube.osqp_solver import OSQPSolver
 from lrmpc_ros.tube.qp import TubeQP
 from lrmpc_ros.tube.step_data import StepData
 from plant_sim_node.scenario import load_scenario
@@ -312,25 +311,24 @@ class _SlowUpdate:
         return slow
 
 
-@pytest.mark.parametrize("solver", ["daqp", "osqp"])
-def test_reported_solve_time_includes_the_data_update(solver):
-    """solve_time_us is the wall time of the whole call: a data update that takes 3 ms
-    (DAQP's LDP refresh, OSQP's vector update) shows in it, which the solvers' own
-    solve_time leaves out."""
-    f, A = np.array([-1.0, -1.0]), np.array([[1.0, 1.0]])
-    lo, up = -np.ones(1), np.ones(1)
-    if solver == "daqp":
-        s = DAQPSolver(np.eye(2), f, A, lo, up, 0, TubeMPCOptions())
+@pytest.mark.parametrize("name", ["daqp", "osqp condensed", "osqp sparse"])
+def test_qp_time_includes_the_solvers_data_update(captured, name):
+    """qp_time_us is the wall time of the whole call into the solver: a data update
+    that takes 3 ms longer (DAQP's LDP refresh, OSQP's vector update) shows in it,
+    which the solvers' own solve_time leaves out."""
+    mpc, D = captured
+    qp = _fresh_qp(mpc, **SOLVERS[name])
+    s = qp.solver
+    if name == "daqp":
         s._model = _SlowUpdate(s._model, "update")
+    elif s._fast is not None:
+        s._fast = _SlowUpdate(s._fast, "update_data_vec")
     else:
-        s = OSQPSolver(sp.eye(2, format="csc"), f, sp.csc_matrix(A), lo, up, TubeMPCOptions(), 1e-6)
-        if s._fast is not None:
-            s._fast = _SlowUpdate(s._fast, "update_data_vec")
-        else:
-            s._solver = _SlowUpdate(s._solver, "update")
-    res = s.solve(f, lo, up)
-    assert res.accepted
-    assert res.solve_time_us >= 3000.0
+        s._solver = _SlowUpdate(s._solver, "update")
+    qp.update(D[300])
+    sol = qp.solve()
+    assert sol.accepted
+    assert sol.qp_time_us >= 3000.0
 
 
 def test_daqp_needs_the_condensed_formulation():

@@ -482,11 +482,11 @@ class MicrogridTubeController:
         t0 = time.perf_counter()
         z, u, w_seq, halfwidths, l2, res, margins, extra = self._unfinished
         self._unfinished = None
-        if self._preview is not None:
-            extra["w1_inside"] = self._preview.finish_step()
         extra["w_inside"] = self._w_inside(z)
         self._last_step = (z, u, w_seq[0].copy(), halfwidths, l2)
-        if self._preview is not None:  # lrmpc: this step's W is rmpc's whole design set
+        if self._preview is not None:  # lrmpc
+            extra["w1_inside"] = self._preview.finish_step()
+            # this step's W is rmpc's whole design set
             extra["design_w"] = float(l2 is None and halfwidths.tolist() == self._w1_worst)
         extra["r_corr_d"] = float(self._r_corr[0])
         extra["r_corr_q"] = float(self._r_corr[1])

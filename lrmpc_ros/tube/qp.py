@@ -28,6 +28,7 @@ the only non-linear piece. A step: :meth:`TubeQP.update` (mat-vec, theta), then
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -496,9 +497,14 @@ class TubeQP:
 
     # ------------------------------------------------------------------ solve
     def solve(self) -> QPSolution:
-        """Solve with the vectors of the last update (and apply a forced failure)."""
+        """Solve with the vectors of the last update (and apply a forced failure).
+        ``qp_time_us`` is the wall time of the call into the solver: the solvers' own
+        solve times leave out their data update (DAQP's forms the LDP, R^-T f and the
+        bound shifts, O(n^2): on the shipped 148-variable QP more than the solve)."""
         y, ys = self._y, self._ys
+        t0 = time.perf_counter()
         res = self.solver.solve(y[ys["q"]], y[ys["l"]], y[ys["u"]])
+        call_us = (time.perf_counter() - t0) * 1e6
         accepted, status, v, forced = res.accepted, res.status, res.z, None
         c = self.condensing
         s = None if c is None else y[ys["s"]]
@@ -521,7 +527,7 @@ class TubeQP:
             status=status,
             forced=forced,
             iterations=res.iterations,
-            qp_time_us=res.solve_time_us,
+            qp_time_us=call_us,
             x_nom_0=x0,
             u_nom_0=u0,
             v=v,

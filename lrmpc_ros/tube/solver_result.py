@@ -12,9 +12,8 @@ __all__ = ["SolverResult"]
 @dataclass(slots=True)
 class SolverResult:
     """One solve: accepted (the solver module says when), the solver's status name, the
-    primal solution z in the solver's variables, its iterations, the wall time of the
-    call into the solver [us] (its data update included: the solvers' own solve times
-    leave it out) and its objective value 1/2 z^T P z + q^T z."""
+    primal solution z in the solver's variables, its iterations, its own solve time [us]
+    and its objective value 1/2 z^T P z + q^T z."""
 
     accepted: bool
     status: str
