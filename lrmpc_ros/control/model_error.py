@@ -49,6 +49,8 @@ class RealisedModelErrorBound:
         self._ring = WindowMax(self.window, n)  # |w_2| of the regime's last periods
         self._past: list[list | None] = [None] * 3  # [k, z, u] of the last 3 steps
         self.last_error: np.ndarray | None = None  # w_2 of the period scored last
+        #: (z(j), u(j), w_bar_true(j), z(j+1)) of that period (the filter estimate's data)
+        self.last_period: tuple | None = None
 
     def restart(self) -> None:
         self._ring.restart()
@@ -60,11 +62,12 @@ class RealisedModelErrorBound:
             self.restart()
         self._past[k % 3] = [k, z, None]  # z: the caller's fresh array, not modified
         a, b = self._past[(k - 2) % 3], self._past[(k - 1) % 3]
-        self.last_error = None
+        self.last_error = self.last_period = None
         scorable = a is not None and b is not None and a[0] == k - 2 and b[0] == k - 1
         if w_bar_true_km2 is not None and scorable and a[2] is not None:
             w2 = b[1] - (self.A @ a[1] + self.B @ a[2] + self.E @ w_bar_true_km2)
             self.last_error = w2
+            self.last_period = (a[1], a[2], w_bar_true_km2, b[1])
             self._ring.add(np.abs(w2).tolist())  # finite: z, u, w_bar_true checked finite
         if self._ring.added < self.min_errors:
             return None

@@ -44,6 +44,9 @@ def controller_row(k: int, t: float, meas, r, out, est_used) -> dict[str, Any]:
         row["design_w"] = out.extra["design_w"]
     if "u_harmonic" in out.extra:  # the learned ripple input inside u (harmonic_compensation)
         row["u_harmonic"] = out.extra["u_harmonic"]
+    if "filter_theta" in out.extra:  # lrmpc_filter_estimate: (dR/R, dL/L, dC/C), its std
+        row["filter_theta"] = out.extra["filter_theta"]
+        row["filter_std"] = out.extra["filter_std"]
     if est_used is not None:
         row["gp_mean"] = est_used.mean[0]
         row["gp_radius"] = est_used.radius[0]

@@ -62,6 +62,7 @@ from lrmpc_ros.control.harmonic_compensation import (
     sequence_gain,
 )
 from lrmpc_ros.control.model_error import RealisedModelErrorBound
+from lrmpc_ros.control.parameter_estimate import FilterParameterEstimator
 from lrmpc_ros.control.preview import CANDIDATES, PREVIEW_MEANS, W1_MODES, Preview
 from lrmpc_ros.control.robust_design import robust_ancillary_gain
 from lrmpc_ros.model.lc_filter import (
@@ -136,6 +137,11 @@ class TubeControllerConfig:
     lrmpc_w2_min_errors: int = 99  # before that many: the design L2 (confidence 1 - 1/(n+1))
     lrmpc_w2_floor: float = 0.02  # smallest learned L2, as a fraction of the design L2
     lrmpc_w2_cap: float = 2.0  # largest learned L2, as a multiple of the design L2
+    # lrmpc's estimate of the true filter R_f, L_f, C_f (control/parameter_estimate.py):
+    # beyond the paper, a recorded diagnostic, not used by the law (docs/preview.md 6)
+    lrmpc_filter_estimate: bool = False
+    lrmpc_filter_estimate_window: int = 400  # realised periods fitted [steps]
+    lrmpc_filter_estimate_every: int = 200  # steps between two estimates
     # W_2 envelope (per unit of v_peak, i_peak)
     dR_rel: float = 0.1
     dL_rel: float = 0.2
@@ -196,6 +202,25 @@ class TubeControllerConfig:
             raise ValueError("mpc.harmonic_multiples must be an integer >= 1")
         if not 0 < self.harmonic_cap_pu < 1:
             raise ValueError("mpc.harmonic_cap_pu must be in (0, 1)")
+        self._check_filter_estimate()
+
+    def _check_filter_estimate(self) -> None:
+        for name, least in (
+            ("lrmpc_filter_estimate_window", 3),
+            ("lrmpc_filter_estimate_every", 1),
+        ):
+            v = getattr(self, name)
+            if v < least or int(v) != v:
+                raise ValueError(f"mpc.{name} must be an integer >= {least}, got {v!r}")
+        if not self.lrmpc_filter_estimate:
+            return
+        if self.lrmpc_w2 != "learned":
+            raise ValueError(
+                "mpc.lrmpc_filter_estimate needs mpc.lrmpc_w2: learned (it fits the "
+                "realised periods that the learned W_2 scores)"
+            )
+        if not all(0 < b < 1 for b in (self.dR_rel, self.dL_rel, self.dC_rel)):
+            raise ValueError("mpc.lrmpc_filter_estimate needs dR_rel, dL_rel, dC_rel in (0, 1)")
 
     @classmethod
     def from_settings(cls, settings: Mapping[str, Any]) -> TubeControllerConfig:
@@ -378,9 +403,18 @@ class MicrogridTubeController:
         self._unfinished: tuple | None = None  # the last command's data for finish_step
         self._preview = Preview(*self._preview_args) if self.name == "lrmpc" else None
         self._model_error = self._learned_w2() if self.name == "lrmpc" else None
+        self._filter_estimator = None
+        cfg = self.config
+        if self.name == "lrmpc" and cfg.lrmpc_filter_estimate:
+            self._filter_estimator = FilterParameterEstimator(
+                self.params,
+                (cfg.dR_rel, cfg.dL_rel, cfg.dC_rel),
+                int(cfg.lrmpc_filter_estimate_window),
+            )
+            self._filter_estimate = self._filter_estimator.estimate()
+            self._change_k = -(10**9)  # the step of the last load change
         self._harmonic = None
         if self._harmonic_gains is not None:
-            cfg = self.config
             self._harmonic = HarmonicCompensator(
                 self._harmonic_gains, cfg.harmonic_gain, self.harmonic_cap, self.params.T_s
             )
@@ -461,7 +495,7 @@ class MicrogridTubeController:
         if self._model_error is not None:
             self._model_error.applied(inp.k, u)
         margins: dict[str, float] = {}
-        self._unfinished = (z, u, w_seq, halfwidths, l2, res, margins, extra)
+        self._unfinished = (inp.k, z, u, w_seq, halfwidths, l2, res, margins, extra)
         return ControllerOutput(
             u=u,
             status=res.status.value,
@@ -480,7 +514,7 @@ class MicrogridTubeController:
         if self._unfinished is None:
             return
         t0 = time.perf_counter()
-        z, u, w_seq, halfwidths, l2, res, margins, extra = self._unfinished
+        k, z, u, w_seq, halfwidths, l2, res, margins, extra = self._unfinished
         self._unfinished = None
         extra["w_inside"] = self._w_inside(z)
         self._last_step = (z, u, w_seq[0].copy(), halfwidths, l2)
@@ -491,7 +525,26 @@ class MicrogridTubeController:
         extra["r_corr_d"] = float(self._r_corr[0])
         extra["r_corr_q"] = float(self._r_corr[1])
         margins.update(self._margins(res))
+        if self._filter_estimator is not None:
+            self._estimate_filter(k, extra)
         extra["post_step_us"] = (time.perf_counter() - t0) * 1e6
+
+    def _estimate_filter(self, k: int, extra: dict) -> None:
+        """``mpc.lrmpc_filter_estimate``: give the estimator the period the learned W_2
+        scored at step k, unless a load change lies within its interpolant (a change at
+        k, k-1 or k-2: the samples j-1..j+2 of period j = k-2 straddle it), and every
+        ``lrmpc_filter_estimate_every`` steps estimate; record the latest estimate
+        theta = (dR/R, dL/L, dC/C) and its standard deviations."""
+        if self._last_preview.change:
+            self._change_k = k
+        period = self._model_error.last_period
+        if period is not None and k - self._change_k > 2:
+            self._filter_estimator.add(*period)
+        if k > 0 and k % int(self.config.lrmpc_filter_estimate_every) == 0:
+            self._filter_estimate = self._filter_estimator.estimate()
+        est = self._filter_estimate
+        extra["filter_theta"] = est.theta
+        extra["filter_std"] = est.std
 
     def _learned_l2(self, k: int, z: np.ndarray, extra: dict) -> np.ndarray | None:
         """The learned L2 of step k (None: the design one), recorded in ``extra``."""

@@ -150,6 +150,12 @@ def summarize_dg(rec: RunRecord, dg: str) -> dict[str, Any]:
         w_next = np.asarray(d["w_inside"], dtype=float)[1:]
         out["w_coverage_learned"] = _coverage(w_next[~on_design])
         out["w_coverage_design"] = _coverage(w_next[on_design])
+    if "filter_theta" in d:  # mpc.lrmpc_filter_estimate: the last estimate of the filter
+        theta, std = (
+            np.asarray(d[key], dtype=float)[-1].tolist() for key in ("filter_theta", "filter_std")
+        )
+        # std: the posterior spread if the model error were white; it is not (docs/preview.md)
+        out["filter_estimate"] = {"dR_dL_dC": theta, "std_if_white": std}
     if "u_harmonic" in d:  # the learned ripple input (mpc.harmonic_compensation), |u_h| [V]
         mag = np.hypot(d["u_harmonic"][:, 0], d["u_harmonic"][:, 1])
         out["harmonic_input_v"] = {
