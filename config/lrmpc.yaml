@@ -43,13 +43,19 @@
       lrmpc_w2_min_errors: 99      # errors before the learned L2 is used (99 % confidence)
       lrmpc_w2_floor: 0.02         # smallest learned L2, as a fraction of the design L2
       lrmpc_w2_cap: 2.0            # largest learned L2, as a multiple of the design L2
-      # lrmpc's estimate of the true R_f, L_f, C_f from the same realised periods
+      # lrmpc's estimate of the true L_f, C_f from the same realised periods
       # (lrmpc_ros/control/parameter_estimate.py, docs/preview.md section 6): a recorded
       # diagnostic (filter_theta in run.npz, filter_estimate in summary.json), not used by
-      # the law; off: each estimate takes 5-34 ms after its step's command
+      # the law; off: each estimate takes 4-14 ms after its step's command
       lrmpc_filter_estimate: false
       lrmpc_filter_estimate_window: 400  # realised periods fitted
       lrmpc_filter_estimate_every: 200   # steps between two estimates
+      # the filter of the mpc / rmpc / lrmpc model relative to the DG's nominal R_f, L_f,
+      # C_f (0: the nominal, the paper's); e.g. the filter_estimate of an earlier run
+      # (commissioning, docs/preview.md section 7: check the tube's room in X)
+      model_dR_rel: 0.0
+      model_dL_rel: 0.0
+      model_dC_rel: 0.0
       # learned ripple input u_h at +-6 f and +-12 f (the 5th/7th and 11th/13th harmonics;
       # lrmpc_ros/control/harmonic_compensation.py, docs/harmonics.md); beyond the paper
       harmonic_compensation: lrmpc # none | lrmpc | tube (rmpc and lrmpc)

@@ -51,17 +51,22 @@ def _fed(periods, window=400):
     return est
 
 
-@pytest.mark.parametrize("theta", [(0.05, -0.1, 0.04), (0.0, 0.13, -0.07)])
+@pytest.mark.parametrize("theta", [(0.0, -0.1, 0.04), (0.0, 0.13, -0.07)])
 def test_recovers_an_interior_filter_from_noise_free_periods(theta):
     got = _fed(_periods(theta, 300, noise=0.0)).estimate()
-    # L_f and C_f to 1e-5 (relative); R_f (1.5 mOhm) moves the periods far less
     assert got.theta[1:] == pytest.approx(theta[1:], abs=1e-5)
-    assert got.theta[0] == pytest.approx(theta[0], abs=5e-3)
+    assert got.theta[0] == 0.0 and got.std[0] == pytest.approx(BOX[0])  # dR: not estimated
     assert got.n == 300
 
 
+def test_a_resistance_off_by_the_whole_box_barely_moves_the_estimate():
+    """R_f (1.5 mOhm) off by 10 %, held at the nominal: L_f and C_f still to 1e-3."""
+    got = _fed(_periods((0.1, -0.1, 0.04), 300, noise=0.0)).estimate()
+    assert got.theta[1:] == pytest.approx((-0.1, 0.04), abs=1e-3)
+
+
 def test_with_measurement_noise_within_a_few_posterior_deviations():
-    theta = np.array([0.05, -0.1, 0.04])
+    theta = np.array([0.0, -0.1, 0.04])
     got = _fed(_periods(theta, 400, noise=0.1, seed=3)).estimate()
     # here the residual is white, so the posterior spread is the right yardstick
     assert np.all(np.abs(got.theta - theta) <= 4 * got.std + 1e-6)
@@ -173,3 +178,28 @@ def load_scenario_text(name: str) -> str:
     from lrmpc_ros.common.config_paths import config_dir
 
     return (config_dir() / "scenarios" / f"{name}.yaml").read_text()
+
+
+def test_the_model_filter_setting_moves_every_model_matrix():
+    """mpc.model_dL_rel etc.: the controller's model is the filter nominal (1 + theta),
+    against delay_augmented_model of those parameters computed here."""
+    from lrmpc_ros.control.factory import make_controller
+
+    theta = (0.05, 0.2, -0.1)
+    settings = {"mpc.model_dR_rel": theta[0], "mpc.model_dL_rel": theta[1]}
+    settings["mpc.model_dC_rel"] = theta[2]
+    ctrl = make_controller("mpc", P, settings)  # mpc: no K search (seconds)
+    R, L, C = P.R_f * 1.05, P.L_f * 1.2, P.C_f * 0.9
+    ref = delay_augmented_model(R, L, C, P.omega_0, P.T_s, P.delay)
+    for name in ("A", "B", "E"):
+        assert np.allclose(getattr(ctrl.model, name), getattr(ref, name), rtol=1e-12, atol=1e-15)
+    assert ctrl.params.L_f == pytest.approx(L, rel=1e-15)
+    nominal = make_controller("mpc", P, {})
+    assert nominal.params is P and not np.allclose(nominal.model.A, ctrl.model.A)
+
+
+@pytest.mark.parametrize("value", [1.0, -1.0, float("nan")])
+def test_the_model_filter_setting_is_checked(value):
+    with pytest.raises(ValueError, match=r"mpc.model_dL_rel must be a finite number in \(-1, 1\)"):
+        TubeControllerConfig(model_dL_rel=value)
+    assert TubeControllerConfig(model_dL_rel=-0.2).model_dL_rel == -0.2

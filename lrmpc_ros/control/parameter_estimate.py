@@ -1,4 +1,4 @@
-"""Estimate of the true filter's R_f, L_f, C_f from the realised periods (beyond the paper).
+"""Estimate of the true filter's L_f and C_f from the realised periods (beyond the paper).
 
 The controllers predict with the nominal filter; the true one is off by
 theta = (dR/R, dL/L, dC/C), anywhere in the uncertainty box |theta_i| <= box_i. Over a
@@ -19,14 +19,14 @@ is 0.5-1 A, and unweighted the voltages would decide L_f), the second term a Gau
 prior of standard deviation box_i around the nominal filter (all that is known before
 the data). By Gauss-Newton (the ZOH matrices are not linear in theta; derivatives by
 forward differences) with backtracking, from the last estimate, the parameters held
-that sit on an edge of the box and would leave it.
+that sit on an edge of the box and would leave it. dR is held at 0 (:data:`ESTIMATED`).
 
 The reported spread is the posterior's if w_2 were white. On the microgrid it is not
 (measured: errors up to 20 times the spread, docs/preview.md section 6): the estimate is a
 diagnostic of how far the plant is from the model, not a calibrated confidence.
 
 ROS-free; :meth:`add` per scored period (a copy into a ring), :meth:`estimate` when
-asked (5-34 ms here: every ``mpc.lrmpc_filter_estimate_every`` steps).
+asked (4-14 ms here: every ``mpc.lrmpc_filter_estimate_every`` steps).
 """
 
 from __future__ import annotations
@@ -40,6 +40,10 @@ from lrmpc_ros.model.lc_filter import delay_augmented_model
 
 __all__ = ["FilterParameterEstimate", "FilterParameterEstimator", "filter_parameters"]
 
+#: the parameters estimated: dL and dC. dR is held at 0: R_f (1.5 mOhm) is not
+#: identifiable here (its spread stayed at the prior's 0.1 in every run), and along that
+#: flat direction rounding differences of 1e-16 in the data moved it by 1e-8
+ESTIMATED = np.array([False, True, True])
 #: the filter rows of the delay-augmented state (the stored-input rows are exact)
 _FILTER_ROWS = 4
 #: step of the forward differences of [A B E] in theta (relative parameter change)
@@ -64,10 +68,10 @@ def filter_parameters(nominal: DGParameters, theta) -> DGParameters:
 
 
 def _box_step(precision, gradient, theta, box) -> np.ndarray:
-    """The Newton step precision^-1 gradient with the parameters held that sit on an
-    edge of the box and would leave it (an active set: a clipped joint step is not a
-    descent direction for the others)."""
-    held = np.zeros(3, dtype=bool)
+    """The Newton step precision^-1 gradient for dL and dC (dR stays 0), with the
+    parameters held that sit on an edge of the box and would leave it (an active set: a
+    clipped joint step is not a descent direction for the others)."""
+    held = ~ESTIMATED.copy()
     for _ in range(3):
         free = ~held
         step = np.zeros(3)
@@ -150,6 +154,9 @@ class FilterParameterEstimator:
         M = _abe(filter_parameters(self.nominal, theta))
         columns = []
         for i in range(3):
+            if not ESTIMATED[i]:
+                columns.append(np.zeros_like(V[:, :_FILTER_ROWS]))
+                continue
             step = np.zeros(3)
             step[i] = _DIFF_STEP
             dM = (_abe(filter_parameters(self.nominal, theta + step)) - M) / _DIFF_STEP
@@ -196,6 +203,7 @@ class FilterParameterEstimator:
                 break
         self._theta = theta
         weight = self._weights(e, count)
+        # dR: not estimated, its spread the prior's
         std = np.sqrt(np.diag(np.linalg.inv(J.T @ (weight[:, None] * J) + prior)))
         rms = np.sqrt((e.reshape(-1, _FILTER_ROWS) ** 2).mean(0))
         return FilterParameterEstimate(theta.copy(), std, count, rms / self._scale)

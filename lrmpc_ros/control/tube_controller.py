@@ -62,7 +62,7 @@ from lrmpc_ros.control.harmonic_compensation import (
     sequence_gain,
 )
 from lrmpc_ros.control.model_error import RealisedModelErrorBound
-from lrmpc_ros.control.parameter_estimate import FilterParameterEstimator
+from lrmpc_ros.control.parameter_estimate import FilterParameterEstimator, filter_parameters
 from lrmpc_ros.control.preview import CANDIDATES, PREVIEW_MEANS, W1_MODES, Preview
 from lrmpc_ros.control.robust_design import robust_ancillary_gain
 from lrmpc_ros.model.lc_filter import (
@@ -83,6 +83,8 @@ KINDS = ("mpc", "rmpc", "lrmpc")
 #: mpc.harmonic_compensation: the controllers that add the learned ripple input
 HARMONIC_COMPENSATION = {"none": (), "lrmpc": ("lrmpc",), "tube": ("rmpc", "lrmpc")}
 STATE_ROWS = ("v_d", "v_q", "i_fd", "i_fq")
+#: TubeControllerConfig's model filter, (dR/R, dL/L, dC/C) relative to the DG's nominal
+MODEL_FILTER_FIELDS = ("model_dR_rel", "model_dL_rel", "model_dC_rel")
 
 
 @dataclass(frozen=True)
@@ -137,11 +139,17 @@ class TubeControllerConfig:
     lrmpc_w2_min_errors: int = 99  # before that many: the design L2 (confidence 1 - 1/(n+1))
     lrmpc_w2_floor: float = 0.02  # smallest learned L2, as a fraction of the design L2
     lrmpc_w2_cap: float = 2.0  # largest learned L2, as a multiple of the design L2
-    # lrmpc's estimate of the true filter R_f, L_f, C_f (control/parameter_estimate.py):
+    # lrmpc's estimate of the true filter's L_f, C_f (control/parameter_estimate.py):
     # beyond the paper, a recorded diagnostic, not used by the law (docs/preview.md 6)
     lrmpc_filter_estimate: bool = False
     lrmpc_filter_estimate_window: int = 400  # realised periods fitted [steps]
     lrmpc_filter_estimate_every: int = 200  # steps between two estimates
+    # the filter of the controllers' model, relative to the DG's nominal R_f, L_f, C_f
+    # (0: the nominal; a commissioning value, e.g. filter_estimate of an earlier run); the
+    # box dR_rel.. is then around it (docs/preview.md section 7)
+    model_dR_rel: float = 0.0
+    model_dL_rel: float = 0.0
+    model_dC_rel: float = 0.0
     # W_2 envelope (per unit of v_peak, i_peak)
     dR_rel: float = 0.1
     dL_rel: float = 0.2
@@ -179,11 +187,8 @@ class TubeControllerConfig:
             if f.name in choices:
                 if v not in choices[f.name]:
                     raise ValueError(f"mpc.{f.name} must be one of {choices[f.name]}, got {v!r}")
-                continue
-            if isinstance(v, bool):
-                continue
-            if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-                raise ValueError(f"mpc.{f.name} must be a finite number >= 0, got {v!r}")
+            elif not isinstance(v, bool):
+                _check_number(f.name, v)
         if self.horizon < 1 or int(self.horizon) != self.horizon:
             raise ValueError(f"mpc.horizon must be an integer >= 1, got {self.horizon!r}")
         if self.r_u <= 0:
@@ -243,6 +248,23 @@ class TubeControllerConfig:
                 v = float(v)
             values[name] = v
         return cls(**values)
+
+
+def _check_number(name: str, v) -> None:
+    """A numeric setting: finite and >= 0; the model filter's signed, in (-1, 1)."""
+    ok = isinstance(v, (int, float)) and math.isfinite(v)
+    if name in MODEL_FILTER_FIELDS:
+        if not (ok and -1 < v < 1):
+            raise ValueError(f"mpc.{name} must be a finite number in (-1, 1), got {v!r}")
+    elif not (ok and v >= 0):
+        raise ValueError(f"mpc.{name} must be a finite number >= 0, got {v!r}")
+
+
+def model_filter(p: DGParameters, cfg: TubeControllerConfig) -> DGParameters:
+    """The DG with the filter of the controllers' model: R_f, L_f, C_f of ``p`` times
+    1 + mpc.model_dR_rel, model_dL_rel, model_dC_rel (``p`` itself when all are 0)."""
+    theta = [getattr(cfg, name) for name in MODEL_FILTER_FIELDS]
+    return filter_parameters(p, theta) if any(theta) else p
 
 
 def input_polygon(u_max: float, sides: int) -> Polytope:
@@ -318,8 +340,9 @@ class MicrogridTubeController:
         if kind not in KINDS:
             raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
         self.name = kind
-        self.params = params
         self.config = cfg = config or TubeControllerConfig()
+        #: the DG as the model sees it: its nominal filter moved by mpc.model_d*_rel
+        self.params = params = model_filter(params, cfg)
         self.N = int(cfg.horizon)
         self.model = delay_augmented_model(
             params.R_f, params.L_f, params.C_f, params.omega_0, params.T_s, params.delay
