@@ -203,3 +203,34 @@ def test_the_model_filter_setting_is_checked(value):
     with pytest.raises(ValueError, match=r"mpc.model_dL_rel must be a finite number in \(-1, 1\)"):
         TubeControllerConfig(model_dL_rel=value)
     assert TubeControllerConfig(model_dL_rel=-0.2).model_dL_rel == -0.2
+
+
+def test_the_design_box_is_around_the_models_filter():
+    from lrmpc_ros.common.dg import Uncertainty
+    from lrmpc_ros.control.robustness import design_box_warning
+
+    moved = TubeControllerConfig(model_dL_rel=0.2)
+    assert design_box_warning(Uncertainty(0.1, 0.2, 0.1), moved) is None  # at the model
+    # -20 % of the nominal is -33 % of the model's L_f: outside |dL| <= 0.2
+    msg = design_box_warning(Uncertainty(0.1, -0.2, 0.1), moved)
+    assert msg is not None and "-0.333" in msg and "its model's filter" in msg
+    assert design_box_warning(Uncertainty(0.1, -0.2, 0.1), TubeControllerConfig()) is None
+
+
+def test_a_tube_without_room_in_x_is_named():
+    """The shipped design leaves room (373 of 416 V); the same K in an X barely above the
+    reference does not."""
+    from lrmpc_ros.control.factory import make_controller
+    from lrmpc_ros.control.robustness import TUBE_ROOM_SHARE, tube_room_warning
+
+    rmpc = make_controller("rmpc", P, {})
+    support = float(rmpc.ancillary.support)
+    room = (rmpc.config.v_max_pu - 1.0) * P.v_peak
+    assert support <= TUBE_ROOM_SHARE * room
+    assert tube_room_warning(rmpc) is None
+    assert tube_room_warning(make_controller("mpc", P, {})) is None  # no tube
+    tight = make_controller("rmpc", P, {"mpc.v_max_pu": 1.0 + support / P.v_peak / 0.95})
+    assert np.array_equal(tight.ancillary.K, rmpc.ancillary.K)  # X does not enter the K search
+    msg = tube_room_warning(tight)
+    assert msg is not None and "mpc.v_max_pu" in msg and "(95.0% > 93%)" in msg
+    assert "little room" in msg

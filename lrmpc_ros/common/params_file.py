@@ -60,6 +60,37 @@ def node_parameters(path: str | Path, node: str, namespace: str = "/") -> dict[s
     return params
 
 
+class _Quoted(str):
+    """A string value, written quoted."""
+
+
+class _ParamsDumper(yaml.SafeDumper):
+    """String values always quoted: rcl's params parser types an unquoted scalar by its
+    text, so a run id such as ``19533129947011e1`` (hex digits) was read as a double and
+    the node refused it; PyYAML quotes only what looks like a number to YAML 1.1."""
+
+
+_ParamsDumper.add_representer(
+    _Quoted, lambda dumper, v: dumper.represent_scalar("tag:yaml.org,2002:str", v, style="'")
+)
+
+
+def _quote_strings(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {k: _quote_strings(x) for k, x in v.items()}  # keys stay plain
+    if isinstance(v, (list, tuple)):
+        return [_quote_strings(x) for x in v]
+    return _Quoted(v) if isinstance(v, str) else v
+
+
+def dump_params(sections: dict[str, Any]) -> str:
+    """The YAML text of a ROS 2 params file (``{node: {"ros__parameters": ...}}``), every
+    string value quoted (see :class:`_ParamsDumper`), keys sorted, block style."""
+    return yaml.dump(
+        _quote_strings(sections), Dumper=_ParamsDumper, default_flow_style=False, sort_keys=True
+    )
+
+
 def write_params_file(path: str | Path, node_key: str, params: dict[str, Any]) -> None:
     """Write flat ``params`` for ``node_key`` as a ROS 2 params file (for spawned nodes)."""
-    Path(path).write_text(yaml.safe_dump({node_key: {"ros__parameters": dict(params)}}))
+    Path(path).write_text(dump_params({node_key: {"ros__parameters": dict(params)}}))

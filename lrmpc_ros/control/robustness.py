@@ -23,19 +23,26 @@ R-L loads (the load's own feedback through the voltage and the feed-forward of i
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from lrmpc_ros.common.dg import DGParameters, Uncertainty
 from lrmpc_ros.control.base import ControllerInput
 from lrmpc_ros.control.pi import PIController
 from lrmpc_ros.control.robust_design import plant_models, true_model
-from lrmpc_ros.control.tube_controller import MicrogridTubeController, TubeControllerConfig
+from lrmpc_ros.control.tube_controller import (
+    MODEL_FILTER_FIELDS,
+    MicrogridTubeController,
+    TubeControllerConfig,
+)
 from lrmpc_ros.tube.lqr import finite_horizon_gain
 from lrmpc_ros.tube.robust_gain import worst_spectral_radius
 
 __all__ = [
     "closed_loop_matrix",
     "design_box_warning",
+    "tube_room_warning",
     "linear_gain",
     "loaded_spectral_radius_at",
     "pi_closed_loop",
@@ -51,13 +58,47 @@ def design_box_warning(unc: Uncertainty, cfg: TubeControllerConfig) -> str | Non
     same, without the guarantees the design claims.
     """
     box = (cfg.dR_rel, cfg.dL_rel, cfg.dC_rel)
-    got = (unc.dR_rel, unc.dL_rel, unc.dC_rel)
+    model = [getattr(cfg, name) for name in MODEL_FILTER_FIELDS]
+    plant = (unc.dR_rel, unc.dL_rel, unc.dC_rel)
+    # the box is around the model's filter (mpc.model_d*_rel): the plant relative to it
+    got = [(1 + p) / (1 + m) - 1 for p, m in zip(plant, model, strict=True)]
     if all(abs(g) <= b + 1e-12 for g, b in zip(got, box, strict=True)):
         return None
+    against = "its model's filter" if any(model) else "the nominal filter"
     return (
-        f"plant dR/dL/dC = {got[0]:+.3g}/{got[1]:+.3g}/{got[2]:+.3g} lies outside the design "
-        f"box |dR| <= {box[0]:g}, |dL| <= {box[1]:g}, |dC| <= {box[2]:g} (mpc.dR_rel, "
-        "mpc.dL_rel, mpc.dC_rel): no robustness guarantee"
+        f"plant dR/dL/dC = {got[0]:+.3g}/{got[1]:+.3g}/{got[2]:+.3g} against {against} lies "
+        f"outside the design box |dR| <= {box[0]:g}, |dL| <= {box[1]:g}, |dC| <= {box[2]:g} "
+        "(mpc.dR_rel, mpc.dL_rel, mpc.dC_rel): no robustness guarantee"
+    )
+
+
+#: warn when the tube takes more than this share of the room between the reference and X
+#: on v_d. Above 1 the reference is outside X (-) S and the QP fails near it; measured on
+#: commissioned models (docs/preview.md section 7): 1.006 and 1.008 failed, 0.90-0.95 ran
+TUBE_ROOM_SHARE = 0.93
+
+
+def tube_room_warning(ctrl: MicrogridTubeController) -> str | None:
+    """A warning if the tube of rmpc's design W takes more than :data:`TUBE_ROOM_SHARE`
+    of the room between the voltage reference v_peak and X on v_d (h_S(e_vd) against
+    v_max_pu v_peak - v_peak), else None; None without a tube (mpc)."""
+    if ctrl.ancillary is None:
+        return None
+    p, cfg = ctrl.params, ctrl.config
+    room = (cfg.v_max_pu - 1.0) * p.v_peak
+    support = float(ctrl.ancillary.support)
+    if room > 0 and support <= TUBE_ROOM_SHARE * room:
+        return None
+    share = support / room if room > 0 else math.inf
+    effect = (
+        "the reference is outside X (-) S: the QP fails near it"
+        if share > 1
+        else "little room is left for load steps"
+    )
+    return (
+        f"the tube takes {support:.0f} V of the {room:.0f} V between the reference and X on "
+        f"v_d ({share:.1%} > {TUBE_ROOM_SHARE:.0%}): {effect}; raise mpc.v_max_pu or keep "
+        "the model nearer the nominal filter"
     )
 
 

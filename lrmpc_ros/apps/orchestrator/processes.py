@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
+from lrmpc_ros.common.params_file import dump_params
 
 PR_SET_PDEATHSIG = 1
 PACKAGE = "lrmpc_ros"
@@ -84,7 +84,7 @@ def write_params_file(path: Path, params: dict[str, dict[str, Any]]) -> Path:
     """A ROS 2 params file, one section per node (``params[node_fqn]``: its flat
     parameters; floats keep their exact repr)."""
     sections = {fqn: {"ros__parameters": _nest(p)} for fqn, p in params.items()}
-    path.write_text(yaml.safe_dump(sections, default_flow_style=False, sort_keys=True))
+    path.write_text(dump_params(sections))
     return path
 
 

@@ -20,8 +20,12 @@ from lrmpc_ros.common.params_file import node_parameters
 from lrmpc_ros.control.base import Controller
 from lrmpc_ros.control.factory import make_controller, make_estimator
 from lrmpc_ros.control.pi import PIConfig
-from lrmpc_ros.control.robustness import design_box_warning
-from lrmpc_ros.control.tube_controller import TubeControllerConfig
+from lrmpc_ros.control.robustness import design_box_warning, tube_room_warning
+from lrmpc_ros.control.tube_controller import (
+    MODEL_FILTER_FIELDS,
+    MicrogridTubeController,
+    TubeControllerConfig,
+)
 from lrmpc_ros.gp import GPConfig
 
 
@@ -83,13 +87,19 @@ def check_settings(settings: Mapping[str, Mapping[str, Any]], controller: str) -
 
 def design_box_warnings(scenario, settings) -> list[str]:
     """One line per DG whose true plant lies outside its controller's design box
-    (control.robustness.design_box_warning): the run goes on, without the guarantee."""
+    (control.robustness.design_box_warning), and per DG whose model is moved
+    (mpc.model_d*_rel) with a tube that leaves little room in X
+    (control.robustness.tube_room_warning: it builds the design, seconds): the run goes
+    on, without the guarantee."""
     out = []
     for dg, spec in scenario.dgs.items():
-        cfg = TubeControllerConfig.from_settings(settings.get(dg, {}).get("lrmpc", {}))
-        warning = design_box_warning(spec.uncertainty, cfg)
-        if warning is not None:
-            out.append(f"{dg}: {warning}")
+        ctrl_settings = settings.get(dg, {}).get("lrmpc", {})
+        cfg = TubeControllerConfig.from_settings(ctrl_settings)
+        warnings = [design_box_warning(spec.uncertainty, cfg)]
+        moved = any(getattr(cfg, name) for name in MODEL_FILTER_FIELDS)
+        if moved and ctrl_settings.get("controller", "lrmpc") in ("rmpc", "lrmpc"):
+            warnings.append(tube_room_warning(MicrogridTubeController("rmpc", spec.nominal, cfg)))
+        out.extend(f"{dg}: {w}" for w in warnings if w is not None)
     return out
 
 
