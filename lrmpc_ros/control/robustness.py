@@ -64,10 +64,10 @@ def design_box_warning(unc: Uncertainty, cfg: TubeControllerConfig) -> str | Non
     got = [(1 + p) / (1 + m) - 1 for p, m in zip(plant, model, strict=True)]
     if all(abs(g) <= b + 1e-12 for g, b in zip(got, box, strict=True)):
         return None
-    against = "its model's filter" if any(model) else "the nominal filter"
+    against = " against its model's filter" if any(model) else ""
     return (
-        f"plant dR/dL/dC = {got[0]:+.3g}/{got[1]:+.3g}/{got[2]:+.3g} against {against} lies "
-        f"outside the design box |dR| <= {box[0]:g}, |dL| <= {box[1]:g}, |dC| <= {box[2]:g} "
+        f"plant dR/dL/dC = {got[0]:+.3g}/{got[1]:+.3g}/{got[2]:+.3g}{against} lies outside "
+        f"the design box |dR| <= {box[0]:g}, |dL| <= {box[1]:g}, |dC| <= {box[2]:g} "
         "(mpc.dR_rel, mpc.dL_rel, mpc.dC_rel): no robustness guarantee"
     )
 
