@@ -217,20 +217,50 @@ def test_the_design_box_is_around_the_models_filter():
     assert design_box_warning(Uncertainty(0.1, -0.2, 0.1), TubeControllerConfig()) is None
 
 
-def test_a_tube_without_room_in_x_is_named():
-    """The shipped design leaves room (373 of 416 V); the same K in an X barely above the
-    reference does not."""
+def test_the_k_search_fits_the_tube_into_the_room_of_x():
+    """The shipped design fits (373 of 416 V): the search is not repeated and K is the
+    unconstrained search's. In an X barely above the reference the search is repeated
+    with the room as a constraint and the tube ends inside 93 % of it; in an X below even
+    that, the warning names the design."""
     from lrmpc_ros.control.factory import make_controller
+    from lrmpc_ros.control.robust_design import robust_ancillary_gain
     from lrmpc_ros.control.robustness import TUBE_ROOM_SHARE, tube_room_warning
+    from lrmpc_ros.control.tube_controller import parametric_envelope_bound
 
     rmpc = make_controller("rmpc", P, {})
-    support = float(rmpc.ancillary.support)
-    room = (rmpc.config.v_max_pu - 1.0) * P.v_peak
-    assert support <= TUBE_ROOM_SHARE * room
+    cfg = rmpc.config
+    free = robust_ancillary_gain(
+        P,
+        (cfg.dR_rel, cfg.dL_rel, cfg.dC_rel),
+        parametric_envelope_bound(P, cfg),
+        cfg.rmpc_w1_halfwidth_a,
+        cfg.ancillary_harmonic_current_a,
+        cfg.ancillary_rho_max,
+        [cfg.q_v] * 2 + [cfg.q_i] * 2 + [cfg.q_u_prev] * 2,
+        [cfg.r_u] * 2,
+    )
+    assert np.array_equal(rmpc.ancillary.K, free.K)
+    room = (cfg.v_max_pu - 1.0) * P.v_peak
+    assert free.support <= TUBE_ROOM_SHARE * room
     assert tube_room_warning(rmpc) is None
     assert tube_room_warning(make_controller("mpc", P, {})) is None  # no tube
-    tight = make_controller("rmpc", P, {"mpc.v_max_pu": 1.0 + support / P.v_peak / 0.95})
-    assert np.array_equal(tight.ancillary.K, rmpc.ancillary.K)  # X does not enter the K search
-    msg = tube_room_warning(tight)
-    assert msg is not None and "mpc.v_max_pu" in msg and "(95.0% > 93%)" in msg
-    assert "little room" in msg
+    # an X whose 93 % is 95 % of the free tube: the repeated search fits it
+    v_max = 1.0 + 0.95 * free.support / TUBE_ROOM_SHARE / P.v_peak
+    tight = make_controller("rmpc", P, {"mpc.v_max_pu": v_max})
+    assert tight.ancillary.support <= 0.95 * free.support + 0.5
+    assert tight.ancillary.worst_rho <= cfg.ancillary_rho_max + 1e-3
+    assert tube_room_warning(tight) is None
+
+
+@pytest.mark.parametrize("support, words", [(400.0, "little room"), (420.0, "outside X (-) S")])
+def test_a_tube_that_still_does_not_fit_is_named(support, words):
+    from types import SimpleNamespace
+
+    from lrmpc_ros.control.robustness import tube_room_warning
+
+    ctrl = SimpleNamespace(
+        ancillary=SimpleNamespace(support=support), params=P, config=TubeControllerConfig()
+    )
+    msg = tube_room_warning(ctrl)
+    assert msg is not None and words in msg and "mpc.v_max_pu" in msg
+    assert f"takes {support:.0f} V of the 416 V" in msg

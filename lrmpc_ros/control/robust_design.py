@@ -164,8 +164,18 @@ def harmonic_gain(model, K, f_hz: float) -> float:
     return float(np.abs(H[:2, :]).max())
 
 
+#: the share of the room between the reference and X on v_d that the tube may take:
+#: above it the K search is repeated with that room as a constraint (robust_ancillary_gain),
+#: and lrmpc-launch warns if it still does not fit (control.robustness.tube_room_warning).
+#: Above 1 the reference is outside X (-) S; measured on commissioned models
+#: (docs/preview.md section 7): 1.005 and 1.007 failed, 0.90-0.95 ran
+TUBE_ROOM_SHARE = 0.93
+
+
 @functools.lru_cache(maxsize=16)
-def _cached_design(params: DGParameters, box, L2, w1_halfwidth, harmonic_a, rho_max, Q, R):
+def _cached_design(
+    params: DGParameters, box, L2, w1_halfwidth, harmonic_a, rho_max, Q, R, support_limit
+):
     nominal = delay_augmented_model(
         params.R_f, params.L_f, params.C_f, params.omega_0, params.T_s, params.delay
     )
@@ -175,7 +185,8 @@ def _cached_design(params: DGParameters, box, L2, w1_halfwidth, harmonic_a, rho_
     )
     start = lqr(nominal.A, nominal.B, np.diag(Q), np.diag(R)).K
     f_h = (6.0 * params.f_0, 12.0 * params.f_0)
-    return robust_gain(
+    search = functools.partial(
+        robust_gain,
         nominal.A,
         nominal.B,
         vertices,
@@ -183,10 +194,15 @@ def _cached_design(params: DGParameters, box, L2, w1_halfwidth, harmonic_a, rho_
         hw,
         np.eye(nominal.n)[0],
         dq_symmetric_gain,
-        _theta_of(start),
-        rho_max,
+        rho_max=rho_max,
         extra_cost=lambda K: harmonic_a * sum(harmonic_gain(nominal, K, f) for f in f_h),
     )
+    gain = search(_theta_of(start))
+    if support_limit is None or gain.support <= support_limit:
+        return gain
+    # the valley is flat (tubes of 377-419 V at the same cost, docs/preview.md section 7):
+    # search again from there with the room as a constraint
+    return search(gain.theta, support_limit=support_limit)
 
 
 def robust_ancillary_gain(
@@ -198,10 +214,13 @@ def robust_ancillary_gain(
     rho_max: float,
     Q_diag,
     R_diag,
+    support_limit: float | None = None,
 ) -> RobustGain:
     """The robust K of the module docstring for this DG, box (dR, dL, dC), L_2 (6,),
     W_1 half-width [A], harmonic weight [A], rho_max, and the diagonal (Q, R) whose LQR
-    gain starts the search."""
+    gain starts the search. ``support_limit`` [V]: if the tube's v_d support ends above
+    it, the search is repeated from there with it as a constraint (the first result is
+    kept when it fits, so a design that fits is not changed)."""
     return _cached_design(
         params,
         tuple(float(b) for b in box),
@@ -211,6 +230,7 @@ def robust_ancillary_gain(
         float(rho_max),
         tuple(float(v) for v in Q_diag),
         tuple(float(v) for v in R_diag),
+        None if support_limit is None else float(support_limit),
     )
 
 

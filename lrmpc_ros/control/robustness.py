@@ -30,7 +30,7 @@ import numpy as np
 from lrmpc_ros.common.dg import DGParameters, Uncertainty
 from lrmpc_ros.control.base import ControllerInput
 from lrmpc_ros.control.pi import PIController
-from lrmpc_ros.control.robust_design import plant_models, true_model
+from lrmpc_ros.control.robust_design import TUBE_ROOM_SHARE, plant_models, true_model
 from lrmpc_ros.control.tube_controller import (
     MODEL_FILTER_FIELDS,
     MicrogridTubeController,
@@ -72,22 +72,19 @@ def design_box_warning(unc: Uncertainty, cfg: TubeControllerConfig) -> str | Non
     )
 
 
-#: warn when the tube takes more than this share of the room between the reference and X
-#: on v_d. Above 1 the reference is outside X (-) S and the QP fails near it; measured on
-#: commissioned models (docs/preview.md section 7): 1.006 and 1.008 failed, 0.90-0.95 ran
-TUBE_ROOM_SHARE = 0.93
-
-
 def tube_room_warning(ctrl: MicrogridTubeController) -> str | None:
-    """A warning if the tube of rmpc's design W takes more than :data:`TUBE_ROOM_SHARE`
-    of the room between the voltage reference v_peak and X on v_d (h_S(e_vd) against
-    v_max_pu v_peak - v_peak), else None; None without a tube (mpc)."""
+    """A warning if the tube of rmpc's design W takes more than ``TUBE_ROOM_SHARE``
+    (control.robust_design) of the room between the voltage reference v_peak and X on
+    v_d (h_S(e_vd) against v_max_pu v_peak - v_peak), else None; None without a tube
+    (mpc). The K search already retries with that room as a constraint; this names a
+    design where that did not suffice."""
     if ctrl.ancillary is None:
         return None
     p, cfg = ctrl.params, ctrl.config
     room = (cfg.v_max_pu - 1.0) * p.v_peak
     support = float(ctrl.ancillary.support)
-    if room > 0 and support <= TUBE_ROOM_SHARE * room:
+    # the retried search ends on the limit to within its soft penalty (~0.01 V)
+    if room > 0 and support <= TUBE_ROOM_SHARE * room + 0.5:
         return None
     share = support / room if room > 0 else math.inf
     effect = (

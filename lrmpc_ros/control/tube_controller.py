@@ -64,7 +64,7 @@ from lrmpc_ros.control.harmonic_compensation import (
 from lrmpc_ros.control.model_error import RealisedModelErrorBound
 from lrmpc_ros.control.parameter_estimate import FilterParameterEstimator, filter_parameters
 from lrmpc_ros.control.preview import CANDIDATES, PREVIEW_MEANS, W1_MODES, Preview
-from lrmpc_ros.control.robust_design import robust_ancillary_gain
+from lrmpc_ros.control.robust_design import TUBE_ROOM_SHARE, robust_ancillary_gain
 from lrmpc_ros.model.lc_filter import (
     continuous_matrices,
     delay_augmented_model,
@@ -377,6 +377,8 @@ class MicrogridTubeController:
                 cfg.ancillary_rho_max,
                 Q_diag,
                 R_diag,
+                # the tube has to fit between the reference and X on v_d
+                support_limit=TUBE_ROOM_SHARE * (cfg.v_max_pu - 1.0) * params.v_peak,
             )
         options = TubeMPCOptions(
             tube=kind != "mpc",

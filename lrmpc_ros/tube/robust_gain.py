@@ -20,7 +20,10 @@ e.g. the dq-symmetric blocks of an inverter), minimising
 
     J(theta) = h_{S_K(inf)}(d) + extra_cost(K) + penalty * max(0, rho_worst - rho_max)^2
 
-by Nelder-Mead (derivative-free: rho_worst is not smooth). h_{S_K(inf)}(d) is computed
+by Nelder-Mead (derivative-free: rho_worst is not smooth), plus, with a
+``support_limit`` s_max, ``_ROOM_PENALTY * max(0, h - s_max)^2 / s_max`` (the room the
+tube has to fit in; the microgrid repeats its search with it when the first result does
+not fit, control/robust_design.py). h_{S_K(inf)}(d) is computed
 exactly, ``sum_j |d^T A_K^j G0| hw``, until the terms fall below ``support_rel_tol``
 of the sum (:func:`tube_support`). The result is deterministic (fixed start, fixed
 iteration budget), so the same parameters give the same K in every process.
@@ -28,6 +31,7 @@ iteration budget), so the same parameters give the same K in every process.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -46,6 +50,9 @@ _SUPPORT_MAX_TERMS = 2000
 #: rho_worst above rho_max costs penalty * excess^2 (support units); beyond 1: _DIVERGENT
 _PENALTY = 1e7
 _DIVERGENT = 1e9
+#: support above support_limit costs this * excess^2 / support_limit (in support units,
+#: whatever they are): an optimum ends within ~support_limit / 2e5 above the limit
+_ROOM_PENALTY = 1e5
 
 
 def tube_support(A_K, G0, hw, direction, rel_tol: float = _SUPPORT_REL_TOL) -> float:
@@ -134,9 +141,14 @@ def robust_gain(
     extra_cost: Callable[[np.ndarray], float] | None = None,
     max_evaluations: int = 4000,
     max_restarts: int = 10,
+    support_limit: float | None = None,
 ) -> RobustGain:
     """K = structure(theta) minimising the tube support under rho_worst <= rho_max (module
-    docstring), from theta0. Raises ValueError if the search ends outside rho_max."""
+    docstring), from theta0. ``support_limit``: a support above it costs
+    ``_ROOM_PENALTY * excess^2 / support_limit`` as well (the room the tube has to fit
+    in). Raises ValueError if the search ends outside rho_max."""
+    if support_limit is not None and not (math.isfinite(support_limit) and support_limit > 0):
+        raise ValueError(f"support_limit must be finite and > 0, got {support_limit!r}")
     A = as_array(A, "A", (None, None))
     n = A.shape[0]
     B = as_array(B, "B", (n, None))
@@ -156,7 +168,11 @@ def robust_gain(
         if worst >= 1.0:
             return _DIVERGENT * worst
         excess = max(0.0, worst - rho_max)
-        return tube_support(A + B @ K, G0, hw, direction) + extra_cost(K) + _PENALTY * excess**2
+        support = tube_support(A + B @ K, G0, hw, direction)
+        room = 0.0
+        if support_limit is not None and support > support_limit:
+            room = _ROOM_PENALTY * (support - support_limit) ** 2 / support_limit
+        return support + extra_cost(K) + _PENALTY * excess**2 + room
 
     t0 = time.perf_counter()
     theta, best, evaluations = theta0, cost(theta0), 1
