@@ -91,7 +91,7 @@ def _abe(p: DGParameters) -> np.ndarray:
     return np.hstack([m.A, m.B, m.E])[:_FILTER_ROWS]
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, eq=False)  # arrays: no elementwise ==
 class FilterParameterEstimate:
     """theta (3,) in the box, its posterior standard deviations (3,), the periods used (n)
     and the rms residual per filter row at theta (4,) [V, V, A, A]."""
