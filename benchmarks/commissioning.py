@@ -49,7 +49,8 @@ def commission(scenario_name: str) -> dict:
     """The three runs of the module docstring for one scenario."""
     from plant_sim_node.scenario import load_scenario
 
-    unc = load_scenario(scenario_name).dgs[load_scenario(scenario_name).dg_names[0]].uncertainty
+    sc = load_scenario(scenario_name)
+    unc = sc.dgs[sc.dg_names[0]].uncertainty
     truth = (unc.dR_rel, unc.dL_rel, unc.dC_rel)
     first = _run(scenario_name, (0.0, 0.0, 0.0), True)
     estimate = first["filter_estimate"]["dR_dL_dC"]

@@ -223,33 +223,24 @@ def test_the_k_search_fits_the_tube_into_the_room_of_x():
     with the room as a constraint and the tube ends inside 93 % of it; in an X below even
     that, the warning names the design."""
     from lrmpc_ros.control.factory import make_controller
-    from lrmpc_ros.control.robust_design import robust_ancillary_gain
     from lrmpc_ros.control.robustness import TUBE_ROOM_SHARE, tube_room_warning
-    from lrmpc_ros.control.tube_controller import parametric_envelope_bound
+    from lrmpc_ros.control.tube_controller import ancillary_gain
 
     rmpc = make_controller("rmpc", P, {})
     cfg = rmpc.config
-    free = robust_ancillary_gain(
-        P,
-        (cfg.dR_rel, cfg.dL_rel, cfg.dC_rel),
-        parametric_envelope_bound(P, cfg),
-        cfg.rmpc_w1_halfwidth_a,
-        cfg.ancillary_harmonic_current_a,
-        cfg.ancillary_rho_max,
-        [cfg.q_v] * 2 + [cfg.q_i] * 2 + [cfg.q_u_prev] * 2,
-        [cfg.r_u] * 2,
-    )
+    free = ancillary_gain(P, cfg, room_share=None)
     assert np.array_equal(rmpc.ancillary.K, free.K)
     room = (cfg.v_max_pu - 1.0) * P.v_peak
     assert free.support <= TUBE_ROOM_SHARE * room
-    assert tube_room_warning(rmpc) is None
-    assert tube_room_warning(make_controller("mpc", P, {})) is None  # no tube
+    assert tube_room_warning(rmpc.ancillary, P, cfg) is None
+    mpc = make_controller("mpc", P, {})
+    assert tube_room_warning(mpc.ancillary, P, cfg) is None  # no tube
     # an X whose 93 % is 95 % of the free tube: the repeated search fits it
     v_max = 1.0 + 0.95 * free.support / TUBE_ROOM_SHARE / P.v_peak
     tight = make_controller("rmpc", P, {"mpc.v_max_pu": v_max})
     assert tight.ancillary.support <= 0.95 * free.support + 0.5
     assert tight.ancillary.worst_rho <= cfg.ancillary_rho_max + 1e-3
-    assert tube_room_warning(tight) is None
+    assert tube_room_warning(tight.ancillary, P, tight.config) is None
 
 
 @pytest.mark.parametrize("support, words", [(400.0, "little room"), (420.0, "outside X (-) S")])
@@ -258,9 +249,6 @@ def test_a_tube_that_still_does_not_fit_is_named(support, words):
 
     from lrmpc_ros.control.robustness import tube_room_warning
 
-    ctrl = SimpleNamespace(
-        ancillary=SimpleNamespace(support=support), params=P, config=TubeControllerConfig()
-    )
-    msg = tube_room_warning(ctrl)
+    msg = tube_room_warning(SimpleNamespace(support=support), P, TubeControllerConfig())
     assert msg is not None and words in msg and "mpc.v_max_pu" in msg
     assert f"takes {support:.0f} V of the 416 V" in msg

@@ -121,8 +121,6 @@ class FilterParameterEstimator:
         if int(iterations) != iterations or iterations < 1:
             raise ValueError(f"iterations must be an integer >= 1, got {iterations!r}")
         self.window, self.iterations = int(window), int(iterations)
-        # rows per unit of v_peak, i_peak: the weights then differ by less (conditioning)
-        self._scale = 1.0 / np.array([nominal.v_peak] * 2 + [nominal.i_peak] * 2)
         width = 6 + 2 + 2  # [z; u; w_bar]
         self._v = np.empty((self.window, width))
         self._z1 = np.empty((self.window, _FILTER_ROWS))
@@ -150,7 +148,8 @@ class FilterParameterEstimator:
         self.n += 1
 
     def _linearised(self, theta: np.ndarray, V: np.ndarray, Z1: np.ndarray):
-        """(scaled residuals (n*4,), their Jacobian in theta (n*4, 3)) at theta."""
+        """(residuals (n*4,), their Jacobian in theta (n*4, 3)) at theta; each row is
+        weighted by its own residual variance later, so no scaling of the rows."""
         M = _abe(filter_parameters(self.nominal, theta))
         columns = []
         for i in range(3):
@@ -160,8 +159,8 @@ class FilterParameterEstimator:
             step = np.zeros(3)
             step[i] = _DIFF_STEP
             dM = (_abe(filter_parameters(self.nominal, theta + step)) - M) / _DIFF_STEP
-            columns.append((V @ dM.T) * self._scale)
-        e = (Z1 - V @ M.T) * self._scale  # (n, 4)
+            columns.append(V @ dM.T)
+        e = Z1 - V @ M.T  # (n, 4) [V, V, A, A]
         return e.reshape(-1), np.stack(columns, axis=-1).reshape(-1, 3)
 
     @staticmethod
@@ -206,4 +205,4 @@ class FilterParameterEstimator:
         # dR: not estimated, its spread the prior's
         std = np.sqrt(np.diag(np.linalg.inv(J.T @ (weight[:, None] * J) + prior)))
         rms = np.sqrt((e.reshape(-1, _FILTER_ROWS) ** 2).mean(0))
-        return FilterParameterEstimate(theta.copy(), std, count, rms / self._scale)
+        return FilterParameterEstimate(theta.copy(), std, count, rms)

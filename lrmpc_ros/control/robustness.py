@@ -35,6 +35,7 @@ from lrmpc_ros.control.tube_controller import (
     MODEL_FILTER_FIELDS,
     MicrogridTubeController,
     TubeControllerConfig,
+    voltage_room,
 )
 from lrmpc_ros.tube.lqr import finite_horizon_gain
 from lrmpc_ros.tube.robust_gain import worst_spectral_radius
@@ -72,17 +73,17 @@ def design_box_warning(unc: Uncertainty, cfg: TubeControllerConfig) -> str | Non
     )
 
 
-def tube_room_warning(ctrl: MicrogridTubeController) -> str | None:
-    """A warning if the tube of rmpc's design W takes more than ``TUBE_ROOM_SHARE``
-    (control.robust_design) of the room between the voltage reference v_peak and X on
-    v_d (h_S(e_vd) against v_max_pu v_peak - v_peak), else None; None without a tube
-    (mpc). The K search already retries with that room as a constraint; this names a
-    design where that did not suffice."""
-    if ctrl.ancillary is None:
+def tube_room_warning(gain, p: DGParameters, cfg: TubeControllerConfig) -> str | None:
+    """A warning if the tube of rmpc's design W under the ancillary ``gain``
+    (:class:`~lrmpc_ros.tube.robust_gain.RobustGain`, None: no tube, mpc) takes more than
+    ``TUBE_ROOM_SHARE`` (control.robust_design) of the room between the voltage
+    reference and X on v_d (h_S(e_vd) against :func:`voltage_room`), else None. The K
+    search already retries with that room as a constraint; this names a design where
+    that did not suffice."""
+    if gain is None:
         return None
-    p, cfg = ctrl.params, ctrl.config
-    room = (cfg.v_max_pu - 1.0) * p.v_peak
-    support = float(ctrl.ancillary.support)
+    room = voltage_room(p, cfg)
+    support = float(gain.support)
     # the retried search ends on the limit to within its soft penalty (~0.01 V)
     if room > 0 and support <= TUBE_ROOM_SHARE * room + 0.5:
         return None

@@ -325,6 +325,42 @@ def state_box(p: DGParameters, cfg: TubeControllerConfig) -> Box:
     )
 
 
+def voltage_room(p: DGParameters, cfg: TubeControllerConfig) -> float:
+    """The room between the voltage reference v_peak and X on v_d [V]: what the tube's
+    v_d support has to fit in."""
+    return (cfg.v_max_pu - 1.0) * p.v_peak
+
+
+def stage_weights(cfg: TubeControllerConfig) -> tuple[list[float], list[float]]:
+    """The diagonals of Q (on [v, i_f, u(k-1)]) and R."""
+    return [cfg.q_v] * 2 + [cfg.q_i] * 2 + [cfg.q_u_prev] * 2, [cfg.r_u] * 2
+
+
+def ancillary_gain(
+    p: DGParameters,
+    cfg: TubeControllerConfig,
+    L2: np.ndarray | None = None,
+    room_share: float | None = TUBE_ROOM_SHARE,
+):
+    """rmpc / lrmpc's robust ancillary gain K for the DG ``p`` (its model's filter) over
+    the box, for rmpc's design W (W_1 of ``rmpc_w1_halfwidth_a``, W_2 bounded by ``L2``,
+    default :func:`parametric_envelope_bound`), the search kept inside ``room_share`` of
+    :func:`voltage_room` (None: unconstrained; control/robust_design.py)."""
+    Q_diag, R_diag = stage_weights(cfg)
+    limit = None if room_share is None else room_share * voltage_room(p, cfg)
+    return robust_ancillary_gain(
+        p,
+        (cfg.dR_rel, cfg.dL_rel, cfg.dC_rel),
+        parametric_envelope_bound(p, cfg) if L2 is None else L2,
+        cfg.rmpc_w1_halfwidth_a,
+        cfg.ancillary_harmonic_current_a,
+        cfg.ancillary_rho_max,
+        Q_diag,
+        R_diag,
+        support_limit=limit,
+    )
+
+
 class MicrogridTubeController:
     """mpc / rmpc / lrmpc for one DG; ``step(ControllerInput) -> ControllerOutput``.
 
@@ -363,23 +399,9 @@ class MicrogridTubeController:
         self._w_test = self.disturbance.membership(self.model.E)
         # [A B E]: the one product of _w_inside
         self._ABE = np.hstack([self.model.A, self.model.B, self.model.E])
-        Q_diag = [cfg.q_v] * 2 + [cfg.q_i] * 2 + [cfg.q_u_prev] * 2
-        R_diag = [cfg.r_u] * 2
+        Q_diag, R_diag = stage_weights(cfg)
         #: rmpc / lrmpc: the robust ancillary gain (P = Lyapunov of K); mpc: None (LQR)
-        self.ancillary = None
-        if kind != "mpc":
-            self.ancillary = robust_ancillary_gain(
-                params,
-                (cfg.dR_rel, cfg.dL_rel, cfg.dC_rel),
-                self.L2,
-                cfg.rmpc_w1_halfwidth_a,
-                cfg.ancillary_harmonic_current_a,
-                cfg.ancillary_rho_max,
-                Q_diag,
-                R_diag,
-                # the tube has to fit between the reference and X on v_d
-                support_limit=TUBE_ROOM_SHARE * (cfg.v_max_pu - 1.0) * params.v_peak,
-            )
+        self.ancillary = None if kind == "mpc" else ancillary_gain(params, cfg, self.L2)
         options = TubeMPCOptions(
             tube=kind != "mpc",
             K=None if self.ancillary is None else self.ancillary.K,

@@ -23,8 +23,9 @@ from lrmpc_ros.control.pi import PIConfig
 from lrmpc_ros.control.robustness import design_box_warning, tube_room_warning
 from lrmpc_ros.control.tube_controller import (
     MODEL_FILTER_FIELDS,
-    MicrogridTubeController,
     TubeControllerConfig,
+    ancillary_gain,
+    model_filter,
 )
 from lrmpc_ros.gp import GPConfig
 
@@ -89,8 +90,8 @@ def design_box_warnings(scenario, settings) -> list[str]:
     """One line per DG whose true plant lies outside its controller's design box
     (control.robustness.design_box_warning), and per DG whose model is moved
     (mpc.model_d*_rel) with a tube that leaves little room in X
-    (control.robustness.tube_room_warning: it builds the design, seconds): the run goes
-    on, without the guarantee."""
+    (control.robustness.tube_room_warning: it searches K, seconds, cached for the run in
+    this process): the run goes on, without the guarantee."""
     out = []
     for dg, spec in scenario.dgs.items():
         ctrl_settings = settings.get(dg, {}).get("lrmpc", {})
@@ -98,7 +99,8 @@ def design_box_warnings(scenario, settings) -> list[str]:
         warnings = [design_box_warning(spec.uncertainty, cfg)]
         moved = any(getattr(cfg, name) for name in MODEL_FILTER_FIELDS)
         if moved and ctrl_settings.get("controller", "lrmpc") in ("rmpc", "lrmpc"):
-            warnings.append(tube_room_warning(MicrogridTubeController("rmpc", spec.nominal, cfg)))
+            p = model_filter(spec.nominal, cfg)
+            warnings.append(tube_room_warning(ancillary_gain(p, cfg), p, cfg))
         out.extend(f"{dg}: {w}" for w in warnings if w is not None)
     return out
 
