@@ -231,14 +231,14 @@ def test_the_k_search_fits_the_tube_into_the_room_of_x():
     free = ancillary_gain(P, cfg, room_share=None)
     assert np.array_equal(rmpc.ancillary.K, free.K)
     room = (cfg.v_max_pu - 1.0) * P.v_peak
-    assert free.support <= TUBE_ROOM_SHARE * room
+    assert free.room_support <= TUBE_ROOM_SHARE * room
     assert tube_room_warning(rmpc.ancillary, P, cfg) is None
     mpc = make_controller("mpc", P, {})
     assert tube_room_warning(mpc.ancillary, P, cfg) is None  # no tube
     # an X whose 93 % is 95 % of the free tube: the repeated search fits it
-    v_max = 1.0 + 0.95 * free.support / TUBE_ROOM_SHARE / P.v_peak
+    v_max = 1.0 + 0.95 * free.room_support / TUBE_ROOM_SHARE / P.v_peak
     tight = make_controller("rmpc", P, {"mpc.v_max_pu": v_max})
-    assert tight.ancillary.support <= 0.95 * free.support + 0.5
+    assert tight.ancillary.room_support <= 0.95 * free.room_support + 0.5
     assert tight.ancillary.worst_rho <= cfg.ancillary_rho_max + 1e-3
     assert tube_room_warning(tight.ancillary, P, tight.config) is None
 
@@ -249,6 +249,6 @@ def test_a_tube_that_still_does_not_fit_is_named(support, words):
 
     from lrmpc_ros.control.robustness import tube_room_warning
 
-    msg = tube_room_warning(SimpleNamespace(support=support), P, TubeControllerConfig())
+    msg = tube_room_warning(SimpleNamespace(room_support=support), P, TubeControllerConfig())
     assert msg is not None and words in msg and "mpc.v_max_pu" in msg
     assert f"takes {support:.0f} V of the 416 V" in msg

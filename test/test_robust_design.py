@@ -111,7 +111,8 @@ def test_tube_support_is_exact_and_fits_x_with_the_stated_margin(rmpc):
         power = A_K @ power
     got = tube_support(A_K, G0, hw, np.eye(6)[0])
     assert got == pytest.approx(expect, rel=1e-8)  # the sum stops at terms of 1e-9
-    assert got == pytest.approx(rmpc.ancillary.support, rel=1e-12)
+    # the tube of rmpc's design W is the one the search keeps in the room of X
+    assert got == pytest.approx(rmpc.ancillary.room_support, rel=1e-12)
     margin_vd = ds.margins()[0][0]  # the parametric mRPI: an outer approximation
     assert got <= margin_vd <= 1.01 * got
     cfg = rmpc.config

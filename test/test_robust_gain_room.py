@@ -62,3 +62,30 @@ def test_a_limit_above_the_free_optimum_changes_nothing():
 def test_a_bad_limit_is_named(limit):
     with pytest.raises(ValueError, match="support_limit"):
         _search(support_limit=limit)
+
+
+def test_the_room_can_hold_another_tube_than_the_one_minimised():
+    """``room_hw``: the search minimises the tube of HW but keeps the tube of another W
+    (wide in x_1, where HW is wide in x_2) inside the limit; the limit is met at a
+    higher gain cost, and both supports are reported for the K found."""
+    room_hw = np.array([0.05, 0.01])
+    free = _search(room_hw=room_hw)
+    assert free.room_support == pytest.approx(
+        tube_support(A + B @ free.K, G0, room_hw, D), rel=1e-12
+    )
+    limit = 0.8 * free.room_support
+    assert limit > free.support  # a limit on the minimised tube alone would not bind
+    limited = _search(support_limit=limit, room_hw=room_hw)
+    assert limited.room_support <= limit * (1 + 1e-3)
+    assert limited.extra > free.extra
+    assert limited.worst_rho <= 0.95 + 1e-3
+    assert limited.support == pytest.approx(tube_support(A + B @ limited.K, G0, HW, D), rel=1e-12)
+    assert limited.room_support == pytest.approx(
+        tube_support(A + B @ limited.K, G0, room_hw, D), rel=1e-12
+    )
+    assert _search(support_limit=limit).support == pytest.approx(free.support, rel=1e-6)
+
+
+def test_room_hw_of_another_shape_is_named():
+    with pytest.raises(ValueError, match="room_hw"):
+        _search(support_limit=1.0, room_hw=np.ones(3))

@@ -174,15 +174,26 @@ TUBE_ROOM_SHARE = 0.93
 
 @functools.lru_cache(maxsize=16)
 def _cached_design(
-    params: DGParameters, box, L2, w1_halfwidth, harmonic_a, rho_max, Q, R, support_limit
+    params: DGParameters,
+    box,
+    L2,
+    w1_halfwidth,
+    harmonic_a,
+    rho_max,
+    Q,
+    R,
+    support_limit,
+    room_L2,
 ):
     nominal = delay_augmented_model(
         params.R_f, params.L_f, params.C_f, params.omega_0, params.T_s, params.delay
     )
     vertices = design_vertices(params, box, 0.0)
-    G0, hw, _ = BoxDisturbance(w1_halfwidths=np.full(2, w1_halfwidth), L2=np.array(L2)).directions(
-        nominal.E
-    )
+    w1 = np.full(2, w1_halfwidth)
+    G0, hw, _ = BoxDisturbance(w1_halfwidths=w1, L2=np.array(L2)).directions(nominal.E)
+    room_hw = None
+    if room_L2 is not None:
+        room_hw = BoxDisturbance(w1_halfwidths=w1, L2=np.array(room_L2)).directions(nominal.E)[1]
     start = lqr(nominal.A, nominal.B, np.diag(Q), np.diag(R)).K
     f_h = (6.0 * params.f_0, 12.0 * params.f_0)
     search = functools.partial(
@@ -196,9 +207,10 @@ def _cached_design(
         dq_symmetric_gain,
         rho_max=rho_max,
         extra_cost=lambda K: harmonic_a * sum(harmonic_gain(nominal, K, f) for f in f_h),
+        room_hw=room_hw,
     )
     gain = search(_theta_of(start))
-    if support_limit is None or gain.support <= support_limit:
+    if support_limit is None or gain.room_support <= support_limit:
         return gain
     # the valley is flat (tubes of 377-419 V at the same cost, docs/preview.md section 7):
     # search again from there with the room as a constraint
@@ -215,12 +227,15 @@ def robust_ancillary_gain(
     Q_diag,
     R_diag,
     support_limit: float | None = None,
+    room_L2=None,
 ) -> RobustGain:
     """The robust K of the module docstring for this DG, box (dR, dL, dC), L_2 (6,),
     W_1 half-width [A], harmonic weight [A], rho_max, and the diagonal (Q, R) whose LQR
     gain starts the search. ``support_limit`` [V]: if the tube's v_d support ends above
     it, the search is repeated from there with it as a constraint (the first result is
-    kept when it fits, so a design that fits is not changed)."""
+    kept when it fits, so a design that fits is not changed). ``room_L2`` (6,): the L_2
+    of the tube that has to fit, when the search minimises another one (default L2;
+    ``RobustGain.room_support`` is its support)."""
     return _cached_design(
         params,
         tuple(float(b) for b in box),
@@ -231,6 +246,7 @@ def robust_ancillary_gain(
         tuple(float(v) for v in Q_diag),
         tuple(float(v) for v in R_diag),
         None if support_limit is None else float(support_limit),
+        None if room_L2 is None else tuple(float(v) for v in room_L2),
     )
 
 

@@ -83,7 +83,7 @@ def tube_room_warning(gain, p: DGParameters, cfg: TubeControllerConfig) -> str |
     if gain is None:
         return None
     room = voltage_room(p, cfg)
-    support = float(gain.support)
+    support = float(gain.room_support)
     # the retried search ends on the limit to within its soft penalty (~0.01 V)
     if room > 0 and support <= TUBE_ROOM_SHARE * room + 0.5:
         return None

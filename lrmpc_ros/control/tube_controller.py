@@ -36,7 +36,11 @@ the operating envelope: steady states (x_r, u_r) of every reference within
 plus deviations of +-``w2_dv_pu`` (voltage), +-``w2_di_pu`` (current) and +-``w2_du_pu``
 (input) around them, maximised over a grid of the parameter box
 |dR/R| <= dR_rel, |dL/L| <= dL_rel, |dC/C| <= dC_rel (vertices, centre and mid-points:
-the ZOH matrices are not affine in the parameters). See the README.
+the ZOH matrices are not affine in the parameters). See the README. K's search has its
+own deviations (``ancillary_w2_*``, :func:`search_envelope_bound`, by default the same):
+a wider tube envelope, e.g. config/lrmpc_ripple_envelope.yaml for the harmonic loads'
+ripple, then leaves K and its harmonic rejection as they are (docs/robustness.md "The
+envelope of W_2").
 """
 
 from __future__ import annotations
@@ -45,7 +49,7 @@ import itertools
 import math
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import numpy as np
@@ -156,9 +160,13 @@ class TubeControllerConfig:
     dC_rel: float = 0.1
     w2_load_current_pu: float = 0.35
     w2_reference_band_pu: float = 0.02
-    w2_dv_pu: float = 0.01
-    w2_di_pu: float = 0.005
+    w2_dv_pu: float = 0.01  # deviations from the steady state (the harmonic loads' ripple
+    w2_di_pu: float = 0.005  # is larger: config/lrmpc_ripple_envelope.yaml)
     w2_du_pu: float = 0.01
+    # the deviations of the W_2 whose tube K's search minimises (the tube itself is built on
+    # w2_dv_pu, w2_du_pu): a wider tube envelope then keeps K's harmonic rejection
+    ancillary_w2_dv_pu: float = 0.01
+    ancillary_w2_du_pu: float = 0.01
     # integral correction of the reference (offset-free under dR, dL, dC)
     reference_integral_gain: float = 0.03
     # resonant compensation of the load's dq ripple (control/harmonic_compensation.py,
@@ -315,6 +323,18 @@ def parametric_envelope_bound(p: DGParameters, cfg: TubeControllerConfig) -> np.
     return L2
 
 
+def search_envelope_bound(p: DGParameters, cfg: TubeControllerConfig) -> np.ndarray:
+    """The L_2 whose tube K's search minimises: :func:`parametric_envelope_bound` at the
+    deviations ``ancillary_w2_dv_pu``, ``ancillary_w2_du_pu`` (shipped: those of the tube).
+    Searched for the ripple's wider envelope (config/lrmpc_ripple_envelope.yaml), K trades
+    its harmonic rejection for a smaller tube (measured: THD +25 to +40 %); searched for
+    the small-signal one, it keeps it, and the tube the controller builds, and the room it
+    has to fit, are still those of ``w2_dv_pu``, ``w2_du_pu``."""
+    return parametric_envelope_bound(
+        p, replace(cfg, w2_dv_pu=cfg.ancillary_w2_dv_pu, w2_du_pu=cfg.ancillary_w2_du_pu)
+    )
+
+
 def state_box(p: DGParameters, cfg: TubeControllerConfig) -> Box:
     """X: |v_d|, |v_q| <= v_max_pu v_peak, |i_fd|, |i_fq| <= i_max_pu i_peak; u(k-1) free."""
     v_lim = cfg.v_max_pu * p.v_peak
@@ -339,25 +359,26 @@ def stage_weights(cfg: TubeControllerConfig) -> tuple[list[float], list[float]]:
 def ancillary_gain(
     p: DGParameters,
     cfg: TubeControllerConfig,
-    L2: np.ndarray | None = None,
     room_share: float | None = TUBE_ROOM_SHARE,
 ):
     """rmpc / lrmpc's robust ancillary gain K for the DG ``p`` (its model's filter) over
-    the box, for rmpc's design W (W_1 of ``rmpc_w1_halfwidth_a``, W_2 bounded by ``L2``,
-    default :func:`parametric_envelope_bound`), the search kept inside ``room_share`` of
-    :func:`voltage_room` (None: unconstrained; control/robust_design.py)."""
+    the box: the search minimises the tube of W_1 (``rmpc_w1_halfwidth_a``) and the W_2 of
+    :func:`search_envelope_bound`, and keeps rmpc's design tube (W_2 of
+    :func:`parametric_envelope_bound`: ``RobustGain.room_support``) inside ``room_share``
+    of :func:`voltage_room` (None: unconstrained; control/robust_design.py)."""
     Q_diag, R_diag = stage_weights(cfg)
     limit = None if room_share is None else room_share * voltage_room(p, cfg)
     return robust_ancillary_gain(
         p,
         (cfg.dR_rel, cfg.dL_rel, cfg.dC_rel),
-        parametric_envelope_bound(p, cfg) if L2 is None else L2,
+        search_envelope_bound(p, cfg),
         cfg.rmpc_w1_halfwidth_a,
         cfg.ancillary_harmonic_current_a,
         cfg.ancillary_rho_max,
         Q_diag,
         R_diag,
         support_limit=limit,
+        room_L2=parametric_envelope_bound(p, cfg),
     )
 
 
@@ -401,7 +422,7 @@ class MicrogridTubeController:
         self._ABE = np.hstack([self.model.A, self.model.B, self.model.E])
         Q_diag, R_diag = stage_weights(cfg)
         #: rmpc / lrmpc: the robust ancillary gain (P = Lyapunov of K); mpc: None (LQR)
-        self.ancillary = None if kind == "mpc" else ancillary_gain(params, cfg, self.L2)
+        self.ancillary = None if kind == "mpc" else ancillary_gain(params, cfg)
         options = TubeMPCOptions(
             tube=kind != "mpc",
             K=None if self.ancillary is None else self.ancillary.K,

@@ -115,7 +115,9 @@ class RobustGain:
     """The designed K (m, n), its parameters theta, and what the design states.
 
     nominal_rho: rho(A + B K); worst_rho: max over the vertices; support: h_{S_K(inf)}(d);
-    extra: extra_cost(K); evaluations: objective calls; seconds: wall time of the search.
+    room_support: the same for the half-widths ``room_hw`` of the room constraint (= support
+    without them); extra: extra_cost(K); evaluations: objective calls; seconds: wall time
+    of the search.
     """
 
     K: np.ndarray
@@ -123,6 +125,7 @@ class RobustGain:
     nominal_rho: float
     worst_rho: float
     support: float
+    room_support: float
     extra: float
     evaluations: int
     seconds: float
@@ -142,11 +145,14 @@ def robust_gain(
     max_evaluations: int = 4000,
     max_restarts: int = 10,
     support_limit: float | None = None,
+    room_hw=None,
 ) -> RobustGain:
     """K = structure(theta) minimising the tube support under rho_worst <= rho_max (module
     docstring), from theta0. ``support_limit``: a support above it costs
     ``_ROOM_PENALTY * excess^2 / support_limit`` as well (the room the tube has to fit
-    in). Raises ValueError if the search ends outside rho_max."""
+    in); ``room_hw``: the half-widths (on the same G0) of the tube that has to fit, when
+    it is not the one minimised (default: hw). Raises ValueError if the search ends
+    outside rho_max."""
     if support_limit is not None and not (math.isfinite(support_limit) and support_limit > 0):
         raise ValueError(f"support_limit must be finite and > 0, got {support_limit!r}")
     A = as_array(A, "A", (None, None))
@@ -161,6 +167,8 @@ def robust_gain(
         if v.C.shape[1] != n or v.B.shape[2] != B.shape[1]:
             raise ValueError(f"vertices[{i}] must act on {n} states and {B.shape[1]} inputs")
     extra_cost = extra_cost or (lambda K: 0.0)
+    hw = as_array(hw, "hw", (None,))
+    room_hw = hw if room_hw is None else as_array(room_hw, "room_hw", hw.shape)
 
     def cost(theta):
         K = structure(theta)
@@ -168,10 +176,13 @@ def robust_gain(
         if worst >= 1.0:
             return _DIVERGENT * worst
         excess = max(0.0, worst - rho_max)
-        support = tube_support(A + B @ K, G0, hw, direction)
+        A_K = A + B @ K
+        support = tube_support(A_K, G0, hw, direction)
         room = 0.0
-        if support_limit is not None and support > support_limit:
-            room = _ROOM_PENALTY * (support - support_limit) ** 2 / support_limit
+        if support_limit is not None:
+            fitted = support if room_hw is hw else tube_support(A_K, G0, room_hw, direction)
+            if fitted > support_limit:
+                room = _ROOM_PENALTY * (fitted - support_limit) ** 2 / support_limit
         return support + extra_cost(K) + _PENALTY * excess**2 + room
 
     t0 = time.perf_counter()
@@ -203,6 +214,7 @@ def robust_gain(
         nominal_rho=spectral_radius(A + B @ K),
         worst_rho=worst,
         support=tube_support(A + B @ K, G0, hw, direction),
+        room_support=tube_support(A + B @ K, G0, room_hw, direction),
         extra=float(extra_cost(K)),
         evaluations=evaluations,
         seconds=seconds,
