@@ -15,6 +15,7 @@ setup(
     name=package_name,
     version="0.1.0",
     packages=find_packages(include=["lrmpc_ros*", "plant_sim_node*", "droop_node*"]),
+    package_data={"lrmpc_ros.control": ["robust_gains.json"]},  # the stored robust designs
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml", "LICENSE"]),

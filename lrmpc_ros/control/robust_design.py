@@ -35,6 +35,7 @@ import math
 import numpy as np
 
 from lrmpc_ros.common.dg import DGParameters, Uncertainty
+from lrmpc_ros.control import design_table
 from lrmpc_ros.model.lc_filter import delay_augmented_model, steady_state_operator
 from lrmpc_ros.model.loaded_filter import (
     LOAD_STATES,
@@ -50,9 +51,12 @@ from lrmpc_ros.tube import (
     spectral_radius,
 )
 from lrmpc_ros.tube.robust_gain import (
+    ROBUST_GAIN_CONSTANTS,
     RobustGain,
     VertexModels,
+    evaluate_gain,
     robust_gain,
+    tube_support,
     worst_spectral_radius,
 )
 
@@ -194,27 +198,54 @@ def _cached_design(
     room_hw = None
     if room_L2 is not None:
         room_hw = BoxDisturbance(w1_halfwidths=w1, L2=np.array(room_L2)).directions(nominal.E)[1]
-    start = lqr(nominal.A, nominal.B, np.diag(Q), np.diag(R)).K
+    theta0 = _theta_of(lqr(nominal.A, nominal.B, np.diag(Q), np.diag(R)).K)
     f_h = (6.0 * params.f_0, 12.0 * params.f_0)
-    search = functools.partial(
-        robust_gain,
-        nominal.A,
-        nominal.B,
-        vertices,
-        G0,
-        hw,
-        np.eye(nominal.n)[0],
-        dq_symmetric_gain,
-        rho_max=rho_max,
-        extra_cost=lambda K: harmonic_a * sum(harmonic_gain(nominal, K, f) for f in f_h),
-        room_hw=room_hw,
+    direction = np.eye(nominal.n)[0]
+
+    def extra_cost(K):
+        return harmonic_a * sum(harmonic_gain(nominal, K, f) for f in f_h)
+
+    problem = (nominal.A, nominal.B, vertices, G0, hw, direction, dq_symmetric_gain)
+    key = design_table.problem_key(
+        [nominal.A, nominal.B, nominal.E, G0, hw, direction, theta0]
+        + [getattr(v, m) for v in vertices for m in "ABCD"]
+        + ([] if room_hw is None else [room_hw]),
+        [rho_max, harmonic_a, *f_h, support_limit, *ROBUST_GAIN_CONSTANTS],
+        [_cached_design, robust_gain, evaluate_gain, tube_support, worst_spectral_radius]
+        + [harmonic_gain, dq_symmetric_gain, _theta_of, spectral_radius],
     )
-    gain = search(_theta_of(start))
-    if support_limit is None or gain.room_support <= support_limit:
-        return gain
-    # the valley is flat (tubes of 377-419 V at the same cost, docs/preview.md section 7):
-    # search again from there with the room as a constraint
-    return search(gain.theta, support_limit=support_limit)
+    stored = design_table.lookup(key)
+    if stored is not None:
+        gain = evaluate_gain(*problem, stored, extra_cost, room_hw)
+        if gain.worst_rho <= rho_max + 1e-3:  # the search's own acceptance
+            return gain
+    design_table.check_search_allowed(key)
+    search = functools.partial(
+        robust_gain, *problem, rho_max=rho_max, extra_cost=extra_cost, room_hw=room_hw
+    )
+    gain = search(theta0)
+    if support_limit is not None and gain.room_support > support_limit:
+        # the valley is flat (tubes of 377-419 V at the same cost, docs/preview.md
+        # section 7): search again from there with the room as a constraint
+        gain = search(gain.theta, support_limit=support_limit)
+    design_table.record(
+        key,
+        gain.theta,
+        {
+            "filter": [params.R_f, params.L_f, params.C_f],
+            "S_base": params.S_base,
+            "box": list(box),
+            "support_v_d": gain.support,
+            "room_support_v_d": gain.room_support,
+            "worst_rho": gain.worst_rho,
+        },
+    )
+    return gain
+
+
+def clear_design_cache() -> None:
+    """Forget the designs of this process (each is found again in the table or searched)."""
+    _cached_design.cache_clear()
 
 
 def robust_ancillary_gain(

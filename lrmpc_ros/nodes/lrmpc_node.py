@@ -194,9 +194,17 @@ class LrmpcNode(Node):
             run_id=self.run_id,
         )
         guard_clock(self)
+        gain = getattr(self.controller, "ancillary", None)
+        design = ""
+        if gain is not None:  # rmpc / lrmpc: where the robust K came from (start-up cost)
+            design = (
+                ", robust K stored (control/robust_gains.json)"
+                if gain.evaluations == 0
+                else f", robust K searched ({gain.seconds:.1f} s)"
+            )
         self.get_logger().info(
             f"{self.kind} controller for {self.dg} ready: r = {self.r.tolist()} V, "
-            f"estimate timeout {self.join.timeout_s} s, run '{self.run_id}'"
+            f"estimate timeout {self.join.timeout_s} s, run '{self.run_id}'{design}"
         )
 
     def _declare_parameters(self) -> dict:

@@ -34,7 +34,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.optimize import minimize
@@ -42,7 +42,14 @@ from scipy.optimize import minimize
 from lrmpc_ros.tube.lqr import spectral_radius
 from lrmpc_ros.tube.sets import as_array
 
-__all__ = ["RobustGain", "VertexModels", "robust_gain", "tube_support", "worst_spectral_radius"]
+__all__ = [
+    "RobustGain",
+    "VertexModels",
+    "evaluate_gain",
+    "robust_gain",
+    "tube_support",
+    "worst_spectral_radius",
+]
 
 #: the search stops growing the support sum at this relative size of a term
 _SUPPORT_REL_TOL = 1e-9
@@ -53,6 +60,8 @@ _DIVERGENT = 1e9
 #: support above support_limit costs this * excess^2 / support_limit (in support units,
 #: whatever they are): an optimum ends within ~support_limit / 2e5 above the limit
 _ROOM_PENALTY = 1e5
+#: the search's numeric settings (part of a stored design's key, control/design_table.py)
+ROBUST_GAIN_CONSTANTS = (_SUPPORT_REL_TOL, _SUPPORT_MAX_TERMS, _PENALTY, _DIVERGENT, _ROOM_PENALTY)
 
 
 def tube_support(A_K, G0, hw, direction, rel_tol: float = _SUPPORT_REL_TOL) -> float:
@@ -200,22 +209,31 @@ def robust_gain(
             theta, best = res.x, float(res.fun)
         if not improved:
             break
-    seconds = time.perf_counter() - t0
-    K = structure(theta)
-    worst = worst_spectral_radius(K, vertices)
-    if worst > rho_max + 1e-3:
+    gain = evaluate_gain(A, B, vertices, G0, hw, direction, structure, theta, extra_cost, room_hw)
+    if gain.worst_rho > rho_max + 1e-3:
         raise ValueError(
             f"robust_gain: no K with worst-vertex spectral radius <= rho_max = {rho_max:g} "
-            f"found from theta0 (best {worst:.4f})"
+            f"found from theta0 (best {gain.worst_rho:.4f})"
         )
+    return replace(gain, evaluations=evaluations, seconds=time.perf_counter() - t0)
+
+
+def evaluate_gain(
+    A, B, vertices, G0, hw, direction, structure, theta, extra_cost=None, room_hw=None
+) -> RobustGain:
+    """The :class:`RobustGain` of K = structure(theta), without a search (a theta found
+    before, e.g. control/design_table.py): what :func:`robust_gain` states of its result
+    (0 evaluations, 0 s)."""
+    K = structure(theta)
+    A_K = A + B @ K
     return RobustGain(
         K=K,
         theta=np.asarray(theta, dtype=float),
-        nominal_rho=spectral_radius(A + B @ K),
-        worst_rho=worst,
-        support=tube_support(A + B @ K, G0, hw, direction),
-        room_support=tube_support(A + B @ K, G0, room_hw, direction),
-        extra=float(extra_cost(K)),
-        evaluations=evaluations,
-        seconds=seconds,
+        nominal_rho=spectral_radius(A_K),
+        worst_rho=worst_spectral_radius(K, vertices),
+        support=tube_support(A_K, G0, hw, direction),
+        room_support=tube_support(A_K, G0, hw if room_hw is None else room_hw, direction),
+        extra=float(extra_cost(K)) if extra_cost is not None else 0.0,
+        evaluations=0,
+        seconds=0.0,
     )

@@ -11,11 +11,12 @@ summary number is bit-identical. ``test/test_golden.py`` checks a fast subset in
 ``make test``; the whole set takes a few minutes.
 
 Bit-identity holds on one kind of machine: numpy's SIMD kernels and OpenBLAS pick their
-code by the CPU's features (AVX-512 or not), and those change the last bits; the offline
-search of the robust K (Nelder-Mead, control/robust_design.py) then ends at a slightly
-different gain (measured between an AVX-512 machine and an AMD EPYC without it: rmpc's
-v_d tube 374.39 / 373.33 V, lrmpc's THD on the single-DG scenarios within 0.3 %, on
-eight-dg-droop 0.245 / 0.281 %). A golden file records the platform it was saved on
+code by the CPU's features (AVX-512 or not), and those change the last bits. The search
+of the robust K (Nelder-Mead, control/robust_design.py) used to end at a slightly
+different gain on each (rmpc's v_d tube 373.11 / 373.33 / 374.39 V seen, lrmpc's THD on
+the single-DG scenarios within 0.3 %, on eight-dg-droop 0.245 / 0.281 %); the shipped
+designs are now stored (control/design_table.py), so only the last bits differ. A
+golden file records the platform it was saved on
 (:func:`platform_fingerprint`); on another platform the check compares the summary's
 numbers to a relative 2 % (absolute 0.05; integers such as fallbacks and violations
 exactly) and says that the array digests were not compared.
@@ -28,7 +29,6 @@ import fnmatch
 import hashlib
 import json
 import math
-import platform
 import subprocess
 import sys
 import tempfile
@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from lrmpc_ros.apps.orchestrator.processes import find_executable
+from lrmpc_ros.control.design_table import platform_fingerprint
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
@@ -61,20 +62,6 @@ TIMING_ARRAYS = {"solve_time_us", "step_time_us", "qp_time_us", "post_step_us"}
 #: another platform: summary numbers agree to this relative (and absolute) tolerance
 CROSS_PLATFORM_RTOL = 0.02
 CROSS_PLATFORM_ATOL = 0.05
-
-
-def platform_fingerprint() -> dict:
-    """What decides the last bits of a run: the numpy / scipy versions and the CPU
-    features numpy dispatches on (OpenBLAS chooses its kernels by the same features)."""
-    import scipy
-
-    features = np._core._multiarray_umath.__cpu_features__
-    return {
-        "machine": platform.machine(),
-        "numpy": np.__version__,
-        "scipy": scipy.__version__,
-        "cpu_features": sorted(k for k, v in features.items() if v),
-    }
 
 
 def scenarios() -> list[str]:

@@ -1,0 +1,110 @@
+"""Stored robust designs (control/design_table.py): every shipped design is stored, a
+stored theta is what the search finds, and only a theta that passes the search's own
+acceptance is used."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from lrmpc_ros.apps import design_table as rebuild
+from lrmpc_ros.common.dg import DGParameters
+from lrmpc_ros.control import design_table, robust_design
+from lrmpc_ros.control.tube_controller import TubeControllerConfig, ancillary_gain
+
+P = DGParameters()
+CFG = TubeControllerConfig()
+
+
+@pytest.fixture
+def fresh_cache():
+    robust_design.clear_design_cache()
+    yield
+    robust_design.clear_design_cache()
+
+
+def test_every_shipped_design_is_stored(fresh_cache):
+    """Fails when the search, its objective or a shipped setting changed without the
+    table being rebuilt (``python -m lrmpc_ros.apps.design_table``)."""
+    assert rebuild.missing_designs() == []
+
+
+def _search():
+    """stands for the search's source"""
+
+
+def _other_search():
+    """another"""
+
+
+def test_the_key_ignores_rounding_and_sees_a_change():
+    A = np.array([[1.0, 0.1], [0.0, 1.0]])
+    key = design_table.problem_key([A], [0.95], [_search])
+    assert design_table.problem_key([A * (1 + 1e-15)], [0.95 * (1 + 1e-15)], [_search]) == key
+    assert design_table.problem_key([A * (1 + 1e-6)], [0.95], [_search]) != key
+    assert design_table.problem_key([A], [0.96], [_search]) != key
+    assert design_table.problem_key([A], [None], [_search]) != key
+    assert design_table.problem_key([A], [0.95], [_other_search]) != key
+    with pytest.raises(ValueError, match="non-finite"):
+        design_table.problem_key([A * np.nan], [], [])
+
+
+def _table_with(path, theta):
+    """A copy of the packaged table with every theta replaced."""
+    data = json.loads(design_table.DEFAULT_TABLE.read_text())
+    for entry in data["entries"].values():
+        entry["theta"] = [float(v) for v in theta]
+    path.write_text(json.dumps(data))
+    return path
+
+
+def test_a_stored_theta_outside_rho_max_is_not_used(tmp_path, monkeypatch, fresh_cache):
+    """K = 0 leaves the lightly damped filter at rho ~ 1: rejected, and the design is
+    searched (here: the search stubbed, to see that it is called)."""
+    monkeypatch.setenv(design_table.TABLE_ENV, str(_table_with(tmp_path / "t.json", [0.0] * 6)))
+    called = []
+
+    def search(*args, **kwargs):
+        called.append(True)
+        raise RuntimeError("searched")
+
+    monkeypatch.setattr(robust_design, "robust_gain", search)
+    with pytest.raises(RuntimeError, match="searched"):
+        ancillary_gain(P, CFG)
+    assert called
+
+
+def test_off_and_a_bad_table_are_named(tmp_path, monkeypatch, fresh_cache):
+    monkeypatch.setenv(design_table.TABLE_ENV, "off")
+    assert design_table.table_path() is None
+    assert design_table.lookup("0" * 64) is None
+    monkeypatch.setenv(design_table.TABLE_ENV, str(tmp_path / "none.json"))
+    with pytest.raises(FileNotFoundError, match="none.json"):
+        design_table.lookup("0" * 64)
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"format": 1, "entries": {"k": {"theta": [1, "x"]}}}))
+    monkeypatch.setenv(design_table.TABLE_ENV, str(bad))
+    with pytest.raises(ValueError, match=r"bad\.json.*theta"):
+        design_table.lookup("k")
+
+
+@pytest.mark.slow
+def test_the_stored_design_is_what_the_search_finds(monkeypatch, fresh_cache):
+    """The nominal Table I DG: the stored K against a fresh search on this machine. On
+    the table's platform bit for bit; on another (the search's path forks on the last
+    bits, docs/robustness.md) the same objective to 1 % and rho_max held."""
+    stored = ancillary_gain(P, CFG)
+    assert stored.evaluations == 0  # from the table
+    monkeypatch.setenv(design_table.TABLE_ENV, "off")
+    robust_design.clear_design_cache()
+    searched = ancillary_gain(P, CFG)
+    assert searched.evaluations > 0
+    table = json.loads(design_table.DEFAULT_TABLE.read_text())
+    if table["platform"] == design_table.platform_fingerprint():
+        np.testing.assert_array_equal(stored.theta, searched.theta)
+        np.testing.assert_array_equal(stored.K, searched.K)
+    cost = stored.support + stored.extra
+    assert cost == pytest.approx(searched.support + searched.extra, rel=0.01)
+    assert stored.worst_rho <= CFG.ancillary_rho_max + 1e-3
