@@ -61,19 +61,21 @@ def _table_with(path, theta):
 
 
 def test_a_stored_theta_outside_rho_max_is_not_used(tmp_path, monkeypatch, fresh_cache):
-    """K = 0 leaves the lightly damped filter at rho ~ 1: rejected, and the design is
-    searched (here: the search stubbed, to see that it is called)."""
+    """K = 0 leaves the lightly damped filter at rho ~ 1: found, rejected, and the design
+    would be searched (under stored_only: NotStored). Only lookup is spied on: the
+    functions of the search are part of the key, a patched one would change it."""
     monkeypatch.setenv(design_table.TABLE_ENV, str(_table_with(tmp_path / "t.json", [0.0] * 6)))
-    called = []
-
-    def search(*args, **kwargs):
-        called.append(True)
-        raise RuntimeError("searched")
-
-    monkeypatch.setattr(robust_design, "robust_gain", search)
-    with pytest.raises(RuntimeError, match="searched"):
+    found = []
+    lookup = design_table.lookup
+    monkeypatch.setattr(design_table, "lookup", lambda key: found.append(lookup(key)) or found[-1])
+    with design_table.stored_only(), pytest.raises(design_table.NotStored):
         ancillary_gain(P, CFG)
-    assert called
+    assert len(found) == 1 and found[0] is not None and not found[0].any()
+    # the packaged table's theta for the same design is accepted
+    monkeypatch.delenv(design_table.TABLE_ENV)
+    with design_table.stored_only():
+        gain = ancillary_gain(P, CFG)
+    assert gain.evaluations == 0 and gain.worst_rho <= CFG.ancillary_rho_max + 1e-3
 
 
 def test_off_and_a_bad_table_are_named(tmp_path, monkeypatch, fresh_cache):

@@ -3,10 +3,10 @@
 The search of the robust ancillary gain (control/robust_design.py, Nelder-Mead in
 tube/robust_gain.py) costs 3 to 32 s per DG at start-up, and it is not portable: on CPUs
 with and without AVX-512 the last bits of its objective differ, its path forks, and it
-ends at a slightly different K (rmpc's v_d tube 373.33 / 374.39 V, the droop networks'
-lrmpc THD up to 15 % apart). The table holds the theta each shipped design ended at, so
-a controller starts in a fraction of a second with the same K on every CPU; any other
-design is searched as before.
+ends at a slightly different K (rmpc's v_d tube 373.11 / 373.33 / 374.39 V seen, the
+droop networks' lrmpc THD up to 15 % apart). The table holds the theta each shipped
+design ended at, so a controller starts in a fraction of a second with the same K on
+every CPU; any other design is searched as before.
 
 An entry is found by :func:`problem_key`: a SHA-256 of everything the search depends on,
 its numbers quantised to 1e-9 of each array's largest entry (a platform's rounding, about
@@ -18,7 +18,7 @@ control/robust_design.py).
 
 ``LRMPC_DESIGN_TABLE``: the table file to read (default: robust_gains.json beside this
 module), or ``off`` to search every design. Rebuild the shipped entries (searches on
-this machine, a few minutes) with ``python -m lrmpc_ros.apps.design_table``.
+this machine, about 10 s) with ``python -m lrmpc_ros.apps.design_table``.
 """
 
 from __future__ import annotations
