@@ -10,9 +10,11 @@ import numpy as np
 import pytest
 
 from lrmpc_ros.apps import design_table as rebuild
+from lrmpc_ros.apps.orchestrator.settings import default_settings, run_design_table
 from lrmpc_ros.common.dg import DGParameters
 from lrmpc_ros.control import design_table, robust_design
-from lrmpc_ros.control.tube_controller import TubeControllerConfig, ancillary_gain
+from lrmpc_ros.control.tube_controller import TubeControllerConfig, ancillary_gain, model_filter
+from plant_sim_node.scenario import load_scenario
 
 P = DGParameters()
 CFG = TubeControllerConfig()
@@ -110,3 +112,30 @@ def test_the_stored_design_is_what_the_search_finds(monkeypatch, fresh_cache):
     cost = stored.support + stored.extra
     assert cost == pytest.approx(searched.support + searched.extra, rel=0.01)
     assert stored.worst_rho <= CFG.ancillary_rho_max + 1e-3
+
+
+def test_a_run_searches_a_new_design_once_for_its_nodes(tmp_path, monkeypatch, fresh_cache):
+    """run_design_table (ROS mode, before the node processes start): a DG whose model is
+    moved (mpc.model_dL_rel) is not in the table; it is searched here and written, with
+    every packaged entry, into the run's table, from which a node then takes it without a
+    search (stored_only) and with the same K. The shipped setting adds nothing."""
+    scenario = load_scenario("single-dg-harmonic")
+    shipped = default_settings(scenario.dg_names, "lrmpc")
+    assert run_design_table(scenario, "lrmpc", shipped, tmp_path) is None
+    assert run_design_table(scenario, "pi", shipped, tmp_path) is None
+    moved = default_settings(scenario.dg_names, "lrmpc")
+    moved["dg1"]["lrmpc"]["mpc.model_dL_rel"] = 0.05
+    path = run_design_table(scenario, "lrmpc", moved, tmp_path)
+    assert path == tmp_path / "robust_gains.json"
+    table = json.loads(path.read_text())["entries"]
+    packaged = json.loads(design_table.DEFAULT_TABLE.read_text())["entries"]
+    assert set(packaged) < set(table) and len(table) == len(packaged) + 1
+    cfg = TubeControllerConfig.from_settings(moved["dg1"]["lrmpc"])
+    p = model_filter(scenario.dgs["dg1"].nominal, cfg)
+    searched = ancillary_gain(p, cfg)
+    robust_design.clear_design_cache()
+    monkeypatch.setenv(design_table.TABLE_ENV, str(path))
+    with design_table.stored_only():
+        node = ancillary_gain(p, cfg)
+    assert node.evaluations == 0
+    np.testing.assert_array_equal(node.K, searched.K)

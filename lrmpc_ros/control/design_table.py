@@ -123,6 +123,12 @@ def _read(path: Path) -> dict[str, dict[str, Any]]:
     return entries
 
 
+def entries() -> dict[str, dict[str, Any]]:
+    """The entries of the table in use (empty if it is off)."""
+    path = table_path()
+    return {} if path is None else dict(_read(path))
+
+
 def lookup(key: str) -> np.ndarray | None:
     """The stored theta of the design ``key``, or None (not stored, or table off)."""
     path = table_path()

@@ -38,6 +38,7 @@ from lrmpc_ros.common import codec, signals, topics
 from lrmpc_ros.common.bounds import SignalBounds
 from lrmpc_ros.common.dg import DGParameters
 from lrmpc_ros.common.inbound import expected_frame, run_frame
+from lrmpc_ros.control import design_table
 from lrmpc_ros.control.base import ControllerInput
 from lrmpc_ros.control.factory import CONTROLLERS, make_controller
 from lrmpc_ros.control.record_row import controller_row
@@ -198,7 +199,7 @@ class LrmpcNode(Node):
         design = ""
         if gain is not None:  # rmpc / lrmpc: where the robust K came from (start-up cost)
             design = (
-                ", robust K stored (control/robust_gains.json)"
+                f", robust K stored ({design_table.table_path()})"
                 if gain.evaluations == 0
                 else f", robust K searched ({gain.seconds:.1f} s)"
             )

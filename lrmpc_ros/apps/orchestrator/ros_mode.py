@@ -52,7 +52,9 @@ from lrmpc_ros.apps.orchestrator.planning import (
 from lrmpc_ros.apps.orchestrator.processes import ProcessSet, cpu_seconds
 from lrmpc_ros.apps.orchestrator.progress import Progress
 from lrmpc_ros.apps.orchestrator.rebuild import build_record, node_flags
+from lrmpc_ros.apps.orchestrator.settings import run_design_table
 from lrmpc_ros.apps.results.record import RunRecord
+from lrmpc_ros.control.design_table import TABLE_ENV
 
 #: how long one spin of the orchestrator's executor waits for work [s]
 SPIN_S = 0.05
@@ -110,6 +112,9 @@ def run_ros(
     with RunContext(opt.domain_id, opt.discovery, opt.log_dir, interface=opt.interface) as run:
         result.tmp_dir = str(run.tmp)
         try:
+            table = run_design_table(scenario, controller, settings, run.tmp)
+            if table is not None:  # designs the nodes would each search: found here once
+                run.env[TABLE_ENV] = str(table)
             run.start(group_processes([n for n in planned if n.name not in external], opt.compose))
             result.pids = run.procs.pids()
             run.open_ros()

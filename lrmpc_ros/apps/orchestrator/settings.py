@@ -17,6 +17,7 @@ import numpy as np
 from droop_node.config import droop_config
 from lrmpc_ros.common.config_paths import config_dir
 from lrmpc_ros.common.params_file import node_parameters
+from lrmpc_ros.control import design_table
 from lrmpc_ros.control.base import Controller
 from lrmpc_ros.control.factory import make_controller, make_estimator
 from lrmpc_ros.control.pi import PIConfig
@@ -103,6 +104,27 @@ def design_box_warnings(scenario, settings) -> list[str]:
             warnings.append(tube_room_warning(ancillary_gain(p, cfg), p, cfg))
         out.extend(f"{dg}: {w}" for w in warnings if w is not None)
     return out
+
+
+def run_design_table(scenario, controller: str, settings, directory: Path) -> Path | None:
+    """For a run whose nodes are separate processes: the robust designs of its tube
+    controllers that the table in use (control/design_table.py) lacks are found here, once
+    (a search: seconds each), and written with that table's entries to
+    ``directory``/robust_gains.json, for the nodes' ``LRMPC_DESIGN_TABLE``. A DG or setting
+    outside the shipped table then costs one search per run instead of one per node
+    process. None: nothing to add (every design stored, no tube controller, or the table
+    off)."""
+    if controller not in ("rmpc", "lrmpc") or design_table.table_path() is None:
+        return None
+    for dg, spec in scenario.dgs.items():
+        cfg = TubeControllerConfig.from_settings(settings.get(dg, {}).get("lrmpc", {}))
+        ancillary_gain(model_filter(spec.nominal, cfg), cfg)  # stored, cached or searched
+    added = {k: v for k, v in design_table.searched.items() if design_table.lookup(k) is None}
+    if not added:
+        return None
+    path = Path(directory) / "robust_gains.json"
+    design_table.write(path, {**design_table.entries(), **added})
+    return path
 
 
 def load_warnings(scenario) -> list[str]:
