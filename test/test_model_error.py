@@ -10,6 +10,7 @@ from lrmpc_ros.apps.orchestrator.inprocess import run_inprocess
 from lrmpc_ros.apps.results.summary import summarize
 from lrmpc_ros.common.dg import DGParameters
 from lrmpc_ros.control.model_error import RealisedModelErrorBound
+from lrmpc_ros.control.window_max import WindowMax
 from lrmpc_ros.model import delay_augmented_model
 from plant_sim_node.scenario import load_scenario
 
@@ -35,6 +36,31 @@ def _simulate(bound, w2, w_bar, k0=0):
         bound.applied(k, u)
         z = M.A @ z + M.B @ u + M.E @ w_bar[j] + w2[j]
     return out
+
+
+@pytest.mark.parametrize("window", [1, 7, 50])
+def test_the_running_maximum_equals_a_brute_force_one(window):
+    """WindowMax against the maximum of the last ``window`` rows since the restart, on rows
+    with ties, a column always 0 (as the stored-input rows of L2) and restarts; the
+    reduction over the ring runs only when the leaving row held a maximum that the
+    entering one does not replace (never for the 0 column)."""
+    rng = np.random.default_rng(3)
+    ring = WindowMax(window, 3)
+    since_restart: list[list[float]] = []
+    for j in range(600):
+        if j in (150, 151, 400):
+            ring.restart()
+            since_restart = []
+        row = [float(rng.integers(0, 6)), float(rng.exponential()), 0.0]  # ties in column 0
+        ring.add(row)
+        since_restart.append(row)
+        np.testing.assert_array_equal(ring.max, np.max(since_restart[-window:], axis=0))
+        assert ring.count == min(len(since_restart), window)
+    zero_only = WindowMax(window, 2)
+    for _ in range(300):
+        zero_only.add([0.0, 0.0])
+    assert zero_only.recomputed == 0 and zero_only.max.tolist() == [0.0, 0.0]
+    assert ring.recomputed < 600 - window
 
 
 def test_the_learned_bound_is_the_window_maximum_of_the_realised_error():
