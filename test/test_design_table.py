@@ -118,7 +118,8 @@ def test_a_run_searches_a_new_design_once_for_its_nodes(tmp_path, monkeypatch, f
     """run_design_table (ROS mode, before the node processes start): a DG whose model is
     moved (mpc.model_dL_rel) is not in the table; it is searched here and written, with
     every packaged entry, into the run's table, from which a node then takes it without a
-    search (stored_only) and with the same K. The shipped setting adds nothing."""
+    search (stored_only) and with the same K. The shipped setting adds nothing, also
+    after another setting's search in the same process."""
     scenario = load_scenario("single-dg-harmonic")
     shipped = default_settings(scenario.dg_names, "lrmpc")
     assert run_design_table(scenario, "lrmpc", shipped, tmp_path) is None
@@ -130,6 +131,8 @@ def test_a_run_searches_a_new_design_once_for_its_nodes(tmp_path, monkeypatch, f
     table = json.loads(path.read_text())["entries"]
     packaged = json.loads(design_table.DEFAULT_TABLE.read_text())["entries"]
     assert set(packaged) < set(table) and len(table) == len(packaged) + 1
+    # a design this process searched for another run is not this run's to add
+    assert run_design_table(scenario, "lrmpc", shipped, tmp_path / "shipped") is None
     cfg = TubeControllerConfig.from_settings(moved["dg1"]["lrmpc"])
     p = model_filter(scenario.dgs["dg1"].nominal, cfg)
     searched = ancillary_gain(p, cfg)

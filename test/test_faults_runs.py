@@ -219,8 +219,10 @@ def test_garbage_on_every_input_at_a_high_rate_changes_nothing(ros_domain, tmp_p
     """NaN, Inf, huge and malformed messages on every input topic of every node (and of
     the orchestrator), 500 a second on each, during a whole run: exit 0, the THD of
     the run without them (to the bit: a fortiori within 0.1 point), no constraint
-    violation, every command finite, no process left."""
-    path = DATA / "ros-short.yaml"
+    violation, every command finite, no process left. 800 steps: the 200 of ros-short
+    can be over (~0.2 s now that no node searches its K) before the flooder's publishers
+    have matched every node's subscriptions."""
+    path = with_duration(DATA / "ros-short.yaml", 0.2, tmp_path)
     ref = _reference_summary(path, "lrmpc")
     flooder = Flooder(ros_domain)
     out = tmp_path / "out"

@@ -31,6 +31,7 @@ from __future__ import annotations
 import functools
 import itertools
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -176,19 +177,27 @@ def harmonic_gain(model, K, f_hz: float) -> float:
 TUBE_ROOM_SHARE = 0.93
 
 
+class DesignArgs(NamedTuple):
+    """The arguments of :func:`robust_ancillary_gain` as the caches hold them (hashable,
+    floats; :func:`design_args`)."""
+
+    params: DGParameters
+    box: tuple
+    L2: tuple
+    w1_halfwidth: float
+    harmonic_a: float
+    rho_max: float
+    Q: tuple
+    R: tuple
+    support_limit: float | None
+    room_L2: tuple | None
+
+
 @functools.lru_cache(maxsize=16)
-def _cached_design(
-    params: DGParameters,
-    box,
-    L2,
-    w1_halfwidth,
-    harmonic_a,
-    rho_max,
-    Q,
-    R,
-    support_limit,
-    room_L2,
-):
+def _design_problem(a: DesignArgs):
+    """(problem, extra_cost, room_hw, theta0, key): the search's inputs, and the key of
+    the design in the table (control/design_table.py)."""
+    params, box, L2, w1_halfwidth, harmonic_a, rho_max, Q, R, support_limit, room_L2 = a
     nominal = delay_augmented_model(
         params.R_f, params.L_f, params.C_f, params.omega_0, params.T_s, params.delay
     )
@@ -211,9 +220,17 @@ def _cached_design(
         + [getattr(v, m) for v in vertices for m in "ABCD"]
         + ([] if room_hw is None else [room_hw]),
         [rho_max, harmonic_a, *f_h, support_limit, *ROBUST_GAIN_CONSTANTS],
-        [_cached_design, robust_gain, evaluate_gain, tube_support, worst_spectral_radius]
-        + [harmonic_gain, dq_symmetric_gain, _theta_of, spectral_radius],
+        [_design_problem, _cached_design, robust_gain, evaluate_gain, tube_support]
+        + [worst_spectral_radius, harmonic_gain, dq_symmetric_gain, _theta_of, spectral_radius],
     )
+    return problem, extra_cost, room_hw, theta0, key
+
+
+@functools.lru_cache(maxsize=16)
+def _cached_design(a: DesignArgs):
+    """The design of ``a``: stored in the table and still accepted, or searched."""
+    problem, extra_cost, room_hw, theta0, key = _design_problem(a)
+    params, box, rho_max, support_limit = a.params, a.box, a.rho_max, a.support_limit
     stored = design_table.lookup(key)
     if stored is not None:
         gain = evaluate_gain(*problem, stored, extra_cost, room_hw)
@@ -246,6 +263,7 @@ def _cached_design(
 def clear_design_cache() -> None:
     """Forget the designs of this process (each is found again in the table or searched)."""
     _cached_design.cache_clear()
+    _design_problem.cache_clear()
 
 
 def robust_ancillary_gain(
@@ -267,7 +285,30 @@ def robust_ancillary_gain(
     kept when it fits, so a design that fits is not changed). ``room_L2`` (6,): the L_2
     of the tube that has to fit, when the search minimises another one (default L2;
     ``RobustGain.room_support`` is its support)."""
-    return _cached_design(
+    args = (params, box, L2, w1_halfwidth, harmonic_current_a, rho_max, Q_diag, R_diag)
+    return _cached_design(design_args(*args, support_limit, room_L2))
+
+
+def robust_design_key(*args, **kwargs) -> str:
+    """The key in the design table (control/design_table.py) of the design that
+    :func:`robust_ancillary_gain` gives for the same arguments; nothing is searched."""
+    return _design_problem(design_args(*args, **kwargs))[-1]
+
+
+def design_args(
+    params,
+    box,
+    L2,
+    w1_halfwidth,
+    harmonic_current_a,
+    rho_max,
+    Q_diag,
+    R_diag,
+    support_limit=None,
+    room_L2=None,
+) -> DesignArgs:
+    """:func:`robust_ancillary_gain`'s arguments as a :class:`DesignArgs`."""
+    return DesignArgs(
         params,
         tuple(float(b) for b in box),
         tuple(float(v) for v in L2),

@@ -68,7 +68,11 @@ from lrmpc_ros.control.harmonic_compensation import (
 from lrmpc_ros.control.model_error import RealisedModelErrorBound
 from lrmpc_ros.control.parameter_estimate import FilterParameterEstimator, filter_parameters
 from lrmpc_ros.control.preview import CANDIDATES, PREVIEW_MEANS, W1_MODES, Preview
-from lrmpc_ros.control.robust_design import TUBE_ROOM_SHARE, robust_ancillary_gain
+from lrmpc_ros.control.robust_design import (
+    TUBE_ROOM_SHARE,
+    robust_ancillary_gain,
+    robust_design_key,
+)
 from lrmpc_ros.model.lc_filter import (
     continuous_matrices,
     delay_augmented_model,
@@ -366,9 +370,23 @@ def ancillary_gain(
     :func:`search_envelope_bound`, and keeps rmpc's design tube (W_2 of
     :func:`parametric_envelope_bound`: ``RobustGain.room_support``) inside ``room_share``
     of :func:`voltage_room` (None: unconstrained; control/robust_design.py)."""
+    return robust_ancillary_gain(*_ancillary_design(p, cfg, room_share))
+
+
+def ancillary_design_key(
+    p: DGParameters,
+    cfg: TubeControllerConfig,
+    room_share: float | None = TUBE_ROOM_SHARE,
+) -> str:
+    """The key in the design table of :func:`ancillary_gain`'s design (nothing searched)."""
+    return robust_design_key(*_ancillary_design(p, cfg, room_share))
+
+
+def _ancillary_design(p: DGParameters, cfg: TubeControllerConfig, room_share) -> tuple:
+    """The arguments of :func:`robust_ancillary_gain` for rmpc / lrmpc's K."""
     Q_diag, R_diag = stage_weights(cfg)
     limit = None if room_share is None else room_share * voltage_room(p, cfg)
-    return robust_ancillary_gain(
+    return (
         p,
         (cfg.dR_rel, cfg.dL_rel, cfg.dC_rel),
         search_envelope_bound(p, cfg),
@@ -377,8 +395,8 @@ def ancillary_gain(
         cfg.ancillary_rho_max,
         Q_diag,
         R_diag,
-        support_limit=limit,
-        room_L2=parametric_envelope_bound(p, cfg),
+        limit,
+        parametric_envelope_bound(p, cfg),
     )
 
 

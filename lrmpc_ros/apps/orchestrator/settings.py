@@ -25,6 +25,7 @@ from lrmpc_ros.control.robustness import design_box_warning, tube_room_warning
 from lrmpc_ros.control.tube_controller import (
     MODEL_FILTER_FIELDS,
     TubeControllerConfig,
+    ancillary_design_key,
     ancillary_gain,
     model_filter,
 )
@@ -116,10 +117,14 @@ def run_design_table(scenario, controller: str, settings, directory: Path) -> Pa
     off)."""
     if controller not in ("rmpc", "lrmpc") or design_table.table_path() is None:
         return None
+    added = {}
     for dg, spec in scenario.dgs.items():
         cfg = TubeControllerConfig.from_settings(settings.get(dg, {}).get("lrmpc", {}))
-        ancillary_gain(model_filter(spec.nominal, cfg), cfg)  # stored, cached or searched
-    added = {k: v for k, v in design_table.searched.items() if design_table.lookup(k) is None}
+        p = model_filter(spec.nominal, cfg)
+        key = ancillary_design_key(p, cfg)
+        if design_table.lookup(key) is None:
+            ancillary_gain(p, cfg)  # searched here (or earlier in this process: cached)
+            added[key] = design_table.searched[key]
     if not added:
         return None
     path = Path(directory) / "robust_gains.json"
