@@ -214,7 +214,9 @@ def test_recording_hook_gets_the_wire_bytes_with_the_offered_qos(ros_spin, data_
     run = ros_spin(data_dir / "ros-short.yaml", "pi", taps=[tap])
     count = {t: sum(t == s for s, _, _ in tap.seen) for t, _ in tap.topics()}
     assert count["/dg1/measurement"] == 200
-    assert count["/dg1/controller_status"] == count["/dg1/plant_truth"] == 20
+    assert count["/dg1/plant_truth"] == 20
+    # blocks of 10 rows, and a shorter one after a stall of 50 ms (test_ros_orchestrator)
+    assert 20 <= count["/dg1/controller_status"] <= 200
     assert count["/clock"] >= 1  # best effort: some may be dropped
     ts = get_typestore(Stores.ROS2_JAZZY)
     for topic, msgtype, data in tap.seen:

@@ -294,7 +294,11 @@ def test_cli_record_writes_a_bag_that_reproduces_the_summary(data_dir, ros_domai
     # the estimates FOR steps 1 .. n-1 (the controller used them); the one FOR step n may
     # come after the run's last block, when the recording has ended
     assert counts["/dg1/gp_estimate"] in (n - 1, n)
-    assert counts["/dg1/controller_status"] == counts["/dg1/plant_truth"] == n // 10
+    assert counts["/dg1/plant_truth"] == n // 10  # every 10 steps, by step count
+    # the controller's rows: blocks of 10, and a shorter one whenever its loop stalls for
+    # 50 ms (an idle flush: a loaded machine adds messages, not rows); that every row is
+    # in the bag is the report's exact recomputation below
+    assert n // 10 <= counts["/dg1/controller_status"] <= n
     for topic in ("/clock", "/plant/start", "/plant/done", "/plant/run", "/diagnostics"):
         assert counts[topic] >= 1, topic
     assert compressions == {"zstd"}
