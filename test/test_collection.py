@@ -123,3 +123,23 @@ def test_from_a_bag_every_message_is_taken():
     c = RunCollection(["dg1"], 0)
     assert c.add("/dg1/plant_truth", block("whatever/dg1/dq", truth_rows(range(10))))
     assert c.add("/plant/done", done(None, "10")) and c.done_steps() == 10
+
+
+def test_row_signature_is_numpys_shape_of_every_value():
+    """codec.row_signature reads floats, ints and arrays directly (np.shape on a float
+    costs an array); every kind of value a row can hold gets np.shape's answer."""
+    row = {
+        "f": 1.5,
+        "nan": float("nan"),
+        "i": 3,
+        "b": True,
+        "f64": np.float64(2.0),
+        "i64": np.int64(4),
+        "bool_": np.bool_(False),
+        "a0": np.array(1.0),
+        "a1": np.zeros(3),
+        "a2": np.zeros((2, 4)),
+        "list": [1.0, 2.0],
+        "none": None,
+    }
+    assert codec.row_signature(row) == tuple((k, np.shape(v)) for k, v in row.items())

@@ -68,7 +68,14 @@ class RowCodec:
 
 # blocks of rows: per-step dicts stacked along a new axis 0 (status and truth messages)
 def row_signature(row: dict[str, Any]) -> tuple:
-    return tuple((k, np.shape(v)) for k, v in row.items())
+    """((key, shape), ...) of a row: its layout. Computed for every row a node records:
+    np.shape on a Python float costs ~1 us (an array is made), ~50 us for a status row,
+    so floats and ints (most values) and arrays are read directly."""
+    array = np.ndarray
+    return tuple(
+        (k, v.shape if type(v) is array else () if isinstance(v, float | int) else np.shape(v))
+        for k, v in row.items()
+    )
 
 
 def stack_rows(rows: Sequence[dict[str, Any]]) -> dict[str, np.ndarray]:

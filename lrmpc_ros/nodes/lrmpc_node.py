@@ -380,7 +380,10 @@ class LrmpcNode(Node):
     def _valid_command(self, u: np.ndarray) -> bool:
         """A command the plant would take: two finite values within the DG's bound."""
         u = np.asarray(u)
-        return u.shape == (2,) and bool(np.all(np.abs(u) <= self.bounds.u_abs))
+        if u.shape != (2,):
+            return False
+        u_d, u_q = u.tolist()  # two Python floats: a tenth of np.all's cost, every step
+        return abs(u_d) <= self.bounds.u_abs and abs(u_q) <= self.bounds.u_abs  # NaN: False
 
     def destroy_node(self):
         self._status_rows.flush()
