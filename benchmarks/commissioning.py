@@ -1,6 +1,8 @@
 """Commissioning lrmpc's model at its own filter estimate (docs/preview.md section 7).
 
-Per scenario (single-DG), three in-process lrmpc runs on the same plant, seed 0:
+Per scenario (single-DG), three in-process lrmpc runs on the same plant, seed 0 (one
+scenario's run 1 and run 2 are what ``lrmpc-launch --commission`` does, there with the
+commissioning run on seed + 1):
 
 1. the nominal model with ``mpc.lrmpc_filter_estimate`` on;
 2. the model at run 1's last estimate (``mpc.model_dR_rel``, ``model_dL_rel``,
@@ -22,10 +24,10 @@ from __future__ import annotations
 import argparse
 from concurrent.futures import ProcessPoolExecutor
 
+from lrmpc_ros.apps.orchestrator.commissioning import MODEL_KEYS
 from lrmpc_ros.apps.reproduce.paper_tables import TABLE_II_CASES
 
 SCENARIOS = ("single-dg-harmonic", "single-dg-cpl", *TABLE_II_CASES, "table3-5-7-11-thd38")
-MODEL_KEYS = ("mpc.model_dR_rel", "mpc.model_dL_rel", "mpc.model_dC_rel")
 
 
 def _run(scenario_name: str, model, estimate: bool, controller: str = "lrmpc") -> dict:

@@ -23,6 +23,12 @@ import tempfile
 import time
 from pathlib import Path
 
+from lrmpc_ros.apps.orchestrator.commissioning import (
+    apply_commissioning,
+    check_commission,
+    commission,
+    describe,
+)
 from lrmpc_ros.apps.orchestrator.context import Terminated
 from lrmpc_ros.apps.orchestrator.inprocess import run_inprocess
 from lrmpc_ros.apps.orchestrator.ros_cli import add_ros_arguments, main_ros
@@ -75,6 +81,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="ROS 2 params file(s) for the controller side "
         "(default config/lrmpc.yaml and config/gp_estimator.yaml)",
     )
+    p.add_argument(
+        "--commission",
+        action="store_true",
+        help="mpc / rmpc / lrmpc: first a commissioning run (in-process, seed + 1, lrmpc "
+        "with its filter estimate on), then this run with each DG's model at that "
+        "estimate (mpc.model_d*_rel; docs/preview.md section 7)",
+    )
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     add_ros_arguments(p)
@@ -92,12 +105,21 @@ def main(argv: list[str] | None = None) -> int:
             ]
             settings = {dg: dg_settings(files, dg, args.controller) for dg in scenario.dg_names}
             check_settings(settings, args.controller)
+            if args.commission:
+                check_commission(args.controller, settings)
             droop_configs(scenario)  # a bad droop setting fails here, before any run
             out = args.out or Path("results") / scenario.name / args.controller
             check_writable(out)
         except (ValueError, FileNotFoundError) as exc:
             print(f"lrmpc-launch: {exc}", file=sys.stderr)
             return 2
+        args.commissioning = None
+        if args.commission:
+            try:
+                args.commissioning = _commission(args, scenario, files, settings)
+            except ValueError as exc:
+                print(f"lrmpc-launch: {exc}", file=sys.stderr)
+                return 2
         for warning in load_warnings(scenario) + design_box_warnings(scenario, settings):
             print(f"lrmpc-launch: warning: {warning}", file=sys.stderr)
         if args.mode == "ros":
@@ -138,6 +160,8 @@ def main_inprocess(args, scenario, settings, out: Path) -> int:
         )
         return 128 + signum
     summary = summarize(rec, status="ok", **timing)
+    if args.commissioning:
+        summary["commissioning"] = args.commissioning
     write_outputs(rec, summary, out, with_figures=not args.no_figures)
     print_summary(summary)
     print(
@@ -145,6 +169,19 @@ def main_inprocess(args, scenario, settings, out: Path) -> int:
         f"total {time.perf_counter() - t0:.1f} s"
     )
     return exit_code(summary["status"])
+
+
+def _commission(args, scenario, files, settings) -> dict:
+    """--commission: the commissioning run, its estimates applied to ``settings``."""
+    t0 = time.perf_counter()
+    print(
+        f"lrmpc-launch: commissioning run (in-process, lrmpc, seed {args.seed + 1}) ...",
+        file=sys.stderr,
+    )
+    estimates = commission(scenario, files, args.seed + 1)
+    apply_commissioning(settings, estimates)
+    print(describe(estimates) + f"\n  ({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
+    return estimates
 
 
 def check_writable(out: Path) -> None:

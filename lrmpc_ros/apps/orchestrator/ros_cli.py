@@ -230,6 +230,8 @@ def main_ros(args, scenario, settings, out: Path) -> int:
     if res.status == "ok" and res.record is not None:
         summary = summarize(res.record, status="ok", **res.timing)
         summary["ros"] = res.ros
+        if getattr(args, "commissioning", None):
+            summary["commissioning"] = args.commissioning
         add_command_latency(summary, res.ros.get("plant", {}))
         write_outputs(res.record, summary, out, with_figures=not args.no_figures)
         print_summary(summary)
