@@ -64,6 +64,7 @@ SECTIONS = (
     "### Table IV:",
     "### Sec. V-A:",
     "### Tube margins",
+    "### Tube margins at a commissioned model",
     "## Two-DG droop",
     "## Robustness sweep",
     "## Nonlinear-load rating sweep",
@@ -221,6 +222,40 @@ def test_quick_writes_every_section_and_figure(quick):
         assert f"![{name}]({name})" in report
     assert results["meta"]["quick"] is True and results["meta"]["failed_runs"] == 0
     assert set(results) >= {"paper_tables", "droop", "robustness", "rating", "departures", "runs"}
+    assert "commissioned" in results
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(QUICK_TIMEOUT_S + 60)
+def test_the_commissioned_tube_is_that_of_runs_at_the_estimate(quick):
+    """The commissioned section's single-dg-harmonic row (--quick runs it) against runs
+    made here: lrmpc with its filter estimate on gives the estimate; lrmpc and rmpc with
+    the model there give the tubes, the coverage and the THD the report prints."""
+    from lrmpc_ros.apps.orchestrator.commissioning import MODEL_KEYS
+    from lrmpc_ros.apps.orchestrator.settings import default_settings
+
+    _, report, results = quick
+    scenario = load_scenario("single-dg-harmonic")
+
+    def run(controller, **lrmpc):
+        settings = default_settings(scenario.dg_names, controller)
+        settings["dg1"]["lrmpc"].update(lrmpc)
+        rec, timing = run_inprocess(scenario, controller, 0, settings, progress=False)
+        return summarize(rec, **timing)["dgs"]["dg1"]
+
+    theta = run("lrmpc", **{"mpc.lrmpc_filter_estimate": True})["filter_estimate"]["dR_dL_dC"]
+    model = dict(zip(MODEL_KEYS, theta, strict=True))
+    lr, rm = run("lrmpc", **model), run("rmpc", **model)
+    (row,) = [r for r in results["commissioned"]["rows"] if r["scenario"] == "single-dg-harmonic"]
+    assert row["estimate_dR_dL_dC"] == theta
+    t = row["commissioned"]
+    a, b = lr["tube"]["v_d"]["mean_thd_window"], rm["tube"]["v_d"]["mean_thd_window"]
+    assert t["ratio_thd_window"] == a / b
+    assert t["ratio"] == lr["tube"]["v_d"]["mean"] / rm["tube"]["v_d"]["mean"]
+    assert t["lrmpc_w_coverage"] == lr["w_coverage"] and t["rmpc_w_coverage"] == rm["w_coverage"]
+    assert t["lrmpc_thd_percent"] == lr["thd_percent"]
+    cells = [r for r in _report_rows(report) if r[0] == "single-dg-harmonic" and len(r) == 7]
+    assert [c[3] for c in cells if c[1].startswith("at the estimate")] == [f"{a / b:.3f}"]
 
 
 @pytest.mark.slow

@@ -19,8 +19,9 @@ from pathlib import Path
 from typing import Any
 
 from lrmpc_ros.apps.reproduce import departures, droop, paper_tables, rating, robustness
+from lrmpc_ros.apps.reproduce.commissioned import results as commissioned_results
 from lrmpc_ros.apps.reproduce.figures import all_figures
-from lrmpc_ros.apps.reproduce.plan import plan
+from lrmpc_ros.apps.reproduce.plan import plan, second_phase
 from lrmpc_ros.apps.reproduce.report import write_report, write_results
 from lrmpc_ros.apps.reproduce.runs import Runs
 from lrmpc_ros.apps.reproduce.workers import run_jobs
@@ -47,6 +48,7 @@ def sections_of(runs: Runs, quick: bool) -> dict[str, Any]:
         "robustness": robustness.results(runs, quick),
         "rating": rating.results(runs, quick),
         "departures": departures.results(runs),
+        "commissioned": commissioned_results(runs, quick),
     }
 
 
@@ -66,7 +68,12 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     load_at_start = os.getloadavg()[0]
     jobs = plan(args.quick)
-    runs = Runs(run_jobs(jobs, args.jobs, progress=not args.no_progress))
+    results = run_jobs(jobs, args.jobs, progress=not args.no_progress)
+    second = second_phase(Runs(results), args.quick)  # models at the first runs' estimates
+    if second:
+        results.update(run_jobs(second, args.jobs, progress=not args.no_progress))
+    jobs += second
+    runs = Runs(results)
     sections = sections_of(runs, args.quick)
     args.out.mkdir(parents=True, exist_ok=True)
     figures = all_figures(runs, sections, args.out)

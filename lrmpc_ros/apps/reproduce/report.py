@@ -127,6 +127,51 @@ def tube_lines(tube: list[dict[str, Any]]) -> list[str]:
     ]
 
 
+def commissioned_lines(section: dict[str, Any]) -> list[str]:
+    """lrmpc / rmpc tubes at the nominal model and at the commissioned one."""
+    rows = []
+    for r in section["rows"]:
+        theta = r["estimate_dR_dL_dC"]
+        for label, t in (("nominal", r["nominal"]), ("at the estimate", r["commissioned"])):
+            t = t or {}
+            rows.append(
+                [
+                    r["scenario"],
+                    label
+                    if label == "nominal" or theta is None
+                    else f"{label} ({', '.join(f'{100 * v:+.1f}' for v in theta)} %)",
+                    f"{_f(t.get('lrmpc_v_d_mean_thd_window'), 1)} / "
+                    f"{_f(t.get('rmpc_v_d_mean_thd_window'), 1)}",
+                    _f(t.get("ratio_thd_window"), 3),
+                    _f(t.get("ratio"), 3),
+                    f"{_f(t.get('lrmpc_w_coverage'), 4)} / {_f(t.get('rmpc_w_coverage'), 4)}",
+                    f"{_f(t.get('lrmpc_thd_percent'), 3)} / {_f(t.get('rmpc_thd_percent'), 3)}",
+                ]
+            )
+    return [
+        "### Tube margins at a commissioned model",
+        "",
+        "A first lrmpc run with its filter estimate on (`mpc.lrmpc_filter_estimate`); then "
+        "lrmpc and rmpc with the model at that run's last estimate (`mpc.model_d*_rel`, "
+        "what `lrmpc-launch --commission` does; docs/preview.md section 7). Mean v_d "
+        'tightening, lrmpc / rmpc on the same model ("-": not run with --quick).',
+        "",
+        *_table(
+            [
+                "scenario",
+                "model",
+                "lrmpc / rmpc v_d [V], THD window",
+                "ratio, THD window",
+                "ratio, whole run",
+                "w_coverage lrmpc / rmpc",
+                "THD lrmpc / rmpc [%]",
+            ],
+            rows,
+        ),
+        "",
+    ]
+
+
 def droop_lines(droop: dict[str, Any]) -> list[str]:
     lines = [f"## Two-DG droop ({droop['scenario']})", ""]
     rows = []
@@ -368,6 +413,11 @@ def acceptance_lines(sections: dict[str, Any], meta: dict[str, Any]) -> list[str
     ratio_steady = tube.get("ratio_thd_window")
     design_share = tube.get("lrmpc_design_w_share")
     lr = sections["robustness"]["per_controller"]["lrmpc"]
+    commissioned_ok = [
+        t["ratio_thd_window"] <= TARGET_MARGIN_RATIO and t["lrmpc_w_coverage"] >= TARGET_W_COVERAGE
+        for t in (r["commissioned"] for r in sections["commissioned"]["rows"])
+        if t and t["ratio_thd_window"] is not None and t["lrmpc_w_coverage"] is not None
+    ]
     wall = meta["wall_time_s"]
     items = [
         (
@@ -395,6 +445,12 @@ def acceptance_lines(sections: dict[str, Any], meta: dict[str, Any]) -> list[str
             f"lrmpc w_coverage >= {TARGET_W_COVERAGE}",
             _f(cov, 4),
             None if cov is None else cov >= TARGET_W_COVERAGE,
+        ),
+        (
+            f"at the commissioned model: lrmpc / rmpc <= {TARGET_MARGIN_RATIO} over the THD "
+            f"window with lrmpc w_coverage >= {TARGET_W_COVERAGE}, rows run",
+            f"{sum(commissioned_ok)} of {len(commissioned_ok)}",
+            all(commissioned_ok) if commissioned_ok else None,
         ),
         (
             "lrmpc without violation on every vertex of the box run",
@@ -438,6 +494,7 @@ def write_report(
     for table in sections["paper_tables"]["tables"]:
         lines += paper_table_lines(table)
     lines += tube_lines(sections["paper_tables"]["tube"])
+    lines += commissioned_lines(sections["commissioned"])
     lines += droop_lines(sections["droop"])
     lines += robustness_lines(sections["robustness"])
     lines += rating_lines(sections["rating"])
