@@ -226,13 +226,15 @@ def evaluate_gain(
     (0 evaluations, 0 s)."""
     K = structure(theta)
     A_K = A + B @ K
+    support = tube_support(A_K, G0, hw, direction)
+    same_tube = room_hw is None or room_hw is hw  # robust_gain passes hw itself by default
     return RobustGain(
         K=K,
         theta=np.asarray(theta, dtype=float),
         nominal_rho=spectral_radius(A_K),
         worst_rho=worst_spectral_radius(K, vertices),
-        support=tube_support(A_K, G0, hw, direction),
-        room_support=tube_support(A_K, G0, hw if room_hw is None else room_hw, direction),
+        support=support,
+        room_support=support if same_tube else tube_support(A_K, G0, room_hw, direction),
         extra=float(extra_cost(K)) if extra_cost is not None else 0.0,
         evaluations=0,
         seconds=0.0,
