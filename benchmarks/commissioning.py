@@ -10,10 +10,9 @@ commissioning run on seed + 1):
 3. the model at the plant's true filter (the scenario's ``uncertainty``).
 
 Prints a markdown table: run 1's estimate, the THD of the three runs (with the status
-and fallbacks where not ok) and run 2's estimate against its own model. A second table
-compares the tubes: lrmpc's mean v_d tightening over rmpc's (an rmpc run on the same
-model), over the THD window and over the run, and both w_coverage, at the nominal model
-(run 1) and at run 1's estimate (run 2).
+and fallbacks where not ok) and run 2's estimate against its own model. The tubes at the
+estimate against rmpc's on the same model are ``lrmpc-reproduce``'s section "Tube
+margins at a commissioned model" (apps/reproduce/commissioned.py).
 
     .venv/bin/python benchmarks/commissioning.py --jobs 2
     .venv/bin/python benchmarks/commissioning.py single-dg-harmonic table3-5-7-11-thd38
@@ -30,8 +29,8 @@ from lrmpc_ros.apps.reproduce.paper_tables import TABLE_II_CASES
 SCENARIOS = ("single-dg-harmonic", "single-dg-cpl", *TABLE_II_CASES, "table3-5-7-11-thd38")
 
 
-def _run(scenario_name: str, model, estimate: bool, controller: str = "lrmpc") -> dict:
-    """One in-process run with the model at ``model`` (dR, dL, dC): the DG's summary."""
+def _run(scenario_name: str, model, estimate: bool) -> dict:
+    """One in-process lrmpc run with the model at ``model`` (dR, dL, dC): the DG's summary."""
     from lrmpc_ros.apps.orchestrator.inprocess import run_inprocess
     from lrmpc_ros.apps.orchestrator.settings import default_settings
     from lrmpc_ros.apps.results.summary import summarize
@@ -40,12 +39,12 @@ def _run(scenario_name: str, model, estimate: bool, controller: str = "lrmpc") -
     sc = load_scenario(scenario_name)
     if len(sc.dg_names) != 1:
         raise ValueError(f"{scenario_name}: a single-DG scenario is needed")
-    settings = default_settings(sc.dg_names, controller)
+    settings = default_settings(sc.dg_names, "lrmpc")
     dg = sc.dg_names[0]
     ctrl = settings[dg]["lrmpc"]
     ctrl.update(dict(zip(MODEL_KEYS, (float(v) for v in model), strict=True)))
     ctrl["mpc.lrmpc_filter_estimate"] = estimate
-    rec, timing = run_inprocess(sc, controller, 0, settings, progress=False)
+    rec, timing = run_inprocess(sc, "lrmpc", 0, settings, progress=False)
     s = summarize(rec, **timing)
     return {"status": s["status"], **s["dgs"][dg]}
 
@@ -61,11 +60,7 @@ def commission(scenario_name: str) -> dict:
     estimate = first["filter_estimate"]["dR_dL_dC"]
     second = _run(scenario_name, estimate, True)
     third = _run(scenario_name, truth, False)
-    rmpc = (
-        _run(scenario_name, (0.0, 0.0, 0.0), False, "rmpc"),
-        _run(scenario_name, estimate, False, "rmpc"),
-    )
-    return {"scenario": scenario_name, "truth": truth, "runs": (first, second, third), "rmpc": rmpc}
+    return {"scenario": scenario_name, "truth": truth, "runs": (first, second, third)}
 
 
 def _thd(run: dict) -> str:
@@ -95,28 +90,6 @@ def table(results) -> str:
     return "\n".join(lines)
 
 
-def tube_table(results) -> str:
-    """lrmpc / rmpc mean v_d tightening and w_coverage, nominal model and at the estimate."""
-    lines = [
-        "| scenario | model | lrmpc / rmpc v_d [V], THD window | ratio, THD window | "
-        "ratio, whole run | w_coverage lrmpc / rmpc | THD lrmpc / rmpc [%] |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for r in results:
-        for label, lr, rm in (
-            ("nominal", r["runs"][0], r["rmpc"][0]),
-            ("run 1's estimate", r["runs"][1], r["rmpc"][1]),
-        ):
-            a, b = lr["tube"]["v_d"], rm["tube"]["v_d"]
-            lines.append(
-                f"| {r['scenario']} | {label} | {a['mean_thd_window']:.1f} / "
-                f"{b['mean_thd_window']:.1f} | {a['mean_thd_window'] / b['mean_thd_window']:.3f} | "
-                f"{a['mean'] / b['mean']:.3f} | {lr['w_coverage']:.4f} / {rm['w_coverage']:.4f} | "
-                f"{_thd(lr)} / {_thd(rm)} |"
-            )
-    return "\n".join(lines)
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("scenarios", nargs="*", default=list(SCENARIOS))
@@ -127,8 +100,6 @@ def main(argv=None) -> int:
     with ProcessPoolExecutor(args.jobs) as pool:
         results = list(pool.map(commission, args.scenarios))
     print(table(results))
-    print()
-    print(tube_table(results))
     return 0
 
 
