@@ -85,22 +85,25 @@ def step_of(x: float, what: str) -> int:
 
 def _values(names: Sequence[str], values, layouts: Sequence[list[str]], what: str) -> np.ndarray:
     v = np.asarray(values, dtype=np.float64)
-    if v.shape != (len(names),) or list(names) not in layouts:
+    names = names if isinstance(names, list) else list(names)
+    if v.shape != (len(names),) or not any(names == layout for layout in layouts):
         shown = list(names)[:12]
         raise Rejected(BAD, f"{what}: layout {shown} ({v.size} values) is not {layouts[0]}")
     return v
 
 
-def _within(v: np.ndarray, limits: np.ndarray, channels: Sequence[str], what: str) -> None:
-    """|v_i| <= limits_i for every channel (NaN fails too), else Rejected naming the first."""
-    with np.errstate(invalid="ignore"):
-        ok = np.abs(v) <= limits
-    if not ok.all():
-        i = int(np.flatnonzero(~ok)[0])
-        raise Rejected(
-            BAD,
-            f"{what}: channel '{channels[i]}' must be finite, |x| <= {limits[i]:.6g}, got {v[i]!r}",
-        )
+def _within(
+    v: Sequence[float], limits: Sequence[float], channels: Sequence[str], what: str
+) -> None:
+    """|v_i| <= limits_i for every channel (NaN fails too), else Rejected naming the first.
+    Python floats: a message has a handful of channels, and numpy's error-state and
+    reductions cost ~10 us a message on every step."""
+    for i, (x, limit) in enumerate(zip(v, limits, strict=True)):
+        if not abs(x) <= limit:  # NaN: False
+            raise Rejected(
+                BAD,
+                f"{what}: channel '{channels[i]}' must be finite, |x| <= {limit:.6g}, got {x!r}",
+            )
 
 
 def _time(t: float, k: int, bounds: SignalBounds, what: str) -> None:
@@ -111,11 +114,12 @@ def _time(t: float, k: int, bounds: SignalBounds, what: str) -> None:
 def measurement(names: Sequence[str], values, bounds: SignalBounds) -> Measurement:
     """A ``/<dg>/measurement`` (MEASUREMENT_CHANNELS: step, t, v_dq, i_f_dq, i_o_dq, theta)."""
     v = _values(names, values, [MEASUREMENT_CHANNELS], "measurement")
-    k = step_of(v[0], "measurement")
-    _time(v[1], k, bounds, "measurement")
+    x = v.tolist()
+    k = step_of(x[0], "measurement")
+    _time(x[1], k, bounds, "measurement")
     b = bounds
-    limits = np.array([math.inf, math.inf, b.v_abs, b.v_abs, *([b.i_abs] * 4), TWO_PI])
-    _within(v, limits, MEASUREMENT_CHANNELS, "measurement")
+    limits = (math.inf, math.inf, b.v_abs, b.v_abs, b.i_abs, b.i_abs, b.i_abs, b.i_abs, TWO_PI)
+    _within(x, limits, MEASUREMENT_CHANNELS, "measurement")
     return Measurement.from_values(v)
 
 
@@ -125,11 +129,12 @@ def command(
     """A ``/<dg>/command``: (step, u [V], f [Hz] or None). Under droop the frequency channel
     is NaN while the controller has no droop reference yet (the plant keeps the last one)."""
     v = _values(names, values, [COMMAND_CHANNELS, COMMAND_CHANNELS_F], "command")
-    k = step_of(v[0], "command")
-    _within(v[1:3], np.full(2, bounds.u_abs), COMMAND_CHANNELS[1:], "command")
-    if v.size == 3:
+    x = v.tolist()
+    k = step_of(x[0], "command")
+    _within(x[1:3], (bounds.u_abs, bounds.u_abs), COMMAND_CHANNELS[1:], "command")
+    if len(x) == 3:
         return k, v[1:3].copy(), None
-    f = float(v[3])
+    f = x[3]
     lo, hi = bounds.f_range
     if not (math.isnan(f) or lo <= f <= hi):
         raise Rejected(BAD, f"command: f must be in [{lo:g}, {hi:g}] Hz (or NaN), got {f!r}")
@@ -142,7 +147,7 @@ def reference(
     """A reference set from outside (``v_d v_q`` [V], optional ``omega`` [rad/s]): inside
     the constraint set, the frame speed within the DG's band; (r, omega or None)."""
     v = _values(names, values, [REFERENCE_CHANNELS, REFERENCE_CHANNELS_OMEGA], "reference")
-    _within(v[:2], np.full(2, bounds.v_ref_abs), REFERENCE_CHANNELS, "reference")
+    _within(v[:2].tolist(), (bounds.v_ref_abs,) * 2, REFERENCE_CHANNELS, "reference")
     if v.size == 2:
         return v[:2].copy(), None
     omega = float(v[2])
@@ -157,8 +162,8 @@ def droop_reference(names: Sequence[str], values, bounds: SignalBounds) -> Droop
     v = _values(names, values, [DROOP_REFERENCE_CHANNELS], "droop reference")
     k = step_of(v[0], "droop reference")
     b = bounds
-    limits = np.array([math.inf, b.v_abs, b.v_abs, b.omega_range[1], b.f_range[1], *[b.p_abs] * 4])
-    _within(v, limits, DROOP_REFERENCE_CHANNELS, "droop reference")
+    limits = (math.inf, b.v_abs, b.v_abs, b.omega_range[1], b.f_range[1], *[b.p_abs] * 4)
+    _within(v.tolist(), limits, DROOP_REFERENCE_CHANNELS, "droop reference")
     if not (b.omega_range[0] <= v[3] and b.f_range[0] <= v[4]):
         raise Rejected(BAD, f"droop reference: omega {v[3]!r}, f {v[4]!r} below the DG's band")
     v = v.copy()
