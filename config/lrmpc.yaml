@@ -38,11 +38,15 @@
       lrmpc_change_floor_a: 5.0    # ... and beyond 5 A
       lrmpc_min_skill: 0.5         # auto: a prediction only if its rms error <= 0.5 x hold's
       # lrmpc's learned W_2 (lrmpc_ros/control/model_error.py, docs/preview.md section 4)
-      lrmpc_w2: learned            # learned: L2 from the realised model error | design: rmpc's
+      lrmpc_w2: learned            # learned: L2 from the realised model error | periodic: and
+                                   # w_2 previewed one period back (opt-in, single DGs:
+                                   # config/lrmpc_w2_periodic.yaml) | design: rmpc's
       lrmpc_w2_window: 200         # steps of realised model errors kept (as W-hat_1)
       lrmpc_w2_min_errors: 99      # errors before the learned L2 is used (99 % confidence)
       lrmpc_w2_floor: 0.02         # smallest learned L2, as a fraction of the design L2
       lrmpc_w2_cap: 2.0            # largest learned L2, as a multiple of the design L2
+      lrmpc_w2_preview_gain: 0.5   # lrmpc_w2 periodic: the share of w_2 one period back
+                                   # fed to the nominal model (docs/preview.md section 8)
       # lrmpc's estimate of the true L_f, C_f from the same realised periods
       # (lrmpc_ros/control/parameter_estimate.py, docs/preview.md section 6): a recorded
       # diagnostic (filter_theta in run.npz, filter_estimate in summary.json), not used by

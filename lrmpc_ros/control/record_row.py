@@ -42,6 +42,8 @@ def controller_row(k: int, t: float, meas, r, out, est_used) -> dict[str, Any]:
         row["w1_inside"] = out.extra["w1_inside"]
     if "design_w" in out.extra:  # lrmpc: 1.0 on a step that used rmpc's design W (not learned)
         row["design_w"] = out.extra["design_w"]
+    if "w2_previewed" in out.extra:  # lrmpc_w2 periodic: 1.0 on a step that previewed w_2
+        row["w2_previewed"] = out.extra["w2_previewed"]
     if "u_harmonic" in out.extra:  # the learned ripple input inside u (harmonic_compensation)
         row["u_harmonic"] = out.extra["u_harmonic"]
     if "filter_theta" in out.extra:  # lrmpc_filter_estimate: (dR/R, dL/L, dC/C), its std

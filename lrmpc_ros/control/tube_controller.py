@@ -66,6 +66,7 @@ from lrmpc_ros.control.harmonic_compensation import (
     sequence_gain,
 )
 from lrmpc_ros.control.model_error import RealisedModelErrorBound
+from lrmpc_ros.control.model_error_preview import PREVIEWED_ROWS, ModelErrorPreview
 from lrmpc_ros.control.parameter_estimate import FilterParameterEstimator, filter_parameters
 from lrmpc_ros.control.preview import CANDIDATES, PREVIEW_MEANS, W1_MODES, Preview
 from lrmpc_ros.control.robust_design import (
@@ -93,6 +94,9 @@ HARMONIC_COMPENSATION = {"none": (), "lrmpc": ("lrmpc",), "tube": ("rmpc", "lrmp
 STATE_ROWS = ("v_d", "v_q", "i_fd", "i_fq")
 #: TubeControllerConfig's model filter, (dR/R, dL/L, dC/C) relative to the DG's nominal
 MODEL_FILTER_FIELDS = ("model_dR_rel", "model_dL_rel", "model_dC_rel")
+#: mpc.lrmpc_w2: learned (control/model_error.py), periodic (and w_2 previewed in the
+#: nominal model, control/model_error_preview.py), design (rmpc's parametric L2)
+W2_MODES = ("learned", "periodic", "design")
 
 
 @dataclass(frozen=True)
@@ -142,11 +146,12 @@ class TubeControllerConfig:
     lrmpc_w1_window: int = 200  # realised errors kept for W-hat_1 [steps]
     lrmpc_w1_min_errors: int = 99  # before that many: the worst case (confidence 1 - 1/(n+1))
     # lrmpc's learned W_2 (control/model_error.py): L2 from the realised model error
-    lrmpc_w2: str = "learned"  # learned | design (the parametric L2 of rmpc)
+    lrmpc_w2: str = "learned"  # learned | periodic (learned, and w_2 previewed) | design
     lrmpc_w2_window: int = 200  # realised model errors kept [steps]
     lrmpc_w2_min_errors: int = 99  # before that many: the design L2 (confidence 1 - 1/(n+1))
     lrmpc_w2_floor: float = 0.02  # smallest learned L2, as a fraction of the design L2
     lrmpc_w2_cap: float = 2.0  # largest learned L2, as a multiple of the design L2
+    lrmpc_w2_preview_gain: float = 0.5  # lrmpc_w2 periodic: the share of w_2 previewed
     # lrmpc's estimate of the true filter's L_f, C_f (control/parameter_estimate.py):
     # beyond the paper, a recorded diagnostic, not used by the law (docs/preview.md 6)
     lrmpc_filter_estimate: bool = False
@@ -191,7 +196,7 @@ class TubeControllerConfig:
             "terminal": ("polytope", "equality", "none"),
             "lrmpc_preview": PREVIEW_MEANS,
             "lrmpc_w1": W1_MODES,
-            "lrmpc_w2": ("learned", "design"),
+            "lrmpc_w2": W2_MODES,
             "harmonic_compensation": tuple(HARMONIC_COMPENSATION),
         }
         for f in fields(self):
@@ -219,6 +224,8 @@ class TubeControllerConfig:
             raise ValueError("mpc.harmonic_multiples must be an integer >= 1")
         if not 0 < self.harmonic_cap_pu < 1:
             raise ValueError("mpc.harmonic_cap_pu must be in (0, 1)")
+        if not 0 < self.lrmpc_w2_preview_gain <= 1:
+            raise ValueError("mpc.lrmpc_w2_preview_gain must be in (0, 1]")
         self._check_filter_estimate()
 
     def _check_filter_estimate(self) -> None:
@@ -231,9 +238,9 @@ class TubeControllerConfig:
                 raise ValueError(f"mpc.{name} must be an integer >= {least}, got {v!r}")
         if not self.lrmpc_filter_estimate:
             return
-        if self.lrmpc_w2 != "learned":
+        if self.lrmpc_w2 == "design":
             raise ValueError(
-                "mpc.lrmpc_filter_estimate needs mpc.lrmpc_w2: learned (it fits the "
+                "mpc.lrmpc_filter_estimate needs mpc.lrmpc_w2: learned or periodic (it fits the "
                 "realised periods that the learned W_2 scores)"
             )
         if not all(0 < b < 1 for b in (self.dR_rel, self.dL_rel, self.dC_rel)):
@@ -431,6 +438,7 @@ class MicrogridTubeController:
             params.u_max - self.harmonic_cap / math.cos(math.pi / sides), sides
         )
         self.L2 = parametric_envelope_bound(params, cfg)
+        self._l2_rows = [i for i, v in enumerate(self.L2.tolist()) if v > 0]
         w1 = np.full(2, cfg.rmpc_w1_halfwidth_a)
         #: W = E W_1 (+) W_2 of rmpc's tube (lrmpc replaces W_1 per step); mpc is
         #: compared with it too (same model and feed-forward), without a tube
@@ -453,10 +461,23 @@ class MicrogridTubeController:
             eps_abs=cfg.eps,
             eps_rel=cfg.eps,
         )
+        #: lrmpc_w2 periodic: the nominal model's disturbance input is [w_1; d], d the
+        #: previewed model error of the rows v_d .. i_fq (generators of zero width in W_1)
+        self._w2_preview_on = kind == "lrmpc" and cfg.lrmpc_w2 == "periodic"
+        mpc_model, mpc_disturbance = self.model, self.disturbance
+        if self._w2_preview_on:
+            rows = np.zeros((self.model.n, PREVIEWED_ROWS))
+            rows[:PREVIEWED_ROWS] = np.eye(PREVIEWED_ROWS)
+            mpc_model = replace(self.model, E=np.hstack([self.model.E, rows]))
+            mpc_disturbance = BoxDisturbance(
+                w1_halfwidths=np.concatenate([w1, np.zeros(PREVIEWED_ROWS)]), L2=self.L2
+            )
+            # [A B E_ext]: _w_inside subtracts the previewed d_0 with w_bar_0
+            self._ABE = np.hstack([mpc_model.A, mpc_model.B, mpc_model.E])
         self.mpc = TubeMPC(
-            self.model,
+            mpc_model,
             Constraints(x=state_box(params, cfg), u=self.u_set),
-            self.disturbance if kind != "mpc" else None,
+            mpc_disturbance if kind != "mpc" else None,
             N=self.N,
             Q=np.diag(Q_diag),
             R=np.diag(R_diag),
@@ -489,6 +510,20 @@ class MicrogridTubeController:
         self._unfinished: tuple | None = None  # the last command's data for finish_step
         self._preview = Preview(*self._preview_args) if self.name == "lrmpc" else None
         self._model_error = self._learned_w2() if self.name == "lrmpc" else None
+        self._w2_preview = None
+        if self._w2_preview_on:
+            c = self.config
+            self._w2_preview = ModelErrorPreview(
+                self.N,
+                self.params.T_s,
+                int(c.lrmpc_ripple_order),
+                self.L2,
+                int(c.lrmpc_w2_window),
+                int(c.lrmpc_w2_min_errors),
+                float(c.lrmpc_w2_floor),
+                float(c.lrmpc_w2_cap),
+                float(c.lrmpc_w2_preview_gain),
+            )
         self._filter_estimator = None
         cfg = self.config
         if self.name == "lrmpc" and cfg.lrmpc_filter_estimate:
@@ -508,7 +543,7 @@ class MicrogridTubeController:
     def _learned_w2(self) -> RealisedModelErrorBound | None:
         """lrmpc's learned L2 (control/model_error.py), None with ``lrmpc_w2: design``."""
         c = self.config
-        if c.lrmpc_w2 != "learned":
+        if c.lrmpc_w2 == "design":
             return None
         m = self.model
         return RealisedModelErrorBound(
@@ -565,12 +600,15 @@ class MicrogridTubeController:
         i_o = check_finite_vector("i_o", inp.i_o, 2)
         r = check_finite_vector("r", inp.r, 2)
         if self._u_prev is None:  # first sample: assume the plant sits at its steady state
-            _, u0 = self.mpc.steady_state(r, i_o)
+            w0 = i_o if not self._w2_preview_on else np.concatenate([i_o, np.zeros(4)])
+            _, u0 = self.mpc.steady_state(r, w0)
             self._u_prev = np.asarray(u0, dtype=float)
         z = np.concatenate([x, self._u_prev])
         r_eff = self._reference(r, x[:2])
         w_seq, halfwidths, extra = self._disturbance(inp, i_o)
         l2 = self._learned_l2(inp.k, z, extra)
+        if self._w2_preview is not None:
+            w_seq, halfwidths, l2 = self._preview_w2(inp, w_seq, halfwidths, l2, extra)
         res = self.mpc.make_step(z, r_eff, w_seq, halfwidths, l2)
         u = np.asarray(res.u, dtype=float)
         if self._harmonic is not None:
@@ -607,7 +645,7 @@ class MicrogridTubeController:
         if self._preview is not None:  # lrmpc
             extra["w1_inside"] = self._preview.finish_step()
             # this step's W is rmpc's whole design set
-            extra["design_w"] = float(l2 is None and halfwidths.tolist() == self._w1_worst)
+            extra["design_w"] = float(l2 is None and halfwidths[:2].tolist() == self._w1_worst)
         extra["r_corr_d"] = float(self._r_corr[0])
         extra["r_corr_q"] = float(self._r_corr[1])
         margins.update(self._margins(res))
@@ -632,6 +670,34 @@ class MicrogridTubeController:
         extra["filter_theta"] = est.theta
         extra["filter_std"] = est.std
 
+    def _preview_w2(self, inp, w_seq, halfwidths, l2, extra: dict):
+        """lrmpc_w2 periodic: (w_seq, halfwidths, L2) extended by the previewed model error
+        d (zeros while there is none) and its zero-width W_1 generators; L2 the residual's
+        bound where the preview is used."""
+        f_hz = inp.frame_omega(self.params.omega_0) / (2 * math.pi)
+        step = self._last_preview
+        d, l2_residual = self._w2_preview.make_step(
+            inp.k, self._model_error.last_error, step.change, f_hz
+        )
+        # the preview only where its residual's set is the smaller one (relative to the
+        # design L2, summed over the rows): both are scored every step, used or not
+        use = d is not None and self._relative_size(l2_residual) < self._relative_size(l2)
+        extra["w2_previewed"] = float(use)
+        if not use:
+            d = np.zeros((self.N, PREVIEWED_ROWS))
+        else:
+            l2 = l2_residual
+            extra["w2_halfwidth_v_d"] = float(l2[0])
+        w_seq = np.hstack([w_seq, d])
+        halfwidths = np.concatenate([halfwidths, np.zeros(PREVIEWED_ROWS)])
+        return w_seq, halfwidths, l2
+
+    def _relative_size(self, l2: np.ndarray | None) -> float:
+        """sum_i L2_i / L2_design,i over the rows with a design width (None: the design)."""
+        if l2 is None:
+            return float(len(self._l2_rows))
+        return sum(l2[i] / self.L2[i] for i in self._l2_rows)
+
     def _learned_l2(self, k: int, z: np.ndarray, extra: dict) -> np.ndarray | None:
         """The learned L2 of step k (None: the design one), recorded in ``extra``."""
         if self._model_error is None:
@@ -651,6 +717,8 @@ class MicrogridTubeController:
             return math.nan
         z0, u0, w_bar, halfwidths, l2 = self._last_step
         w = z - self._ABE @ np.concatenate([z0, u0, w_bar])
+        if halfwidths is not None and self._w2_preview_on:
+            halfwidths = halfwidths[:2]  # the previewed d has no width: subtracted above
         return float(self._w_test.contains(w, halfwidths, l2))
 
     def _margins(self, res) -> dict[str, float]:

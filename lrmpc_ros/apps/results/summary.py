@@ -150,6 +150,9 @@ def summarize_dg(rec: RunRecord, dg: str) -> dict[str, Any]:
         w_next = np.asarray(d["w_inside"], dtype=float)[1:]
         out["w_coverage_learned"] = _coverage(w_next[~on_design])
         out["w_coverage_design"] = _coverage(w_next[on_design])
+    if "w2_previewed" in d:  # lrmpc_w2 periodic: share of the steps that previewed w_2
+        share = d["w2_previewed"][np.isfinite(d["w2_previewed"])]
+        out["w2_preview_share"] = float(np.mean(share)) if share.size else None
     if "filter_theta" in d:  # mpc.lrmpc_filter_estimate: the last estimate of the filter
         theta, std = (
             np.asarray(d[key], dtype=float)[-1].tolist() for key in ("filter_theta", "filter_std")
