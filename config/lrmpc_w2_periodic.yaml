@@ -5,9 +5,10 @@
 # section 8, benchmarks/w2_preview.py). Measured on the single-DG scenarios at the
 # shipped plant: THD 0.258 -> 0.125 % (single-dg-harmonic), 0.78-1.95 -> 0.44-1.04 % on
 # the Table II / III rows, the mean v_d tightening over the THD window 0.15-0.24 of
-# rmpc's, every vertex of the box ok. Not the default: the droop networks degrade
-# (two-dg-droop 0.03 -> 0.29 %, four-dg-droop 0.08-0.11 -> 0.55-0.70 %), and at the
-# box's vertices with a smaller L_f the THD is higher (up to +0.14 point).
+# rmpc's, every vertex of the box ok. Off on a DG under droop (previewed on the droop
+# networks it degraded them: two-dg-droop 0.03 -> 0.29 %). Not the default: at the box's
+# vertices with a smaller L_f the THD is higher (up to +0.14 point), and a command costs
+# 50-80 us more.
 /**/lrmpc:
   ros__parameters:
     mpc:

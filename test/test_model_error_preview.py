@@ -114,10 +114,11 @@ def test_bad_settings_are_refused():
         TubeControllerConfig(lrmpc_w2="preview")
 
 
-def _run(controller, **overrides):
-    sc = load_scenario("table2-5-11-13-thd44.62")
+def _run(controller, scenario="table2-5-11-13-thd44.62", **overrides):
+    sc = load_scenario(scenario)
     settings = default_settings(sc.dg_names, controller)
-    settings["dg1"]["lrmpc"].update(overrides)
+    for dg in sc.dg_names:
+        settings[dg]["lrmpc"].update(overrides)
     rec, timing = run_inprocess(sc, controller, 0, settings, progress=False)
     return summarize(rec, **timing)["dgs"]["dg1"], rec.dgs["dg1"]
 
@@ -141,3 +142,15 @@ def test_lrmpc_with_w2_previewed_is_tighter_covered_and_cleaner():
     previewed = rec["w2_previewed"] == 1.0
     margin = rec["margin.v_d"]
     assert np.nanmean(margin[previewed]) < learned["tube"]["v_d"]["mean_thd_window"]
+
+
+@pytest.mark.slow
+def test_no_preview_under_droop():
+    """two-dg-droop: a DG whose frame speed comes from the droop stage never previews w_2
+    (previewed, it took the network from 0.028 to 0.289 %, degraded), so the run is the
+    learned setting's to within the extended QP's rounding."""
+    periodic, rec = _run("lrmpc", "two-dg-droop", **{"mpc.lrmpc_w2": "periodic"})
+    learned, _ = _run("lrmpc", "two-dg-droop")
+    assert periodic["w2_preview_share"] == 0.0 and (rec["w2_previewed"] == 0.0).all()
+    assert periodic["fallbacks"] == 0
+    assert periodic["thd_percent"] == pytest.approx(learned["thd_percent"], rel=0.05)

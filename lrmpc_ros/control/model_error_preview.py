@@ -24,6 +24,10 @@ prediction is scored whether it was used or not, so the rule starts counting at 
 regime's start. A load change (the preview's change detection) restarts the regime: the
 errors of periods that straddle it (their samples j-1..j+2) are not used.
 
+The controller calls it only for a DG whose frame is its own: under droop, behind lines
+and in parallel with other DGs, the previewed error excited the network (docs/preview.md
+section 8).
+
 ``make_step(k, w2_km2, change, f_hz) -> (d (N, 4) or None, L2 (n,) or None)``; None: no
 preview this step (not enough errors of the regime, or the residual bound not yet
 established); the controller then uses the learned |w_2| bound as before.

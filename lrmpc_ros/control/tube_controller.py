@@ -673,12 +673,15 @@ class MicrogridTubeController:
     def _preview_w2(self, inp, w_seq, halfwidths, l2, extra: dict):
         """lrmpc_w2 periodic: (w_seq, halfwidths, L2) extended by the previewed model error
         d (zeros while there is none) and its zero-width W_1 generators; L2 the residual's
-        bound where the preview is used."""
-        f_hz = inp.frame_omega(self.params.omega_0) / (2 * math.pi)
-        step = self._last_preview
-        d, l2_residual = self._w2_preview.make_step(
-            inp.k, self._model_error.last_error, step.change, f_hz
-        )
+        bound where the preview is used. Not under droop (a frame speed given): behind
+        lines, in parallel with other DGs, w_2 holds the network's answer to the DG's own
+        voltage, and previewed it excited the droop networks (docs/preview.md section 8)."""
+        d = l2_residual = None
+        if inp.omega is None:
+            f_hz = inp.frame_omega(self.params.omega_0) / (2 * math.pi)
+            d, l2_residual = self._w2_preview.make_step(
+                inp.k, self._model_error.last_error, self._last_preview.change, f_hz
+            )
         # the preview only where its residual's set is the smaller one (relative to the
         # design L2, summed over the rows): both are scored every step, used or not
         use = d is not None and self._relative_size(l2_residual) < self._relative_size(l2)
