@@ -6,8 +6,10 @@ learned W_2, in-process, seed 0 (docs/preview.md section 8; not a timed test).
     .venv/bin/python benchmarks/w2_preview.py --gain 0.3 0.5 0.7
 
 Per scenario and setting: status, THD, fallbacks, the mean v_d tightening over the THD
-window against rmpc's (the same plant and seed), lrmpc's w_coverage of its learned sets
-and the share of the steps that previewed w_2. ``--box``: single-dg-harmonic and
+window against rmpc's (the same plant and seed), lrmpc's w_coverage (all steps, and the
+steps on its learned sets) and the share of the steps that previewed w_2. ``--set
+KEY=VALUE`` adds a setting to every run (rmpc's too), e.g. the ripple envelope's
+``mpc.w2_dv_pu=0.10 mpc.w2_du_pu=0.06 mpc.v_max_pu=2.05``. ``--box``: single-dg-harmonic and
 single-dg-cpl on the 18 plants dR +-10 %, dL -20 / 0 / +20 %, dC -10 / 0 / +10 % (the
 rmpc reference then is not run).
 """
@@ -19,6 +21,8 @@ import copy
 import itertools
 from concurrent.futures import ProcessPoolExecutor
 
+import yaml
+
 from lrmpc_ros.apps.reproduce.paper_tables import TABLE_II_CASES
 
 SINGLE_DG = ("single-dg-harmonic", "single-dg-cpl", *TABLE_II_CASES, "table3-5-7-11-thd38")
@@ -29,8 +33,6 @@ BOX = list(itertools.product((-0.1, 0.1), (-0.2, 0.0, 0.2), (-0.1, 0.0, 0.1)))
 def _run(args) -> dict:
     """One in-process run: per DG (status, THD, fallbacks, v_d tightening over the THD
     window, learned-set coverage, preview share)."""
-    import yaml
-
     from lrmpc_ros.apps.orchestrator.inprocess import run_inprocess
     from lrmpc_ros.apps.orchestrator.settings import default_settings
     from lrmpc_ros.apps.results.summary import summarize
@@ -57,6 +59,7 @@ def _run(args) -> dict:
             "fallbacks": d["fallbacks"],
             "v_d": d["tube"]["v_d"]["mean_thd_window"],
             "coverage": d.get("w_coverage_learned"),
+            "w_coverage": d.get("w_coverage"),
             "preview": d.get("w2_preview_share"),
         }
     return {"status": s["status"], "dgs": dgs}
@@ -81,14 +84,14 @@ def _cell(run: dict, reference: dict | None) -> list[str]:
         str(sum(d["fallbacks"] for d in run["dgs"].values())),
         f"{worst['v_d']:.1f}",
         ratio,
-        f"{worst['coverage']:.4f}",
+        f"{worst['w_coverage']:.4f} / {worst['coverage']:.4f}",
         preview,
     ]
 
 
 HEADER = (
     "| scenario | plant dR, dL, dC | setting | status | THD [%] (worst DG) | fallbacks | "
-    "v_d tightening [V] | / rmpc's | w_coverage learned | share previewed |\n"
+    "v_d tightening [V] | / rmpc's | w_coverage all / learned sets | share previewed |\n"
     "|---|---|---|---|---|---|---|---|---|---|"
 )
 
@@ -99,7 +102,9 @@ def main(argv=None) -> int:
     ap.add_argument("--gain", type=float, nargs="+", default=[0.5])
     ap.add_argument("--box", action="store_true", help="the box's vertices (module docstring)")
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--set", nargs="+", default=[], metavar="KEY=VALUE")
     a = ap.parse_args(argv)
+    common = {k: yaml.safe_load(v) for k, _, v in (kv.partition("=") for kv in a.set)}
     if a.jobs < 1:
         ap.error("--jobs must be >= 1")
     settings = [("learned", 0.0)] + [("periodic", g) for g in a.gain]
@@ -113,10 +118,10 @@ def main(argv=None) -> int:
     for name in names:
         for plant in plants:
             if not a.box:
-                cases.append((name, "rmpc", {}, plant))
+                cases.append((name, "rmpc", dict(common), plant))
                 keys.append((name, plant, "rmpc"))
             for mode, gain in settings:
-                cases.append((name, "lrmpc", _settings(mode, gain), plant))
+                cases.append((name, "lrmpc", {**common, **_settings(mode, gain)}, plant))
                 keys.append((name, plant, (mode, gain)))
     with ProcessPoolExecutor(a.jobs) as pool:
         runs = dict(zip(keys, pool.map(_run, cases), strict=True))

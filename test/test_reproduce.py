@@ -65,6 +65,7 @@ SECTIONS = (
     "### Sec. V-A:",
     "### Tube margins",
     "### Tube margins at a commissioned model",
+    "### Tube margins with the model error previewed (opt-in)",
     "## Two-DG droop",
     "## Robustness sweep",
     "## Nonlinear-load rating sweep",
@@ -222,7 +223,7 @@ def test_quick_writes_every_section_and_figure(quick):
         assert f"![{name}]({name})" in report
     assert results["meta"]["quick"] is True and results["meta"]["failed_runs"] == 0
     assert set(results) >= {"paper_tables", "droop", "robustness", "rating", "departures", "runs"}
-    assert "commissioned" in results
+    assert "commissioned" in results and "previewed" in results
 
 
 @pytest.mark.slow
@@ -256,6 +257,46 @@ def test_the_commissioned_tube_is_that_of_runs_at_the_estimate(quick):
     assert t["lrmpc_thd_percent"] == lr["thd_percent"]
     cells = [r for r in _report_rows(report) if r[0] == "single-dg-harmonic" and len(r) == 7]
     assert [c[3] for c in cells if c[1].startswith("at the estimate")] == [f"{a / b:.3f}"]
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(QUICK_TIMEOUT_S + 60)
+def test_the_previewed_tube_is_that_of_runs_with_the_overlays(quick):
+    """The previewed section's single-dg-harmonic rows against runs made here with the
+    two overlay files given as params files after the shipped ones (what a user does):
+    lrmpc with config/lrmpc_w2_periodic.yaml (and config/lrmpc_ripple_envelope.yaml),
+    rmpc shipped (with the envelope)."""
+    from lrmpc_ros.apps.orchestrator.settings import dg_settings
+    from lrmpc_ros.common.config_paths import config_dir
+
+    _, report, results = quick
+    scenario = load_scenario("single-dg-harmonic")
+    cfg = config_dir()
+
+    def run(controller, *overlays):
+        files = [cfg / "lrmpc.yaml", *(cfg / o for o in overlays), cfg / "gp_estimator.yaml"]
+        settings = {"dg1": dg_settings(files, "dg1", controller)}
+        rec, timing = run_inprocess(scenario, controller, 0, settings, progress=False)
+        return summarize(rec, **timing)["dgs"]["dg1"]
+
+    preview, envelope = "lrmpc_w2_periodic.yaml", "lrmpc_ripple_envelope.yaml"
+    (row,) = [r for r in results["previewed"]["rows"] if r["scenario"] == "single-dg-harmonic"]
+    for label, lrmpc, rmpc in (
+        ("w_2 previewed", (preview,), ()),
+        ("w_2 previewed, ripple envelope", (preview, envelope), (envelope,)),
+    ):
+        lr, rm = run("lrmpc", *lrmpc), run("rmpc", *rmpc)
+        t = row[label]
+        a, b = lr["tube"]["v_d"]["mean_thd_window"], rm["tube"]["v_d"]["mean_thd_window"]
+        assert t["ratio_thd_window"] == a / b, label
+        assert t["lrmpc_w_coverage"] == lr["w_coverage"], label
+        assert t["lrmpc_thd_percent"] == lr["thd_percent"], label
+        assert lr["w2_preview_share"] > 0.5, label
+    cells = [r for r in _report_rows(report) if r[0] == "single-dg-harmonic" and len(r) == 7]
+    assert [c[1] for c in cells if c[1].startswith("w_2 previewed")] == [
+        "w_2 previewed",
+        "w_2 previewed, ripple envelope",
+    ]
 
 
 @pytest.mark.slow

@@ -22,6 +22,7 @@ from lrmpc_ros.apps.reproduce import departures, droop, paper_tables, rating, ro
 from lrmpc_ros.apps.reproduce.commissioned import results as commissioned_results
 from lrmpc_ros.apps.reproduce.figures import all_figures
 from lrmpc_ros.apps.reproduce.plan import plan, second_phase
+from lrmpc_ros.apps.reproduce.previewed import results as previewed_results
 from lrmpc_ros.apps.reproduce.report import write_report, write_results
 from lrmpc_ros.apps.reproduce.runs import Runs
 from lrmpc_ros.apps.reproduce.workers import run_jobs
@@ -49,6 +50,7 @@ def sections_of(runs: Runs, quick: bool) -> dict[str, Any]:
         "rating": rating.results(runs, quick),
         "departures": departures.results(runs),
         "commissioned": commissioned_results(runs, quick),
+        "previewed": previewed_results(runs, quick),
     }
 
 

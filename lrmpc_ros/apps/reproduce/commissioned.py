@@ -55,7 +55,9 @@ def second_jobs(runs: Runs, quick: bool) -> list[Job]:
     return out
 
 
-def _tube(runs: Runs, lrmpc: Job, rmpc: Job) -> dict[str, Any]:
+def tube_against(runs: Runs, lrmpc: Job, rmpc: Job) -> dict[str, Any]:
+    """lrmpc's mean v_d tightening against rmpc's (over the THD window and the run), both
+    w_coverage and THD, of two finished runs."""
     a, b = runs.dg(lrmpc), runs.dg(rmpc)
     out: dict[str, Any] = {}
     for stat, key in (("mean_thd_window", "ratio_thd_window"), ("mean", "ratio")):
@@ -77,9 +79,9 @@ def results(runs: Runs, quick: bool) -> dict[str, Any]:
     for s in scenarios(quick):
         theta = estimate(runs, s)
         row: dict[str, Any] = {"scenario": s, "estimate_dR_dL_dC": theta}
-        row["nominal"] = _tube(runs, Job(s, "lrmpc"), Job(s, "rmpc"))
+        row["nominal"] = tube_against(runs, Job(s, "lrmpc"), Job(s, "rmpc"))
         row["commissioned"] = (
-            _tube(runs, _at(s, "lrmpc", theta), _at(s, "rmpc", theta)) if theta else None
+            tube_against(runs, _at(s, "lrmpc", theta), _at(s, "rmpc", theta)) if theta else None
         )
         rows.append(row)
     return {"rows": rows}

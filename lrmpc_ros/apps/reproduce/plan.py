@@ -1,9 +1,9 @@
 """The job list of ``lrmpc-reproduce``: every section's runs, each run once, longest first.
 
 Sections (:mod:`paper_tables`, :mod:`droop`, :mod:`robustness`, :mod:`rating`,
-:mod:`departures`, :mod:`commissioned`) each say which runs they need; a run two sections
-need (the shipped single-dg-harmonic runs are a table row, a robustness grid point, a
-rating point and the departures' reference) is run once
+:mod:`departures`, :mod:`commissioned`, :mod:`previewed`) each say which runs they need;
+a run two sections need (the shipped single-dg-harmonic runs are a table row, a
+robustness grid point, a rating point and the departures' reference) is run once
 (:func:`~lrmpc_ros.apps.reproduce.runs.unique_jobs`). :mod:`commissioned` also has a
 second phase (:func:`second_phase`): runs that need the first phase's results.
 Network scenarios (several DGs, 1.2 s simulated) go first so that the pool's last
@@ -18,6 +18,7 @@ from lrmpc_ros.apps.reproduce import (
     departures,
     droop,
     paper_tables,
+    previewed,
     rating,
     robustness,
 )
@@ -40,6 +41,7 @@ def plan(quick: bool) -> list[Job]:
         + rating.jobs(quick)
         + departures.jobs(quick)
         + commissioned.jobs(quick)
+        + previewed.jobs(quick)
     )
     return sorted(unique_jobs(wanted), key=expected_cost, reverse=True)
 

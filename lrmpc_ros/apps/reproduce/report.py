@@ -172,6 +172,51 @@ def commissioned_lines(section: dict[str, Any]) -> list[str]:
     ]
 
 
+def previewed_lines(section: dict[str, Any]) -> list[str]:
+    """lrmpc / rmpc tubes at the nominal model with lrmpc's model error previewed."""
+    rows = []
+    for r in section["rows"]:
+        for label in section["settings"]:
+            t = r[label] or {}
+            rows.append(
+                [
+                    r["scenario"],
+                    label,
+                    f"{_f(t.get('lrmpc_v_d_mean_thd_window'), 1)} / "
+                    f"{_f(t.get('rmpc_v_d_mean_thd_window'), 1)}",
+                    _f(t.get("ratio_thd_window"), 3),
+                    _f(t.get("ratio"), 3),
+                    f"{_f(t.get('lrmpc_w_coverage'), 4)} / {_f(t.get('rmpc_w_coverage'), 4)}",
+                    f"{_f(t.get('lrmpc_thd_percent'), 3)} / {_f(t.get('rmpc_thd_percent'), 3)}",
+                ]
+            )
+    return [
+        "### Tube margins with the model error previewed (opt-in)",
+        "",
+        "One run each at the nominal model: lrmpc with `mpc.lrmpc_w2: periodic` "
+        "(config/lrmpc_w2_periodic.yaml: half of its model error, one ripple period back, in "
+        "the nominal model; W_2 the bound of what is left; docs/preview.md section 8) against "
+        "the shipped rmpc, and both with the ripple envelope too "
+        "(config/lrmpc_ripple_envelope.yaml: rmpc's design W_2 sized for the harmonic "
+        "loads, which lrmpc uses until its learned sets exist). Single-DG only: under droop "
+        "the preview is off, and the envelope destabilises lrmpc on four-dg-droop.",
+        "",
+        *_table(
+            [
+                "scenario",
+                "setting",
+                "lrmpc / rmpc v_d [V], THD window",
+                "ratio, THD window",
+                "ratio, whole run",
+                "w_coverage lrmpc / rmpc",
+                "THD lrmpc / rmpc [%]",
+            ],
+            rows,
+        ),
+        "",
+    ]
+
+
 def droop_lines(droop: dict[str, Any]) -> list[str]:
     lines = [f"## Two-DG droop ({droop['scenario']})", ""]
     rows = []
@@ -418,6 +463,11 @@ def acceptance_lines(sections: dict[str, Any], meta: dict[str, Any]) -> list[str
         for t in (r["commissioned"] for r in sections["commissioned"]["rows"])
         if t and t["ratio_thd_window"] is not None and t["lrmpc_w_coverage"] is not None
     ]
+    previewed_ok = [
+        t["ratio_thd_window"] <= TARGET_MARGIN_RATIO and t["lrmpc_w_coverage"] >= TARGET_W_COVERAGE
+        for t in (r[sections["previewed"]["settings"][-1]] for r in sections["previewed"]["rows"])
+        if t and t["ratio_thd_window"] is not None and t["lrmpc_w_coverage"] is not None
+    ]
     wall = meta["wall_time_s"]
     items = [
         (
@@ -451,6 +501,13 @@ def acceptance_lines(sections: dict[str, Any], meta: dict[str, Any]) -> list[str
             f"window with lrmpc w_coverage >= {TARGET_W_COVERAGE}, rows run",
             f"{sum(commissioned_ok)} of {len(commissioned_ok)}",
             all(commissioned_ok) if commissioned_ok else None,
+        ),
+        (
+            f"with the model error previewed and the ripple envelope (opt-in, one run at the "
+            f"nominal model): lrmpc / rmpc <= {TARGET_MARGIN_RATIO} over the THD window with "
+            f"lrmpc w_coverage >= {TARGET_W_COVERAGE}, rows run",
+            f"{sum(previewed_ok)} of {len(previewed_ok)}",
+            all(previewed_ok) if previewed_ok else None,
         ),
         (
             "lrmpc without violation on every vertex of the box run",
@@ -495,6 +552,7 @@ def write_report(
         lines += paper_table_lines(table)
     lines += tube_lines(sections["paper_tables"]["tube"])
     lines += commissioned_lines(sections["commissioned"])
+    lines += previewed_lines(sections["previewed"])
     lines += droop_lines(sections["droop"])
     lines += robustness_lines(sections["robustness"])
     lines += rating_lines(sections["rating"])
