@@ -600,7 +600,7 @@ class MicrogridTubeController:
         i_o = check_finite_vector("i_o", inp.i_o, 2)
         r = check_finite_vector("r", inp.r, 2)
         if self._u_prev is None:  # first sample: assume the plant sits at its steady state
-            w0 = i_o if not self._w2_preview_on else np.concatenate([i_o, np.zeros(4)])
+            w0 = i_o if not self._w2_preview_on else np.concatenate([i_o, np.zeros(PREVIEWED_ROWS)])
             _, u0 = self.mpc.steady_state(r, w0)
             self._u_prev = np.asarray(u0, dtype=float)
         z = np.concatenate([x, self._u_prev])
