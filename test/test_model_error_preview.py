@@ -147,10 +147,11 @@ def test_lrmpc_with_w2_previewed_is_tighter_covered_and_cleaner():
 @pytest.mark.slow
 def test_no_preview_under_droop():
     """two-dg-droop: a DG whose frame speed comes from the droop stage never previews w_2
-    (previewed, it took the network from 0.028 to 0.289 %, degraded), so the run is the
-    learned setting's to within the extended QP's rounding."""
+    (previewed, it took the network from 0.028 to 0.289 %, degraded): from its first step
+    on it runs the plain QP, so the run is the learned setting's bit for bit."""
     periodic, rec = _run("lrmpc", "two-dg-droop", **{"mpc.lrmpc_w2": "periodic"})
-    learned, _ = _run("lrmpc", "two-dg-droop")
-    assert periodic["w2_preview_share"] == 0.0 and (rec["w2_previewed"] == 0.0).all()
-    assert periodic["fallbacks"] == 0
-    assert periodic["thd_percent"] == pytest.approx(learned["thd_percent"], rel=0.05)
+    learned, rec_learned = _run("lrmpc", "two-dg-droop")
+    assert "w2_previewed" not in rec and "w2_preview_share" not in periodic
+    for key in ("thd_percent", "fallbacks", "w_coverage", "v_d_rms_error"):
+        assert periodic[key] == learned[key], key
+    np.testing.assert_array_equal(rec["u"], rec_learned["u"])

@@ -461,28 +461,25 @@ class MicrogridTubeController:
             eps_abs=cfg.eps,
             eps_rel=cfg.eps,
         )
-        #: lrmpc_w2 periodic: the nominal model's disturbance input is [w_1; d], d the
-        #: previewed model error of the rows v_d .. i_fq (generators of zero width in W_1)
-        self._w2_preview_on = kind == "lrmpc" and cfg.lrmpc_w2 == "periodic"
-        mpc_model, mpc_disturbance = self.model, self.disturbance
-        if self._w2_preview_on:
+        constraints = Constraints(x=state_box(params, cfg), u=self.u_set)
+        Q, R = np.diag(Q_diag), np.diag(R_diag)
+        disturbance = self.disturbance if kind != "mpc" else None
+        self._mpc_plain = TubeMPC(self.model, constraints, disturbance, self.N, Q, R, options)
+        #: lrmpc_w2 periodic: a second QP whose nominal model's disturbance input is
+        #: [w_1; d], d the previewed model error of the rows v_d .. i_fq (generators of zero
+        #: width in W_1); a DG whose first step is under droop uses the plain one (_start)
+        self._mpc_extended = None
+        if kind == "lrmpc" and cfg.lrmpc_w2 == "periodic":
             rows = np.zeros((self.model.n, PREVIEWED_ROWS))
             rows[:PREVIEWED_ROWS] = np.eye(PREVIEWED_ROWS)
-            mpc_model = replace(self.model, E=np.hstack([self.model.E, rows]))
-            mpc_disturbance = BoxDisturbance(
+            model = replace(self.model, E=np.hstack([self.model.E, rows]))
+            w = BoxDisturbance(
                 w1_halfwidths=np.concatenate([w1, np.zeros(PREVIEWED_ROWS)]), L2=self.L2
             )
+            self._mpc_extended = TubeMPC(model, constraints, w, self.N, Q, R, options)
             # [A B E_ext]: _w_inside subtracts the previewed d_0 with w_bar_0
-            self._ABE = np.hstack([mpc_model.A, mpc_model.B, mpc_model.E])
-        self.mpc = TubeMPC(
-            mpc_model,
-            Constraints(x=state_box(params, cfg), u=self.u_set),
-            mpc_disturbance if kind != "mpc" else None,
-            N=self.N,
-            Q=np.diag(Q_diag),
-            R=np.diag(R_diag),
-            options=options,
-        )
+            self._ABE_extended = np.hstack([model.A, model.B, model.E])
+        self._ABE_plain = self._ABE
         self._harmonic_gains = None
         if self.harmonic_cap > 0:
             orders = compensated_orders(cfg.lrmpc_ripple_order, cfg.harmonic_multiples)
@@ -503,7 +500,10 @@ class MicrogridTubeController:
         self.reset()
 
     def reset(self) -> None:
-        self.mpc.reset()
+        self._use_extended(self._mpc_extended is not None)
+        for mpc in (self._mpc_plain, self._mpc_extended):
+            if mpc is not None:
+                mpc.reset()
         self._u_prev: np.ndarray | None = None
         self._r_corr = np.zeros(2)
         self._last_step: tuple | None = None  # (z, u, w_bar_0, W_1 half-widths) of k-1
@@ -511,7 +511,7 @@ class MicrogridTubeController:
         self._preview = Preview(*self._preview_args) if self.name == "lrmpc" else None
         self._model_error = self._learned_w2() if self.name == "lrmpc" else None
         self._w2_preview = None
-        if self._w2_preview_on:
+        if self._mpc_extended is not None:
             c = self.config
             self._w2_preview = ModelErrorPreview(
                 self.N,
@@ -600,14 +600,15 @@ class MicrogridTubeController:
         i_o = check_finite_vector("i_o", inp.i_o, 2)
         r = check_finite_vector("r", inp.r, 2)
         if self._u_prev is None:  # first sample: assume the plant sits at its steady state
-            w0 = i_o if not self._w2_preview_on else np.concatenate([i_o, np.zeros(PREVIEWED_ROWS)])
+            self._start(inp)
+            w0 = np.concatenate([i_o, np.zeros(PREVIEWED_ROWS)]) if self._w2_extended else i_o
             _, u0 = self.mpc.steady_state(r, w0)
             self._u_prev = np.asarray(u0, dtype=float)
         z = np.concatenate([x, self._u_prev])
         r_eff = self._reference(r, x[:2])
         w_seq, halfwidths, extra = self._disturbance(inp, i_o)
         l2 = self._learned_l2(inp.k, z, extra)
-        if self._w2_preview is not None:
+        if self._w2_extended:
             w_seq, halfwidths, l2 = self._preview_w2(inp, w_seq, halfwidths, l2, extra)
         res = self.mpc.make_step(z, r_eff, w_seq, halfwidths, l2)
         u = np.asarray(res.u, dtype=float)
@@ -670,18 +671,29 @@ class MicrogridTubeController:
         extra["filter_theta"] = est.theta
         extra["filter_std"] = est.std
 
+    def _use_extended(self, on: bool) -> None:
+        """The QP of the steps to come: the extended one (lrmpc_w2 periodic) or the plain."""
+        self._w2_extended = on
+        self.mpc = self._mpc_extended if on else self._mpc_plain
+        self._ABE = self._ABE_extended if on else self._ABE_plain
+
+    def _start(self, inp: ControllerInput) -> None:
+        """The first step of a run: lrmpc_w2 periodic previews w_2 only for a DG whose
+        frame is its own. Under droop (a frame speed given) the plain QP runs the whole run,
+        bit for bit the learned setting's: behind lines, in parallel with other DGs, w_2
+        holds the network's answer to the DG's own voltage, and previewed it excited the
+        droop networks (docs/preview.md section 8)."""
+        if self._w2_extended and inp.omega is not None:
+            self._use_extended(False)
+
     def _preview_w2(self, inp, w_seq, halfwidths, l2, extra: dict):
         """lrmpc_w2 periodic: (w_seq, halfwidths, L2) extended by the previewed model error
         d (zeros while there is none) and its zero-width W_1 generators; L2 the residual's
-        bound where the preview is used. Not under droop (a frame speed given): behind
-        lines, in parallel with other DGs, w_2 holds the network's answer to the DG's own
-        voltage, and previewed it excited the droop networks (docs/preview.md section 8)."""
-        d = l2_residual = None
-        if inp.omega is None:
-            f_hz = inp.frame_omega(self.params.omega_0) / (2 * math.pi)
-            d, l2_residual = self._w2_preview.make_step(
-                inp.k, self._model_error.last_error, self._last_preview.change, f_hz
-            )
+        bound where the preview is used."""
+        f_hz = inp.frame_omega(self.params.omega_0) / (2 * math.pi)
+        d, l2_residual = self._w2_preview.make_step(
+            inp.k, self._model_error.last_error, self._last_preview.change, f_hz
+        )
         # the preview only where its residual's set is the smaller one (relative to the
         # design L2, summed over the rows): both are scored every step, used or not
         use = d is not None and self._relative_size(l2_residual) < self._relative_size(l2)
@@ -720,7 +732,7 @@ class MicrogridTubeController:
             return math.nan
         z0, u0, w_bar, halfwidths, l2 = self._last_step
         w = z - self._ABE @ np.concatenate([z0, u0, w_bar])
-        if halfwidths is not None and self._w2_preview_on:
+        if halfwidths is not None and self._w2_extended:
             halfwidths = halfwidths[:2]  # the previewed d has no width: subtracted above
         return float(self._w_test.contains(w, halfwidths, l2))
 
