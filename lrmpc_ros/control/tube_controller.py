@@ -498,6 +498,28 @@ class MicrogridTubeController:
             cfg,
         )
         self.reset()
+        if options.solver == "daqp":
+            self._warm_up()
+
+    def _warm_up(self) -> None:
+        """One command on a made-up sample (the plant at its reference, no load), then
+        everything as before it: the first real command finds numpy's and DAQP's first-call
+        work done (measured on single-dg-harmonic, three A/B pairs: the first command
+        2.6-3.0 -> 1.6-2.2 times a steady one's, about 100-150 us less; it still solves from
+        an empty active set and computes the first steady state). DAQP's next solve starts
+        from an empty active set, as a new workspace's does, so the run is the same bit for
+        bit (the golden runs). Not with OSQP, whose iterates a solve would leave behind."""
+        p = self.params
+        r = np.array([p.v_peak, 0.0])
+        sample = ControllerInput(0, 0.0, np.array([p.v_peak, 0.0, 0.0, 0.0]), np.zeros(2), r, None)
+        self.command(sample)
+        self.finish_step()
+        for mpc in (self._mpc_plain, self._mpc_extended):
+            if mpc is not None:
+                mpc.qp.cold_start()
+                mpc.status_counts = dict.fromkeys(mpc.status_counts, 0)
+                mpc.fallback_count = 0
+        self.reset()
 
     def reset(self) -> None:
         self._use_extended(self._mpc_extended is not None)
