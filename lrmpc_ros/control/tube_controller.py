@@ -514,11 +514,6 @@ class MicrogridTubeController:
         sample = ControllerInput(0, 0.0, np.array([p.v_peak, 0.0, 0.0, 0.0]), np.zeros(2), r, None)
         self.command(sample)
         self.finish_step()
-        for mpc in (self._mpc_plain, self._mpc_extended):
-            if mpc is not None:
-                mpc.qp.cold_start()
-                mpc.status_counts = dict.fromkeys(mpc.status_counts, 0)
-                mpc.fallback_count = 0
         self.reset()
 
     def reset(self) -> None:

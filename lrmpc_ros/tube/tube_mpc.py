@@ -217,8 +217,14 @@ class TubeMPC:
         self.qp.force_failure(kind, times)
 
     def reset(self) -> None:
-        """Forget the stored plan (the next fallback is the ancillary law)."""
+        """A new run: forget the stored plan (the next fallback is the ancillary law), start
+        the next solve cold (DAQP: from an empty active set, as a new workspace; OSQP keeps
+        its last iterates as its warm start but gets ``max_iter_cold``) and zero the
+        counters."""
         self._fallbacks.forget()
+        self.qp.cold_start()
+        self.status_counts = dict.fromkeys(self.status_counts, 0)
+        self.fallback_count = 0
 
     def stored_plan(self):
         """(X, U, x_r,N, u_r,N, w_bar_{N-1}) the next candidate shifts, or None."""
