@@ -127,27 +127,47 @@ def tube_lines(tube: list[dict[str, Any]]) -> list[str]:
     ]
 
 
+#: the columns after the first two of a tube comparison table (:func:`_tube_pair_cells`)
+TUBE_PAIR_COLUMNS = [
+    "lrmpc / rmpc v_d [V], THD window",
+    "ratio, THD window",
+    "ratio, whole run",
+    "w_coverage lrmpc / rmpc",
+    "THD lrmpc / rmpc [%]",
+]
+
+
+def _tube_pair_cells(t: dict[str, Any] | None) -> list[str]:
+    """The :data:`TUBE_PAIR_COLUMNS` cells of one lrmpc / rmpc pair
+    (:func:`~lrmpc_ros.apps.reproduce.commissioned.tube_against`; None: not run)."""
+    t = t or {}
+    return [
+        f"{_f(t.get('lrmpc_v_d_mean_thd_window'), 1)} / {_f(t.get('rmpc_v_d_mean_thd_window'), 1)}",
+        _f(t.get("ratio_thd_window"), 3),
+        _f(t.get("ratio"), 3),
+        f"{_f(t.get('lrmpc_w_coverage'), 4)} / {_f(t.get('rmpc_w_coverage'), 4)}",
+        f"{_f(t.get('lrmpc_thd_percent'), 3)} / {_f(t.get('rmpc_thd_percent'), 3)}",
+    ]
+
+
+def _tube_goal_met(pairs) -> list[bool]:
+    """Per lrmpc / rmpc pair run: ratio over the THD window and lrmpc's w_coverage on target."""
+    return [
+        t["ratio_thd_window"] <= TARGET_MARGIN_RATIO and t["lrmpc_w_coverage"] >= TARGET_W_COVERAGE
+        for t in pairs
+        if t and t["ratio_thd_window"] is not None and t["lrmpc_w_coverage"] is not None
+    ]
+
+
 def commissioned_lines(section: dict[str, Any]) -> list[str]:
     """lrmpc / rmpc tubes at the nominal model and at the commissioned one."""
     rows = []
     for r in section["rows"]:
         theta = r["estimate_dR_dL_dC"]
         for label, t in (("nominal", r["nominal"]), ("at the estimate", r["commissioned"])):
-            t = t or {}
-            rows.append(
-                [
-                    r["scenario"],
-                    label
-                    if label == "nominal" or theta is None
-                    else f"{label} ({', '.join(f'{100 * v:+.1f}' for v in theta)} %)",
-                    f"{_f(t.get('lrmpc_v_d_mean_thd_window'), 1)} / "
-                    f"{_f(t.get('rmpc_v_d_mean_thd_window'), 1)}",
-                    _f(t.get("ratio_thd_window"), 3),
-                    _f(t.get("ratio"), 3),
-                    f"{_f(t.get('lrmpc_w_coverage'), 4)} / {_f(t.get('rmpc_w_coverage'), 4)}",
-                    f"{_f(t.get('lrmpc_thd_percent'), 3)} / {_f(t.get('rmpc_thd_percent'), 3)}",
-                ]
-            )
+            if label != "nominal" and theta is not None:
+                label = f"{label} ({', '.join(f'{100 * v:+.1f}' for v in theta)} %)"
+            rows.append([r["scenario"], label, *_tube_pair_cells(t)])
     return [
         "### Tube margins at a commissioned model",
         "",
@@ -156,18 +176,7 @@ def commissioned_lines(section: dict[str, Any]) -> list[str]:
         "what `lrmpc-launch --commission` does; docs/preview.md section 7). Mean v_d "
         'tightening, lrmpc / rmpc on the same model ("-": not run with --quick).',
         "",
-        *_table(
-            [
-                "scenario",
-                "model",
-                "lrmpc / rmpc v_d [V], THD window",
-                "ratio, THD window",
-                "ratio, whole run",
-                "w_coverage lrmpc / rmpc",
-                "THD lrmpc / rmpc [%]",
-            ],
-            rows,
-        ),
+        *_table(["scenario", "model", *TUBE_PAIR_COLUMNS], rows),
         "",
     ]
 
@@ -177,19 +186,7 @@ def previewed_lines(section: dict[str, Any]) -> list[str]:
     rows = []
     for r in section["rows"]:
         for label in section["settings"]:
-            t = r[label] or {}
-            rows.append(
-                [
-                    r["scenario"],
-                    label,
-                    f"{_f(t.get('lrmpc_v_d_mean_thd_window'), 1)} / "
-                    f"{_f(t.get('rmpc_v_d_mean_thd_window'), 1)}",
-                    _f(t.get("ratio_thd_window"), 3),
-                    _f(t.get("ratio"), 3),
-                    f"{_f(t.get('lrmpc_w_coverage'), 4)} / {_f(t.get('rmpc_w_coverage'), 4)}",
-                    f"{_f(t.get('lrmpc_thd_percent'), 3)} / {_f(t.get('rmpc_thd_percent'), 3)}",
-                ]
-            )
+            rows.append([r["scenario"], label, *_tube_pair_cells(r[label])])
     return [
         "### Tube margins with the model error previewed (opt-in)",
         "",
@@ -201,18 +198,7 @@ def previewed_lines(section: dict[str, Any]) -> list[str]:
         "loads, which lrmpc uses until its learned sets exist). Single-DG only: under droop "
         "the preview is off, and the envelope destabilises lrmpc on four-dg-droop.",
         "",
-        *_table(
-            [
-                "scenario",
-                "setting",
-                "lrmpc / rmpc v_d [V], THD window",
-                "ratio, THD window",
-                "ratio, whole run",
-                "w_coverage lrmpc / rmpc",
-                "THD lrmpc / rmpc [%]",
-            ],
-            rows,
-        ),
+        *_table(["scenario", "setting", *TUBE_PAIR_COLUMNS], rows),
         "",
     ]
 
@@ -458,16 +444,9 @@ def acceptance_lines(sections: dict[str, Any], meta: dict[str, Any]) -> list[str
     ratio_steady = tube.get("ratio_thd_window")
     design_share = tube.get("lrmpc_design_w_share")
     lr = sections["robustness"]["per_controller"]["lrmpc"]
-    commissioned_ok = [
-        t["ratio_thd_window"] <= TARGET_MARGIN_RATIO and t["lrmpc_w_coverage"] >= TARGET_W_COVERAGE
-        for t in (r["commissioned"] for r in sections["commissioned"]["rows"])
-        if t and t["ratio_thd_window"] is not None and t["lrmpc_w_coverage"] is not None
-    ]
-    previewed_ok = [
-        t["ratio_thd_window"] <= TARGET_MARGIN_RATIO and t["lrmpc_w_coverage"] >= TARGET_W_COVERAGE
-        for t in (r[sections["previewed"]["settings"][-1]] for r in sections["previewed"]["rows"])
-        if t and t["ratio_thd_window"] is not None and t["lrmpc_w_coverage"] is not None
-    ]
+    commissioned_ok = _tube_goal_met(r["commissioned"] for r in sections["commissioned"]["rows"])
+    checked = sections["previewed"]["settings"][-1]
+    previewed_ok = _tube_goal_met(r[checked] for r in sections["previewed"]["rows"])
     wall = meta["wall_time_s"]
     items = [
         (
