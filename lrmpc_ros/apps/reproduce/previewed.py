@@ -16,11 +16,17 @@ from typing import Any
 from lrmpc_ros.apps.reproduce.commissioned import scenarios, tube_against
 from lrmpc_ros.apps.reproduce.jobs import Job
 from lrmpc_ros.apps.reproduce.runs import Runs
+from lrmpc_ros.common.config_paths import config_dir
+from lrmpc_ros.common.params_file import node_parameters
 
-#: config/lrmpc_w2_periodic.yaml
-PREVIEW = (("mpc.lrmpc_w2", "periodic"), ("mpc.lrmpc_w2_preview_gain", 0.5))
-#: config/lrmpc_ripple_envelope.yaml
-ENVELOPE = (("mpc.v_max_pu", 2.05), ("mpc.w2_du_pu", 0.06), ("mpc.w2_dv_pu", 0.10))
+
+def overlay(name: str) -> tuple[tuple[str, Any], ...]:
+    """The lrmpc parameters the overlay params file config/``name`` sets, as overrides."""
+    return tuple(sorted(node_parameters(config_dir() / name, "lrmpc", "/dg1").items()))
+
+
+PREVIEW = overlay("lrmpc_w2_periodic.yaml")
+ENVELOPE = overlay("lrmpc_ripple_envelope.yaml")
 #: (label, lrmpc's overrides, rmpc's overrides); the report's acceptance line checks the last
 SETTINGS = (
     ("w_2 previewed", PREVIEW, ()),

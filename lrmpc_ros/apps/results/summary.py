@@ -143,16 +143,14 @@ def summarize_dg(rec: RunRecord, dg: str) -> dict[str, Any]:
     if "w1_inside" in d:  # lrmpc: share of steps whose load-current error lay inside W-hat_1
         out["w1_coverage"] = _coverage(d["w1_inside"])
     if "design_w" in d:  # lrmpc: share of steps on rmpc's design W (before the sets are learned)
-        share = d["design_w"][np.isfinite(d["design_w"])]
-        out["design_w_share"] = float(np.mean(share)) if share.size else None
+        out["design_w_share"] = _share(d["design_w"])
         # w_inside of step k scores the period k-1 -> k against the set of step k-1
         on_design = d["design_w"][:-1] == 1.0
         w_next = np.asarray(d["w_inside"], dtype=float)[1:]
         out["w_coverage_learned"] = _coverage(w_next[~on_design])
         out["w_coverage_design"] = _coverage(w_next[on_design])
     if "w2_previewed" in d:  # lrmpc_w2 periodic: share of the steps that previewed w_2
-        share = d["w2_previewed"][np.isfinite(d["w2_previewed"])]
-        out["w2_preview_share"] = float(np.mean(share)) if share.size else None
+        out["w2_preview_share"] = _share(d["w2_previewed"])
     if "filter_theta" in d:  # mpc.lrmpc_filter_estimate: the last estimate of the filter
         theta, std = (
             np.asarray(d[key], dtype=float)[-1].tolist() for key in ("filter_theta", "filter_std")
@@ -168,14 +166,20 @@ def summarize_dg(rec: RunRecord, dg: str) -> dict[str, Any]:
     return out
 
 
+def _share(flags: np.ndarray | None) -> float | None:
+    """Mean of a per-step 0/1 flag over the steps where it is defined (NaN left out);
+    None without any such step."""
+    if flags is None:
+        return None
+    a = np.asarray(flags, dtype=float)
+    a = a[np.isfinite(a)]
+    return float(np.mean(a)) if a.size else None
+
+
 def _coverage(w_inside: np.ndarray | None) -> float | None:
     """Fraction of the steps whose realised disturbance was inside the tube's set W
     (steps where it is not defined, NaN, left out); None without any such step."""
-    if w_inside is None:
-        return None
-    a = np.asarray(w_inside, dtype=float)
-    a = a[np.isfinite(a)]
-    return float(np.mean(a)) if a.size else None
+    return _share(w_inside)
 
 
 def _longest_run(flags: np.ndarray) -> int:
