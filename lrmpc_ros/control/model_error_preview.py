@@ -39,7 +39,7 @@ import math
 
 import numpy as np
 
-from lrmpc_ros.control.preview import SampleHistory, cubic_weight_values
+from lrmpc_ros.control.preview import SampleHistory
 from lrmpc_ros.control.window_max import WindowMax
 
 __all__ = ["ModelErrorPreview", "PREVIEWED_ROWS"]
@@ -116,9 +116,7 @@ class ModelErrorPreview:
         if not hist.has(first, first + N + 2):
             self._planned[k % 3] = None
             return None, None
-        w0, w1, w2, w3 = cubic_weight_values(t0 - i0)
-        seg = hist.span(first, N + 3)
-        d = w0 * seg[:N] + w1 * seg[1 : N + 1] + w2 * seg[2 : N + 2] + w3 * seg[3:]
+        d = hist.cubic(first, N, t0 - i0)
         d *= self.gain
         self._planned[k % 3] = (k, d[0].tolist())
         if self._residuals.count < self.min_errors:

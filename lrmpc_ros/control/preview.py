@@ -198,6 +198,15 @@ class SampleHistory:
         i = first % self.length
         return self._buf[i : i + count]
 
+    def cubic(self, first: int, count: int, fraction: float) -> np.ndarray:
+        """(count, q): the cubic through the samples at first + 1 + j + ``fraction``,
+        j = 0..count-1 (each from the samples first + j .. first + j + 3): one 4-tap filter,
+        since every point has the same fraction."""
+        w0, w1, w2, w3 = cubic_weight_values(fraction)
+        seg = self.span(first, count + 3)
+        m = count
+        return w0 * seg[:m] + w1 * seg[1 : m + 1] + w2 * seg[2 : m + 2] + w3 * seg[3:]
+
 
 class PeriodicPredictor:
     """s_h = i_o(k + h - P) by the cubic through the neighbouring samples, P = 1 / (order
@@ -283,11 +292,7 @@ class PeriodicPredictor:
         if n_held:
             s[2 : 2 + n_held] = i_o
         if m:
-            w0, w1, w2, w3 = cubic_weight_values(t1 - math.floor(t1))
-            seg = hist.span(first + n_held, m + 3)
-            s[2 + n_held :] = (
-                w0 * seg[:m] + w1 * seg[1 : m + 1] + w2 * seg[2 : m + 2] + w3 * seg[3:]
-            )
+            s[2 + n_held :] = hist.cubic(first + n_held, m, t1 - math.floor(t1))
         return s, n_held > 0, change
 
 

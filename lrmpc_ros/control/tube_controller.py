@@ -444,8 +444,8 @@ class MicrogridTubeController:
         #: compared with it too (same model and feed-forward), without a tube
         self.disturbance = BoxDisturbance(w1_halfwidths=w1, L2=self.L2)
         self._w_test = self.disturbance.membership(self.model.E)
-        # [A B E]: the one product of _w_inside
-        self._ABE = np.hstack([self.model.A, self.model.B, self.model.E])
+        # [A B E]: the one product of _w_inside (_use_extended picks this or the extended)
+        self._ABE_plain = np.hstack([self.model.A, self.model.B, self.model.E])
         Q_diag, R_diag = stage_weights(cfg)
         #: rmpc / lrmpc: the robust ancillary gain (P = Lyapunov of K); mpc: None (LQR)
         self.ancillary = None if kind == "mpc" else ancillary_gain(params, cfg)
@@ -479,7 +479,6 @@ class MicrogridTubeController:
             self._mpc_extended = TubeMPC(model, constraints, w, self.N, Q, R, options)
             # [A B E_ext]: _w_inside subtracts the previewed d_0 with w_bar_0
             self._ABE_extended = np.hstack([model.A, model.B, model.E])
-        self._ABE_plain = self._ABE
         self._harmonic_gains = None
         if self.harmonic_cap > 0:
             orders = compensated_orders(cfg.lrmpc_ripple_order, cfg.harmonic_multiples)
