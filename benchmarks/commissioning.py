@@ -44,21 +44,18 @@ NETWORK_RIPPLE = ("lrmpc", "none")
 def _summary(
     scenario_name: str, model, extra: dict, controller: str = "lrmpc"
 ) -> tuple[dict, list[str]]:
-    """One in-process run of ``controller``, every DG's model at ``model`` (dR, dL, dC)
-    and the settings ``extra``: (its summary, the DGs)."""
-    from lrmpc_ros.apps.orchestrator.inprocess import run_inprocess
-    from lrmpc_ros.apps.orchestrator.settings import default_settings
-    from lrmpc_ros.apps.results.summary import summarize
-    from plant_sim_node.scenario import load_scenario
+    """One in-process run of ``controller`` (lrmpc-reproduce's runner), every DG's model at
+    ``model`` (dR, dL, dC) and the settings ``extra``: (its summary, the DGs)."""
+    from lrmpc_ros.apps.reproduce.jobs import Job
+    from lrmpc_ros.apps.reproduce.workers import run_job
 
-    sc = load_scenario(scenario_name)
-    settings = default_settings(sc.dg_names, controller)
-    for dg in sc.dg_names:
-        ctrl = settings[dg]["lrmpc"]
-        ctrl.update(dict(zip(MODEL_KEYS, (float(v) for v in model), strict=True)))
-        ctrl.update(extra)
-    rec, timing = run_inprocess(sc, controller, 0, settings, progress=False)
-    return summarize(rec, **timing), list(sc.dg_names)
+    overrides = {**dict(zip(MODEL_KEYS, (float(v) for v in model), strict=True)), **extra}
+    job = Job(scenario_name, controller, overrides=tuple(sorted(overrides.items())))
+    result = run_job(job)
+    if result["error"]:
+        raise RuntimeError(f"{job.label}: {result['error']}")
+    s = result["summary"]
+    return s, sorted(s["dgs"])
 
 
 def _run(scenario_name: str, model, estimate: bool) -> dict:

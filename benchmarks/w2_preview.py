@@ -17,7 +17,6 @@ rmpc reference then is not run).
 from __future__ import annotations
 
 import argparse
-import copy
 import itertools
 from concurrent.futures import ProcessPoolExecutor
 
@@ -31,28 +30,19 @@ BOX = list(itertools.product((-0.1, 0.1), (-0.2, 0.0, 0.2), (-0.1, 0.0, 0.1)))
 
 
 def _run(args) -> dict:
-    """One in-process run: per DG (status, THD, fallbacks, v_d tightening over the THD
-    window, learned-set coverage, preview share)."""
-    from lrmpc_ros.apps.orchestrator.inprocess import run_inprocess
-    from lrmpc_ros.apps.orchestrator.settings import default_settings
-    from lrmpc_ros.apps.results.summary import summarize
-    from lrmpc_ros.common.config_paths import config_dir
-    from plant_sim_node.scenario import parse_scenario
+    """One in-process run (lrmpc-reproduce's runner): per DG (status, THD, fallbacks, v_d
+    tightening over the THD window, learned-set coverage, preview share)."""
+    from lrmpc_ros.apps.reproduce.jobs import Job
+    from lrmpc_ros.apps.reproduce.workers import run_job
 
     name, controller, overrides, plant = args
-    path = config_dir() / "scenarios" / f"{name}.yaml"
-    data = copy.deepcopy(yaml.safe_load(path.read_text()))
-    if plant is not None:
-        for dg in data["dgs"].values():
-            dg["uncertainty"] = dict(zip(("dR_rel", "dL_rel", "dC_rel"), plant, strict=True))
-    sc = parse_scenario(data, source=str(path))
-    settings = default_settings(sc.dg_names, controller)
-    for dg in sc.dg_names:
-        settings[dg]["lrmpc"].update(overrides)
-    rec, timing = run_inprocess(sc, controller, 0, settings, progress=False)
-    s = summarize(rec, **timing)
+    job = Job(name, controller, uncertainty=plant, overrides=tuple(sorted(overrides.items())))
+    result = run_job(job)
+    if result["error"]:
+        raise RuntimeError(f"{job.label}: {result['error']}")
+    s = result["summary"]
     dgs = {}
-    for dg in sc.dg_names:
+    for dg in sorted(s["dgs"]):
         d = s["dgs"][dg]
         dgs[dg] = {
             "thd": d["thd_percent"],
