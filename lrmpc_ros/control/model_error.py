@@ -24,7 +24,46 @@ import numpy as np
 
 from lrmpc_ros.control.window_max import WindowMax
 
-__all__ = ["RealisedModelErrorBound"]
+__all__ = ["LearnedL2", "RealisedModelErrorBound"]
+
+
+class LearnedL2:
+    """The learned L2's rule: per row the largest of the last ``window`` |errors| added
+    since the regime started (:class:`~lrmpc_ros.control.window_max.WindowMax`), used once
+    ``min_errors`` are in (confidence 1 - 1/(n+1)) and clipped to [floor, cap] x the design
+    L2_design (n,); the errors cover its first ``rows`` rows (the others: 0, clipped).
+    ``value()`` is that L2, or None while too few errors are in (the design then)."""
+
+    def __init__(
+        self, L2_design, window: int, min_errors: int, floor: float, cap: float, rows=None
+    ):
+        L2_design = np.asarray(L2_design, dtype=float)
+        n = L2_design.shape[0] if L2_design.ndim == 1 else 0
+        rows = n if rows is None else int(rows)
+        if L2_design.ndim != 1 or not 1 <= rows <= n or (L2_design < 0).any():
+            raise ValueError(f"L2_design must be (n,) with n >= {rows} and >= 0")
+        if window < 1 or min_errors < 1 or min_errors > window:
+            raise ValueError("need 1 <= min_errors <= window")
+        if not 0.0 <= floor <= 1.0 <= cap:
+            raise ValueError(f"need 0 <= floor <= 1 <= cap, got floor {floor!r}, cap {cap!r}")
+        self.min_errors = int(min_errors)
+        self._lo, self._hi = floor * L2_design, cap * L2_design
+        self._ring = WindowMax(int(window), rows)
+        self._L2 = np.zeros(n)
+
+    def restart(self) -> None:
+        self._ring.restart()
+
+    def add(self, row) -> None:
+        """|errors| of one period (``rows`` Python floats, finite)."""
+        self._ring.add(row)
+
+    def value(self) -> np.ndarray | None:
+        if self._ring.added < self.min_errors:
+            return None
+        L2 = self._L2
+        L2[: self._ring.max.shape[0]] = self._ring.max
+        return np.minimum(np.maximum(L2, self._lo), self._hi)
 
 
 class RealisedModelErrorBound:
@@ -40,20 +79,16 @@ class RealisedModelErrorBound:
         self.L2_design = np.asarray(L2_design, dtype=float)
         if self.L2_design.shape != (n,) or (self.L2_design < 0).any():
             raise ValueError(f"L2_design must be (n,) = ({n},) and >= 0")
-        if window < 1 or min_errors < 1 or min_errors > window:
-            raise ValueError("need 1 <= min_errors <= window")
-        if not 0.0 <= floor <= 1.0 <= cap:
-            raise ValueError(f"need 0 <= floor <= 1 <= cap, got floor {floor!r}, cap {cap!r}")
         self.window, self.min_errors = int(window), int(min_errors)
-        self._lo, self._hi = floor * self.L2_design, cap * self.L2_design
-        self._ring = WindowMax(self.window, n)  # |w_2| of the regime's last periods
+        # |w_2| of the regime's last periods
+        self._bound = LearnedL2(self.L2_design, window, min_errors, floor, cap)
         self._past: list[list | None] = [None] * 3  # [k, z, u] of the last 3 steps
         self.last_error: np.ndarray | None = None  # w_2 of the period scored last
         #: (z(j), u(j), w_bar_true(j), z(j+1)) of that period (the filter estimate's data)
         self.last_period: tuple | None = None
 
     def restart(self) -> None:
-        self._ring.restart()
+        self._bound.restart()
 
     def make_step(self, k: int, z, w_bar_true_km2, change: bool) -> np.ndarray | None:
         """Record z(k); score the period k-2 -> k-1 when w_bar_true(k-2) is given; the
@@ -68,10 +103,8 @@ class RealisedModelErrorBound:
             w2 = b[1] - (self.A @ a[1] + self.B @ a[2] + self.E @ w_bar_true_km2)
             self.last_error = w2
             self.last_period = (a[1], a[2], w_bar_true_km2, b[1])
-            self._ring.add(np.abs(w2).tolist())  # finite: z, u, w_bar_true checked finite
-        if self._ring.added < self.min_errors:
-            return None
-        return np.minimum(np.maximum(self._ring.max, self._lo), self._hi)
+            self._bound.add(np.abs(w2).tolist())  # finite: z, u, w_bar_true checked finite
+        return self._bound.value()
 
     def applied(self, k: int, u) -> None:
         """The input u(k) applied at step k (after its solve)."""

@@ -37,10 +37,8 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
+from lrmpc_ros.control.model_error import LearnedL2
 from lrmpc_ros.control.preview import SampleHistory
-from lrmpc_ros.control.window_max import WindowMax
 
 __all__ = ["ModelErrorPreview", "PREVIEWED_ROWS"]
 
@@ -69,19 +67,11 @@ class ModelErrorPreview:
         if not 0.0 < gain <= 1.0:
             raise ValueError(f"gain must be in (0, 1], got {gain!r}")
         self.gain = float(gain)
-        L2_design = np.asarray(L2_design, dtype=float)
-        if L2_design.ndim != 1 or L2_design.shape[0] < PREVIEWED_ROWS or (L2_design < 0).any():
-            raise ValueError(f"L2_design must be (n >= {PREVIEWED_ROWS},) and >= 0")
-        if window < 1 or min_errors < 1 or min_errors > window:
-            raise ValueError("need 1 <= min_errors <= window")
         self.N, self.T_s, self.order = int(N), float(T_s), int(order)
-        self.n = L2_design.shape[0]
-        self.min_errors = int(min_errors)
-        self._lo, self._hi = floor * L2_design, cap * L2_design
+        # the residuals' bound: the learned L2's rule on the previewed rows
+        self._residuals = LearnedL2(L2_design, window, min_errors, floor, cap, PREVIEWED_ROWS)
         self.history = SampleHistory(128, PREVIEWED_ROWS)  # w_2 rows by period index
-        self._residuals = WindowMax(window, PREVIEWED_ROWS)
         self._planned: list[tuple | None] = [None] * 3  # (k, d_0 of step k)
-        self._L2 = np.zeros(self.n)
         self._regime: int | None = None  # the first period of the regime the residuals are of
         #: the residual |w_2 - d_0| of the period scored last (None: none scored)
         self.last_residual: list[float] | None = None
@@ -119,8 +109,5 @@ class ModelErrorPreview:
         d = hist.cubic(first, N, t0 - i0)
         d *= self.gain
         self._planned[k % 3] = (k, d[0].tolist())
-        if self._residuals.count < self.min_errors:
-            return None, None
-        L2 = self._L2
-        L2[:PREVIEWED_ROWS] = self._residuals.max
-        return d, np.minimum(np.maximum(L2, self._lo), self._hi)
+        L2 = self._residuals.value()
+        return (None, None) if L2 is None else (d, L2)
